@@ -18,6 +18,7 @@ from swarmrt.errors import SwarmError, UsageError
 from swarmrt.spec import Spec, SpecWarning, load_spec
 
 PAPER_FLAWED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_flawed.yaml"
+PAPER_CORRECTED = PAPER_FLAWED.with_name("paper_corrected.yaml")
 
 # The names Eq. (2) of the paper gives the flawed design's processes, events and channel.
 PAPER_PROCESSES = {"idle": "R", "path_finding": "P", "path_following": "F"}
@@ -146,7 +147,20 @@ def cmd_csp(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    """The paper's experiment, as far as swarmrt runs it today: verify, repair, verify again."""
+    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates."""
+    verified = _paper_verify() if not args.skip_verify else 0
+    print()
+    ran = _paper_experiment(args)
+    if verified or ran:
+        print("result: NOT as in the paper")
+        return 1
+    print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders), in the")
+    print("        model and in the running swarm; the corrected design never does, under csp semantics for")
+    print("        every k, under async faults, and over Zenoh on both emulated substrates")
+    return 0
+
+
+def _paper_verify() -> int:
     from swarmrt.asynccheck import check_async
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.checker import check
@@ -189,14 +203,156 @@ def cmd_paper(args: argparse.Namespace) -> int:
         bad = ", ".join(name for name, failed in r.verdicts().items() if failed) or "clean"
         search = "complete" if r.extra["complete"] else "bounded"
         print(f"{k:>3} {options.describe():<52} {r.states:>8} {search:>10}  {bad}")
-    print()
     after = check(fixed.spec)
     if before.violations.get("one-path-finder") is None or not after.clean or not async_clean:
-        print("result: NOT as in the paper")
+        print("verification: NOT as in the paper")
         return 1
-    print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders);")
-    print("        the corrected design never does, under csp semantics for every k and under async faults")
+    if fixed.spec != load_spec(PAPER_CORRECTED):
+        print(f"verification: the repair differs from {PAPER_CORRECTED.name}, which the experiment runs")
+        return 1
     return 0
+
+
+def _paper_experiment(args: argparse.Namespace) -> int:
+    """Both designs x both substrates, as real processes over Zenoh on loopback (four swarms at once)."""
+    import threading
+
+    from swarmrt.launch import Swarm, UpOptions
+
+    print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
+    print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
+    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
+    swarms = [
+        Swarm(UpOptions(spec=str(spec), robots=args.robots, substrate=sub, duration=args.duration, seed=args.seed))
+        for spec, sub in runs
+    ]
+    results: dict[int, dict[str, Any]] = {}
+    errors: dict[int, str] = {}
+
+    def go(i: int) -> None:
+        try:
+            results[i] = swarms[i].run()
+        except SwarmError as e:
+            errors[i] = str(e)
+
+    threads = [threading.Thread(target=go, args=(i,)) for i in range(len(swarms))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"
+    print(header + f" {'msgs sent':>9} {'rejected':>8}")
+    for i, (spec, sub) in enumerate(runs):
+        r = results.get(i)
+        if r is None:
+            print(f"{spec.stem:<16} {sub:<11} failed: {errors.get(i)}")
+            continue
+        print(
+            f"{r['design']:<16} {sub:<11} {r['rounds_completed']:>6} {r['illegal_meta_states']:>20}"
+            f" {r['consensus_disagreements']:>13} {r['messages_sent']:>9} {r['messages_rejected']:>8}"
+        )
+    for _, r in sorted(results.items()):
+        for iv in r["illegal_intervals"][:3]:
+            where = f"{r['design']} / {r['substrate']}"
+            print(f"   {where}: {iv['invariant']} robots {iv['robots']} for {iv['duration_ms']:.1f} ms")
+    print("recordings (MCAP, one per process; open them in Foxglove):")
+    for _, r in sorted(results.items()):
+        print(f"   {r['run_dir']}/  ({len(r['recordings'])} files, report.json)")
+    if args.campaign:
+        _paper_campaign(args, runs)
+    if errors or len(results) != len(runs):
+        return 1
+    flawed_bad = results[1]["illegal_meta_states"] > 0  # physical
+    corrected_ok = all(
+        results[i]["illegal_meta_states"] == 0
+        and results[i]["consensus_disagreements"] == 0
+        and results[i]["rounds_completed"] > 0
+        for i in (2, 3)
+    )
+    if not flawed_bad:
+        print("experiment: the flawed design showed no illegal meta-state on the physical substrate this time")
+    if not corrected_ok:
+        print("experiment: the corrected design was not clean, or completed no round")
+    return 0 if flawed_bad and corrected_ok else 1
+
+
+def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]]) -> None:
+    """How often the race shows: the same robot code in the deterministic simulator, over many seeds."""
+    from swarmrt.localswarm import LocalSwarm
+    from swarmrt.substrate import load_profile
+
+    n = args.campaign
+    print("\n== how often: the same robot code in the deterministic simulator (in-memory bus, virtual clock),")
+    print(f"   seeds 1..{n}, {args.duration:g} s of swarm time each")
+    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'illegal episodes':>16} {'rounds':>7}")
+    for path, sub in runs:
+        spec = load_spec(path)
+        profile = load_profile(sub, spec)
+        hit = episodes = rounds = 0
+        for seed in range(1, n + 1):
+            sim = LocalSwarm(spec, profile, robots=args.robots, seed=seed)
+            sim.start()
+            sim.run_for(args.duration)
+            summary = sim.finish()
+            hit += summary["illegal_meta_states"] > 0
+            episodes += summary["illegal_meta_states"]
+            rounds += summary["rounds_completed"]
+        print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {episodes:>16} {rounds:>7}")
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from swarmrt.launch import Swarm, UpOptions, safety_violated
+
+    opts = UpOptions(
+        spec=args.spec,
+        robots=args.robots,
+        substrate=args.substrate,
+        duration=args.duration,
+        seed=args.seed,
+        swarm=args.swarm or "",
+        run_dir=args.run_dir or "",
+        sub=args.sub,
+        env=args.env,
+        variant=args.variant,
+        zenoh_mode=args.zenoh_mode or "",
+        zenoh_connect=args.zenoh_connect or [],
+        window_ms=args.window_ms,
+        stall_s=args.stall_s,
+    )
+    summary = Swarm(opts).run()
+    if args.json:
+        print(json.dumps({k: v for k, v in summary.items() if k != "robot_stats"}, indent=2))
+    else:
+        print(f"{summary['design']} on {summary['substrate']}: {summary['robots']} robots, seed {summary['seed']}")
+        for key in ("rounds_completed", "illegal_meta_states", "consensus_disagreements", "stalls", "crashes"):
+            print(f"  {key.replace('_', ' '):<24} {summary[key]}")
+        print(f"  {'messages sent/rejected':<24} {summary['messages_sent']} / {summary['messages_rejected']}")
+        for iv in summary["illegal_intervals"]:
+            print(
+                f"  illegal: {iv['invariant']} robots {iv['robots']} {iv['meta_state']} for {iv['duration_ms']:.1f} ms"
+            )
+        d = summary["verdict_delay_ms"]
+        if d:
+            print(f"  verdict delay p50/p99   {d.get('p50', 0):.2f} / {d.get('p99', 0):.2f} ms")
+        print(f"  run directory            {summary['run_dir']}")
+    return 1 if safety_violated(summary) else 0
+
+
+def _add_up_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--substrate", default="physical", help="simulation, physical (default), or a profile file")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds the swarm runs (default 20)")
+    p.add_argument("--seed", type=int, default=1, help="seeds every random choice of the run (default 1)")
+    p.add_argument("--sub", action="append", default=[], metavar="KEY=VALUE", help="override a substrate setting")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="override the environment")
+    p.add_argument(
+        "--variant", default="correct", help="consensus variant (a deliberately broken one, to see it caught)"
+    )
+    p.add_argument("--swarm", help="swarm id (default: derived from design, substrate, seed)")
+    p.add_argument("--run-dir", help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)")
+    p.add_argument("--window-ms", type=float, default=5.0, help="the supervisor's HLC reorder window")
+    p.add_argument("--stall-s", type=float, default=10.0, help="the supervisor's stall threshold")
+    p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
+    p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="multi-host: a zenohd router endpoint")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -256,11 +412,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_csp)
 
     p = sub.add_parser("paper", help="run the paper's experiment end to end (the README's main job)")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per run (default 20)")
+    p.add_argument(
+        "--seed", type=int, default=15, help="seed of every run (default 15: the race shows 0.87 s into the run)"
+    )
+    p.add_argument("--campaign", type=_count, default=40, help="seeds per design x substrate in the simulator (40)")
+    p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
+    p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
     p.set_defaults(handler=cmd_paper)
+
+    p = sub.add_parser("up", help="run a swarm: a supervisor and K robot processes over Zenoh on loopback")
+    p.add_argument("--spec", required=True, help="the robot FSM (YAML)")
+    p.add_argument("--robots", "-k", type=_robots, help="number of robots (default: the spec's)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _add_up_flags(p)
+    p.set_defaults(handler=cmd_up)
+
+    sub.add_parser("supervise", help="the live supervisor process (started by `swarmrt up`; see its --help)")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "supervise":  # its own parser: see `swarmrt supervise --help`
+        from swarmrt.supervisor import main as supervise
+
+        return supervise(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler = args.handler

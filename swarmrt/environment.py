@@ -1,0 +1,184 @@
+"""The abstract environment: a seeded stochastic model of the world, for runs without physics.
+
+The robot's FSM has internal events whose timing the world decides -- when a
+robot *locates* the object, what its *detection* says, when the *transport* is
+done.  Until the pymunk world exists (and for runs that do not need it) this
+module decides them: each event name has a duration distribution and a weight,
+so from a state with several internal events (``detect`` / ``reject``) the
+environment picks the outcome by weight, and says how long the world takes for
+it.  Where the substrate's timing matrix T has a row for the transition, the
+robot's compute time comes from T instead (see :mod:`swarmrt.substrate`).
+
+The swarm searches for one object at a time, as in the paper's mission.
+Objects appear on a schedule that every robot derives from the swarm seed
+alone, so all robots agree on it without talking: object e is in the arena
+from ``appear[e]`` on, and the next one appears a gap later.  A robot that
+searches (``locate``) while an object it has not yet dealt with is out sees it
+after a short personal delay; otherwise it sees the next one.  So robots tend
+to find each object at nearly the same time -- the race of the flawed design.
+
+Everything else is drawn from a ``random.Random`` seeded by ``(seed, robot)``,
+so a run replays from its seed.  Robots stand still on a circle of radius 1 m
+around the arena centre (all within infrared range); the path a master
+computes is ``k`` approach points evenly spaced around the object, the
+symmetric pattern of the paper, rotated by the round.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+
+from swarmrt.errors import UsageError
+from swarmrt.spec import Transition
+
+__all__ = ["AbstractEnvironment", "EnvModel", "Pose", "parse_env_overrides"]
+
+Pose = tuple[float, float, float]  # x (m), y (m), heading (rad)
+
+
+def _default_events() -> dict[str, tuple[float, float]]:
+    # locate: the delay from the moment an object is out (or the robot starts looking) until this robot sees it
+    return {"locate": (300.0, 200.0), "transported": (2500.0, 500.0)}
+
+
+def _default_weights() -> dict[str, float]:
+    return {"detect": 0.75, "reject": 0.25}
+
+
+@dataclass(frozen=True)
+class EnvModel:
+    """Durations (ms, mean and standard deviation, lognormal) and weights of internal events."""
+
+    events: Mapping[str, tuple[float, float]] = field(default_factory=_default_events)
+    weights: Mapping[str, float] = field(default_factory=_default_weights)
+    default_ms: tuple[float, float] = (300.0, 100.0)  # an event the model does not name
+    object_gap_ms: tuple[float, float] = (5000.0, 1500.0)  # between the appearances of two objects
+    locate_event: str = "locate"  # the event that means "sees the object"
+    radius_m: float = 1.0  # robots stand on this circle
+    speed: float = 1.0  # time-lapse: every duration is divided by it
+
+    def duration_ms(self, event: str) -> tuple[float, float]:
+        return self.events.get(event, self.default_ms)
+
+    def weight(self, event: str) -> float:
+        return self.weights.get(event, 1.0)
+
+
+def parse_env_overrides(model: EnvModel, items: Sequence[str], flag: str = "--env") -> EnvModel:
+    """Apply ``event=MEAN,STD`` (ms), ``weight.event=W``, ``radius_m=R`` or ``speed=S`` flags."""
+    events = dict(model.events)
+    weights = dict(model.weights)
+    simple: dict[str, float] = {}
+    names = {f.name for f in fields(EnvModel)} - {"events", "weights"}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UsageError(f"{flag} {item!r}: expected KEY=VALUE, e.g. locate=1200,800 or weight.detect=0.5")
+        try:
+            if key.startswith("weight."):
+                w = float(value)
+                if not (w >= 0 and math.isfinite(w)):
+                    raise ValueError
+                weights[key[len("weight.") :]] = w
+            elif key in names and key != "default_ms":
+                v = float(value)
+                if not (v > 0 and math.isfinite(v)):
+                    raise ValueError
+                simple[key] = v
+            else:
+                parts = [float(p) for p in value.split(",")]
+                if len(parts) != 2 or any(not (p >= 0 and math.isfinite(p)) for p in parts):
+                    raise ValueError
+                if key == "default_ms":
+                    simple_default = (parts[0], parts[1])
+                    model = replace(model, default_ms=simple_default)
+                else:
+                    events[key] = (parts[0], parts[1])
+        except ValueError:
+            raise UsageError(
+                f"{flag} {item!r}: {key} needs a non-negative number"
+                + ("" if key.startswith("weight.") or key in names else " pair MEAN,STD in ms")
+            ) from None
+    return replace(model, events=events, weights=weights, **simple)  # type: ignore[arg-type]
+
+
+def lognormal_ms(rng: random.Random, mean: float, std: float) -> float:
+    """A positive sample with the given mean and standard deviation (ms)."""
+    if mean <= 0:
+        return 0.0
+    if std <= 0:
+        return mean
+    sigma2 = math.log1p((std / mean) ** 2)
+    return rng.lognormvariate(math.log(mean) - sigma2 / 2, math.sqrt(sigma2))
+
+
+class AbstractEnvironment:
+    """One robot's view of the abstract world (seeded by the swarm seed and the robot id)."""
+
+    def __init__(self, seed: int, me: int, robots: int, model: EnvModel | None = None) -> None:
+        self.seed = seed
+        self.me = me
+        self.k = robots
+        self.model = model or EnvModel()
+        self.rng = random.Random(f"{seed}/{me}/environment")
+        self._objects = random.Random(f"{seed}/objects")  # the same schedule in every robot
+        self.appear: list[float] = [0.0]
+        self.seen = -1  # the last object this robot has located
+
+    def _object_at(self, t: float) -> int:
+        """The index of the object that is out at time ``t`` (seconds since the swarm started)."""
+        gap_mean, gap_std = self.model.object_gap_ms
+        while self.appear[-1] <= t:
+            gap = max(0.5, lognormal_ms(self._objects, gap_mean, gap_std)) / 1000.0 / self.model.speed
+            self.appear.append(self.appear[-1] + gap)
+        return len(self.appear) - 2
+
+    def choose(self, options: Sequence[Transition]) -> Transition:
+        """The internal event the world makes happen next, among those enabled in a state."""
+        if len(options) == 1:
+            return options[0]
+        weights = [self.model.weight(t.label) for t in options]
+        if sum(weights) <= 0:
+            weights = [1.0] * len(options)
+        return self.rng.choices(list(options), weights=weights)[0]
+
+    def delay(self, event: str, now: float = 0.0) -> float:
+        """Seconds from ``now`` (since the swarm started) until the world produces ``event``."""
+        mean, std = self.model.duration_ms(event)
+        sample = lognormal_ms(self.rng, mean, std) / 1000.0 / self.model.speed
+        if event != self.model.locate_event:
+            return sample
+        e = self._object_at(now)
+        if e <= self.seen:
+            e = self.seen + 1
+            self._object_at(now + 1e-9)
+            while len(self.appear) <= e:
+                self._object_at(self.appear[-1])
+        self.seen = e
+        return max(now, self.appear[e]) + sample - now
+
+    def peer(self) -> int:
+        """A peer for a unicast send on a plain channel."""
+        return self.rng.choice([j for j in range(self.k) if j != self.me])
+
+    def pose(self, robot: int) -> Pose:
+        a = 2 * math.pi * robot / max(1, self.k)
+        r = self.model.radius_m
+        return (r * math.cos(a), r * math.sin(a), a + math.pi)  # facing the centre
+
+    def path_for(self, round_: int, master: int) -> tuple[tuple[float, float], ...]:
+        """The master's path: k approach points evenly spaced around the object, rotated by the round."""
+        rng = random.Random(f"{self.seed}/path/{round_}/{master}")
+        cx, cy = rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)
+        phase = rng.uniform(0, 2 * math.pi)
+        return tuple(
+            (
+                round(cx + 0.3 * math.cos(phase + 2 * math.pi * i / self.k), 3),
+                round(cy + 0.3 * math.sin(phase + 2 * math.pi * i / self.k), 3),
+            )
+            for i in range(self.k)
+        )

@@ -1,0 +1,282 @@
+"""``swarmrt up``: start a supervisor and K robot processes on this machine, run, stop, report.
+
+Every process is a separate OS process (``python -m robots`` and ``python -m
+swarmrt supervise``) on the embedded default transport -- Zenoh peer mode on
+loopback, a full mesh of explicit ``tcp/127.0.0.1`` endpoints, scouting off, no
+router -- or, with ``--zenoh-connect``, clients of a zenohd router (multi-host).
+A fresh swarm key is generated for the run and handed to the processes in a
+0600 key file.  The robots start their FSMs together at an agreed wall time, so
+a run replays from its seed up to the machine's scheduling jitter.
+
+Stopping escalates by pid: SIGINT, then SIGTERM, then SIGKILL.  The supervisor
+is stopped last so that it sees every robot's last transition; its report,
+together with the robots' counters, makes the summary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from swarmrt.errors import UsageError
+from swarmrt.messages import generate_key, write_key
+from swarmrt.spec import load_spec
+from swarmrt.zenoh_transport import free_tcp_ports, mesh
+
+__all__ = ["Swarm", "UpOptions", "stop_process"]
+
+
+@dataclass
+class UpOptions:
+    spec: str
+    robots: int | None = None
+    substrate: str = "physical"
+    duration: float = 20.0
+    seed: int = 1
+    swarm: str = ""
+    run_dir: str = ""
+    sub: list[str] = field(default_factory=list)  # substrate overrides KEY=VALUE
+    env: list[str] = field(default_factory=list)  # environment overrides KEY=VALUE
+    variant: str = "correct"
+    zenoh_mode: str = ""  # multi-host: client|peer
+    zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
+    start_delay: float | None = None  # seconds between launch and the FSMs' start
+    window_ms: float = 5.0
+    stall_s: float = 10.0
+    quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
+
+
+def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
+    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it."""
+    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")):
+        if p.poll() is not None:
+            return "exited"
+        try:
+            os.kill(p.pid, sig)
+        except ProcessLookupError:
+            return "exited"
+        try:
+            p.wait(timeout=grace)
+            return name
+        except subprocess.TimeoutExpired:
+            continue
+    p.wait(timeout=grace)
+    return "SIGKILL"
+
+
+class Swarm:
+    """One local swarm: its processes, its run directory, its report."""
+
+    def __init__(self, opts: UpOptions, ports: list[int] | None = None) -> None:
+        self.opts = opts
+        self.spec_path = str(Path(opts.spec).resolve())
+        spec = load_spec(opts.spec)
+        self.design = spec.name
+        self.k = opts.robots or spec.robots
+        if self.k < 2:
+            raise UsageError(f"--robots {self.k}: a swarm needs at least 2 robots")
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.swarm = opts.swarm or f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}"
+        self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.key_file = self.run_dir / "swarm.key"
+        write_key(self.key_file, generate_key())
+        self.ports = ports
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: list[IO[bytes]] = []
+        self.start_at_ns = 0
+        self.stopped_by: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ commands
+
+    def _zenoh_args(self, index: int) -> list[str]:
+        o = self.opts
+        if o.zenoh_connect:
+            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect)]
+        assert self.ports is not None
+        opts = mesh(self.ports)[index]  # one link per pair of processes
+        args = ["--zenoh-mode", "peer", "--zenoh-listen", opts.listen[0]]
+        if opts.connect:
+            args += ["--zenoh-connect", ",".join(opts.connect)]
+        return args
+
+    def supervisor_cmd(self) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "swarmrt", "supervise", "--spec", self.spec_path, "--robots", str(self.k)]
+        cmd += ["--swarm", self.swarm, "--key-file", str(self.key_file), "--run-dir", str(self.run_dir)]
+        cmd += ["--window-ms", str(o.window_ms), "--stall-s", str(o.stall_s)]
+        if o.quiet:
+            cmd.append("--quiet")
+        return cmd + self._zenoh_args(0)
+
+    def robot_cmd(self, robot: int) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "robots", "--id", str(robot), "--spec", self.spec_path, "--robots", str(self.k)]
+        cmd += ["--substrate", o.substrate, "--seed", str(o.seed), "--swarm", self.swarm]
+        cmd += ["--key-file", str(self.key_file), "--run-dir", str(self.run_dir), "--variant", o.variant]
+        cmd += ["--start-at", str(self.start_at_ns)]
+        for s in o.sub:
+            cmd += ["--sub", s]
+        for e in o.env:
+            cmd += ["--env", e]
+        return cmd + self._zenoh_args(robot + 1)
+
+    def _spawn(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
+        logf = open(self.run_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
+        self.logs.append(logf)
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.procs[name] = p
+        return p
+
+    # ------------------------------------------------------------------ life cycle
+
+    def start(self) -> None:
+        if self.ports is None and not self.opts.zenoh_connect:
+            self.ports = free_tcp_ports(self.k + 1)
+        delay = self.opts.start_delay if self.opts.start_delay is not None else 1.5 + 0.15 * self.k
+        self.start_at_ns = time.time_ns() + int(delay * 1e9)
+        self._spawn("supervisor", self.supervisor_cmd())
+        for i in range(self.k):
+            self._spawn(f"robot-{i}", self.robot_cmd(i))
+        (self.run_dir / "run.json").write_text(
+            json.dumps(
+                {
+                    "design": self.design,
+                    "spec": self.spec_path,
+                    "substrate": self.opts.substrate,
+                    "robots": self.k,
+                    "seed": self.opts.seed,
+                    "swarm": self.swarm,
+                    "start_at_ns": self.start_at_ns,
+                    "commands": {n: p.args for n, p in self.procs.items()},
+                    "pids": {n: p.pid for n, p in self.procs.items()},
+                },
+                indent=2,
+            )
+        )
+
+    def wait_started(self, timeout: float = 30.0) -> None:
+        """Until the FSMs' start time has passed (and no process died on the way)."""
+        deadline = time.monotonic() + timeout
+        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline:
+            self.check_alive()
+            time.sleep(0.05)
+
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None and name not in self.stopped_by:
+                tail = self.log_tail(name)
+                raise UsageError(f"{name} exited with code {code} at start; its log says: {tail}")
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        try:
+            text = (self.run_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return "(no log)"
+        return " | ".join(text[-lines:]) or "(empty log)"
+
+    def kill(self, robot: int, sig: int = signal.SIGKILL) -> None:
+        p = self.procs[f"robot-{robot}"]
+        os.kill(p.pid, sig)
+        p.wait(timeout=10)
+        self.stopped_by[f"robot-{robot}"] = signal.Signals(sig).name
+
+    def restart(self, robot: int) -> None:
+        name = f"robot-{robot}"
+        old = self.procs[name]
+        if old.poll() is None:
+            raise UsageError(f"{name} (pid {old.pid}) is still running")
+        self.stopped_by.pop(name, None)
+        self._spawn(name, self.robot_cmd(robot))
+
+    def stop(self) -> None:
+        """Robots first (all at once, escalating), then the supervisor."""
+        robots = [(n, p) for n, p in self.procs.items() if n != "supervisor"]
+        for _n, p in robots:
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p.pid, signal.SIGINT)
+        for n, p in robots:
+            if n not in self.stopped_by:
+                self.stopped_by[n] = stop_process(p)
+        sup = self.procs.get("supervisor")
+        if sup is not None and "supervisor" not in self.stopped_by:
+            time.sleep(self.opts.window_ms / 1000 + 0.2)  # let the last transitions reach it
+            self.stopped_by["supervisor"] = stop_process(sup, grace=10.0)
+        for f in self.logs:
+            f.close()
+        self.logs.clear()
+
+    def run(self) -> dict[str, Any]:
+        try:
+            self.start()
+            self.wait_started()
+            deadline = time.monotonic() + self.opts.duration
+            while time.monotonic() < deadline:
+                self.check_alive()
+                time.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+        finally:
+            self.stop()
+        return self.summary()
+
+    # ------------------------------------------------------------------ the report
+
+    def summary(self) -> dict[str, Any]:
+        report_path = self.run_dir / "report.json"
+        try:
+            report: dict[str, Any] = json.loads(report_path.read_text())
+        except (OSError, ValueError):
+            raise UsageError(
+                f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
+            ) from None
+        sent = rejected = 0
+        robot_stats = []
+        for path in sorted(self.run_dir.glob("robot-*.json")):
+            try:
+                s = json.loads(path.read_text())
+            except ValueError:
+                continue
+            robot_stats.append(s)
+            sent += int(s.get("stats", {}).get("sent", 0))
+            rejected += sum(int(v) for v in s.get("rejected", {}).values())
+        rejected += sum(int(v) for v in report.get("rejected", {}).values())
+        recordings = sorted(str(p) for p in self.run_dir.glob("*.mcap"))
+        return {
+            "design": self.design,
+            "substrate": self.opts.substrate,
+            "robots": self.k,
+            "seed": self.opts.seed,
+            "duration_s": self.opts.duration,
+            "rounds_completed": report.get("rounds_completed", 0),
+            "illegal_meta_states": report.get("illegal_meta_states", 0),
+            "consensus_disagreements": report.get("consensus_disagreements", 0),
+            "stalls": report.get("stalls", 0),
+            "crashes": report.get("crashes", 0),
+            "rejoins": report.get("rejoins", 0),
+            "resyncs": report.get("resyncs", 0),
+            "messages_sent": sent,
+            "messages_rejected": rejected,
+            "illegal_intervals": report.get("illegal_intervals", []),
+            "verdict_delay_ms": report.get("verdict_delay_ms", {}),
+            "timing": report.get("timing", {}),
+            "robot_stats": robot_stats,
+            "run_dir": str(self.run_dir),
+            "report": str(report_path),
+            "recordings": recordings,
+            "stopped_by": dict(self.stopped_by),
+        }
+
+
+def safety_violated(summary: dict[str, Any]) -> bool:
+    return bool(summary["illegal_meta_states"] or summary["consensus_disagreements"])

@@ -1,0 +1,513 @@
+"""One robot at run time: the spec's FSM and the consensus core, driven by a clock and a transport.
+
+:class:`RobotNode` is the engine that the robot process runs over Zenoh and
+that the simulator runs over the in-memory bus on a virtual clock.  It holds
+no protocol rules of its own: every decision is :class:`swarmrt.executor.Executor`'s,
+the code the checker explored.  The node only supplies the world around it:
+
+* **time** -- the substrate's timing matrix T (Table I) for the robot's internal
+  work (identification, path computation, processing a received path), and the
+  environment for what the world decides (when an object is located, what the
+  detection says, when the transport is done);
+* **messages** -- consensus effects become sealed envelopes on ``msg/<n>`` or
+  ``bcast``; received frames are opened (forged, replayed or malformed ones are
+  rejected and counted), then delayed or dropped by the substrate emulation
+  on the receive side, then delivered to the core;
+* **timers** -- the core's retry / wait / resync timers on the clock;
+* **presence** -- liveliness of the peers becomes ``peer_down`` / ``peer_up``;
+* **durability** -- ``Persist`` effects go to a :class:`DurableStore` before the
+  sends that rely on them; a restarted robot resumes from it;
+* **observability** -- every transition is published on ``robot/<n>/state``
+  (a sealed TRANSITION envelope) and handed to the local recorder, *before* the
+  messages it causes are sent, so the supervisor's HLC order respects causality.
+
+Within one robot every input runs to completion on the clock's thread; the
+transport's handlers only post work to it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter, deque
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from swarmrt.clock import Clock, Handle
+from swarmrt.consensus import Decision, Durable, Msg, Persist, Phase, Role, Send, SetTimer, Timer, Variant
+from swarmrt.environment import AbstractEnvironment
+from swarmrt.executor import ChanMsg, Executor, Moved, Robot
+from swarmrt.hlc import HlcClock
+from swarmrt.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, Sealer, consensus_body, to_consensus
+from swarmrt.spec import Action, ChannelKind, Spec, Transition
+from swarmrt.substrate import Geometry, Substrate
+from swarmrt.transport import Transport, keys
+
+__all__ = ["DurableStore", "MemoryStore", "NodeConfig", "RobotNode", "Saved", "saved_from_obj", "saved_to_obj"]
+
+log = logging.getLogger("swarmrt.node")
+
+
+@dataclass(frozen=True)
+class Saved:
+    """What survives a crash: the consensus core's durable record and the incarnation number."""
+
+    durable: Durable
+    restarts: int
+
+
+class DurableStore(Protocol):
+    def load(self) -> Saved | None: ...
+
+    def save(self, saved: Saved) -> None:
+        """Durably, before returning."""
+        ...
+
+
+class MemoryStore:
+    """A :class:`DurableStore` in memory (simulator and tests): survives a node, not the process."""
+
+    def __init__(self) -> None:
+        self.saved: Saved | None = None
+
+    def load(self) -> Saved | None:
+        return self.saved
+
+    def save(self, saved: Saved) -> None:
+        self.saved = saved
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    retry_s: float = 0.25  # a candidate retransmits SYNC / ACCEPT to who has not answered
+    wait_s: float = 0.6  # a follower asks for a path it has not received
+    resync_s: float = 0.4  # a restarted robot asks again where the swarm is
+    start_at_ns: int = 0  # wall time at which the FSM starts (0: at once), so that a swarm starts together
+    mailbox: int = 64  # plain-channel messages kept per channel while the robot cannot receive them
+
+    def timer_s(self, timer: Timer) -> float:
+        return {Timer.RETRY: self.retry_s, Timer.WAIT: self.wait_s, Timer.RESYNC: self.resync_s}[timer]
+
+
+Sink = Callable[[dict[str, Any]], None]
+
+
+class RobotNode:
+    def __init__(
+        self,
+        *,
+        spec: Spec,
+        me: int,
+        robots: int,
+        clock: Clock,
+        transport: Transport,
+        sealer: Sealer,
+        opener: Opener,
+        substrate: Substrate,
+        environment: AbstractEnvironment,
+        store: DurableStore,
+        post: Callable[[Callable[[], None]], None] | None = None,
+        sink: Sink | None = None,
+        variant: Variant = Variant.CORRECT,
+        config: NodeConfig | None = None,
+    ) -> None:
+        self.spec = spec
+        self.me = me
+        self.k = robots
+        self.clock = clock
+        self.transport = transport
+        self.sealer = sealer
+        self.opener = opener
+        self.substrate = substrate
+        self.env = environment
+        self.store = store
+        self.sink = sink
+        self.config = config or NodeConfig()
+        self.post = post or self._post_later
+        self.ex = Executor(spec, robots, variant)
+        self.hlc = HlcClock(clock.wall_ns)
+        self.robot: Robot = self.ex.start(me)
+        self.restarts = 0
+        self.step = 0
+        self.gen = 0  # bumped on every FSM move: plans made in an older state are void
+        self.timers: dict[Timer, Handle] = {}
+        self.mailbox: dict[str, deque[Envelope]] = {}
+        self.pending_receive: set[str] = set()
+        self.started = False
+        self.t0 = 0.0
+        self.stopped = False
+        self.resyncing = False
+        self.peers_up: set[int] = set()
+        self.stats: Counter[str] = Counter()
+        self.last_path: Hashable = None
+
+    def _post_later(self, fn: Callable[[], None]) -> None:
+        self.clock.call_later(0.0, fn)
+
+    # ------------------------------------------------------------------ life cycle
+
+    def start(self) -> None:
+        saved = self.store.load()
+        effects: tuple[Any, ...] = ()
+        if saved is not None:
+            self.restarts = saved.restarts + 1
+            self.robot, effects = self.ex.restart(self.me, saved.durable)
+            self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
+        self._save()
+        self.transport.subscribe(keys.msg(self.me), self._on_sample)
+        self.transport.subscribe(keys.BCAST, self._on_sample)
+        self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
+        self.transport.declare_presence(keys.alive(self.me))
+        state = self.spec.states[self.robot.state]
+        self._publish(Moved(state, state, "boot", self._round()))
+        self._effects(effects)
+        delay = max(0.0, (self.config.start_at_ns - self.clock.wall_ns()) / 1e9) if self.config.start_at_ns else 0.0
+        self.clock.call_later(delay, self._begin)
+
+    def _begin(self) -> None:
+        if self.stopped:
+            return
+        self.started = True
+        self.t0 = self.clock.now()
+        self._plan()
+
+    def stop(self) -> None:
+        """A clean shutdown: say so (the supervisor then counts no crash), cancel timers, leave the bus."""
+        if self.stopped:
+            return
+        state = self.spec.states[self.robot.state]
+        self._publish(Moved(state, state, "stop", self._round()))
+        self.stopped = True
+        for h in self.timers.values():
+            h.cancel()
+        self.timers.clear()
+        self.transport.close()
+
+    # ------------------------------------------------------------------ inputs from the transport (any thread)
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        self.post(lambda: self._on_frame(payload))
+
+    def _on_presence(self, key: str, alive: bool) -> None:
+        peer = keys.robot_of(key)
+        if peer is not None and peer != self.me and 0 <= peer < self.k:
+            self.post(lambda: self._on_peer(peer, alive))
+
+    # ------------------------------------------------------------------ inputs on the clock's thread
+
+    def _on_frame(self, frame: bytes) -> None:
+        if self.stopped:
+            return
+        try:
+            env = self.opener.open(frame)
+        except Rejected as r:
+            self.stats["rejected"] += 1
+            log.warning("robot %d rejected a message (%s): %s", self.me, r.reason, r.detail)
+            return
+        if env.sender == self.me:
+            return  # our own broadcast, delivered back to us by the bus
+        if not (0 <= env.sender < self.k):
+            self.stats["rejected"] += 1
+            self.opener.rejected["not-a-peer"] += 1
+            log.warning("robot %d rejected a message from %d: not a peer", self.me, env.sender)
+            return
+        if env.receiver not in (self.me, BROADCAST):
+            return  # someone else's (a misrouted unicast): not ours to count as received
+        try:
+            self.hlc.observe(env.hlc)
+        except ValueError:
+            self.stats["rejected"] += 1
+            self.opener.rejected["future-timestamp"] += 1
+            return
+        now = self.clock.now()
+        geometry = Geometry(self.env.pose(env.sender), self.env.pose(self.me))
+        at = self.substrate.arrival(env.sender, len(frame), now, geometry)
+        if at is None:
+            self.stats["lost"] += 1
+            return
+        self.stats["received"] += 1
+        self.clock.call_later(at - now, lambda: self._deliver(env))
+
+    def _deliver(self, env: Envelope) -> None:
+        if self.stopped:
+            return
+        if env.kind is MsgKind.PLAIN:
+            self._on_plain(env)
+            return
+        if self.robot.core is None or env.kind > MsgKind.STATUS:
+            self.stats["unexpected"] += 1
+            log.warning("robot %d got an unexpected %s from %d", self.me, env.kind.name, env.sender)
+            return
+        msg = to_consensus(env)
+        self._step(self.ex.deliver(self.robot, msg))
+
+    def _on_peer(self, peer: int, alive: bool) -> None:
+        if self.stopped:
+            return
+        if alive:
+            self.peers_up.add(peer)
+            self._step(self.ex.peer_up(self.robot, peer))
+        else:
+            self.peers_up.discard(peer)
+            self._step(self.ex.peer_down(self.robot, peer))
+
+    def _on_timer(self, timer: Timer, handle: Handle) -> None:
+        if self.stopped or self.timers.get(timer) is not handle:
+            return
+        del self.timers[timer]
+        self._step(self.ex.timeout(self.robot, timer))
+
+    # ------------------------------------------------------------------ plain channels
+
+    def _on_plain(self, env: Envelope) -> None:
+        channel = str(env.body["channel"])
+        if channel not in self.spec.channels or channel in self.ex.owned:
+            self.stats["unexpected"] += 1
+            log.warning("robot %d got a message on channel %r it does not know", self.me, channel)
+            return
+        box = self.mailbox.setdefault(channel, deque())
+        if len(box) >= self.config.mailbox:
+            box.popleft()
+            self.stats["mailbox-overflow"] += 1
+            log.warning("robot %d: mailbox of channel %r full, dropped its oldest message", self.me, channel)
+        box.append(env)
+        if self.started:
+            self._plan_receive(channel)
+
+    def _plan_receive(self, channel: str) -> None:
+        if channel in self.pending_receive or not self.mailbox.get(channel):
+            return
+        options = self.ex.plain_receives(self.robot, channel)
+        if not options:
+            return
+        t = options[0]
+        self.pending_receive.add(channel)
+        gen = self.gen
+        self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._receive(gen, channel, t))
+
+    def _receive(self, gen: int, channel: str, t: Transition) -> None:
+        self.pending_receive.discard(channel)
+        if self.stopped or gen != self.gen or not self.mailbox.get(channel):
+            return
+        env = self.mailbox[channel].popleft()
+        self.last_path = env.body.get("data")
+        robot, effects = self.ex.receive_plain(self.robot, t)
+        self._step((robot, effects), master=env.sender, path=self.last_path)
+
+    # ------------------------------------------------------------------ planning the robot's own work
+
+    def _dwell(self, t: Transition, fallback: float | None = None) -> float:
+        d = self.substrate.dwell(t.src, t.dst)
+        if d is not None:
+            return d
+        if fallback is not None:
+            return fallback
+        return self.env.delay(t.label, self._since_start())
+
+    def _since_start(self) -> float:
+        """Seconds since the swarm started: the environment's schedule is shared by every robot."""
+        if self.config.start_at_ns:
+            return max(0.0, (self.clock.wall_ns() - self.config.start_at_ns) / 1e9)
+        return self.clock.now() - self.t0
+
+    def _plan(self) -> None:
+        """Schedule what the robot does by itself in its current state (called after every move)."""
+        self.gen += 1
+        self.pending_receive.clear()
+        gen = self.gen
+        robot = self.robot
+        if self.ex.can_send_path(robot):
+            t = self._winner_send()
+            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._path_ready(gen))
+        sends = self.ex.plain_sends(robot)
+        if sends:  # one send at a time
+            send = sends[0]
+            self.clock.call_later(self._dwell(send, fallback=0.0), lambda: self._send_plain(gen, send))
+        events = self.ex.local_events(robot)
+        if events:
+            event = self.env.choose(events)
+            self.clock.call_later(self._dwell(event), lambda: self._fire(gen, event))
+        for channel in list(self.mailbox):
+            self._plan_receive(channel)
+
+    def _winner_send(self) -> Transition:
+        cons = self.spec.consensus
+        assert cons is not None
+        for t in self.spec.transitions:
+            if t.src == cons.winner and t.action is Action.SEND and t.label == cons.path:
+                return t
+        raise AssertionError("a consensus spec has a send of the path from the winner state")
+
+    def _fire(self, gen: int, t: Transition) -> None:
+        if self.stopped or gen != self.gen:
+            return
+        self._step(self.ex.fire(self.robot, t))
+
+    def _path_ready(self, gen: int) -> None:
+        if self.stopped or gen != self.gen or not self.ex.can_send_path(self.robot):
+            return
+        assert self.robot.core is not None
+        path = self.env.path_for(self.robot.core.round, self.me)
+        self._step(self.ex.path_ready(self.robot, path), master=self.me, path=path)
+
+    def _send_plain(self, gen: int, t: Transition) -> None:
+        if self.stopped or gen != self.gen:
+            return
+        to = None if self.spec.channels[t.label] is ChannelKind.BROADCAST else self.env.peer()
+        path = self.env.path_for(self.step, self.me)
+        robot, effects = self.ex.send_plain(self.robot, t, self.me, to)
+        self.last_path = path
+        self._step((robot, effects), master=self.me, path=path)
+
+    # ------------------------------------------------------------------ effects
+
+    def _step(self, out: tuple[Robot, tuple[Any, ...]], master: int = -1, path: Hashable = None) -> None:
+        before = self.robot.state
+        self.robot = out[0]
+        self._effects(out[1], master, path)
+        if self.resyncing and self.robot.core is not None and self.robot.core.phase is not Phase.RESYNCING:
+            self.resyncing = False
+            state = self.spec.states[self.robot.state]
+            self._publish(Moved(state, state, "resync", self._round()))
+        if self.started and self.robot.state != before:
+            self._plan()
+
+    def _effects(self, effects: tuple[Any, ...], master: int = -1, path: Hashable = None) -> None:
+        # transitions and the durable record first, then the messages they cause, then timers
+        decision: Decision | None = None
+        for e in effects:
+            if isinstance(e, Decision):
+                decision = e
+            elif isinstance(e, Moved):
+                m, p = master, path
+                if decision is not None and decision.role is Role.FOLLOWER:
+                    m, p = decision.master, decision.path
+                self._publish(e, m, p)
+            elif isinstance(e, Persist):
+                self._save(e.durable)
+        for e in effects:
+            if isinstance(e, Send):
+                self._send(e.msg)
+            elif isinstance(e, ChanMsg):
+                self._send_chan(e, path)
+        for e in effects:
+            if isinstance(e, SetTimer):
+                old = self.timers.pop(e.timer, None)
+                if old is not None:
+                    old.cancel()
+                if e.on:
+                    self._set_timer(e.timer)
+
+    def _set_timer(self, timer: Timer) -> None:
+        holder: list[Handle] = []
+        h = self.clock.call_later(self.config.timer_s(timer), lambda: self._on_timer(timer, holder[0]))
+        holder.append(h)
+        self.timers[timer] = h
+
+    def _save(self, durable: Durable | None = None) -> None:
+        if durable is None:
+            durable = self.robot.core.durable if self.robot.core else Durable()
+        self.store.save(Saved(durable, self.restarts))
+
+    def _round(self) -> int:
+        return self.robot.core.round if self.robot.core else -1
+
+    def _send(self, msg: Msg) -> None:
+        hlc = self.hlc.now()
+        frame = self.sealer.seal(msg.dst, MsgKind(int(msg.kind)), msg.round, hlc, consensus_body(msg))
+        self.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
+        self.stats["sent"] += 1
+
+    def _send_chan(self, m: ChanMsg, path: Hashable) -> None:
+        hlc = self.hlc.now()
+        body = {"channel": m.channel, "data": path}
+        frame = self.sealer.seal(m.dst, MsgKind.PLAIN, self._round(), hlc, body)
+        self.transport.publish(keys.msg(m.dst), frame)
+        self.stats["sent"] += 1
+
+    def _publish(self, moved: Moved, master: int = -1, path: Hashable = None) -> None:
+        hlc = self.hlc.now()
+        body = {
+            "src": moved.src,
+            "dst": moved.dst,
+            "label": moved.label,
+            "master": master,
+            "path": path,
+            "restarts": self.restarts,
+            "step": self.step,
+        }
+        round_ = moved.round if moved.round >= 0 else self._round()
+        frame = self.sealer.seal(BROADCAST, MsgKind.TRANSITION, round_, hlc, body)
+        if self.sink is not None:
+            self.sink(
+                {
+                    "robot": self.me,
+                    "src": moved.src,
+                    "dst": moved.dst,
+                    "label": moved.label,
+                    "round": round_,
+                    "hlc": [hlc.wall, hlc.logical],
+                    "seq": self.sealer.seq,
+                    "step": self.step,
+                    "master": master,
+                    "restarts": self.restarts,
+                    "wall_ns": self.clock.wall_ns(),
+                }
+            )
+        self.transport.publish(keys.state(self.me), frame)
+        self.step += 1
+        self.stats["transitions"] += 1
+
+    # ------------------------------------------------------------------ views
+
+    def state_name(self) -> str:
+        return self.spec.states[self.robot.state]
+
+    def snapshot(self) -> dict[str, Any]:
+        core = self.robot.core
+        return {
+            "robot": self.me,
+            "state": self.state_name(),
+            "round": core.round if core else -1,
+            "phase": core.phase.name if core else None,
+            "restarts": self.restarts,
+            "stats": dict(self.stats),
+            "rejected": dict(self.opener.rejected),
+            "substrate": self.substrate.stats.as_dict(),
+        }
+
+
+# ---------------------------------------------------------------------- the durable record as plain data
+
+
+def _tuples(v: Any) -> Any:
+    return tuple(_tuples(x) for x in v) if isinstance(v, list | tuple) else v
+
+
+def saved_to_obj(saved: Saved) -> dict[str, Any]:
+    d = saved.durable
+    return {
+        "round": d.round,
+        "promised": list(d.promised) if d.promised else None,
+        "accepted": [list(d.accepted[0]), d.accepted[1]] if d.accepted else None,
+        "led": d.led,
+        "path": d.path,
+        "restarts": saved.restarts,
+    }
+
+
+def saved_from_obj(obj: Any) -> Saved:
+    """Inverse of :func:`saved_to_obj`; raises ValueError on anything else."""
+    try:
+        promised = obj["promised"]
+        accepted = obj["accepted"]
+        durable = Durable(
+            round=int(obj["round"]),
+            promised=(int(promised[0]), int(promised[1])) if promised is not None else None,
+            accepted=((int(accepted[0][0]), int(accepted[0][1])), int(accepted[1])) if accepted is not None else None,
+            led=int(obj["led"]),
+            path=_tuples(obj["path"]),
+        )
+        return Saved(durable, int(obj["restarts"]))
+    except (KeyError, TypeError, IndexError, ValueError) as e:
+        raise ValueError(f"not a durable record: {e}") from None
