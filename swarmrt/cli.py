@@ -238,8 +238,17 @@ def _paper_experiment(args: argparse.Namespace) -> int:
     threads = [threading.Thread(target=go, args=(i,)) for i in range(len(swarms))]
     for t in threads:
         t.start()
-    for t in threads:
-        t.join()
+    try:
+        for t in threads:
+            while t.is_alive():
+                t.join(0.2)
+    except KeyboardInterrupt:
+        print("interrupted: stopping the swarms", flush=True)
+        for s in swarms:
+            s.cancel()
+        for t in threads:
+            t.join()
+        return 1
     header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"
     print(header + f" {'msgs sent':>9} {'rejected':>8}")
     for i, (spec, sub) in enumerate(runs):
@@ -320,6 +329,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         stall_s=args.stall_s,
     )
     summary = Swarm(opts).run()
+    if summary["interrupted"]:
+        print("interrupted: the swarm was stopped early", file=sys.stderr)
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "robot_stats"}, indent=2))
     else:

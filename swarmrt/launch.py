@@ -21,14 +21,18 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from swarmrt.consensus import Variant
+from swarmrt.environment import EnvModel, parse_env_overrides
 from swarmrt.errors import UsageError
 from swarmrt.messages import generate_key, write_key
 from swarmrt.spec import load_spec
+from swarmrt.substrate import load_profile
 from swarmrt.zenoh_transport import free_tcp_ports, mesh
 
 __all__ = ["Swarm", "UpOptions", "stop_process"]
@@ -83,6 +87,15 @@ class Swarm:
         self.k = opts.robots or spec.robots
         if self.k < 2:
             raise UsageError(f"--robots {self.k}: a swarm needs at least 2 robots")
+        # check what the processes would check, before starting any of them
+        profile = load_profile(opts.substrate, spec, opts.sub)
+        parse_env_overrides(EnvModel(speed=profile.speed), opts.env)
+        if opts.variant not in {v.value for v in Variant}:
+            known = ", ".join(v.value for v in Variant)
+            raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")
+        if opts.duration < 0:
+            raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
+        self.profile = profile
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.swarm = opts.swarm or f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}"
         self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
@@ -94,6 +107,8 @@ class Swarm:
         self.logs: list[IO[bytes]] = []
         self.start_at_ns = 0
         self.stopped_by: dict[str, str] = {}
+        self.cancelled = threading.Event()  # set by cancel() (e.g. on Ctrl-C): run() stops early
+        self.interrupted = False
 
     # ------------------------------------------------------------------ commands
 
@@ -218,16 +233,24 @@ class Swarm:
             f.close()
         self.logs.clear()
 
+    def cancel(self) -> None:
+        """Make :meth:`run` stop the swarm now (thread-safe)."""
+        self.cancelled.set()
+
     def run(self) -> dict[str, Any]:
+        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise."""
         try:
             self.start()
             self.wait_started()
             deadline = time.monotonic() + self.opts.duration
-            while time.monotonic() < deadline:
+            while time.monotonic() < deadline and not self.cancelled.is_set():
                 self.check_alive()
-                time.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+                self.cancelled.wait(min(0.2, max(0.0, deadline - time.monotonic())))
+        except KeyboardInterrupt:
+            self.interrupted = True
         finally:
             self.stop()
+        self.interrupted |= self.cancelled.is_set()
         return self.summary()
 
     # ------------------------------------------------------------------ the report
@@ -275,6 +298,7 @@ class Swarm:
             "report": str(report_path),
             "recordings": recordings,
             "stopped_by": dict(self.stopped_by),
+            "interrupted": self.interrupted,
         }
 
 

@@ -39,6 +39,7 @@ from swarmrt.environment import AbstractEnvironment
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, Sealer, consensus_body, to_consensus
+from swarmrt.ratelog import RateLog
 from swarmrt.spec import Action, ChannelKind, Spec, Transition
 from swarmrt.substrate import Geometry, Substrate
 from swarmrt.transport import Transport, keys
@@ -139,6 +140,7 @@ class RobotNode:
         self.resyncing = False
         self.peers_up: set[int] = set()
         self.stats: Counter[str] = Counter()
+        self.log = RateLog(log)
         self.last_path: Hashable = None
 
     def _post_later(self, fn: Callable[[], None]) -> None:
@@ -202,14 +204,14 @@ class RobotNode:
             env = self.opener.open(frame)
         except Rejected as r:
             self.stats["rejected"] += 1
-            log.warning("robot %d rejected a message (%s): %s", self.me, r.reason, r.detail)
+            self.log.warning(r.reason, "robot %d rejected a message (%s): %s", self.me, r.reason, r.detail)
             return
         if env.sender == self.me:
             return  # our own broadcast, delivered back to us by the bus
         if not (0 <= env.sender < self.k):
             self.stats["rejected"] += 1
             self.opener.rejected["not-a-peer"] += 1
-            log.warning("robot %d rejected a message from %d: not a peer", self.me, env.sender)
+            self.log.warning("not-a-peer", "robot %d rejected a message from %d: not a peer", self.me, env.sender)
             return
         if env.receiver not in (self.me, BROADCAST):
             return  # someone else's (a misrouted unicast): not ours to count as received
@@ -236,7 +238,7 @@ class RobotNode:
             return
         if self.robot.core is None or env.kind > MsgKind.STATUS:
             self.stats["unexpected"] += 1
-            log.warning("robot %d got an unexpected %s from %d", self.me, env.kind.name, env.sender)
+            self.log.warning("unexpected", "robot %d got an unexpected %s from %d", self.me, env.kind.name, env.sender)
             return
         msg = to_consensus(env)
         self._step(self.ex.deliver(self.robot, msg))
@@ -263,13 +265,17 @@ class RobotNode:
         channel = str(env.body["channel"])
         if channel not in self.spec.channels or channel in self.ex.owned:
             self.stats["unexpected"] += 1
-            log.warning("robot %d got a message on channel %r it does not know", self.me, channel)
+            self.log.warning(
+                "unknown-channel", "robot %d got a message on channel %r it does not use", self.me, channel
+            )
             return
         box = self.mailbox.setdefault(channel, deque())
         if len(box) >= self.config.mailbox:
             box.popleft()
             self.stats["mailbox-overflow"] += 1
-            log.warning("robot %d: mailbox of channel %r full, dropped its oldest message", self.me, channel)
+            self.log.warning(
+                "mailbox", "robot %d: mailbox of channel %r full, dropped its oldest message", self.me, channel
+            )
         box.append(env)
         if self.started:
             self._plan_receive(channel)

@@ -34,6 +34,7 @@ from swarmrt.errors import SwarmError
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
 from swarmrt.monitor import Event, Monitor, Verdict
+from swarmrt.ratelog import RateLog
 from swarmrt.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
 from swarmrt.spec import load_spec
 from swarmrt.transport import Transport, keys
@@ -69,6 +70,7 @@ class Supervisor:
         self.hlc = HlcClock(clock.wall_ns)
         self.verdicts: list[Verdict] = []
         self.counts: Counter[str] = Counter()
+        self.log = RateLog(log)
         self.tick_at: float | None = None
         self.window_s = monitor.window_ns / 1e9
 
@@ -86,13 +88,15 @@ class Supervisor:
             env = self.opener.open(frame)
         except Rejected as r:
             self.counts["rejected"] += 1
-            log.warning("supervisor rejected a message (%s): %s", r.reason, r.detail)
-            self._event({"kind": "rejected", "reason": r.reason, "detail": r.detail[:200]})
+            if self.log.warning(r.reason, "supervisor rejected a message (%s): %s", r.reason, r.detail):
+                self._event({"kind": "rejected", "reason": r.reason, "detail": r.detail[:200]})
             return
         if env.kind is not MsgKind.TRANSITION or not (0 <= env.sender < self.k):
             self.counts["rejected"] += 1
             self.opener.rejected["not-a-transition"] += 1
-            log.warning("supervisor rejected a %s from %d on a state key", env.kind.name, env.sender)
+            self.log.warning(
+                "not-a-transition", "supervisor rejected a %s from %d on a state key", env.kind.name, env.sender
+            )
             return
         b = env.body
         event = Event(
