@@ -5,11 +5,13 @@
 
 It wires the adapters around :class:`swarmrt.node.RobotNode`: the Zenoh
 transport, the monotonic wall clock, a durable file for the consensus core's
-record (written atomically and fsynced before the sends that rely on it), and
-an MCAP log of every transition, flushed at each one, so a killed process loses
-no transition it had published.  SIGINT and SIGTERM stop it cleanly: the loop
-ends, the Zenoh session closes (the liveliness token goes with it) and the log
-gets its footer.  A restarted robot (same ``--run-dir``) resumes from its
+record (written atomically before the sends that rely on it), and an MCAP log
+of every transition, written through to the operating system at each one, so a
+killed process loses no transition it had published.  ``--fsync`` also syncs
+both to the disk at every write, to survive a power loss; it costs about a
+millisecond per write on this machine's disk, on the consensus round's path.
+SIGINT and SIGTERM stop it cleanly: the loop ends, the Zenoh session closes
+(the liveliness token goes with it) and the log gets its footer.  A restarted robot (same ``--run-dir``) resumes from its
 durable record and re-synchronises with its peers.
 """
 
@@ -29,7 +31,7 @@ import msgpack
 
 from swarmrt.clock import WallClock
 from swarmrt.consensus import Variant
-from swarmrt.environment import AbstractEnvironment, EnvModel, parse_env_overrides
+from swarmrt.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.messages import Opener, Sealer, load_key
 from swarmrt.node import NodeConfig, RobotNode, Saved, saved_from_obj, saved_to_obj
@@ -44,8 +46,9 @@ log = logging.getLogger("robots")
 class FileStore:
     """The durable record in a file: msgpack, written to a temporary file, fsynced, renamed."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, fsync: bool = False) -> None:
         self.path = path
+        self.fsync = fsync
 
     def load(self) -> Saved | None:
         if not self.path.exists():
@@ -62,7 +65,8 @@ class FileStore:
         with open(tmp, "wb") as f:
             f.write(msgpack.packb(saved_to_obj(saved), use_bin_type=True))
             f.flush()
-            os.fsync(f.fileno())
+            if self.fsync:
+                os.fsync(f.fileno())
         os.replace(tmp, self.path)
 
 
@@ -81,6 +85,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--start-at", type=int, default=0, help="wall time (ns since epoch) at which the FSM starts")
     p.add_argument("--variant", default="correct", choices=[v.value for v in Variant])
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until signalled)")
+    p.add_argument(
+        "--fsync",
+        action="store_true",
+        help="fsync the log and the durable record at every write: survive power loss, not only a killed process",
+    )
+    p.add_argument("--world", action="store_true", help="live in the world server's arena (python -m world)")
     p.add_argument("--log-level", default="WARNING")
     add_cli_flags(p)
     return p
@@ -106,15 +116,35 @@ def run(args: argparse.Namespace) -> int:
     key = load_key(args.key_file, os.environ)
     run_dir = Path(args.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    store = FileStore(run_dir / f"robot-{args.id}.durable")
+    store = FileStore(run_dir / f"robot-{args.id}.durable", fsync=args.fsync)
     saved = store.load()
     incarnation = 0 if saved is None else saved.restarts + 1
     log_path = run_dir / (f"robot-{args.id}.mcap" if incarnation == 0 else f"robot-{args.id}.{incarnation}.mcap")
     clock = WallClock()
     epoch = time.time_ns()
-    recorder = open_transition_log(log_path)
+    recorder = open_transition_log(log_path, fsync=args.fsync)
     stats_path = run_dir / (f"robot-{args.id}.json" if incarnation == 0 else f"robot-{args.id}.{incarnation}.json")
     transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
+    environment: Environment = AbstractEnvironment(args.seed, args.id, k, env_model)
+    world_env = None
+    if args.world:
+        from robots.world_env import WorldEnvironment
+        from world.scene import WorldConfig
+
+        world_env = WorldEnvironment(
+            spec=spec,
+            me=args.id,
+            robots=k,
+            seed=args.seed,
+            config=WorldConfig.for_substrate(profile.substrate, k),
+            transport=transport,
+            clock=clock,
+            key=key,
+            swarm=args.swarm,
+            post=clock.post,
+            env_model=env_model,
+        )
+        environment = world_env
     node = RobotNode(
         spec=spec,
         me=args.id,
@@ -124,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         sealer=Sealer(key, args.swarm, args.id, epoch),
         opener=Opener(key, args.swarm, k, now_ns=time.time_ns),
         substrate=Substrate(profile, args.seed, args.id),
-        environment=AbstractEnvironment(args.seed, args.id, k, env_model),
+        environment=environment,
         store=store,
         post=clock.post,
         sink=lambda rec: recorder.write(TRANSITION_TOPIC, rec, rec["wall_ns"]),
@@ -151,9 +181,13 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         node.start()
+        if world_env is not None:
+            world_env.attach(node)
         clock.call_later(1.0, every_second)
         clock.run(until=clock.now() + args.duration if args.duration > 0 else None)
     finally:
+        if world_env is not None:
+            world_env.stop()
         node.stop()
         recorder.close()
         write_stats()

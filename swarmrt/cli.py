@@ -327,6 +327,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         zenoh_connect=args.zenoh_connect or [],
         window_ms=args.window_ms,
         stall_s=args.stall_s,
+        world=args.world,
+        record_video=args.record_video or "",
     )
     summary = Swarm(opts).run()
     if summary["interrupted"]:
@@ -345,8 +347,21 @@ def cmd_up(args: argparse.Namespace) -> int:
         d = summary["verdict_delay_ms"]
         if d:
             print(f"  verdict delay p50/p99   {d.get('p50', 0):.2f} / {d.get('p99', 0):.2f} ms")
+        w = summary.get("world") or {}
+        if w:
+            print(f"  episodes completed       {w.get('episodes', w.get('error', '?'))}")
+        if summary.get("video"):
+            print(f"  video                    {summary['video']}")
         print(f"  run directory            {summary['run_dir']}")
     return 1 if safety_violated(summary) else 0
+
+
+def cmd_snapshot(args: argparse.Namespace) -> int:
+    from world.snapshot import snapshot
+
+    path = snapshot(args.output, robots=args.robots, seed=args.seed, substrate=args.substrate)
+    print(f"wrote {path}")
+    return 0
 
 
 def _add_up_flags(p: argparse.ArgumentParser) -> None:
@@ -361,7 +376,9 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--swarm", help="swarm id (default: derived from design, substrate, seed)")
     p.add_argument("--run-dir", help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)")
     p.add_argument("--window-ms", type=float, default=5.0, help="the supervisor's HLC reorder window")
-    p.add_argument("--stall-s", type=float, default=10.0, help="the supervisor's stall threshold")
+    p.add_argument("--stall-s", type=float, help="the supervisor's stall threshold (default 10 s; 60 s with --world)")
+    p.add_argument("--world", action="store_true", help="run the pymunk world server: the whole mission")
+    p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
     p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="multi-host: a zenohd router endpoint")
 
@@ -440,6 +457,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_up)
 
     sub.add_parser("supervise", help="the live supervisor process (started by `swarmrt up`; see its --help)")
+
+    p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
+    p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")
+    p.add_argument("--robots", "-k", type=_robots, default=3)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--substrate", choices=("simulation", "physical"), default="simulation")
+    p.set_defaults(handler=cmd_snapshot)
     return parser
 
 

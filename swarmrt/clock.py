@@ -167,8 +167,11 @@ class WallClock:
             except queue.Empty:
                 continue
             fn()
-            # drain what else is already there without sleeping between items
+            # drain what else is already there without sleeping between items, but never past a due timer
             for _ in range(10_000):
+                due = self._timers.next_due()
+                if due is not None and due <= self.now():
+                    break
                 try:
                     fn = self._inbox.get_nowait()
                 except queue.Empty:

@@ -28,13 +28,15 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
+from typing import Protocol
 
 from swarmrt.errors import UsageError
 from swarmrt.spec import Transition
+from swarmrt.substrate import Geometry
 
-__all__ = ["AbstractEnvironment", "EnvModel", "Pose", "parse_env_overrides"]
+__all__ = ["AbstractEnvironment", "EnvModel", "Environment", "Pose", "parse_env_overrides"]
 
 Pose = tuple[float, float, float]  # x (m), y (m), heading (rad)
 
@@ -116,6 +118,28 @@ def lognormal_ms(rng: random.Random, mean: float, std: float) -> float:
     return rng.lognormvariate(math.log(mean) - sigma2 / 2, math.sqrt(sigma2))
 
 
+class Environment(Protocol):
+    """What a robot node asks of its world (the abstract model here, the pymunk world in ``robots.world_env``)."""
+
+    def choose(self, options: Sequence[Transition]) -> Transition | None:
+        """Which internal event happens next in this state; None when the world will trigger one itself."""
+        ...
+
+    def delay(self, event: str, now: float = 0.0) -> float:
+        """Seconds until the world produces ``event`` (used when T has no row for it)."""
+        ...
+
+    def peer(self) -> int: ...
+
+    def path_for(self, round_: int, master: int) -> Hashable:
+        """The path a master computes and sends."""
+        ...
+
+    def geometry(self, src: int, dst: int) -> Geometry | None: ...
+
+    def moved(self, state: str, master: int, path: Hashable) -> None: ...
+
+
 class AbstractEnvironment:
     """One robot's view of the abstract world (seeded by the swarm seed and the robot id)."""
 
@@ -137,7 +161,14 @@ class AbstractEnvironment:
             self.appear.append(self.appear[-1] + gap)
         return len(self.appear) - 2
 
-    def choose(self, options: Sequence[Transition]) -> Transition:
+    def moved(self, state: str, master: int, path: Hashable) -> None:
+        """The robot entered ``state`` (with the path it follows, if any).  The abstract world needs nothing."""
+
+    def geometry(self, src: int, dst: int) -> Geometry:
+        """Where sender and receiver stand, for the infrared link's range and cone."""
+        return Geometry(self.pose(src), self.pose(dst))
+
+    def choose(self, options: Sequence[Transition]) -> Transition | None:
         """The internal event the world makes happen next, among those enabled in a state."""
         if len(options) == 1:
             return options[0]

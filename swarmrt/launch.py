@@ -54,8 +54,10 @@ class UpOptions:
     zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
     start_delay: float | None = None  # seconds between launch and the FSMs' start
     window_ms: float = 5.0
-    stall_s: float = 10.0
+    stall_s: float | None = None  # default: 10 s, or 60 s in the world (episodes take longer)
     quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
+    world: bool = False  # run the pymunk world server and put the robots in its arena
+    record_video: str = ""  # with world: an MP4 of the arena seen from above
 
 
 def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
@@ -93,6 +95,8 @@ class Swarm:
         if opts.variant not in {v.value for v in Variant}:
             known = ", ".join(v.value for v in Variant)
             raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")
+        if opts.record_video and not opts.world:
+            raise UsageError("--record-video needs --world (the video is the world seen from above)")
         if opts.duration < 0:
             raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
         self.profile = profile
@@ -127,10 +131,25 @@ class Swarm:
         o = self.opts
         cmd = [sys.executable, "-m", "swarmrt", "supervise", "--spec", self.spec_path, "--robots", str(self.k)]
         cmd += ["--swarm", self.swarm, "--key-file", str(self.key_file), "--run-dir", str(self.run_dir)]
-        cmd += ["--window-ms", str(o.window_ms), "--stall-s", str(o.stall_s)]
+        stall = o.stall_s if o.stall_s is not None else (60.0 if o.world else 10.0)
+        cmd += ["--window-ms", str(o.window_ms), "--stall-s", str(stall)]
         if o.quiet:
             cmd.append("--quiet")
         return cmd + self._zenoh_args(0)
+
+    @property
+    def first_robot(self) -> int:
+        """The robots' first index in the mesh: after the supervisor (and the world server)."""
+        return 2 if self.opts.world else 1
+
+    def world_cmd(self) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "world", "--robots", str(self.k), "--substrate", self.profile.substrate]
+        cmd += ["--seed", str(o.seed), "--swarm", self.swarm, "--key-file", str(self.key_file)]
+        cmd += ["--run-dir", str(self.run_dir)]
+        if o.record_video:
+            cmd += ["--record-video", str(Path(o.record_video).resolve())]
+        return cmd + self._zenoh_args(1)
 
     def robot_cmd(self, robot: int) -> list[str]:
         o = self.opts
@@ -142,7 +161,9 @@ class Swarm:
             cmd += ["--sub", s]
         for e in o.env:
             cmd += ["--env", e]
-        return cmd + self._zenoh_args(robot + 1)
+        if o.world:
+            cmd.append("--world")
+        return cmd + self._zenoh_args(robot + self.first_robot)
 
     def _spawn(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
         logf = open(self.run_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
@@ -157,10 +178,13 @@ class Swarm:
 
     def start(self) -> None:
         if self.ports is None and not self.opts.zenoh_connect:
-            self.ports = free_tcp_ports(self.k + 1)
-        delay = self.opts.start_delay if self.opts.start_delay is not None else 1.5 + 0.15 * self.k
+            self.ports = free_tcp_ports(self.k + self.first_robot)
+        # a process takes about 0.35 CPU-s to start (interpreter, imports, Zenoh session): on 2 cores, ~0.2 s each
+        delay = self.opts.start_delay if self.opts.start_delay is not None else 1.5 + 0.3 * self.k
         self.start_at_ns = time.time_ns() + int(delay * 1e9)
         self._spawn("supervisor", self.supervisor_cmd())
+        if self.opts.world:
+            self._spawn("world", self.world_cmd())
         for i in range(self.k):
             self._spawn(f"robot-{i}", self.robot_cmd(i))
         (self.run_dir / "run.json").write_text(
@@ -217,7 +241,7 @@ class Swarm:
 
     def stop(self) -> None:
         """Robots first (all at once, escalating), then the supervisor."""
-        robots = [(n, p) for n, p in self.procs.items() if n != "supervisor"]
+        robots = [(n, p) for n, p in self.procs.items() if n not in ("supervisor", "world")]
         for _n, p in robots:
             if p.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
@@ -225,6 +249,9 @@ class Swarm:
         for n, p in robots:
             if n not in self.stopped_by:
                 self.stopped_by[n] = stop_process(p)
+        world = self.procs.get("world")
+        if world is not None and "world" not in self.stopped_by:
+            self.stopped_by["world"] = stop_process(world, grace=5.0)
         sup = self.procs.get("supervisor")
         if sup is not None and "supervisor" not in self.stopped_by:
             time.sleep(self.opts.window_ms / 1000 + 0.2)  # let the last transitions reach it
@@ -275,6 +302,12 @@ class Swarm:
             rejected += sum(int(v) for v in s.get("rejected", {}).values())
         rejected += sum(int(v) for v in report.get("rejected", {}).values())
         recordings = sorted(str(p) for p in self.run_dir.glob("*.mcap"))
+        world: dict[str, Any] = {}
+        if self.opts.world:
+            try:
+                world = json.loads((self.run_dir / "world.json").read_text())
+            except (OSError, ValueError):
+                world = {"error": f"no world report; its log says: {self.log_tail('world')}"}
         return {
             "design": self.design,
             "substrate": self.opts.substrate,
@@ -299,6 +332,8 @@ class Swarm:
             "recordings": recordings,
             "stopped_by": dict(self.stopped_by),
             "interrupted": self.interrupted,
+            "world": world,
+            "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
         }
 
 

@@ -35,13 +35,13 @@ from typing import Any, Protocol
 
 from swarmrt.clock import Clock, Handle
 from swarmrt.consensus import Decision, Durable, Msg, Persist, Phase, Role, Send, SetTimer, Timer, Variant
-from swarmrt.environment import AbstractEnvironment
+from swarmrt.environment import Environment
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, Sealer, consensus_body, to_consensus
 from swarmrt.ratelog import RateLog
 from swarmrt.spec import Action, ChannelKind, Spec, Transition
-from swarmrt.substrate import Geometry, Substrate
+from swarmrt.substrate import Substrate
 from swarmrt.transport import Transport, keys
 
 __all__ = ["DurableStore", "MemoryStore", "NodeConfig", "RobotNode", "Saved", "saved_from_obj", "saved_to_obj"]
@@ -105,7 +105,7 @@ class RobotNode:
         sealer: Sealer,
         opener: Opener,
         substrate: Substrate,
-        environment: AbstractEnvironment,
+        environment: Environment,
         store: DurableStore,
         post: Callable[[Callable[[], None]], None] | None = None,
         sink: Sink | None = None,
@@ -134,6 +134,7 @@ class RobotNode:
         self.timers: dict[Timer, Handle] = {}
         self.mailbox: dict[str, deque[Envelope]] = {}
         self.pending_receive: set[str] = set()
+        self.triggered: set[str] = set()  # world-triggered events pending in this state
         self.started = False
         self.t0 = 0.0
         self.stopped = False
@@ -156,8 +157,8 @@ class RobotNode:
             self.robot, effects = self.ex.restart(self.me, saved.durable)
             self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
         self._save()
-        self.transport.subscribe(keys.msg(self.me), self._on_sample)
-        self.transport.subscribe(keys.BCAST, self._on_sample)
+        self.transport.subscribe(keys.msg(self.me), self._on_sample, remote_only=True)
+        self.transport.subscribe(keys.BCAST, self._on_sample, remote_only=True)
         self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.transport.declare_presence(keys.alive(self.me))
         state = self.spec.states[self.robot.state]
@@ -207,7 +208,11 @@ class RobotNode:
             self.log.warning(r.reason, "robot %d rejected a message (%s): %s", self.me, r.reason, r.detail)
             return
         if env.sender == self.me:
-            return  # our own broadcast, delivered back to us by the bus
+            # we never subscribe to our own publications: this is someone replaying one of our frames
+            self.stats["rejected"] += 1
+            self.opener.rejected["replay"] += 1
+            self.log.warning("own-replay", "robot %d rejected a replay of its own message", self.me)
+            return
         if not (0 <= env.sender < self.k):
             self.stats["rejected"] += 1
             self.opener.rejected["not-a-peer"] += 1
@@ -222,7 +227,7 @@ class RobotNode:
             self.opener.rejected["future-timestamp"] += 1
             return
         now = self.clock.now()
-        geometry = Geometry(self.env.pose(env.sender), self.env.pose(self.me))
+        geometry = self.env.geometry(env.sender, self.me)
         at = self.substrate.arrival(env.sender, len(frame), now, geometry)
         if at is None:
             self.stats["lost"] += 1
@@ -320,6 +325,7 @@ class RobotNode:
         """Schedule what the robot does by itself in its current state (called after every move)."""
         self.gen += 1
         self.pending_receive.clear()
+        self.triggered.clear()
         gen = self.gen
         robot = self.robot
         if self.ex.can_send_path(robot):
@@ -331,8 +337,9 @@ class RobotNode:
             self.clock.call_later(self._dwell(send, fallback=0.0), lambda: self._send_plain(gen, send))
         events = self.ex.local_events(robot)
         if events:
-            event = self.env.choose(events)
-            self.clock.call_later(self._dwell(event), lambda: self._fire(gen, event))
+            event = self.env.choose(events)  # None: the world will trigger() one when it happens
+            if event is not None:
+                self.clock.call_later(self._dwell(event), lambda: self._fire(gen, event))
         for channel in list(self.mailbox):
             self._plan_receive(channel)
 
@@ -343,6 +350,24 @@ class RobotNode:
             if t.src == cons.winner and t.action is Action.SEND and t.label == cons.path:
                 return t
         raise AssertionError("a consensus spec has a send of the path from the winner state")
+
+    def trigger(self, label: str) -> bool:
+        """The world says internal event ``label`` happened (e.g. the camera sees the target).
+
+        It fires after the substrate's compute time for the transition (T), if
+        the robot is still in the same state by then.  False when the current
+        state has no such event (nothing happens).
+        """
+        if self.stopped or not self.started:
+            return False
+        match = [t for t in self.ex.local_events(self.robot) if t.label == label]
+        if not match:
+            return False
+        if label not in self.triggered:
+            self.triggered.add(label)
+            t, gen = match[0], self.gen
+            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._fire(gen, t))
+        return True
 
     def _fire(self, gen: int, t: Transition) -> None:
         if self.stopped or gen != self.gen:
@@ -389,6 +414,7 @@ class RobotNode:
                 if decision is not None and decision.role is Role.FOLLOWER:
                     m, p = decision.master, decision.path
                 self._publish(e, m, p)
+                self.env.moved(e.dst, m, p)
             elif isinstance(e, Persist):
                 self._save(e.durable)
         for e in effects:

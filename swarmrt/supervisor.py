@@ -248,7 +248,9 @@ def run(args: argparse.Namespace) -> int:
         stall_ns=int(args.stall_s * 1e9),
         grace_ns=int(args.grace_s * 1e9),
     )
-    record = open_supervisor_log(run_dir / "supervisor.mcap")
+    # written through at each record, not fsynced: the robots' own logs are the durable ones, and a sync
+    # on the supervisor's loop would delay every verdict behind the disk
+    record = open_supervisor_log(run_dir / "supervisor.mcap", fsync=False)
     transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
     sup = Supervisor(
         monitor,

@@ -79,8 +79,11 @@ class Transport(Protocol):
         """Send ``payload`` on ``key``.  Reliable and in order per publisher (it may block under congestion)."""
         ...
 
-    def subscribe(self, keyexpr: str, handler: SampleHandler) -> None:
-        """Call ``handler(key, payload)`` for every sample on keys matching ``keyexpr`` (``*``, ``**``)."""
+    def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
+        """Call ``handler(key, payload)`` for every sample on keys matching ``keyexpr`` (``*``, ``**``).
+
+        ``remote_only``: not for what this endpoint publishes itself (a robot need not open its own broadcasts).
+        """
         ...
 
     def declare_presence(self, key: str) -> None:
@@ -122,15 +125,17 @@ class MemoryBus:
     """
 
     def __init__(self) -> None:
-        self._subs: list[tuple[MemoryTransport, str, SampleHandler]] = []
+        self._subs: list[tuple[MemoryTransport, str, SampleHandler, bool]] = []
         self._watchers: list[tuple[MemoryTransport, str, PresenceHandler]] = []
         self._tokens: dict[str, int] = {}  # key -> how many endpoints hold it
         self.published = 0
 
-    def _publish(self, full_key: str, payload: bytes) -> None:
+    def _publish(self, origin: MemoryTransport, full_key: str, payload: bytes) -> None:
         self.published += 1
-        for t, expr, handler in list(self._subs):
-            if not t.closed and keyexpr_matches(expr, full_key):
+        for t, expr, handler, remote_only in list(self._subs):
+            if t.closed or (remote_only and t is origin):
+                continue
+            if keyexpr_matches(expr, full_key):
                 handler(t.relative(full_key), payload)
 
     def _presence(self, full_key: str, alive: bool) -> None:
@@ -159,10 +164,10 @@ class MemoryTransport:
 
     def publish(self, key: str, payload: bytes) -> None:
         if not self.closed:
-            self.bus._publish(self.prefix + key, payload)
+            self.bus._publish(self, self.prefix + key, payload)
 
-    def subscribe(self, keyexpr: str, handler: SampleHandler) -> None:
-        self.bus._subs.append((self, self.prefix + keyexpr, handler))
+    def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
+        self.bus._subs.append((self, self.prefix + keyexpr, handler, remote_only))
 
     def declare_presence(self, key: str) -> None:
         self._tokens.append(self.prefix + key)

@@ -401,7 +401,7 @@ class ZenohTransport:
         """Put ``payload`` on ``key`` best effort: dropped rather than waited for under congestion."""
         self._put(key, payload, best_effort=True)
 
-    def subscribe(self, keyexpr: str, handler: SampleHandler) -> None:
+    def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
         """Call ``handler(relative key, payload)`` for every sample matching ``keyexpr``."""
         prefix_len = len(self.prefix)
 
@@ -411,7 +411,11 @@ class ZenohTransport:
             key = str(sample.key_expr)[prefix_len:]
             self._call(handler, key, sample.payload.to_bytes())
 
-        self._declare(self._subscribers, lambda s: s.declare_subscriber(self.prefix + keyexpr, on_sample))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._declare(
+            self._subscribers,
+            lambda s: s.declare_subscriber(self.prefix + keyexpr, on_sample, allowed_origin=origin),
+        )
 
     def declare_presence(self, key: str) -> None:
         """Hold a liveliness token on ``key`` until :meth:`close` or this process dies."""

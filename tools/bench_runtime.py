@@ -9,10 +9,12 @@ Items (``--only`` takes their names; the baseline always runs):
 ``baseline``    raw Zenoh round trip between two processes (ping-pong through a queue), p50 / p99.
 ``consensus``   one consensus round (phase 1 + phase 2) with zero emulated link delay: the corrected
                 design, 3 robots, physical profile with ``latency_s=0 jitter_s=0 tail_prob=0
-                stall_rate_hz=0``; the supervisor's ``consensus->path_finding`` timing and, from the
-                robots' MCAP logs, per round the HLC of ``detect`` (into consensus) to ``sync!`` (into
-                path_finding).  Also the cost of one fsync in the run directory: the robots fsync
-                their transition log and their durable record on the way.
+                stall_rate_hz=0`` and ``speed=4`` (``--consensus-speed``: the environment and the timing
+                rows run faster, for more rounds in 20 s; a round itself is message-driven); the
+                supervisor's ``consensus->path_finding`` timing and, from the robots' MCAP logs, per round
+                the HLC of ``detect`` (into consensus) to ``sync!`` (into path_finding), and of the first
+                hop (detect to a peer's ``sync?``).  Also the cost of one fsync in the run directory: the
+                robots fsync their transition log and their durable record on the way.
 ``throughput``  protocol messages handled per second by one robot process: a corrected-design swarm of
                 4 in which robot 3 is not started; this process joins the mesh as robot 3 and keeps a
                 bounded number of restarted-robot RESYNC lookups in flight to robot 0, which opens,
@@ -20,7 +22,9 @@ Items (``--only`` takes their names; the baseline always runs):
 ``supervisor``  the supervisor's verdict delay (decoded -> applied) at 8 robots x 100 transitions/s: only
                 the supervisor process runs; this process publishes sealed TRANSITION envelopes walking
                 valid cycles of the flawed design, with liveliness tokens, staggered so that at most one
-                robot is in path_finding; with the default 5 ms reorder window and with 1 ms.
+                robot is in path_finding; with the default 5 ms reorder window and with 1 ms, each twice
+                (``--supervisor-repeats``), with the supervisor's queue before decoding (its recorded
+                arrival time minus the HLC wall) to tell a busy loop from the window.
 ``detect``      how long the supervisor takes to see a killed robot (SIGKILL) and a frozen one (SIGSTOP,
                 bounded by the Zenoh link lease): the ``crash`` verdict's start HLC in supervisor.mcap
                 against the wall time just before ``os.kill``.
@@ -129,13 +133,40 @@ def loadavg() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def stats_of(path: Path) -> tuple[dict[str, Any], int] | None:
-    """A robot's stats file and its mtime (ns), None while it is missing or half written."""
-    try:
-        st = path.stat()
-        return json.loads(path.read_text()), st.st_mtime_ns
-    except (OSError, ValueError):
-        return None
+class StatsWatcher:
+    """Polls a robot's stats file (rewritten once a second) and keeps each new version with its mtime (ns)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.seen: list[tuple[int, dict[str, Any]]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> StatsWatcher:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+
+    def _run(self) -> None:
+        last = None
+        while not self._stop.wait(0.01):
+            try:
+                mtime = self.path.stat().st_mtime_ns
+                if mtime == last:
+                    continue
+                data = json.loads(self.path.read_text())
+            except (OSError, ValueError):
+                continue
+            last = mtime
+            self.seen.append((mtime, data))
+
+    def between(self, t0_ns: int, t1_ns: int) -> tuple[tuple[int, dict[str, Any]], tuple[int, dict[str, Any]]] | None:
+        """The first and the last version written within [t0_ns, t1_ns], if there are two."""
+        inside = [v for v in list(self.seen) if t0_ns <= v[0] <= t1_ns]
+        return (inside[0], inside[-1]) if len(inside) >= 2 else None
 
 
 def fsync_cost(directory: Path, n: int = 100) -> dict[str, Any]:
@@ -225,26 +256,40 @@ def bench_baseline(quick: bool) -> dict[str, Any]:
 
 
 def rounds_from_logs(run_dir: Path) -> list[dict[str, Any]]:
-    """Per robot, each ``detect`` into consensus directly followed by its move into path_finding (a round won)."""
-    out: list[dict[str, Any]] = []
+    """Each round won straight from ``detect``: the winner's detect (into consensus) to its move into path_finding.
+
+    ``first_hop_ms`` is detect to the first other robot's ``sync?`` of that round (the SYNC reached it and it
+    persisted its promise): one message hop of the four on the way (SYNC, ACK, ACCEPT, ACCEPTED).
+    """
+    per_robot: dict[int, list[dict[str, Any]]] = {}
     for path in sorted(run_dir.glob("robot-*.mcap")):
-        recs = [r for topic, r, _ in read_records(path) if topic == TRANSITION_TOPIC]
+        for topic, r, _ in read_records(path):
+            if topic == TRANSITION_TOPIC:
+                per_robot.setdefault(int(r["robot"]), []).append(r)
+    joins: dict[int, list[int]] = {}
+    for recs in per_robot.values():
+        for r in recs:
+            if r["label"] == "sync?":
+                joins.setdefault(int(r["round"]), []).append(int(r["hlc"][0]))
+    out: list[dict[str, Any]] = []
+    for robot, recs in per_robot.items():
         for a, b in itertools.pairwise(recs):
-            if (
-                a["label"] == "detect"
-                and a["dst"] == "consensus"
-                and (b["src"], b["dst"]) == ("consensus", "path_finding")
-            ):
-                out.append(
-                    {
-                        "robot": a["robot"],
-                        "round": b["round"],
-                        "label": b["label"],
-                        "ms": (b["hlc"][0] - a["hlc"][0]) / 1e6,
-                        "same_round": a["round"] == b["round"],
-                    }
-                )
-    return out
+            if a["label"] != "detect" or a["dst"] != "consensus":
+                continue
+            if (b["src"], b["dst"]) != ("consensus", "path_finding"):
+                continue
+            t0, t1 = int(a["hlc"][0]), int(b["hlc"][0])
+            hop = [t for t in joins.get(int(b["round"]), []) if t0 <= t <= t1]
+            out.append(
+                {
+                    "robot": robot,
+                    "round": b["round"],
+                    "label": b["label"],
+                    "ms": (t1 - t0) / 1e6,
+                    "first_hop_ms": (min(hop) - t0) / 1e6 if hop else None,
+                }
+            )
+    return sorted(out, key=lambda x: x["round"])
 
 
 def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float) -> dict[str, Any]:
@@ -259,6 +304,7 @@ def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float
     t = summary["timing"].get("consensus->path_finding", {})
     won = rounds_from_logs(s.run_dir)
     lat = [w["ms"] for w in won]
+    hops = [w["first_hop_ms"] for w in won if w["first_hop_ms"] is not None]
     fs = fsync_cost(s.run_dir)
     res: dict[str, Any] = {
         "robots": 3,
@@ -276,6 +322,8 @@ def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float
             "max_ms": r3(max(lat) if lat else None),
             "each_ms": [round(x, 3) for x in lat],
         },
+        "first_hop_p50_ms": r3(pct(hops, 0.5)),
+        "first_hop_n": len(hops),
         "ratio_mean_to_rtt_p50": ratio(t.get("mean_ms"), rtt_p50),
         "ratio_p50_to_rtt_p50": ratio(pct(lat, 0.5), rtt_p50),
         "target": "mean within 3 raw round trips",
@@ -291,6 +339,12 @@ def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float
     )
     row("consensus", f"round (MCAP, n={len(lat)}) p50", fmt(pct(lat, 0.5)), f"x{res['ratio_p50_to_rtt_p50']} RTT")
     row("consensus", "round (MCAP) p99 / min", f"{fmt(pct(lat, 0.99))} / {fmt(min(lat) if lat else None)}")
+    row(
+        "consensus",
+        f"first hop (detect -> a peer's sync?, n={len(hops)}) p50",
+        fmt(pct(hops, 0.5)),
+        f"x{ratio(pct(hops, 0.5), rtt_p50)} RTT",
+    )
     row(
         "consensus",
         "rounds / illegal / disagreements",
@@ -330,7 +384,7 @@ def bench_throughput(base: Path, quick: bool, window: int = 256) -> dict[str, An
         s.start()
         s.wait_started()
         key = load_key(s.key_file, os.environ)
-        bus = mesh_observer(s, skip=frozenset({me + 1}))
+        bus = mesh_observer(s, skip=frozenset({me + getattr(s, "first_robot", 1)}))  # robot 3's own port
         answers = Counter()
         first: list[bytes] = []
 
@@ -367,13 +421,14 @@ def bench_throughput(base: Path, quick: bool, window: int = 256) -> dict[str, An
         flood(1.0)  # warm up
         pid = s.procs[f"robot-{target}"].pid
         stats_path = s.run_dir / f"robot-{target}.json"
-        st0 = stats_of(stats_path)
-        a0, sent0, c0, t0 = answers.n, sent, cpu_s(pid), time.monotonic()
-        flood(measure_s)
-        a1, sent1, c1, t1 = answers.n, sent, cpu_s(pid), time.monotonic()
+        with StatsWatcher(stats_path) as watcher:
+            w0 = time.time_ns()
+            a0, sent0, c0, t0 = answers.n, sent, cpu_s(pid), time.monotonic()
+            flood(measure_s)
+            a1, sent1, c1, t1 = answers.n, sent, cpu_s(pid), time.monotonic()
+            w1 = time.time_ns()
+        pair = watcher.between(w0, w1)
         wait_for(lambda: answers.n >= sent, 2.0)
-        time.sleep(1.2)  # one more stats write
-        st1 = stats_of(stats_path)
         wall = t1 - t0
         res: dict[str, Any] = {
             "robots": k,
@@ -386,8 +441,8 @@ def bench_throughput(base: Path, quick: bool, window: int = 256) -> dict[str, An
             "sent_total": sent,
             "robot_cpu_cores": r3((c1 - c0) / wall) if c0 is not None and c1 is not None else None,
         }
-        if st0 and st1:
-            (s0, m0), (s1, m1) = st0, st1
+        if pair is not None:
+            (m0, s0), (m1, s1) = pair
             dt = (m1 - m0) / 1e9
             g0, g1 = s0.get("stats", {}), s1.get("stats", {})
             res["robot0_stats"] = {
@@ -469,9 +524,9 @@ def walk(robot: int, k: int) -> Iterator[tuple[str, str, str, int, Any]]:
 
 
 def bench_supervisor_once(
-    base: Path, window_ms: float, seconds: float, k: int = 8, rate: float = 100.0
+    base: Path, window_ms: float, seconds: float, k: int = 8, rate: float = 100.0, run: int = 0
 ) -> dict[str, Any]:
-    name = f"supervisor-w{window_ms:g}"
+    name = f"supervisor-w{window_ms:g}-{run + 1}"
     s = Swarm(UpOptions(spec=FLAWED, robots=k, substrate="physical", run_dir=str(base / name), window_ms=window_ms))
     s.ports = free_tcp_ports(k + 1)
     cmd = s.supervisor_cmd()
@@ -543,6 +598,7 @@ def bench_supervisor_once(
             bus.close()
         logf.close()
     report = json.loads((s.run_dir / "report.json").read_text())
+    lag = arrival_lag(s.run_dir)
     d = report.get("verdict_delay_ms", {})
     return {
         "window_ms": window_ms,
@@ -551,6 +607,7 @@ def bench_supervisor_once(
         "seconds": seconds,
         **stats,
         "verdict_delay_ms": {key: r3(v) if key != "n" else v for key, v in d.items()},
+        "arrival_lag_ms": lag,
         "events": report.get("events"),
         "illegal_meta_states": report.get("illegal_meta_states"),
         "lost_events": report.get("lost_events"),
@@ -562,25 +619,37 @@ def bench_supervisor_once(
     }
 
 
-def bench_supervisor(base: Path, quick: bool) -> dict[str, Any]:
+def arrival_lag(run_dir: Path) -> dict[str, Any]:
+    """Publication (HLC wall) to decoding by the supervisor's loop, from its recorded transitions: its queue."""
+    lag = [
+        (r["wall_ns"] - r["hlc"][0]) / 1e6
+        for topic, r, _ in read_records(run_dir / "supervisor.mcap")
+        if topic == TRANSITION_TOPIC
+    ]
+    return {"p50": r3(pct(lag, 0.5)), "p99": r3(pct(lag, 0.99)), "max": r3(max(lag) if lag else None), "n": len(lag)}
+
+
+def bench_supervisor(base: Path, quick: bool, repeats: int) -> dict[str, Any]:
+    """Each window ``repeats`` times, alternating: the p99 depends on the disk's fsync latency of the moment."""
     seconds = 4.0 if quick else 10.0
     out: dict[str, Any] = {}
-    for w in (5.0, 1.0):
-        r = bench_supervisor_once(base, w, seconds)
-        out[f"window_{w:g}ms"] = r
-        d = r["verdict_delay_ms"]
-        row(
-            "supervisor",
-            f"window {w:g} ms: verdict delay p50 / p99",
-            f"{fmt(d.get('p50'))} / {fmt(d.get('p99'))}",
-            f"max {fmt(d.get('max'))}, n={d.get('n')}",
-        )
-        row(
-            "supervisor",
-            f"window {w:g} ms: published/s, illegal, lost",
-            f"{r['publish_rate_per_s']}/s",
-            f"illegal {r['illegal_meta_states']}, lost {r['lost_events']}, sup CPU {r['supervisor_cpu_cores']} cores",
-        )
+    for rep in range(repeats):
+        for w in (5.0, 1.0):
+            r = bench_supervisor_once(base, w, seconds, run=rep)
+            runs = out.setdefault(f"window_{w:g}ms", {"runs": []})
+            runs["runs"].append(r)
+            p99s = [x["verdict_delay_ms"].get("p99") for x in runs["runs"]]
+            runs["p99_ms_each"] = p99s
+            runs["p99_ms_worst"] = max((x for x in p99s if x is not None), default=None)
+            d = r["verdict_delay_ms"]
+            row(
+                "supervisor",
+                f"window {w:g} ms (run {rep + 1}): verdict delay p50 / p99",
+                f"{fmt(d.get('p50'))} / {fmt(d.get('p99'))}",
+                f"max {fmt(d.get('max'))}, n={d.get('n')}; queue before decoding p99 "
+                f"{fmt(r['arrival_lag_ms']['p99'])}; illegal {r['illegal_meta_states']}, lost {r['lost_events']}, "
+                f"{r['publish_rate_per_s']}/s published, supervisor CPU {r['supervisor_cpu_cores']} cores",
+            )
     return out
 
 
@@ -650,6 +719,16 @@ def bench_detect(base: Path, quick: bool) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------- 6 scale
 
 
+def boot_offsets(run_dir: Path, start_at_ns: int) -> list[float]:
+    """Per robot, its boot transition's wall time minus the agreed start time, ms (> 0: it booted late)."""
+    out = []
+    for path in sorted(run_dir.glob("robot-*.mcap")):
+        recs = read_records(path)
+        if recs:
+            out.append((recs[0][1]["wall_ns"] - start_at_ns) / 1e6)
+    return out
+
+
 def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     s = Swarm(
         UpOptions(spec=CORRECTED, robots=k, substrate="physical", duration=duration, run_dir=str(base / f"scale-{k}"))
@@ -660,7 +739,8 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     loads: list[list[float]] = []
     alive_at_end = False
     dead: list[str] = []
-    t_ready = t_end = 0.0
+    t_spawn = t_ready = t_end = 0.0
+    startup_cpu = 0.0
 
     def sample() -> None:
         for name, p in s.procs.items():
@@ -699,6 +779,7 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     finally:
         s.stop()
     summary = s.summary()
+    boots = boot_offsets(s.run_dir, s.start_at_ns)
     robots_rss = [max(v) for n, v in rss.items() if n.startswith("robot-")]
     robots_mean = [statistics.fmean(v) for n, v in rss.items() if n.startswith("robot-")]
     wall = t_end - t_ready
@@ -733,11 +814,14 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
         "total_rss_mb": r3(sum(max(v) for v in rss.values())),
         "cpu_cores": r3(used / wall) if wall > 0 else None,
         "robot_cpu_cores_max": r3(max(robot_cpu) / wall if robot_cpu and wall > 0 else None),
+        "cpu_cores_incl_startup": r3((used + startup_cpu) / (t_end - t_spawn)) if t_end > t_spawn else None,
         "startup_cpu_s": r3(startup_cpu),
         "startup_wall_s": r3(t_ready - t_spawn),
         "loadavg": loads[-1] if loads else None,
         "loadavg_max_1m": max((x[0] for x in loads), default=None),
         "samples": len(loads),
+        "booted_after_start": sum(1 for b in boots if b > 0),
+        "last_boot_after_start_ms": r3(max(boots) if boots else None),
         "stopped_by": summary["stopped_by"].get("supervisor"),
     }
 
@@ -765,7 +849,8 @@ def bench_scale(base: Path, quick: bool) -> dict[str, Any]:
             "scale",
             f"K={k}: CPU (cores, steady) / load 1m",
             f"{r['cpu_cores']} / {r['loadavg_max_1m']}",
-            f"start: {r['startup_cpu_s']} CPU-s in {r['startup_wall_s']} s",
+            f"start: {r['startup_cpu_s']} CPU-s in {r['startup_wall_s']} s, "
+            f"{r['booted_after_start']} robot(s) booted after the start time",
         )
     stable = [r["robots"] for r in out["runs"] if r["stable"]]
     out["largest_stable"] = max(stable) if stable else None
@@ -785,12 +870,25 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--run-dir", default="", help="where the run directories go (default: a temporary directory)")
     p.add_argument("--keep", action="store_true", help="keep the run directories")
-    p.add_argument("--consensus-speed", type=float, default=1.0, help="substrate speed for the consensus item")
+    p.add_argument(
+        "--consensus-speed",
+        type=float,
+        default=4.0,
+        help="time-lapse (--sub speed=) of the consensus item, for more rounds in its 20 s "
+        "(default 4; a round is message-driven and the link delay is 0)",
+    )
+    p.add_argument(
+        "--supervisor-repeats",
+        type=int,
+        default=0,
+        help="runs of each window in the supervisor item (default 2, quick 1)",
+    )
     args = p.parse_args(argv)
     only = [x.strip() for x in args.only.split(",") if x.strip()] or list(ITEMS)
     unknown = [x for x in only if x not in ITEMS]
     if unknown:
         p.error(f"--only: unknown item(s) {', '.join(unknown)} (known: {', '.join(ITEMS)})")
+    repeats = args.supervisor_repeats or (1 if args.quick else 2)
     if args.json:
         _out = sys.stderr
     base = Path(args.run_dir).resolve() if args.run_dir else Path(tempfile.mkdtemp(prefix="swarmrt-bench-"))
@@ -818,7 +916,7 @@ def main(argv: list[str] | None = None) -> int:
         if "throughput" in only:
             run("throughput", lambda: bench_throughput(base, args.quick))
         if "supervisor" in only:
-            run("supervisor", lambda: bench_supervisor(base, args.quick))
+            run("supervisor", lambda: bench_supervisor(base, args.quick, repeats))
         if "detect" in only:
             run("detect", lambda: bench_detect(base, args.quick))
         if "scale" in only:
