@@ -11,8 +11,9 @@ killed process loses no transition it had published.  ``--fsync`` also syncs
 both to the disk at every write, to survive a power loss; it costs about a
 millisecond per write on this machine's disk, on the consensus round's path.
 SIGINT and SIGTERM stop it cleanly: the loop ends, the Zenoh session closes
-(the liveliness token goes with it) and the log gets its footer.  A restarted robot (same ``--run-dir``) resumes from its
-durable record and re-synchronises with its peers.
+(the liveliness token goes with it) and the log gets its footer.  A restarted
+robot (same ``--run-dir``) resumes from its durable record and re-synchronises
+with its peers.
 """
 
 from __future__ import annotations
