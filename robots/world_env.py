@@ -47,6 +47,10 @@ log = logging.getLogger("robots.world")
 
 LOCATE, DETECT, REJECT, TRANSPORTED = "locate", "detect", "reject", "transported"
 
+# The infrared transceivers sit on top of the robots, 0.2 m above the floor: only taller things block the beam.
+# (With a beam at the objects' height, robots gathered around the object could not hear each other at all.)
+IR_BEAM_HEIGHT = 0.2
+
 
 class Trigger(Protocol):
     def trigger(self, label: str) -> bool: ...
@@ -163,7 +167,7 @@ class WorldEnvironment:
             self.path_index = 0
             order = sorted(paths)
             i = order.index(self.me) if self.me in order else 0
-            width = 2.2 * self.config.robot_radius
+            width = 0.14  # side by side behind a 0.3 m box: the outer robots still touch its back face
             self.slot = (i - (len(order) - 1) / 2) * width
             self.pushing = not self.path
             world = self.world
@@ -177,9 +181,12 @@ class WorldEnvironment:
         except WorldRejected as r:
             self.log.warning(r.reason, "robot %d rejected a world message (%s)", self.me, r.reason)
             return
-        if msg.kind != "state":
-            return
-        self.world = dict(msg.body)
+        if msg.kind == "state":
+            self.apply_state(dict(msg.body))
+
+    def apply_state(self, body: dict[str, Any]) -> None:
+        """The world's latest state (decoded); the object reached the goal if the episode moved on."""
+        self.world = body
         if (
             self.node is not None
             and self.state == self.following_state()
@@ -323,12 +330,12 @@ class WorldEnvironment:
         return Scene(c.half, tuple(things), c.goal)
 
     def _occluded(self, a: Pose, b: Pose, ends: tuple[int, int]) -> bool:
-        """Does anything but the two robots cut the segment a-b (the infrared beam)?"""
+        """Does anything taller than the beam, but the two robots, cut the segment a-b (the infrared beam)?"""
         scene = self.scene()
         if scene is None:
             return False
         for th in scene.things:
-            if th.kind == "robot" and th.ident in ends:
+            if (th.kind == "robot" and th.ident in ends) or th.height <= IR_BEAM_HEIGHT:
                 continue
             radius = th.size * (math.sqrt(2) if th.shape == "box" else 1.0)
             if _segment_distance((th.x, th.y), (a[0], a[1]), (b[0], b[1])) < radius:

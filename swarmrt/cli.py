@@ -151,12 +151,15 @@ def cmd_paper(args: argparse.Namespace) -> int:
     verified = _paper_verify() if not args.skip_verify else 0
     print()
     ran = _paper_experiment(args)
-    if verified or ran:
+    mission = _paper_mission(args) if args.world_duration > 0 else 0
+    if verified or ran or mission:
         print("result: NOT as in the paper")
         return 1
     print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders), in the")
     print("        model and in the running swarm; the corrected design never does, under csp semantics for")
     print("        every k, under async faults, and over Zenoh on both emulated substrates")
+    if args.world_duration > 0:
+        print("        the corrected swarm also carries out the whole mission in the world without one")
     return 0
 
 
@@ -213,19 +216,15 @@ def _paper_verify() -> int:
     return 0
 
 
-def _paper_experiment(args: argparse.Namespace) -> int:
-    """Both designs x both substrates, as real processes over Zenoh on loopback (four swarms at once)."""
+def _start_delay(processes: int) -> float:
+    """Seconds until the swarms start: every process must have booted (about 0.35 CPU-s each, on 2 cores)."""
+    return 1.5 + 0.25 * processes
+
+
+def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]] | None, dict[int, str]]:
+    """Run swarms at once, one thread each; Ctrl-C stops them all (then None)."""
     import threading
 
-    from swarmrt.launch import Swarm, UpOptions
-
-    print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
-    print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
-    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
-    swarms = [
-        Swarm(UpOptions(spec=str(spec), robots=args.robots, substrate=sub, duration=args.duration, seed=args.seed))
-        for spec, sub in runs
-    ]
     results: dict[int, dict[str, Any]] = {}
     errors: dict[int, str] = {}
 
@@ -248,6 +247,123 @@ def _paper_experiment(args: argparse.Namespace) -> int:
             s.cancel()
         for t in threads:
             t.join()
+        return None, errors
+    return results, errors
+
+
+# Table I of the paper (ms, mean ± delta), and the transitions of the two designs that correspond to its rows.
+TABLE_I = (
+    ("s0 -> s1", "detection -> consensus", (0.07, 0.02), (1588.60, 1390.80), ("detection->consensus",)),
+    ("s1 -> s2", "consensus -> path finding", (160.19, 4.50), (98.90, 57.70), ("consensus->path_finding",)),
+    ("s2 -> s3", "path finding -> following", (31.16, 1.66), (116.10, 56.50), ("path_finding->path_following",)),
+    ("s0 -> s4", "detection -> idle", (129.04, 2.99), (1698.10, 1414.00), ("detection->idle",)),
+    ("s4 -> s3", "idle -> path following", (37.48, 1.90), (79.00, 26.70), ("idle->path_following",)),
+)
+
+
+def _pooled(stats: list[dict[str, Any]]) -> tuple[int, float, float] | None:
+    """Pool (n, mean, std) measurements into one."""
+    stats = [st for st in stats if st and st.get("n")]
+    n = sum(int(st["n"]) for st in stats)
+    if n == 0:
+        return None
+    mean = sum(st["n"] * st["mean_ms"] for st in stats) / n
+    ss = sum((st["n"] - 1) * st["std_ms"] ** 2 + st["n"] * (st["mean_ms"] - mean) ** 2 for st in stats)
+    return n, mean, (ss / (n - 1)) ** 0.5 if n > 1 else 0.0
+
+
+def _paper_mission(args: argparse.Namespace) -> int:
+    """The whole mission in the pymunk world: both designs x both substrates, four swarms at once."""
+    from swarmrt.launch import Swarm, UpOptions
+
+    secs = args.world_duration
+    print(f"\n== the mission in the world: a pymunk world server, a supervisor and {args.robots} robots per swarm,")
+    print(f"   {secs:g} s per run, seed {args.seed}: search, identify, converge and push the object into the goal")
+    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
+    delay = _start_delay(len(runs) * (args.robots + 2))
+    swarms = [
+        Swarm(
+            UpOptions(
+                spec=str(spec),
+                robots=args.robots,
+                substrate=sub,
+                duration=secs,
+                seed=args.seed,
+                world=True,
+                start_delay=delay,
+            )
+        )
+        for spec, sub in runs
+    ]
+    results, errors = _side_by_side(swarms)
+    if results is None:
+        return 1
+    head = f"{'design':<16} {'substrate':<11} {'episodes':>8} {'s/episode':>9}"
+    print(head + f" {'illegal meta-states':>20} {'disagreements':>13}")
+    for i, (spec, sub) in enumerate(runs):
+        r = results.get(i)
+        if r is None:
+            print(f"{spec.stem:<16} {sub:<11} failed: {errors.get(i)}")
+            continue
+        w = r.get("world") or {}
+        n = int(w.get("episodes", 0))
+        durations = w.get("episode_s") or []
+        per = f"{sum(durations) / len(durations):.1f}" if durations else "-"
+        line = f"{r['design']:<16} {sub:<11} {n:>8} {per:>9}"
+        print(line + f" {r['illegal_meta_states']:>20} {r['consensus_disagreements']:>13}")
+    print("\n   Table I, the paper's (mean ± delta, ms) beside the times measured in these runs (mean ± std, n):")
+    print(f"   {'':<8} {'':<27} {'paper sim':>17} {'measured sim':>24} {'paper phys':>19} {'measured phys':>24}")
+    for row, name, sim, phys, keys in TABLE_I:
+        cells = []
+        for sub in ("simulation", "physical"):
+            found = [r["timing"].get(k, {}) for i, r in results.items() for k in keys if runs[i][1] == sub]
+            pooled = _pooled(found)
+            cells.append("-" if pooled is None else f"{pooled[1]:.1f} ± {pooled[2]:.1f} ({pooled[0]})")
+        print(
+            f"   {row:<8} {name:<27} {sim[0]:>8.2f} ± {sim[1]:<6.2f} {cells[0]:>24}"
+            f" {phys[0]:>9.2f} ± {phys[1]:<7.2f} {cells[1]:>24}"
+        )
+    print("   (times include the stay in the first state, as the paper defines them; in the world, s0 -> s1 and")
+    print("   s0 -> s4 are the emulated compute time T, the others come from the network, the consensus and the")
+    print("   robots' own motion)")
+    print("recordings (MCAP per process, world.json, report.json):")
+    for _, r in sorted(results.items()):
+        print(f"   {r['run_dir']}/")
+    if errors or len(results) != len(runs):
+        return 1
+    clean = all(results[i]["illegal_meta_states"] == 0 and results[i]["consensus_disagreements"] == 0 for i in (2, 3))
+    moved = all(int((results[i].get("world") or {}).get("episodes", 0)) >= 1 for i in (2, 3))
+    if not clean:
+        print("mission: the corrected design was not clean")
+    if not moved:
+        print("mission: the corrected design did not complete an episode on every substrate")
+    return 0 if clean and moved else 1
+
+
+def _paper_experiment(args: argparse.Namespace) -> int:
+    """Both designs x both substrates, as real processes over Zenoh on loopback (four swarms at once)."""
+
+    from swarmrt.launch import Swarm, UpOptions
+
+    print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
+    print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
+    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
+    delay = _start_delay(len(runs) * (args.robots + 1))
+    swarms = [
+        Swarm(
+            UpOptions(
+                spec=str(spec),
+                robots=args.robots,
+                substrate=sub,
+                duration=args.duration,
+                seed=args.seed,
+                start_delay=delay,
+            )
+        )
+        for spec, sub in runs
+    ]
+    results, errors = _side_by_side(swarms)
+    if results is None:
         return 1
     header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"
     print(header + f" {'msgs sent':>9} {'rejected':>8}")
@@ -447,6 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--campaign", type=_count, default=40, help="seeds per design x substrate in the simulator (40)")
     p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
     p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
+    p.add_argument(
+        "--world-duration", type=float, default=60.0, help="seconds per mission in the world (default 60; 0: skip)"
+    )
     p.set_defaults(handler=cmd_paper)
 
     p = sub.add_parser("up", help="run a swarm: a supervisor and K robot processes over Zenoh on loopback")

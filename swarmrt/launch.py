@@ -308,6 +308,10 @@ class Swarm:
                 world = json.loads((self.run_dir / "world.json").read_text())
             except (OSError, ValueError):
                 world = {"error": f"no world report; its log says: {self.log_tail('world')}"}
+            else:  # each episode's duration, the first counted from the swarm's start
+                offset = (int(world.get("started_wall_ns", 0)) - self.start_at_ns) / 1e9
+                ends = [offset + float(t) for t in world.get("episode_end_wall_s", [])]
+                world["episode_s"] = [round(b - a, 3) for a, b in zip([0.0, *ends], ends, strict=False)]
         return {
             "design": self.design,
             "substrate": self.opts.substrate,

@@ -163,6 +163,7 @@ class WorldServer:
         self._handle: Any = None
         self._running = False
         self.started_at: float | None = None
+        self.started_wall_ns = 0
         self.stopped_at: float | None = None
         self.episode_wall: list[float] = []  # seconds since start at each episode's end
         self.stats = {
@@ -187,6 +188,7 @@ class WorldServer:
         self.transport.declare_presence(wkeys.ALIVE)  # last: whoever sees it alive finds us subscribed
         now = self.clock.now()
         self.started_at = now
+        self.started_wall_ns = self.clock.wall_ns()
         self._base, self._base_steps = now, self.world.steps
         self._running = True
         self._publish(self.world.steps, self.world.steps, first=True)
@@ -321,6 +323,7 @@ class WorldServer:
             "episode_end_steps": [step for step, _, _ in w.events],
             "episode_end_times": [step * w.dt for step, _, _ in w.events],
             "episode_end_wall_s": [round(t, 6) for t in self.episode_wall],
+            "started_wall_ns": self.started_wall_ns,
             "steps": w.steps,
             "sim_time_s": w.time,
             "wall_time_s": wall,

@@ -301,7 +301,7 @@ class World:
         occupied = [(b.position.x, b.position.y, c.robot_radius) for b in self.robots]
         occupied += [(b.position.x, b.position.y, c.decoy_radius) for b in self.decoys]
         # room behind it for a robot on every side, and well clear of the goal
-        margin = c.target_half + 2 * c.robot_radius + 0.1
+        margin = c.target_half + 4.5 * c.robot_radius + 0.15  # the approach arc (~0.6 m) fits behind it
         x, y = self._free_spot(
             [(px, py, r + c.robot_radius) for px, py, r in occupied],
             t_radius,
