@@ -5,8 +5,9 @@ robot subscribes to the world's state and to its own camera frames, and
 publishes actuator commands; the FSM's internal events now come from what the
 robot perceives and does:
 
-* ``locate`` fires when the camera shows the target (colour segmentation and
-  contours, :mod:`robots.perception`);
+* ``locate`` fires when the camera shows a potential object -- the target or a
+  decoy (colour segmentation and contours, :mod:`robots.perception`); after
+  rejecting a decoy a robot looks past decoys for a while;
 * ``detect`` / ``reject`` is the classification of the latest frame, after the
   substrate's compute time for the transition (Table I's T);
 * the path finder computes the symmetric approach pattern and a collision-free
@@ -50,6 +51,7 @@ LOCATE, DETECT, REJECT, TRANSPORTED = "locate", "detect", "reject", "transported
 # The infrared transceivers sit on top of the robots, 0.2 m above the floor: only taller things block the beam.
 # (With a beam at the objects' height, robots gathered around the object could not hear each other at all.)
 IR_BEAM_HEIGHT = 0.2
+DECOY_MEMORY_S = 8.0  # after rejecting a decoy, a robot looks past decoys for this long
 
 
 class Trigger(Protocol):
@@ -92,6 +94,7 @@ class WorldEnvironment:
         self.world: dict[str, Any] | None = None  # the latest world/state body
         self.verdict = "none"  # the latest frame's classification
         self.sees_target = False
+        self.ignore_decoys_until = 0.0
         self.frames = 0
         self.path: list[tuple[float, float]] = []
         self.path_index = 0
@@ -156,6 +159,8 @@ class WorldEnvironment:
         return Geometry(a, b, self._occluded(a, b, (src, dst)))
 
     def moved(self, state: str, master: int, path: Hashable) -> None:
+        if self.state != self.spec.initial and state == self.spec.initial and self.verdict != "target":
+            self.ignore_decoys_until = self.clock.now() + DECOY_MEMORY_S  # back from rejecting a decoy
         self.state = state
         if state == self.following_state() and path is not None:
             try:
@@ -209,7 +214,12 @@ class WorldEnvironment:
         blobs = detect(frame, self.config.camera)
         self.verdict = classify(blobs)
         self.sees_target = self.verdict == "target"
-        if self.sees_target and self.node is not None:
+        if self.node is None:
+            return
+        # a potential object is anything coloured: identifying it (detection) tells the target from a decoy;
+        # after a decoy was rejected, other decoys are ignored for a while so the robot searches on
+        now = self.clock.now()
+        if self.sees_target or (self.verdict == "decoy" and now >= self.ignore_decoys_until):
             self.node.trigger(LOCATE)
 
     # ------------------------------------------------------------------ behaviours

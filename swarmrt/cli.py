@@ -169,7 +169,7 @@ def _paper_verify() -> int:
     from swarmrt.checker import check
     from swarmrt.csp import csp_equations
     from swarmrt.cutoff import cutoff
-    from swarmrt.repair import corrected_equations, repair
+    from swarmrt.repair import corrected_equations, repair, to_yaml
     from swarmrt.timeline import render_result
 
     flawed = load_spec(PAPER_FLAWED)
@@ -210,7 +210,7 @@ def _paper_verify() -> int:
     if before.violations.get("one-path-finder") is None or not after.clean or not async_clean:
         print("verification: NOT as in the paper")
         return 1
-    if fixed.spec != load_spec(PAPER_CORRECTED):
+    if to_yaml(fixed.spec) != PAPER_CORRECTED.read_text(encoding="utf-8"):
         print(f"verification: the repair differs from {PAPER_CORRECTED.name}, which the experiment runs")
         return 1
     return 0
