@@ -189,7 +189,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if world_env is not None:
             world_env.stop()
-        node.stop()
+        node.stop(close=False)
+        time.sleep(0.05)  # let the "stop" transition reach the supervisor before the liveliness token goes
+        transport.close()
         recorder.close()
         write_stats()
     return 0

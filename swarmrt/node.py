@@ -174,8 +174,12 @@ class RobotNode:
         self.t0 = self.clock.now()
         self._plan()
 
-    def stop(self) -> None:
-        """A clean shutdown: say so (the supervisor then counts no crash), cancel timers, leave the bus."""
+    def stop(self, close: bool = True) -> None:
+        """A clean shutdown: say so (the supervisor then counts no crash), cancel timers, leave the bus.
+
+        ``close=False`` leaves closing the transport to the caller, who may first give the last
+        word a moment to leave (the liveliness token goes with the session, on another path).
+        """
         if self.stopped:
             return
         state = self.spec.states[self.robot.state]
@@ -184,7 +188,8 @@ class RobotNode:
         for h in self.timers.values():
             h.cancel()
         self.timers.clear()
-        self.transport.close()
+        if close:
+            self.transport.close()
 
     # ------------------------------------------------------------------ inputs from the transport (any thread)
 
