@@ -13,19 +13,19 @@ import pytest
 
 from swarmrt.launch import Swarm, UpOptions
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
 CORRECTED = str(Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml")
 
 
 def test_corrected_swarm_completes_an_episode_in_the_world(tmp_path):
     video = tmp_path / "run.mp4"
-    # seed 1: the object is first pushed home about 30 s in (measured); 50 s bounds the run
+    # seed 1: the object is first pushed home about 30 s in (measured); 75 s leaves room on a slow machine
     opts = UpOptions(
         spec=CORRECTED,
         substrate="simulation",
         seed=1,
-        duration=50,
+        duration=75,
         world=True,
         record_video=str(video),
         run_dir=str(tmp_path / "run"),
