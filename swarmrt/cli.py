@@ -216,9 +216,34 @@ def _paper_verify() -> int:
     return 0
 
 
-def _start_delay(processes: int) -> float:
-    """Seconds until the swarms start: every process must have booted (about 0.35 CPU-s each, on 2 cores)."""
-    return 1.5 + 0.25 * processes
+PAPER_RUNS = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
+
+
+def _four_swarms(
+    args: argparse.Namespace, duration: float, *, world: bool
+) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]] | None, dict[int, str]]:
+    """Flawed and corrected x simulation and physical, side by side; their summaries by index into the runs."""
+    from swarmrt.launch import Swarm, UpOptions
+
+    # every process must have booted before the swarms start: about 0.35 CPU-s each, on 2 cores
+    processes = len(PAPER_RUNS) * (args.robots + (2 if world else 1))
+    delay = 1.5 + 0.25 * processes
+    swarms = [
+        Swarm(
+            UpOptions(
+                spec=str(spec),
+                robots=args.robots,
+                substrate=sub,
+                duration=duration,
+                seed=args.seed,
+                world=world,
+                start_delay=delay,
+            )
+        )
+        for spec, sub in PAPER_RUNS
+    ]
+    results, errors = _side_by_side(swarms)
+    return PAPER_RUNS, results, errors
 
 
 def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]] | None, dict[int, str]]:
@@ -274,28 +299,11 @@ def _pooled(stats: list[dict[str, Any]]) -> tuple[int, float, float] | None:
 
 def _paper_mission(args: argparse.Namespace) -> int:
     """The whole mission in the pymunk world: both designs x both substrates, four swarms at once."""
-    from swarmrt.launch import Swarm, UpOptions
 
     secs = args.world_duration
     print(f"\n== the mission in the world: a pymunk world server, a supervisor and {args.robots} robots per swarm,")
     print(f"   {secs:g} s per run, seed {args.seed}: search, identify, converge and push the object into the goal")
-    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
-    delay = _start_delay(len(runs) * (args.robots + 2))
-    swarms = [
-        Swarm(
-            UpOptions(
-                spec=str(spec),
-                robots=args.robots,
-                substrate=sub,
-                duration=secs,
-                seed=args.seed,
-                world=True,
-                start_delay=delay,
-            )
-        )
-        for spec, sub in runs
-    ]
-    results, errors = _side_by_side(swarms)
+    runs, results, errors = _four_swarms(args, secs, world=True)
     if results is None:
         return 1
     head = f"{'design':<16} {'substrate':<11} {'episodes':>8} {'s/episode':>9}"
@@ -343,26 +351,9 @@ def _paper_mission(args: argparse.Namespace) -> int:
 def _paper_experiment(args: argparse.Namespace) -> int:
     """Both designs x both substrates, as real processes over Zenoh on loopback (four swarms at once)."""
 
-    from swarmrt.launch import Swarm, UpOptions
-
     print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
     print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
-    runs = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in ("simulation", "physical")]
-    delay = _start_delay(len(runs) * (args.robots + 1))
-    swarms = [
-        Swarm(
-            UpOptions(
-                spec=str(spec),
-                robots=args.robots,
-                substrate=sub,
-                duration=args.duration,
-                seed=args.seed,
-                start_delay=delay,
-            )
-        )
-        for spec, sub in runs
-    ]
-    results, errors = _side_by_side(swarms)
+    runs, results, errors = _four_swarms(args, args.duration, world=False)
     if results is None:
         return 1
     header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"

@@ -16,7 +16,7 @@ from swarmrt.clock import VirtualClock
 from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, EnvModel
 from swarmrt.messages import Opener, Sealer, generate_key
-from swarmrt.monitor import Event, Monitor, Verdict
+from swarmrt.monitor import Monitor, Verdict, event_of
 from swarmrt.node import MemoryStore, NodeConfig, RobotNode
 from swarmrt.spec import Spec
 from swarmrt.substrate import Profile, Substrate
@@ -119,23 +119,7 @@ class LocalSwarm:
         self.verdicts.extend(self.monitor.tick(self.clock.wall_ns()))
 
     def _on_state(self, key: str, payload: bytes) -> None:
-        env = self.opener.open(payload)
-        b = env.body
-        self.monitor.submit(
-            Event(
-                robot=env.sender,
-                src=str(b["src"]),
-                dst=str(b["dst"]),
-                label=str(b["label"]),
-                round=env.round,
-                hlc=(env.hlc.wall, env.hlc.logical),
-                step=int(b["step"]),
-                restarts=int(b["restarts"]),
-                master=int(b["master"]),
-                path=b["path"],
-                arrived_ns=self.clock.wall_ns(),
-            )
-        )
+        self.monitor.submit(event_of(self.opener.open(payload), self.clock.wall_ns()))
 
     def _on_presence(self, key: str, alive: bool) -> None:
         robot = keys.robot_of(key)

@@ -521,14 +521,16 @@ class Sealer:
 # --------------------------------------------------------------------------- opening
 
 
-def _pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+def strict_pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+    """msgpack ``object_pairs_hook``: a map with a repeated key is malformed."""
     d = dict(pairs)
     if len(d) != len(pairs):
         raise ValueError("duplicate map key")
     return d
 
 
-def _no_ext(code: int, data: bytes) -> Any:
+def no_ext(code: int, data: bytes) -> Any:
+    """msgpack ``ext_hook``: no extension types on the wire."""
     raise ValueError(f"ext type {code} is not allowed")
 
 
@@ -536,8 +538,8 @@ _UNPACK_LIMITS: dict[str, Any] = {
     "use_list": False,
     "raw": False,
     "strict_map_key": True,
-    "object_pairs_hook": _pairs,
-    "ext_hook": _no_ext,
+    "object_pairs_hook": strict_pairs,
+    "ext_hook": no_ext,
     "max_str_len": 4 * TEXT_MAX,  # the longest str (a verdict's text) in UTF-8
     "max_bin_len": 0,  # no field is binary
     "max_array_len": PATH_LEAVES_MAX,

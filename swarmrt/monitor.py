@@ -57,6 +57,7 @@ from collections.abc import Hashable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from swarmrt.messages import Envelope
 from swarmrt.spec import Invariant, Spec
 
 __all__ = [
@@ -66,6 +67,7 @@ __all__ = [
     "Event",
     "Monitor",
     "Verdict",
+    "event_of",
 ]
 
 HLC = tuple[int, int]  # (wall ns, logical)
@@ -842,3 +844,21 @@ class Monitor:
             self._swarm_round(),
             self._mark,
         )
+
+
+def event_of(env: Envelope, arrived_ns: int) -> Event:
+    """The monitor's view of a robot's TRANSITION envelope (already opened and checked)."""
+    b = env.body
+    return Event(
+        robot=env.sender,
+        src=str(b["src"]),
+        dst=str(b["dst"]),
+        label=str(b["label"]),
+        round=env.round,
+        hlc=(env.hlc.wall, env.hlc.logical),
+        step=int(b["step"]),
+        restarts=int(b["restarts"]),
+        master=int(b["master"]),
+        path=b["path"],
+        arrived_ns=arrived_ns,
+    )

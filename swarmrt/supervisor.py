@@ -33,7 +33,7 @@ from swarmrt.clock import WallClock
 from swarmrt.errors import SwarmError
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
-from swarmrt.monitor import Event, Monitor, Verdict
+from swarmrt.monitor import Monitor, Verdict, event_of
 from swarmrt.ratelog import RateLog
 from swarmrt.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
 from swarmrt.spec import load_spec
@@ -98,20 +98,7 @@ class Supervisor:
                 "not-a-transition", "supervisor rejected a %s from %d on a state key", env.kind.name, env.sender
             )
             return
-        b = env.body
-        event = Event(
-            robot=env.sender,
-            src=str(b["src"]),
-            dst=str(b["dst"]),
-            label=str(b["label"]),
-            round=env.round,
-            hlc=(env.hlc.wall, env.hlc.logical),
-            step=int(b["step"]),
-            restarts=int(b["restarts"]),
-            master=int(b["master"]),
-            path=b["path"],
-            arrived_ns=arrived,
-        )
+        event = event_of(env, arrived)
         self.counts["transitions"] += 1
         if self.record is not None:
             self.record.write(

@@ -63,6 +63,7 @@ from typing import Any
 import msgpack
 
 from swarmrt.errors import UsageError
+from swarmrt.messages import no_ext, strict_pairs
 from world.scene import Command, Pose
 
 __all__ = [
@@ -422,17 +423,6 @@ class WorldSealer:
 # ------------------------------------------------------------------------------------------ opening
 
 
-def _pairs(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
-    d = dict(pairs)
-    if len(d) != len(pairs):
-        raise ValueError("duplicate map key")
-    return d
-
-
-def _no_ext(code: int, data: bytes) -> Any:
-    raise ValueError(f"ext type {code} is not allowed")
-
-
 class WorldOpener:
     """Authenticates, decodes and de-duplicates the world messages of one swarm of ``robots`` robots."""
 
@@ -461,8 +451,8 @@ class WorldOpener:
             "use_list": False,
             "raw": False,
             "strict_map_key": True,
-            "object_pairs_hook": _pairs,
-            "ext_hook": _no_ext,
+            "object_pairs_hook": strict_pairs,
+            "ext_hook": no_ext,
             "max_str_len": 64,
             "max_bin_len": MAX_JPEG,
             "max_array_len": max(_FIELDS, robots, MAX_DECOYS),
