@@ -29,8 +29,8 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Hashable, Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
-from typing import Protocol
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
 
 from swarmrt.errors import UsageError
 from swarmrt.spec import Transition
@@ -69,43 +69,43 @@ class EnvModel:
         return self.weights.get(event, 1.0)
 
 
+_PAIRS = ("default_ms", "object_gap_ms")  # EnvModel fields that are (mean, std) in ms
+_NUMBERS = ("radius_m", "speed")  # EnvModel fields that are positive numbers
+
+
 def parse_env_overrides(model: EnvModel, items: Sequence[str], flag: str = "--env") -> EnvModel:
-    """Apply ``event=MEAN,STD`` (ms), ``weight.event=W``, ``radius_m=R`` or ``speed=S`` flags."""
+    """Apply ``EVENT=MEAN,STD`` (ms), ``weight.EVENT=W``, ``object_gap_ms=MEAN,STD``, ``radius_m=R``, ``speed=S``."""
     events = dict(model.events)
     weights = dict(model.weights)
-    simple: dict[str, float] = {}
-    names = {f.name for f in fields(EnvModel)} - {"events", "weights"}
+    changes: dict[str, Any] = {}
     for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip()
+        key, sep, value = (part.strip() for part in item.partition("="))
         if not sep or not key:
-            raise UsageError(f"{flag} {item!r}: expected KEY=VALUE, e.g. locate=1200,800 or weight.detect=0.5")
-        try:
-            if key.startswith("weight."):
-                w = float(value)
-                if not (w >= 0 and math.isfinite(w)):
-                    raise ValueError
-                weights[key[len("weight.") :]] = w
-            elif key in names and key != "default_ms":
-                v = float(value)
-                if not (v > 0 and math.isfinite(v)):
-                    raise ValueError
-                simple[key] = v
+            raise UsageError(f"{flag} {item!r}: expected KEY=VALUE, e.g. locate=300,200 or weight.reject=0.5")
+        if key.startswith("weight."):
+            weights[key[len("weight.") :]] = _number(flag, item, value, "a weight >= 0", lo=0.0)
+        elif key in _NUMBERS:
+            changes[key] = _number(flag, item, value, "a number > 0", lo=0.0, strict=True)
+        else:
+            parts = value.split(",")
+            if len(parts) != 2:
+                raise UsageError(f"{flag} {item!r}: {key} needs MEAN,STD in ms, e.g. {key}=300,200")
+            pair = tuple(_number(flag, item, p, "MEAN,STD in ms, each >= 0", lo=0.0) for p in parts)
+            if key in _PAIRS:
+                changes[key] = pair
             else:
-                parts = [float(p) for p in value.split(",")]
-                if len(parts) != 2 or any(not (p >= 0 and math.isfinite(p)) for p in parts):
-                    raise ValueError
-                if key == "default_ms":
-                    simple_default = (parts[0], parts[1])
-                    model = replace(model, default_ms=simple_default)
-                else:
-                    events[key] = (parts[0], parts[1])
-        except ValueError:
-            raise UsageError(
-                f"{flag} {item!r}: {key} needs a non-negative number"
-                + ("" if key.startswith("weight.") or key in names else " pair MEAN,STD in ms")
-            ) from None
-    return replace(model, events=events, weights=weights, **simple)  # type: ignore[arg-type]
+                events[key] = (pair[0], pair[1])
+    return replace(model, events=events, weights=weights, **changes)
+
+
+def _number(flag: str, item: str, text: str, what: str, *, lo: float, strict: bool = False) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v) or v < lo or (strict and v == lo):
+        raise UsageError(f"{flag} {item!r}: expected {what}, found {text.strip()!r}")
+    return v
 
 
 def lognormal_ms(rng: random.Random, mean: float, std: float) -> float:

@@ -139,10 +139,8 @@ class RobotNode:
         self.t0 = 0.0
         self.stopped = False
         self.resyncing = False
-        self.peers_up: set[int] = set()
         self.stats: Counter[str] = Counter()
         self.log = RateLog(log)
-        self.last_path: Hashable = None
 
     def _post_later(self, fn: Callable[[], None]) -> None:
         self.clock.call_later(0.0, fn)
@@ -257,10 +255,8 @@ class RobotNode:
         if self.stopped:
             return
         if alive:
-            self.peers_up.add(peer)
             self._step(self.ex.peer_up(self.robot, peer))
         else:
-            self.peers_up.discard(peer)
             self._step(self.ex.peer_down(self.robot, peer))
 
     def _on_timer(self, timer: Timer, handle: Handle) -> None:
@@ -306,9 +302,8 @@ class RobotNode:
         if self.stopped or gen != self.gen or not self.mailbox.get(channel):
             return
         env = self.mailbox[channel].popleft()
-        self.last_path = env.body.get("data")
         robot, effects = self.ex.receive_plain(self.robot, t)
-        self._step((robot, effects), master=env.sender, path=self.last_path)
+        self._step((robot, effects), master=env.sender, path=env.body.get("data"))
 
     # ------------------------------------------------------------------ planning the robot's own work
 
@@ -392,7 +387,6 @@ class RobotNode:
         to = None if self.spec.channels[t.label] is ChannelKind.BROADCAST else self.env.peer()
         path = self.env.path_for(self.step, self.me)
         robot, effects = self.ex.send_plain(self.robot, t, self.me, to)
-        self.last_path = path
         self._step((robot, effects), master=self.me, path=path)
 
     # ------------------------------------------------------------------ effects

@@ -139,3 +139,15 @@ def test_own_broadcasts_are_not_counted_as_rejected():
         assert n is not None
         assert n.stats["rejected"] == 0
         assert n.stats["sent"] > 0 and n.stats["received"] > 0
+
+
+def test_environment_overrides_change_the_model_and_name_bad_values():
+    from swarmrt.environment import EnvModel, parse_env_overrides
+    from swarmrt.errors import UsageError
+
+    m = parse_env_overrides(EnvModel(), ["locate=100,50", "weight.reject=0.5", "object_gap_ms=4000,1000", "speed=2"])
+    assert m.events["locate"] == (100.0, 50.0) and m.weights["reject"] == 0.5
+    assert m.object_gap_ms == (4000.0, 1000.0) and m.speed == 2.0
+    for bad, says in [("locate", "KEY=VALUE"), ("speed=-1", "> 0"), ("transported=1,x", "MEAN,STD")]:
+        with pytest.raises(UsageError, match=says):
+            parse_env_overrides(EnvModel(), [bad])
