@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -101,7 +102,8 @@ class Swarm:
             raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
         self.profile = profile
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.swarm = opts.swarm or f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}"
+        derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
+        self.swarm = opts.swarm or derived
         self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.key_file = self.run_dir / "swarm.key"
