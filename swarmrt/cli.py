@@ -155,9 +155,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     if verified or ran or mission:
         print("result: NOT as in the paper")
         return 1
-    print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders), in the")
-    print("        model and in the running swarm; the corrected design never does, under csp semantics for")
-    print("        every k, under async faults, and over Zenoh on both emulated substrates")
+    if args.skip_verify:
+        print("result: as in the paper in the running swarms (the model checks were skipped): the flawed design")
+        print("        reaches an illegal meta-state, the corrected one never does")
+    else:
+        print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders), in the")
+        print("        model and in the running swarm; the corrected design never does, under csp semantics for")
+        print("        every k, under async faults, and over Zenoh on both emulated substrates")
     if args.world_duration > 0:
         print("        the corrected swarm also carries out the whole mission in the world without one")
     return 0
