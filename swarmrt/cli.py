@@ -27,6 +27,14 @@ PAPER_CHANNELS = {"path": "c"}
 
 Handler = Callable[[argparse.Namespace], int]
 
+# Subcommands that are whole programs with their own parsers (and the processes `swarmrt up` and compose start).
+PROCESSES = {
+    "supervise": ("swarmrt.supervisor", "main"),
+    "router": ("swarmrt.router", "main"),
+    "certs": ("swarmrt.certs", "main"),
+    "dash": ("tools.dash", "main"),
+}
+
 
 def _count(value: str) -> int:
     try:
@@ -571,6 +579,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_up)
 
     sub.add_parser("supervise", help="the live supervisor process (started by `swarmrt up`; see its --help)")
+    sub.add_parser("router", help="a Zenoh router, for swarms across machines (see its --help)")
+    sub.add_parser("certs", help="a CA and a TLS certificate per host, for tls/ endpoints (see its --help)")
+    sub.add_parser("dash", help="the live terminal dashboard of a running swarm (see its --help)")
 
     p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")
@@ -583,10 +594,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "supervise":  # its own parser: see `swarmrt supervise --help`
-        from swarmrt.supervisor import main as supervise
+    if argv and argv[0] in PROCESSES:  # programs with their own parser: see `swarmrt NAME --help`
+        import importlib
 
-        return supervise(argv[1:])
+        module, function = PROCESSES[argv[0]]
+        program: Callable[[list[str]], int] = getattr(importlib.import_module(module), function)
+        return program(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler = args.handler

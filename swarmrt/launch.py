@@ -199,6 +199,7 @@ class Swarm:
                     "seed": self.opts.seed,
                     "swarm": self.swarm,
                     "start_at_ns": self.start_at_ns,
+                    "ports": self.ports,
                     "commands": {n: p.args for n, p in self.procs.items()},
                     "pids": {n: p.pid for n, p in self.procs.items()},
                 },

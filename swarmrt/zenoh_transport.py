@@ -179,7 +179,7 @@ def _resolve(env: Mapping[str, str], given: Mapping[str, tuple[Any, str]]) -> Ze
     for name, var in (("listen", ENV_LISTEN), ("connect", ENV_CONNECT)):
         if (s := source(name, var)) is not None:
             value, where = s
-            kwargs[name] = _parse_endpoints(value, where, listen=name == "listen")
+            kwargs[name] = parse_endpoints(value, where, listen=name == "listen")
             if name == "connect":
                 where_connect = where
     if (lease := source("lease_ms", ENV_LEASE_MS)) is not None:
@@ -230,7 +230,7 @@ def _check_client(opts: ZenohOptions, where: str) -> None:
         raise UsageError(f"{where}: client mode needs the endpoint of a Zenoh router to connect to, found none")
 
 
-def _parse_endpoints(value: Any, where: str, *, listen: bool) -> tuple[str, ...]:
+def parse_endpoints(value: Any, where: str, *, listen: bool) -> tuple[str, ...]:
     items: list[Any]
     if isinstance(value, str):
         items = [part.strip() for part in value.split(",")]
@@ -313,11 +313,11 @@ def zenoh_config(opts: ZenohOptions) -> zenoh.Config:
         try:
             config.insert_json5(key, json.dumps(value))
         except zenoh.ZError as exc:
-            raise UsageError(f"zenoh config {key}={value!r}: {_zenoh_message(exc)}") from None
+            raise UsageError(f"zenoh config {key}={value!r}: {zenoh_message(exc)}") from None
     return config
 
 
-def _zenoh_message(exc: BaseException) -> str:
+def zenoh_message(exc: BaseException) -> str:
     """Zenoh's error text without the source locations of its Rust code."""
     text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc))
     return text.strip().strip("'\"")
@@ -450,11 +450,11 @@ class ZenohTransport:
             try:
                 entity.undeclare()
             except zenoh.ZError as exc:  # the session may already be gone; closing it is what matters
-                log.debug("undeclare failed: %s", _zenoh_message(exc))
+                log.debug("undeclare failed: %s", zenoh_message(exc))
         try:
             self._session.close()
         except zenoh.ZError as exc:
-            log.debug("session close failed: %s", _zenoh_message(exc))
+            log.debug("session close failed: %s", zenoh_message(exc))
         atexit.unregister(self.close)
 
     # -- extras ----------------------------------------------------------------------------------------
@@ -521,7 +521,7 @@ def _open_session(opts: ZenohOptions) -> Any:
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
-        text = _zenoh_message(exc)
+        text = zenoh_message(exc)
         for ep in opts.listen:
             if ep in text or ep.split("?")[0].split("#")[0] in text:
                 reason = "address already in use" if "in use" in text else text

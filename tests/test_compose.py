@@ -1,0 +1,209 @@
+"""compose.yaml: valid for docker-compose, and every service runs a valid swarmrt command (nothing is started)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from swarmrt.cli import build_parser
+from swarmrt.launch import Swarm, UpOptions
+from swarmrt.spec import load_spec
+from swarmrt.substrate import load_profile
+from swarmrt.zenoh_transport import options_from_args
+
+ROOT = Path(__file__).resolve().parent.parent
+COMPOSE = ROOT / "compose.yaml"
+KEY_FILE = "/run/secrets/swarm_key"
+SWARMRT_SERVICES = ["world", "supervisor", "robot-0", "robot-1", "robot-2", "dashboard"]
+_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
+
+
+def _substitute(value: Any, env: dict[str, str]) -> Any:
+    """Compose's ``${VAR:-default}`` interpolation, over a parsed YAML tree."""
+    if isinstance(value, str):
+        return _VAR.sub(lambda m: env.get(m.group(1)) or (m.group(2) or ""), value)
+    if isinstance(value, list):
+        return [_substitute(v, env) for v in value]
+    if isinstance(value, dict):
+        return {k: _substitute(v, env) for k, v in value.items()}
+    return value
+
+
+def _compose(env: dict[str, str] | None = None) -> dict[str, Any]:
+    doc: dict[str, Any] = yaml.safe_load(COMPOSE.read_text())
+    return dict(_substitute(doc, env or {}))
+
+
+def _parse(cmd: list[str]) -> tuple[str, argparse.Namespace]:
+    """Which program ``cmd`` runs and its arguments, parsed by that program's own parser (exits are failures)."""
+    try:
+        if cmd[:3] == ["python", "-m", "robots"]:
+            from robots.process import parser as robot_parser
+
+            return "robot", robot_parser().parse_args(cmd[3:])
+        if cmd[:3] == ["python", "-m", "world"]:
+            from world.server import parser as world_parser
+
+            return "world", world_parser().parse_args(cmd[3:])
+        if cmd[:2] == ["swarmrt", "supervise"]:
+            from swarmrt.supervisor import parser as supervisor_parser
+
+            return "supervisor", supervisor_parser().parse_args(cmd[2:])
+        if cmd[:2] == ["swarmrt", "dash"]:
+            dash = pytest.importorskip("tools.dash", reason="the dashboard (tools/dash.py) is not there yet")
+            return "dash", dash.parser().parse_args(cmd[2:])
+        if cmd[:1] == ["swarmrt"]:
+            return cmd[1], build_parser().parse_args(cmd[1:])
+    except SystemExit as exc:
+        pytest.fail(f"{cmd}: rejected by its argument parser (exit {exc.code})")
+    pytest.fail(f"{cmd}: not a swarmrt program")
+
+
+def _flags(cmd: list[str]) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for i, arg in enumerate(cmd):
+        if arg.startswith("--"):
+            value = cmd[i + 1] if i + 1 < len(cmd) and not cmd[i + 1].startswith("--") else ""
+            out.setdefault(arg, []).append(value)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- structure
+
+
+def test_services_and_shared_settings() -> None:
+    doc = _compose()
+    services = doc["services"]
+    assert set(services) == {"router", *SWARMRT_SERVICES}
+    router = services["router"]
+    assert router["image"].startswith("eclipse/zenoh:")
+    assert "tcp/0.0.0.0:7447" in router["command"]
+    assert doc["secrets"]["swarm_key"]["file"] == "./swarm.key"
+    for name in SWARMRT_SERVICES:
+        svc = services[name]
+        assert svc["image"] == "swarmrt:latest"
+        assert svc["build"] == "."
+        assert svc["environment"]["SWARMRT_ZENOH_MODE"] == "client"
+        assert svc["environment"]["SWARMRT_ZENOH_CONNECT"] == "tcp/router:7447"
+        assert svc["secrets"] == ["swarm_key"]
+        assert "router" in svc["depends_on"]
+        assert _flags(svc["command"])["--key-file"] == [KEY_FILE]
+    assert services["dashboard"]["tty"] is True
+    assert services["dashboard"]["stdin_open"] is True
+
+
+def test_dockerfile_installs_the_project() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    assert re.search(r"^FROM python:3\.11-slim\b", text, re.M)
+    assert re.search(r"^RUN pip install \.", text, re.M)
+    ignored = (ROOT / ".dockerignore").read_text().split()
+    assert {".venv", ".git", "runs", "*.key"} <= set(ignored)
+
+
+@pytest.mark.parametrize("env", [{}, {"SWARMRT_SPEC": "robots/specs/paper_flawed.yaml", "SWARMRT_SEED": "7"}])
+def test_variables_reach_every_command(env: dict[str, str]) -> None:
+    doc = _compose(env)
+    for name in SWARMRT_SERVICES:
+        flags = _flags(doc["services"][name]["command"])
+        if "--spec" in flags:
+            assert flags["--spec"] == [env.get("SWARMRT_SPEC", "robots/specs/paper_corrected.yaml")]
+        if "--seed" in flags:
+            assert flags["--seed"] == [env.get("SWARMRT_SEED", "1")]
+
+
+# ---------------------------------------------------------------------------------------------- commands
+
+
+@pytest.mark.parametrize("name", SWARMRT_SERVICES)
+def test_command_is_a_valid_invocation(name: str) -> None:
+    svc = _compose()["services"][name]
+    program, args = _parse(svc["command"])
+    expected = {"world": "world", "supervisor": "supervisor", "dashboard": "dash"}.get(name, "robot")
+    assert program == expected
+    assert args.swarm == "compose"
+    assert args.key_file == KEY_FILE
+    # the Zenoh options the process would build from its environment: a client of the router
+    opts = options_from_args(args, svc["environment"])
+    assert (opts.mode, opts.connect) == ("client", ("tcp/router:7447",))
+    # the files the image holds at /app are the repository's
+    spec = load_spec(str(ROOT / args.spec)) if getattr(args, "spec", None) else None
+    assert args.robots == 3
+    if program != "world":
+        assert spec is not None and spec.robots == 3
+    if program in ("robot", "world", "supervisor"):
+        assert args.run_dir == "/runs/compose"
+    if program == "robot":
+        assert spec is not None
+        assert args.id == int(name.rsplit("-", 1)[1])
+        assert args.world
+        load_profile(args.substrate, spec, args.sub)
+
+
+def test_robots_have_distinct_ids_and_agree() -> None:
+    services = _compose()["services"]
+    parsed = [_parse(services[f"robot-{i}"]["command"])[1] for i in range(3)]
+    assert sorted(a.id for a in parsed) == [0, 1, 2]
+    for field in ("spec", "robots", "substrate", "seed", "swarm", "run_dir", "variant", "start_at"):
+        assert len({getattr(a, field) for a in parsed}) == 1, field
+    world = _parse(services["world"]["command"])[1]
+    assert (world.robots, world.substrate, world.seed) == (parsed[0].robots, parsed[0].substrate, parsed[0].seed)
+
+
+def test_commands_match_swarmrt_up(tmp_path: Path) -> None:
+    """Each service passes the flags `swarmrt up --world` passes (the Zenoh ones come from the environment)."""
+    swarm = Swarm(
+        UpOptions(
+            spec=str(ROOT / "robots/specs/paper_corrected.yaml"),
+            world=True,
+            zenoh_mode="client",
+            zenoh_connect=["tcp/router:7447"],
+            run_dir=str(tmp_path),
+        )
+    )
+    services = _compose()["services"]
+    zenoh = {"--zenoh-mode", "--zenoh-connect", "--zenoh-listen"}
+    cases = [
+        ("supervisor", swarm.supervisor_cmd(), {"--quiet"}),  # in a container the verdicts go to its log
+        ("world", swarm.world_cmd(), set()),
+        *((f"robot-{i}", swarm.robot_cmd(i), set()) for i in range(3)),
+    ]
+    for name, up_cmd, not_here in cases:
+        ours, theirs = _flags(services[name]["command"]), _flags(up_cmd)
+        assert set(ours) == set(theirs) - zenoh - not_here, name
+        for flag in ("--robots", "--substrate", "--seed", "--variant", "--window-ms", "--stall-s", "--id"):
+            if flag in theirs:
+                assert ours[flag] == theirs[flag], (name, flag)
+
+
+# ---------------------------------------------------------------------------------------------- docker-compose
+
+
+def test_docker_compose_config(tmp_path: Path) -> None:
+    exe = shutil.which("docker-compose")
+    if exe is None:
+        pytest.skip("docker-compose is not installed (Debian: apt-get install docker-compose)")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("SWARMRT_", "ZENOH_", "COMPOSE_"))}
+    env["SWARMRT_KEY_FILE"] = str(tmp_path / "swarm.key")
+    proc = subprocess.run(
+        [exe, "--project-directory", str(ROOT), "-f", str(COMPOSE), "config"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    resolved = yaml.safe_load(proc.stdout)
+    ours = _compose({"SWARMRT_KEY_FILE": env["SWARMRT_KEY_FILE"]})
+    assert set(resolved["services"]) == set(ours["services"])
+    for name, svc in resolved["services"].items():
+        assert [str(a) for a in svc["command"]] == ours["services"][name]["command"], name
+    assert resolved["secrets"]["swarm_key"]["file"] == env["SWARMRT_KEY_FILE"]

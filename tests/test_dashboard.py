@@ -1,0 +1,424 @@
+"""The live dashboard: its pure model and rendering (fed sealed envelopes), and ``swarmrt dash`` in tmux."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rich.console import Console
+
+from swarmrt.dashboard import Model, Snapshot, WorldView, arena_map, render, sparkline
+from swarmrt.hlc import Hlc
+from swarmrt.launch import Swarm, UpOptions
+from swarmrt.messages import BROADCAST, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
+from swarmrt.spec import Spec, load_spec
+from tools import dash
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = ROOT / "robots" / "specs"
+CORRECTED = SPECS / "paper_corrected.yaml"
+FLAWED = SPECS / "paper_flawed.yaml"
+SWARM = "dash-test"
+T0 = 1_700_000_000.0  # the "now" of the first input, in seconds
+
+
+class Feed:
+    """Seals transitions the way robots do and opens them the way the dashboard does."""
+
+    def __init__(self, spec: Spec, k: int = 3) -> None:
+        self.key = generate_key()
+        self.k = k
+        self.sealers = [Sealer(self.key, SWARM, i, 1) for i in range(k)]
+        self.supervisor = Sealer(self.key, SWARM, SUPERVISOR, 1)
+        self.opener = Opener(self.key, SWARM, k)
+        self.model = Model(spec, k, swarm=SWARM)
+        self.steps = [0] * k
+        self.states = [spec.initial] * k
+        self.wall = int(T0 * 1e9)
+
+    def env(self, robot: int, kind: MsgKind, round_: int, body: dict[str, Any], receiver: int = BROADCAST) -> Envelope:
+        self.wall += 1000
+        return self.opener.open(self.sealers[robot].seal(receiver, kind, round_, Hlc(self.wall, 0), body))
+
+    def move(self, robot: int, dst: str, label: str, now: float, round_: int = 0, master: int = -1) -> None:
+        body = {
+            "src": self.states[robot],
+            "dst": dst,
+            "label": label,
+            "master": master,
+            "path": None,
+            "restarts": 0,
+            "step": self.steps[robot],
+        }
+        self.model.on_transition(self.env(robot, MsgKind.TRANSITION, round_, body), T0 + now)
+        self.steps[robot] += 1
+        self.states[robot] = dst
+
+    def boot_all(self, now: float = 0.0, round_: int = 0) -> None:
+        for i in range(self.k):
+            self.model.on_presence(i, True, T0 + now)
+            self.move(i, self.states[i], "boot", now, round_)
+
+    def verdict(self, body: dict[str, Any], now: float) -> None:
+        self.wall += 1000
+        frame = self.supervisor.seal(BROADCAST, MsgKind.VERDICT, body["round"], Hlc(self.wall, 0), body)
+        self.model.on_verdict(self.opener.open(frame).body, T0 + now)
+
+    def snapshot(self, now: float) -> Snapshot:
+        return self.model.snapshot(T0 + now)
+
+
+def text_of(snap: Snapshot, **kw: Any) -> str:
+    console = Console(record=True, width=120)
+    console.print(render(snap, **kw))
+    return console.export_text()
+
+
+def row_of(text: str, robot: int) -> list[str]:
+    """The cells of robot ``robot``'s row in the robots table."""
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.split("│")]
+        if len(cells) > 10 and cells[1] == str(robot):
+            return cells[1:-1]
+    raise AssertionError(f"no row for robot {robot} in:\n{text}")
+
+
+# --------------------------------------------------------------------------- the corrected design
+
+
+def one_round(f: Feed) -> None:
+    """Round 0: robot 1 detects and leads, robots 0 and 2 follow."""
+    f.boot_all(0.0)
+    f.move(1, "detection", "locate", 1.0)
+    f.move(1, "consensus", "detect", 1.5)
+    f.move(0, "awaiting_path", "sync?", 1.52)
+    f.move(2, "awaiting_path", "sync?", 1.53)
+    f.move(1, "path_finding", "sync!", 1.55)
+
+
+def test_robot_rows_show_state_time_round_role_and_queue_position() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    snap = f.snapshot(2.0)
+    text = text_of(snap)
+    assert row_of(text, 0)[:6] == ["0", "awaiting_path", "0.5s", "0", "follower", "0"]
+    assert row_of(text, 1)[:6] == ["1", "path_finding", "0.5s", "0", "master", "1"]
+    assert row_of(text, 2)[:6] == ["2", "awaiting_path", "0.5s", "0", "follower", "2"]
+    assert all(row_of(text, i)[8] == "alive" for i in range(3))
+    assert "LEGAL (awaiting_path, path_finding, awaiting_path): one-path-finder holds" in text
+    assert snap.legal and snap.robots[1].role == "master" and snap.robots[1].queue_pos == 1
+    assert "q quit · p pause · 0-9 select" in text
+
+
+def test_candidate_role_and_the_queue_of_a_later_round() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0, round_=4)
+    f.move(2, "detection", "locate", 1.0, round_=4)
+    f.move(2, "consensus", "detect", 1.2, round_=4)
+    snap = f.snapshot(1.5)
+    r = snap.robots[2]
+    assert (r.state, r.role, r.round) == ("consensus", "candidate", 4)
+    assert [x.queue_pos for x in snap.robots] == [2, 0, 1]  # queue(4, 3) = (1, 2, 0)
+    assert row_of(text_of(snap), 2)[4] == "candidate"
+
+
+def test_the_consensus_round_with_its_master_and_duration() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    f.move(1, "path_following", "path!", 1.7, master=1)
+    f.move(0, "path_following", "path?", 1.75, master=1)
+    snap = f.snapshot(2.0)
+    (rd,) = snap.rounds
+    assert (rd.round, rd.master) == (0, 1)
+    assert rd.started == pytest.approx(T0 + 1.5) and rd.decided == pytest.approx(T0 + 1.55)
+    assert rd.duration == pytest.approx(0.05) and rd.path_sent == pytest.approx(T0 + 1.7)
+    text = text_of(snap)
+    line = next(ln for ln in text.splitlines() if re.search(r"│\s+0 │\s+1 │", ln))
+    assert [c.strip() for c in line.split("│")][1:7] == ["0", "1", "1.50s", "1.55s", "50 ms", "1.70s"]
+
+
+def test_time_in_state_survives_pseudo_transitions_and_duplicates_are_ignored() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    f.move(0, "detection", "locate", 1.0)
+    before = f.snapshot(3.0).robots[0]
+    stale = f.env(0, MsgKind.TRANSITION, 0, {**_body("idle", "detection", "locate"), "step": 1})
+    f.model.on_transition(stale, T0 + 2.5)  # the same step again: ignored
+    after = f.snapshot(3.0).robots[0]
+    assert before == after and after.in_state_s == pytest.approx(2.0)
+    assert f.model.transitions == 4
+
+
+def _body(src: str, dst: str, label: str) -> dict[str, Any]:
+    return {"src": src, "dst": dst, "label": label, "master": -1, "path": None, "restarts": 0, "step": 0}
+
+
+def test_a_crashed_robot_leaves_the_meta_state_and_a_stopped_one_is_not_a_crash() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    f.model.on_presence(1, False, T0 + 1.0)
+    f.move(2, "idle", "stop", 1.5)
+    f.model.on_presence(2, False, T0 + 1.6)
+    snap = f.snapshot(2.0)
+    assert [r.status for r in snap.robots] == ["alive", "crashed", "stopped"]
+    assert snap.meta == ("idle", None, None)
+    text = text_of(snap)
+    assert row_of(text, 1)[8] == "crashed" and row_of(text, 2)[8] == "stopped"
+    assert row_of(text, 1)[9] == "1.0s ago"
+    assert "LEGAL (idle, ✗, ✗)" in text
+    f.move(1, "idle", "boot", 2.5)  # it came back
+    assert f.snapshot(3.0).robots[1].status == "alive"
+
+
+# --------------------------------------------------------------------------- the flawed design
+
+
+def test_the_flawed_design_with_two_robots_in_path_finding_is_shown_illegal_in_red() -> None:
+    f = Feed(load_spec(FLAWED))
+    f.boot_all(0.0, round_=-1)
+    for i, at in ((0, 1.0), (1, 1.1)):
+        f.move(i, "detection", "locate", at, round_=-1)
+        f.move(i, "path_finding", "detect", at + 0.3, round_=-1)
+    f.verdict(
+        {
+            "verdict": "illegal-meta-state",
+            "text": "invariant one-path-finder violated by robots 0, 1",
+            "robots": [0, 1],
+            "round": -1,
+            "start": [f.wall, 0],
+            "end": None,
+        },
+        1.45,
+    )
+    snap = f.snapshot(2.0)
+    assert not snap.legal and snap.broken[0].name == "one-path-finder" and snap.broken[0].robots == (0, 1)
+    assert [r.role for r in snap.robots] == ["-", "-", "-"] and snap.rounds == ()
+    console = Console(record=True, width=120, force_terminal=True, color_system="truecolor")
+    console.print(render(snap))
+    plain = console.export_text(clear=False)
+    styled = console.export_text(styles=True)
+    wanted = (
+        "ILLEGAL (path_finding, path_finding, idle): one-path-finder broken by robots 0, 1 in {path_finding}, at most 1"
+    )
+    assert wanted in plain
+    line = next(ln for ln in styled.splitlines() if "ILLEGAL" in ln)
+    assert re.search(r"\x1b\[[0-9;]*41[;m]", line), repr(line)  # on a red background
+    assert "illegal-meta-state: invariant one-path-finder violated by robots 0, 1" in plain
+    assert "no consensus block in this design" in plain
+    assert row_of(plain, 0)[:6] == ["0", "path_finding", "0.7s", "-", "-", "-"]
+
+
+def test_the_verdict_log_keeps_the_last_n() -> None:
+    spec = load_spec(CORRECTED)
+    m = Model(spec, 3, verdicts=3)
+    for i in range(5):
+        m.on_verdict({"verdict": "crash", "text": f"robot {i} went down", "robots": [i], "round": 0}, T0 + i)
+    snap = m.snapshot(T0 + 5)
+    assert [v.text for v in snap.verdicts] == ["robot 2 went down", "robot 3 went down", "robot 4 went down"]
+    text = text_of(snap)
+    assert "crash: robot 4 went down" in text and "robot 1 went down" not in text
+
+
+# --------------------------------------------------------------------------- the world
+
+
+WORLD = {
+    "time": 12.5,
+    "step": 750,
+    "episode": 2,
+    "robots": [[-1.95, 1.9, 0.0], [0.0, 0.0, 1.5707963], [1.95, -1.95, 3.1415926]],  # cell centres
+    "target": [0.65, -0.65, 0.0],
+    "decoys": [[-0.95, -0.95, 0.0]],
+    "in_goal": False,
+}
+
+
+def test_the_mini_map_draws_robots_target_decoys_and_goal() -> None:
+    m = Model(load_spec(CORRECTED), 3)
+    m.on_world_state(WORLD, T0)
+    w = m.snapshot(T0).world
+    assert isinstance(w, WorldView) and w.episode == 2
+    lines = arena_map(w, width=40, height=20)
+    assert lines[0] == lines[-1] == "+" + "-" * 40 + "+"
+    assert len(lines) == 22 and all(len(ln) == 42 for ln in lines)
+    grid = [ln[1:-1] for ln in lines[1:-1]]
+    assert grid[0][0] == "0" and grid[10][20] == "1" and grid[19][39] == "2"  # y up, x right
+    assert grid[13][26] == "T" and grid[14][10] == "o"
+    # the goal (1.1, 1.1)-(1.9, 1.9): the top-right corner, about columns 31..39, rows 0..4
+    assert all(grid[r][c] == "░" for r in range(1, 5) for c in range(32, 39))
+    assert grid[6][30] == " "
+    text = text_of(m.snapshot(T0))
+    assert "arena · episode 2 · t 12.5s" in text
+    for ch in ("0", "1", "2", "T", "o", "░"):
+        assert any(ch in ln and "|" in ln for ln in text.splitlines()), ch
+    assert row_of(text, 1)[6] == "+0.00 +0.00  +90°"
+
+
+def test_without_a_world_the_map_says_so() -> None:
+    text = text_of(Model(load_spec(CORRECTED), 3).snapshot(T0))
+    assert "no world: no world/state seen" in text
+
+
+# --------------------------------------------------------------------------- network, detail, footer
+
+
+def test_messages_are_counted_per_robot_and_drawn_as_sparklines() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    body = {"channel": "path", "data": 1}
+    for s in range(6):
+        for _ in range(s + 1):  # robot 0 broadcasts more and more
+            f.model.on_message(f.env(0, MsgKind.PLAIN, 0, body), T0 + s + 0.5)
+    f.model.on_message(f.env(1, MsgKind.PLAIN, 0, body, receiver=2), T0 + 5.5)
+    snap = f.snapshot(5.9)
+    assert [(r.msgs_in, r.msgs_out) for r in snap.robots] == [(0, 21), (21, 1), (22, 0)]
+    assert snap.rates_out[0][-6:] == (1, 2, 3, 4, 5, 6)
+    assert sparkline([0, 1, 2, 4, 8]) == " ▂▃▅█"
+    text = text_of(snap)
+    assert row_of(text, 0)[7] == "0/21" and row_of(text, 2)[7] == "22/0"
+    assert any("▂▃▄▅▆█" in ln.replace(" ", "") for ln in text.splitlines()), text
+
+
+def test_the_selected_robot_detail_and_the_paused_footer() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    text = text_of(f.snapshot(2.0), selected=1, paused=True)
+    assert "robot 1" in text and "round 0 · role master" in text and "queue position 1 of [0 1 2]" in text
+    assert "state path_finding for 0.5s" in text and "last event sync!" in text
+    assert "PAUSED q quit · p pause · 0-9 select" in text
+    assert "press 0-9 to select a robot" in text_of(f.snapshot(2.0))
+    assert "faults" in text and "none" in text
+
+
+# --------------------------------------------------------------------------- the adapter, without Zenoh
+
+
+def _args(**kw: Any) -> argparse.Namespace:
+    return dash.parser().parse_args([x for k, v in kw.items() for x in (f"--{k.replace('_', '-')}", str(v))])
+
+
+def _run_dir(tmp_path: Path, key: bytes) -> Path:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "swarm.key").write_text(key.hex())
+    cmd = ["python", "-m", "robots", "--zenoh-mode", "peer", "--zenoh-listen", "tcp/127.0.0.1:17001"]
+    (run / "run.json").write_text(
+        json.dumps(
+            {
+                "spec": str(CORRECTED),
+                "robots": 3,
+                "swarm": SWARM,
+                "commands": {
+                    "supervisor": [*cmd[:-1], "tcp/127.0.0.1:17000"],
+                    "robot-0": [*cmd, "--zenoh-connect", "tcp/127.0.0.1:17000"],
+                },
+            }
+        )
+    )
+    return run
+
+
+def test_the_adapter_reads_the_run_directory(tmp_path: Path) -> None:
+    key = generate_key()
+    run = _run_dir(tmp_path, key)
+    t = dash.resolve(_args(run_dir=run), {})
+    assert (t.swarm, t.key, t.robots, t.spec_path) == (SWARM, key, 3, str(CORRECTED))
+    assert t.zenoh.mode == "peer" and t.zenoh.connect == ("tcp/127.0.0.1:17000", "tcp/127.0.0.1:17001")
+    assert t.zenoh.listen == ()
+    t = dash.resolve(_args(run_dir=run, zenoh_connect="tcp/127.0.0.1:7447"), {})
+    assert t.zenoh.connect == ("tcp/127.0.0.1:7447",)
+
+
+def test_the_adapter_reports_errors_as_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert dash.main(["--run-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("dash: error: ") and "no run.json" in err and "\n" not in err
+    assert dash.main(["--swarm", SWARM, "--spec", str(CORRECTED), "--key-file", str(tmp_path / "nope")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Path) -> None:
+    key = generate_key()
+    d = dash.Dash(dash.resolve(_args(run_dir=_run_dir(tmp_path, key)), {}))
+    good = Sealer(key, SWARM, 0, time.time_ns())
+    body = {"src": "idle", "dst": "idle", "label": "boot", "master": -1, "path": None, "restarts": 0, "step": 0}
+    frame = good.seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
+    forged = Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
+    d.put("state", frame)
+    d.put("state", forged)
+    d.put("alive", ("robot/0/alive", True))
+    for ch in "2p":
+        d.put("key", ch)
+    d.drain()
+    snap = d.model.snapshot(time.time())
+    assert snap.robots[0].state == "idle" and snap.robots[0].alive and snap.rejected == 1
+    assert d.selected == 2 and d.paused
+    d.on_key("2")
+    d.on_key("9")  # no robot 9
+    d.on_key("q")
+    assert d.selected is None and d.quit.is_set()
+
+
+# --------------------------------------------------------------------------- end to end, in tmux
+
+
+def _tmux(sock: str, *args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["tmux", "-L", sock, *args], capture_output=True, text=True, timeout=10, check=check)
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(90)
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")
+def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
+    sock = f"swarmrt-dash-{tmp_path.name}"[:60]
+    rc_file = tmp_path / "dash.rc"
+    swarm = Swarm(UpOptions(spec=str(CORRECTED), duration=0, run_dir=str(tmp_path / "run")))
+    try:
+        swarm.start()
+        cmd = (
+            f"unset COLUMNS LINES; cd {shlex.quote(str(ROOT))} && {shlex.quote(sys.executable)} -m tools.dash "
+            f"--run-dir {shlex.quote(str(swarm.run_dir))} 2>{shlex.quote(str(tmp_path / 'dash.err'))}; "
+            f"echo $? > {shlex.quote(str(rc_file))}"
+        )
+        _tmux(sock, "new-session", "-d", "-s", "dash", "-x", "140", "-y", "50", cmd)
+        deadline = time.monotonic() + 40
+        screen = ""
+        states = set(load_spec(CORRECTED).states)
+        while time.monotonic() < deadline:
+            screen = _tmux(sock, "capture-pane", "-p", "-t", "dash", check=False).stdout
+            rows = _rows(screen)
+            if len(rows) == 3 and all(r[1] in states for r in rows) and any(r[1] != "idle" for r in rows):
+                break
+            assert not rc_file.exists(), f"the dashboard exited: {(tmp_path / 'dash.err').read_text()}"
+            time.sleep(0.25)
+        rows = _rows(screen)
+        assert [r[0] for r in rows] == ["0", "1", "2"], screen
+        assert all(r[1] in states for r in rows) and any(r[1] != "idle" for r in rows), screen
+        assert "meta-state" in screen and "q quit · p pause · 0-9 select" in screen
+        _tmux(sock, "send-keys", "-t", "dash", "q")
+        deadline = time.monotonic() + 10
+        while not rc_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert rc_file.exists(), "the dashboard did not exit on q"
+        assert rc_file.read_text().strip() == "0", (tmp_path / "dash.err").read_text()
+    finally:
+        _tmux(sock, "kill-server", check=False)
+        swarm.stop()
+
+
+def _rows(screen: str) -> list[list[str]]:
+    out = []
+    for line in screen.splitlines():
+        cells = [c.strip() for c in line.split("│")]
+        if len(cells) > 10 and cells[1].isdigit():
+            out.append(cells[1:-1])
+    return out
