@@ -206,7 +206,7 @@ class Rejected(Exception):
 # --------------------------------------------------------------------------- validation
 
 
-class _Bad(Exception):
+class SchemaError(Exception):
     """A value that does not fit its schema, at ``path``."""
 
     def __init__(self, path: str, message: str) -> None:
@@ -215,65 +215,66 @@ class _Bad(Exception):
         super().__init__(f"{path}: {message}")
 
 
-def _short(value: object, limit: int = 60) -> str:
+def short_repr(value: object, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _int(v: object, where: str, lo: int = INT64_MIN, hi: int = INT64_MAX) -> int:
+def check_int(v: object, where: str, lo: int = INT64_MIN, hi: int = INT64_MAX) -> int:
+    """``v`` as an int in ``lo..hi`` (a bool is not an int), else :class:`SchemaError` at ``where``."""
     if not isinstance(v, int) or isinstance(v, bool):
-        raise _Bad(where, f"expected an int, got {type(v).__name__}")
+        raise SchemaError(where, f"expected an int, got {type(v).__name__}")
     if not lo <= v <= hi:
-        raise _Bad(where, f"{_short(v)} is out of range {lo}..{hi}")
+        raise SchemaError(where, f"{short_repr(v)} is out of range {lo}..{hi}")
     return int(v)
 
 
 def _str(v: object, where: str, lo: int, hi: int) -> str:
     if not isinstance(v, str):
-        raise _Bad(where, f"expected a str, got {type(v).__name__}")
+        raise SchemaError(where, f"expected a str, got {type(v).__name__}")
     if not lo <= len(v) <= hi:
-        raise _Bad(where, f"a str of {len(v)} chars, expected {lo}..{hi}")
+        raise SchemaError(where, f"a str of {len(v)} chars, expected {lo}..{hi}")
     try:
         v.encode("utf-8")
     except UnicodeEncodeError:
-        raise _Bad(where, "the str is not encodable as UTF-8") from None
+        raise SchemaError(where, "the str is not encodable as UTF-8") from None
     return str(v)
 
 
 def _bool(v: object, where: str) -> bool:
     if not isinstance(v, bool):
-        raise _Bad(where, f"expected a bool, got {type(v).__name__}")
+        raise SchemaError(where, f"expected a bool, got {type(v).__name__}")
     return bool(v)
 
 
 def _pair(v: object, where: str, lo: int) -> tuple[int, int]:
     if not isinstance(v, list | tuple):
-        raise _Bad(where, f"expected an array of 2 ints, got {type(v).__name__}")
+        raise SchemaError(where, f"expected an array of 2 ints, got {type(v).__name__}")
     if len(v) != 2:
-        raise _Bad(where, f"expected an array of 2 ints, got {len(v)} elements")
-    return (_int(v[0], f"{where}[0]", lo), _int(v[1], f"{where}[1]", lo))
+        raise SchemaError(where, f"expected an array of 2 ints, got {len(v)} elements")
+    return (check_int(v[0], f"{where}[0]", lo), check_int(v[1], f"{where}[1]", lo))
 
 
 def _path_value(v: object, where: str, depth: int, budget: list[int]) -> Any:
     if v is None or isinstance(v, bool):
         value: Any = v
     elif isinstance(v, int):
-        value = _int(v, where)
+        value = check_int(v, where)
     elif isinstance(v, float):
         if not math.isfinite(v):
-            raise _Bad(where, f"the float {v!r} is not finite")
+            raise SchemaError(where, f"the float {v!r} is not finite")
         value = float(v)
     elif isinstance(v, str):
         value = _str(v, where, 0, PATH_STR_MAX)
     elif isinstance(v, list | tuple):
         if depth >= PATH_DEPTH_MAX:
-            raise _Bad(where, f"arrays nested deeper than {PATH_DEPTH_MAX}")
+            raise SchemaError(where, f"arrays nested deeper than {PATH_DEPTH_MAX}")
         return tuple(_path_value(x, f"{where}[{i}]", depth + 1, budget) for i, x in enumerate(v))
     else:
-        raise _Bad(where, f"expected nil, bool, int, float, str or an array of them, got {type(v).__name__}")
+        raise SchemaError(where, f"expected nil, bool, int, float, str or an array of them, got {type(v).__name__}")
     budget[0] -= 1
     if budget[0] < 0:
-        raise _Bad(where, f"more than {PATH_LEAVES_MAX} scalars in one value")
+        raise SchemaError(where, f"more than {PATH_LEAVES_MAX} scalars in one value")
     return value
 
 
@@ -286,11 +287,11 @@ def _name(v: object, where: str) -> str:
 
 
 def _ref(v: object, where: str) -> int:  # a robot / round / ballot part, or -1 for none
-    return _int(v, where, -1)
+    return check_int(v, where, -1)
 
 
 def _count(v: object, where: str) -> int:
-    return _int(v, where, 0)
+    return check_int(v, where, 0)
 
 
 def _hlc_pair(v: object, where: str) -> tuple[int, int]:
@@ -307,33 +308,33 @@ def _ballot(v: object, where: str) -> tuple[int, int]:
 
 def _robots(v: object, where: str) -> tuple[int, ...]:
     if not isinstance(v, list | tuple):
-        raise _Bad(where, f"expected an array of robot ids, got {type(v).__name__}")
+        raise SchemaError(where, f"expected an array of robot ids, got {type(v).__name__}")
     if len(v) > VERDICT_ROBOTS_MAX:
-        raise _Bad(where, f"{len(v)} robots, at most {VERDICT_ROBOTS_MAX}")
-    return tuple(_int(x, f"{where}[{i}]", 0) for i, x in enumerate(v))
+        raise SchemaError(where, f"{len(v)} robots, at most {VERDICT_ROBOTS_MAX}")
+    return tuple(check_int(x, f"{where}[{i}]", 0) for i, x in enumerate(v))
 
 
 def _fault_args(v: object, where: str) -> dict[str, Any]:
     if not isinstance(v, Mapping):
-        raise _Bad(where, f"expected a map, got {type(v).__name__}")
+        raise SchemaError(where, f"expected a map, got {type(v).__name__}")
     if len(v) > FAULT_ARGS_MAX:
-        raise _Bad(where, f"{len(v)} entries, at most {FAULT_ARGS_MAX}")
+        raise SchemaError(where, f"{len(v)} entries, at most {FAULT_ARGS_MAX}")
     out: dict[str, Any] = {}
     for k, x in v.items():
-        name = _name(k, f"{where} key {_short(k)}")
+        name = _name(k, f"{where} key {short_repr(k)}")
         at = f"{where}.{name}"
         if x is None or isinstance(x, bool):
             out[name] = x
         elif isinstance(x, int):
-            out[name] = _int(x, at)
+            out[name] = check_int(x, at)
         elif isinstance(x, float):
             if not math.isfinite(x):
-                raise _Bad(at, f"the float {x!r} is not finite")
+                raise SchemaError(at, f"the float {x!r} is not finite")
             out[name] = float(x)
         elif isinstance(x, str):
             out[name] = _str(x, at, 0, FAULT_STR_MAX)
         else:
-            raise _Bad(at, f"expected nil, bool, int, float or str, got {type(x).__name__}")
+            raise SchemaError(at, f"expected nil, bool, int, float or str, got {type(x).__name__}")
     return out
 
 
@@ -374,17 +375,17 @@ _SCHEMAS: dict[MsgKind, dict[str, _Check]] = {
 
 
 def _check_body(kind: MsgKind, body: object) -> dict[str, Any]:
-    """The normalised body (arrays as tuples, plain dicts), or :class:`_Bad` naming the key path."""
+    """The normalised body (arrays as tuples, plain dicts), or :class:`SchemaError` naming the key path."""
     if not isinstance(body, Mapping):
-        raise _Bad("body", f"expected a map, got {type(body).__name__}")
+        raise SchemaError("body", f"expected a map, got {type(body).__name__}")
     schema = _SCHEMAS[kind]
     for key in body:
         if key not in schema:
-            raise _Bad("body", f"unknown key {_short(key)} for {kind.name}")
+            raise SchemaError("body", f"unknown key {short_repr(key)} for {kind.name}")
     out: dict[str, Any] = {}
     for key, check in schema.items():
         if key not in body:
-            raise _Bad("body", f"missing key {key!r} for {kind.name}")
+            raise SchemaError("body", f"missing key {key!r} for {kind.name}")
         out[key] = check(body[key], f"body.{key}")
     return out
 
@@ -411,7 +412,7 @@ def _receiver_may(kind: MsgKind, receiver: int) -> bool:
 
 def _check_swarm(swarm: object) -> str:
     if not isinstance(swarm, str) or not _SWARM_RE.fullmatch(swarm):
-        raise UsageError(f"swarm id {_short(swarm)}: expected 1..64 characters of A-Z, a-z, 0-9, '_' and '-'")
+        raise UsageError(f"swarm id {short_repr(swarm)}: expected 1..64 characters of A-Z, a-z, 0-9, '_' and '-'")
     return swarm
 
 
@@ -471,11 +472,11 @@ class Sealer:
             or isinstance(sender, bool)
             or not (sender >= 0 or sender in (SUPERVISOR, OPERATOR))
         ):
-            raise ValueError(f"sender {_short(sender)}: expected a robot id >= 0, SUPERVISOR or OPERATOR")
+            raise ValueError(f"sender {short_repr(sender)}: expected a robot id >= 0, SUPERVISOR or OPERATOR")
         self.sender = int(sender)
         try:
-            self.epoch = _int(epoch, "epoch", 0, U64_MAX)
-        except _Bad as e:
+            self.epoch = check_int(epoch, "epoch", 0, U64_MAX)
+        except SchemaError as e:
             raise ValueError(str(e)) from None
         self._seq = 0
 
@@ -487,20 +488,20 @@ class Sealer:
     def seal(self, receiver: int, kind: MsgKind, round: int, hlc: Hlc, body: Mapping[str, Any]) -> bytes:
         """One frame with the next seq; :class:`ValueError` (naming the field / key path) for bad input."""
         if isinstance(kind, bool) or not isinstance(kind, int) or int(kind) not in _KIND_VALUES:
-            raise ValueError(f"kind: {_short(kind)} is not a MsgKind")
+            raise ValueError(f"kind: {short_repr(kind)} is not a MsgKind")
         kind = MsgKind(int(kind))
         if not _sender_may(kind, self.sender):
             raise ValueError(f"sender {self.sender} may not send {kind.name}")
         try:
-            receiver = _int(receiver, "receiver", OPERATOR, INT64_MAX)
+            receiver = check_int(receiver, "receiver", OPERATOR, INT64_MAX)
             if not _receiver_may(kind, receiver):
-                raise _Bad("receiver", f"{receiver} may not receive {kind.name}")
+                raise SchemaError("receiver", f"{receiver} may not receive {kind.name}")
             round = _ref(round, "round")
             if not isinstance(hlc, tuple):
-                raise _Bad("hlc", f"expected an Hlc, got {type(hlc).__name__}")
+                raise SchemaError("hlc", f"expected an Hlc, got {type(hlc).__name__}")
             wall, logical = _hlc_pair(hlc, "hlc")
             norm = _check_body(kind, body)
-        except _Bad as e:
+        except SchemaError as e:
             raise ValueError(str(e)) from None
         if self._seq >= U64_MAX:
             raise ValueError(f"seq exhausted for epoch {self.epoch}: start a new epoch")
@@ -631,7 +632,7 @@ class Opener:
         if type(obj[0]) is not int:
             raise Rejected("malformed", f"the version is not an int but {type(obj[0]).__name__}")
         if obj[0] != VERSION:
-            raise Rejected("bad-version", f"version {_short(obj[0])}, expected {VERSION}")
+            raise Rejected("bad-version", f"version {short_repr(obj[0])}, expected {VERSION}")
         if len(obj) != _FIELDS:
             raise Rejected("malformed", f"{len(obj)} fields, expected {_FIELDS}")
         _, swarm, sender, receiver, kind, rnd, epoch, seq, wall, logical, body = obj
@@ -652,15 +653,15 @@ class Opener:
         if type(body) is not dict:
             raise Rejected("malformed", f"body is not a map but {type(body).__name__}")
         if swarm != self.swarm:
-            raise Rejected("wrong-swarm", f"swarm {_short(swarm)}, expected {self.swarm!r}")
+            raise Rejected("wrong-swarm", f"swarm {short_repr(swarm)}, expected {self.swarm!r}")
         if not self._known(sender):
             raise Rejected(
-                "bad-sender", f"sender {_short(sender)} is no robot of {self.robots}, supervisor or operator"
+                "bad-sender", f"sender {short_repr(sender)} is no robot of {self.robots}, supervisor or operator"
             )
         if not (self._known(receiver) or receiver == BROADCAST):
-            raise Rejected("bad-receiver", f"receiver {_short(receiver)} is unknown")
+            raise Rejected("bad-receiver", f"receiver {short_repr(receiver)} is unknown")
         if kind not in _KIND_VALUES:
-            raise Rejected("unknown-kind", f"kind {_short(kind)}")
+            raise Rejected("unknown-kind", f"kind {short_repr(kind)}")
         mkind = MsgKind(kind)
         if not _sender_may(mkind, sender):
             raise Rejected("bad-sender", f"sender {sender} may not send {mkind.name}")
@@ -674,10 +675,10 @@ class Opener:
             ("hlc.logical", logical, 0, INT64_MAX),
         ):
             if not lo <= v <= hi:
-                raise Rejected("malformed", f"{name} {_short(v)} is out of range {lo}..{hi}")
+                raise Rejected("malformed", f"{name} {short_repr(v)} is out of range {lo}..{hi}")
         try:
             norm = _check_body(mkind, body)
-        except _Bad as e:
+        except SchemaError as e:
             raise Rejected("bad-body", f"{mkind.name} {e}") from None
         self._fresh(sender, epoch, seq, wall)
         return Envelope(self.swarm, sender, receiver, mkind, rnd, epoch, seq, Hlc(wall, logical), norm)

@@ -63,7 +63,7 @@ from typing import Any
 import msgpack
 
 from swarmrt.errors import UsageError
-from swarmrt.messages import no_ext, strict_pairs
+from swarmrt.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs
 from world.scene import Command, Pose
 
 __all__ = [
@@ -171,36 +171,17 @@ class WorldRejected(Exception):
 # ------------------------------------------------------------------------------------------ validation
 
 
-class _Bad(Exception):
-    def __init__(self, path: str, message: str) -> None:
-        self.path = path
-        super().__init__(f"{path}: {message}")
-
-
-def _short(value: object, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _int(v: object, where: str, lo: int, hi: int = INT64_MAX) -> int:
-    if type(v) is not int:
-        raise _Bad(where, f"expected an int, got {type(v).__name__}")
-    if not lo <= v <= hi:
-        raise _Bad(where, f"{_short(v)} is out of range {lo}..{hi}")
-    return v
-
-
 def _float(v: object, where: str, bound: float) -> float:
     if type(v) is not float:
-        raise _Bad(where, f"expected a float, got {type(v).__name__}")
+        raise SchemaError(where, f"expected a float, got {type(v).__name__}")
     if not math.isfinite(v) or abs(v) > bound:
-        raise _Bad(where, f"{v!r} is not a finite float within +-{bound:g}")
+        raise SchemaError(where, f"{v!r} is not a finite float within +-{bound:g}")
     return v
 
 
 def _pose(v: object, where: str) -> Pose:
     if type(v) is not tuple or len(v) != 3:
-        raise _Bad(where, f"expected [x, y, theta], got {_short(v)}")
+        raise SchemaError(where, f"expected [x, y, theta], got {short_repr(v)}")
     return (
         _float(v[0], f"{where}[0]", COORD_MAX),
         _float(v[1], f"{where}[1]", COORD_MAX),
@@ -210,31 +191,33 @@ def _pose(v: object, where: str) -> Pose:
 
 def _poses(v: object, where: str, lo: int, hi: int) -> tuple[Pose, ...]:
     if type(v) is not tuple:
-        raise _Bad(where, f"expected an array of poses, got {type(v).__name__}")
+        raise SchemaError(where, f"expected an array of poses, got {type(v).__name__}")
     if not lo <= len(v) <= hi:
-        raise _Bad(where, f"{len(v)} poses, expected {lo}..{hi}" if lo != hi else f"{len(v)} poses, expected {lo}")
+        raise SchemaError(
+            where, f"{len(v)} poses, expected {lo}..{hi}" if lo != hi else f"{len(v)} poses, expected {lo}"
+        )
     return tuple(_pose(p, f"{where}[{i}]") for i, p in enumerate(v))
 
 
 def _jpeg(v: object, where: str) -> bytes:
     if type(v) is not bytes:
-        raise _Bad(where, f"expected bytes, got {type(v).__name__}")
+        raise SchemaError(where, f"expected bytes, got {type(v).__name__}")
     if not 2 < len(v) <= MAX_JPEG:
-        raise _Bad(where, f"{len(v)} bytes, expected 3..{MAX_JPEG}")
+        raise SchemaError(where, f"{len(v)} bytes, expected 3..{MAX_JPEG}")
     if not v.startswith(_JPEG_SOI):
-        raise _Bad(where, "not a JPEG (no start-of-image marker)")
+        raise SchemaError(where, "not a JPEG (no start-of-image marker)")
     return v
 
 
 def _fields(body: object, kind: str, names: tuple[str, ...]) -> Mapping[Any, Any]:
     if not isinstance(body, Mapping):
-        raise _Bad("body", f"expected a map, got {type(body).__name__}")
+        raise SchemaError("body", f"expected a map, got {type(body).__name__}")
     for key in body:
         if key not in names:
-            raise _Bad("body", f"unknown key {_short(key)} for {kind}")
+            raise SchemaError("body", f"unknown key {short_repr(key)} for {kind}")
     for key in names:
         if key not in body:
-            raise _Bad("body", f"missing key {key!r} for {kind}")
+            raise SchemaError("body", f"missing key {key!r} for {kind}")
     return body
 
 
@@ -242,14 +225,14 @@ def _check_body(kind: str, body: object, robots: int) -> dict[str, Any]:
     if kind == "state":
         b = _fields(body, kind, ("time", "step", "episode", "robots", "target", "decoys", "in_goal"))
         if type(b["in_goal"]) is not bool:
-            raise _Bad("body.in_goal", f"expected a bool, got {type(b['in_goal']).__name__}")
+            raise SchemaError("body.in_goal", f"expected a bool, got {type(b['in_goal']).__name__}")
         t = _float(b["time"], "body.time", 1e12)
         if t < 0:
-            raise _Bad("body.time", f"{t!r} is negative")
+            raise SchemaError("body.time", f"{t!r} is negative")
         return {
             "time": t,
-            "step": _int(b["step"], "body.step", 0),
-            "episode": _int(b["episode"], "body.episode", 0),
+            "step": check_int(b["step"], "body.step", 0),
+            "episode": check_int(b["episode"], "body.episode", 0),
             "robots": _poses(b["robots"], "body.robots", robots, robots),
             "target": _pose(b["target"], "body.target"),
             "decoys": _poses(b["decoys"], "body.decoys", 0, MAX_DECOYS),
@@ -258,17 +241,17 @@ def _check_body(kind: str, body: object, robots: int) -> dict[str, Any]:
     if kind == "cmd":
         b = _fields(body, kind, ("kind", "a", "b", "c"))
         if type(b["kind"]) is not str or b["kind"] not in ("diff", "omni"):
-            raise _Bad("body.kind", f"expected 'diff' or 'omni', got {_short(b['kind'])}")
+            raise SchemaError("body.kind", f"expected 'diff' or 'omni', got {short_repr(b['kind'])}")
         return {"kind": b["kind"], **{n: _float(b[n], f"body.{n}", CMD_MAX) for n in ("a", "b", "c")}}
     if kind == "frame":
         b = _fields(body, kind, ("robot", "step", "jpeg"))
         return {
-            "robot": _int(b["robot"], "body.robot", 0, robots - 1),
-            "step": _int(b["step"], "body.step", 0),
+            "robot": check_int(b["robot"], "body.robot", 0, robots - 1),
+            "step": check_int(b["step"], "body.step", 0),
             "jpeg": _jpeg(b["jpeg"], "body.jpeg"),
         }
     b = _fields(body, kind, ("step", "jpeg"))  # topdown
-    return {"step": _int(b["step"], "body.step", 0), "jpeg": _jpeg(b["jpeg"], "body.jpeg")}
+    return {"step": check_int(b["step"], "body.step", 0), "jpeg": _jpeg(b["jpeg"], "body.jpeg")}
 
 
 def _key_of(kind: str, sender: int, body: Mapping[str, Any]) -> str:
@@ -291,7 +274,7 @@ def _sender_may(kind: str, sender: int, robots: int) -> bool:
 
 def _check_swarm(swarm: object) -> str:
     if not isinstance(swarm, str) or not _SWARM_RE.fullmatch(swarm):
-        raise UsageError(f"swarm id {_short(swarm)}: expected 1..64 characters of A-Z, a-z, 0-9, '_' and '-'")
+        raise UsageError(f"swarm id {short_repr(swarm)}: expected 1..64 characters of A-Z, a-z, 0-9, '_' and '-'")
     return swarm
 
 
@@ -303,7 +286,7 @@ def _check_key(key: object, where: str) -> bytes:
 
 def _as_float(v: object, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise UsageError(f"{where}: expected a number, found {_short(v)}")
+        raise UsageError(f"{where}: expected a number, found {short_repr(v)}")
     return float(v)
 
 
@@ -372,13 +355,13 @@ class WorldSealer:
         self.swarm = _check_swarm(swarm)
         if isinstance(sender, bool) or not isinstance(sender, int) or not (sender == WORLD or 0 <= sender < MAX_ROBOTS):
             raise UsageError(
-                f"WorldSealer sender {_short(sender)}: expected a robot id 0..{MAX_ROBOTS - 1} or WORLD (-4)"
+                f"WorldSealer sender {short_repr(sender)}: expected a robot id 0..{MAX_ROBOTS - 1} or WORLD (-4)"
             )
         self._now_ns = now_ns
         if first_seq is None:
             first_seq = max(1, now_ns())
         if isinstance(first_seq, bool) or not isinstance(first_seq, int) or not 1 <= first_seq < INT64_MAX // 2:
-            raise UsageError(f"WorldSealer first_seq {_short(first_seq)}: expected an int in 1..2**62")
+            raise UsageError(f"WorldSealer first_seq {short_repr(first_seq)}: expected an int in 1..2**62")
         self.sender = sender
         self._seq = first_seq - 1
 
@@ -395,19 +378,19 @@ class WorldSealer:
         if t_ns is None:
             t_ns = self._now_ns()
         if kind not in KINDS:
-            raise UsageError(f"WorldSealer.seal: kind {_short(kind)} is not one of {', '.join(KINDS)}")
+            raise UsageError(f"WorldSealer.seal: kind {short_repr(kind)} is not one of {', '.join(KINDS)}")
         robots = self.sender + 1 if kind == "cmd" else MAX_ROBOTS
         if not _sender_may(kind, self.sender, robots):
             raise UsageError(f"WorldSealer.seal: sender {self.sender} may not send {kind!r}")
         if isinstance(t_ns, bool) or not isinstance(t_ns, int) or not 0 <= t_ns <= INT64_MAX:
-            raise UsageError(f"WorldSealer.seal: t_ns {_short(t_ns)} is not an int64 >= 0")
+            raise UsageError(f"WorldSealer.seal: t_ns {short_repr(t_ns)} is not an int64 >= 0")
         body = _coerce(kind, body)
         try:
             if kind == "state":
                 n = body.get("robots")
                 robots = len(n) if isinstance(n, tuple) and 1 <= len(n) <= MAX_ROBOTS else 1
             norm = _check_body(kind, body, robots)
-        except _Bad as e:
+        except SchemaError as e:
             raise UsageError(f"WorldSealer.seal {kind}: {e}") from None
         seq = self._seq + 1
         payload: bytes = msgpack.packb([VERSION, self.swarm, kind, self.sender, seq, t_ns, norm], use_bin_type=True)
@@ -438,9 +421,9 @@ class WorldOpener:
         self._mac = hmac.new(_check_key(key, "WorldOpener"), DOMAIN, hashlib.sha256)
         self.swarm = _check_swarm(swarm)
         if isinstance(robots, bool) or not isinstance(robots, int) or not 1 <= robots <= MAX_ROBOTS:
-            raise UsageError(f"WorldOpener robots {_short(robots)}: expected an int in 1..{MAX_ROBOTS}")
+            raise UsageError(f"WorldOpener robots {short_repr(robots)}: expected an int in 1..{MAX_ROBOTS}")
         if isinstance(max_skew_ns, bool) or not isinstance(max_skew_ns, int) or max_skew_ns < 0:
-            raise UsageError(f"WorldOpener max_skew_ns {_short(max_skew_ns)}: expected an int >= 0")
+            raise UsageError(f"WorldOpener max_skew_ns {short_repr(max_skew_ns)}: expected an int >= 0")
         self.robots = robots
         self._now_ns = now_ns
         self.max_skew_ns = max_skew_ns
@@ -498,7 +481,7 @@ class WorldOpener:
         if type(obj[0]) is not int:
             raise WorldRejected("malformed", f"the version is not an int but {type(obj[0]).__name__}")
         if obj[0] != VERSION:
-            raise WorldRejected("bad-version", f"version {_short(obj[0])}, expected {VERSION}")
+            raise WorldRejected("bad-version", f"version {short_repr(obj[0])}, expected {VERSION}")
         if len(obj) != _FIELDS:
             raise WorldRejected("malformed", f"{len(obj)} fields, expected {_FIELDS}")
         _, swarm, kind, sender, seq, t_ns, body = obj
@@ -508,21 +491,21 @@ class WorldOpener:
             if type(v) is not int:
                 raise WorldRejected("malformed", f"{name} is not an int but {type(v).__name__}")
         if not 1 <= seq <= INT64_MAX or not 0 <= t_ns <= INT64_MAX:
-            raise WorldRejected("malformed", f"seq {_short(seq)} or t_ns {_short(t_ns)} out of range")
+            raise WorldRejected("malformed", f"seq {short_repr(seq)} or t_ns {short_repr(t_ns)} out of range")
         if type(body) is not dict:
             raise WorldRejected("malformed", f"body is not a map but {type(body).__name__}")
         if swarm != self.swarm:
-            raise WorldRejected("wrong-swarm", f"swarm {_short(swarm)}, expected {self.swarm!r}")
+            raise WorldRejected("wrong-swarm", f"swarm {short_repr(swarm)}, expected {self.swarm!r}")
         if kind not in KINDS:
-            raise WorldRejected("unknown-kind", f"kind {_short(kind)}")
+            raise WorldRejected("unknown-kind", f"kind {short_repr(kind)}")
         if not _sender_may(kind, sender, self.robots):
-            raise WorldRejected("bad-sender", f"sender {_short(sender)} may not send {kind!r}")
+            raise WorldRejected("bad-sender", f"sender {short_repr(sender)} may not send {kind!r}")
         try:
             norm = _check_body(kind, body, self.robots)
-        except _Bad as e:
+        except SchemaError as e:
             raise WorldRejected("bad-body", f"{kind} {e}") from None
         if key is not None and key != _key_of(kind, sender, norm):
-            raise WorldRejected("wrong-key", f"a {kind} of sender {sender} on {_short(key)}")
+            raise WorldRejected("wrong-key", f"a {kind} of sender {sender} on {short_repr(key)}")
         stream = (sender, _stream(kind, norm))
         highest = self._highest.get(stream, 0)
         if seq <= highest:
