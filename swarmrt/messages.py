@@ -560,6 +560,42 @@ class _Window:
         self.bits = 1
 
 
+def unseal(
+    frame: object,
+    mac: Any,
+    *,
+    max_frame: int,
+    limits: Mapping[str, Any],
+    reject: Callable[[str, str], Exception],
+) -> object:
+    """Check a ``mac + payload`` frame's size and MAC (under the keyed ``mac`` template), then unpack
+    its payload with bounded msgpack ``limits``; anything wrong raises ``reject(reason, detail)``.
+
+    Shared by the protocol envelope and the world's messages: the MAC is checked before any
+    untrusted byte is parsed.
+    """
+    if isinstance(frame, memoryview):
+        if frame.nbytes > max_frame:
+            raise reject("oversize", f"{frame.nbytes} bytes, at most {max_frame}")
+        frame = frame.tobytes()
+    if not isinstance(frame, bytes | bytearray):
+        raise reject("malformed", f"a frame is bytes, got {type(frame).__name__}")
+    if len(frame) > max_frame:
+        raise reject("oversize", f"{len(frame)} bytes, at most {max_frame}")
+    if len(frame) <= MAC_BYTES:
+        raise reject("short", f"{len(frame)} bytes, no payload after the {MAC_BYTES}-byte MAC")
+    view = memoryview(frame)
+    payload = view[MAC_BYTES:]
+    check = mac.copy()
+    check.update(payload)
+    if not hmac.compare_digest(check.digest(), view[:MAC_BYTES]):
+        raise reject("bad-mac", "the MAC does not match the payload (wrong key or altered frame)")
+    try:
+        return msgpack.unpackb(payload, **limits)
+    except Exception as e:  # msgpack raises ValueError subclasses, UnicodeDecodeError, TypeError, ...
+        raise reject("malformed", f"not bounded msgpack ({type(e).__name__})") from None
+
+
 class Opener:
     """Authenticates, decodes and de-duplicates the frames of one swarm; see the module docstring."""
 
@@ -604,26 +640,7 @@ class Opener:
         return 0 <= who < self.robots or who in (SUPERVISOR, OPERATOR)
 
     def _open(self, frame: object) -> Envelope:
-        if isinstance(frame, memoryview):
-            if frame.nbytes > MAX_FRAME:
-                raise Rejected("oversize", f"{frame.nbytes} bytes, at most {MAX_FRAME}")
-            frame = frame.tobytes()
-        if not isinstance(frame, bytes | bytearray):
-            raise Rejected("malformed", f"a frame is bytes, got {type(frame).__name__}")
-        if len(frame) > MAX_FRAME:
-            raise Rejected("oversize", f"{len(frame)} bytes, at most {MAX_FRAME}")
-        if len(frame) <= MAC_BYTES:
-            raise Rejected("short", f"{len(frame)} bytes, no payload after the {MAC_BYTES}-byte MAC")
-        view = memoryview(frame)
-        payload = view[MAC_BYTES:]
-        mac = self._mac.copy()
-        mac.update(payload)
-        if not hmac.compare_digest(mac.digest(), view[:MAC_BYTES]):
-            raise Rejected("bad-mac", "the MAC does not match the payload (wrong key or altered frame)")
-        try:
-            obj = msgpack.unpackb(payload, **_UNPACK_LIMITS)
-        except Exception as e:  # msgpack raises ValueError subclasses, UnicodeDecodeError, TypeError, ...
-            raise Rejected("malformed", f"not bounded msgpack ({type(e).__name__})") from None
+        obj = unseal(frame, self._mac, max_frame=MAX_FRAME, limits=_UNPACK_LIMITS, reject=Rejected)
         return self._envelope(obj)
 
     def _envelope(self, obj: object) -> Envelope:

@@ -63,7 +63,7 @@ from typing import Any
 import msgpack
 
 from swarmrt.errors import UsageError
-from swarmrt.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs
+from swarmrt.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
 from world.scene import Command, Pose
 
 __all__ = [
@@ -86,7 +86,6 @@ __all__ = [
 
 VERSION = 1
 DOMAIN = b"swarmrt-world/1"
-MAC_BYTES = 32
 MAX_FRAME = 65536
 MAX_JPEG = 60000
 MAX_DECOYS = 32
@@ -454,25 +453,7 @@ class WorldOpener:
         return msg
 
     def _open(self, frame: object, key: object) -> WorldMsg:
-        if isinstance(frame, memoryview):
-            if frame.nbytes > MAX_FRAME:
-                raise WorldRejected("oversize", f"{frame.nbytes} bytes, at most {MAX_FRAME}")
-            frame = frame.tobytes()
-        if not isinstance(frame, bytes | bytearray):
-            raise WorldRejected("malformed", f"a frame is bytes, got {type(frame).__name__}")
-        if len(frame) > MAX_FRAME:
-            raise WorldRejected("oversize", f"{len(frame)} bytes, at most {MAX_FRAME}")
-        if len(frame) <= MAC_BYTES:
-            raise WorldRejected("short", f"{len(frame)} bytes, no payload after the {MAC_BYTES}-byte MAC")
-        view = memoryview(frame)
-        mac = self._mac.copy()
-        mac.update(view[MAC_BYTES:])
-        if not hmac.compare_digest(mac.digest(), view[:MAC_BYTES]):
-            raise WorldRejected("bad-mac", "the MAC does not match the payload (wrong key or altered frame)")
-        try:
-            obj = msgpack.unpackb(view[MAC_BYTES:], **self._limits)
-        except Exception as e:  # msgpack raises ValueError subclasses, UnicodeDecodeError, TypeError, ...
-            raise WorldRejected("malformed", f"not bounded msgpack ({type(e).__name__})") from None
+        obj = unseal(frame, self._mac, max_frame=MAX_FRAME, limits=self._limits, reject=WorldRejected)
         return self._message(obj, key)
 
     def _message(self, obj: object, key: object) -> WorldMsg:
