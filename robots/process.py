@@ -161,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
         sink=lambda rec: recorder.write(TRANSITION_TOPIC, rec, rec["wall_ns"]),
         variant=Variant(args.variant),
         config=NodeConfig(start_at_ns=args.start_at),
+        seed=args.seed,
     )
 
     def on_signal(signum: int, _frame: Any) -> None:

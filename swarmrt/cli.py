@@ -33,6 +33,8 @@ PROCESSES = {
     "router": ("swarmrt.router", "main"),
     "certs": ("swarmrt.certs", "main"),
     "dash": ("tools.dash", "main"),
+    "inject": ("tools.inject", "main"),
+    "scenario": ("tools.scenario", "main"),
 }
 
 

@@ -1,10 +1,11 @@
 """The live dashboard's pure core: a model of a running swarm and its rendering with rich.
 
 ``swarmrt dash`` (:mod:`tools.dash`) subscribes to a swarm's transitions, liveliness
-tokens, verdicts, protocol messages and the world's state, and feeds them to a
-:class:`Model`; a few times a second it takes a :class:`Snapshot` and draws it with
-:func:`render`.  Nothing here does I/O or reads a clock: every input carries its
-time (``now``, seconds on any one clock, e.g. the wall clock), so a test feeds
+tokens, verdicts, protocol messages, the robots' heartbeats (``STATS``), the
+operator's fault commands and the world's state, and feeds them to a
+:class:`Model`; a few times a second it takes a :class:`Snapshot` and draws it
+with :func:`render`.  Nothing here does I/O or reads a clock: every input carries
+its time (``now``, seconds on any one clock, e.g. the wall clock), so a test feeds
 sealed envelopes and compares the text.
 
 What the model derives
@@ -21,22 +22,53 @@ What the model derives
   authority; this is the picture of the moment;
 * the consensus rounds: when the first robot became a candidate (or follower),
   when the master entered the winner state (decided), when it sent the path;
-* the world: robot poses, the target, the decoys, the goal zone, the episode.
+* the world: robot poses, the target, the decoys, the goal zone, the episode;
+* from the heartbeats (:meth:`Model.on_stats`, one a second per robot): the
+  robot's own counters and clock skew (:class:`RobotStats`), the link matrix
+  and the faults in force (below);
+* the operator's last fault commands seen on ``fault/net``, with their age: what
+  was asked, not what is in force.
 
 Messages "in" count the frames addressed to a robot on the bus (its own key and
 every broadcast of another robot), before the receiver's substrate emulation
 drops or delays any: what was offered to it, not what it processed.
+
+The link matrix and the faults
+------------------------------
+Each heartbeat of robot ``dst`` carries, per sender ``src``, counters since that
+incarnation of ``dst`` started: messages delivered to it, lost by the substrate
+emulation (range, cone, loss) and dropped by injected faults, and the mean
+emulated delay of the delivered ones.  The model keeps a few seconds of these
+samples per ordered pair; a :class:`LinkCell` holds the deltas between the newest
+sample and the one ``link_window_s`` before it (or the oldest kept), so its
+:attr:`~LinkCell.loss` is ``(lost + faulted) / (delivered + lost + faulted)``
+over the recent past and its ``delay_ms`` the mean delay of the messages
+delivered then.  With one sample only the totals count.  A robot that restarted
+(its ``restarts`` grew, a new epoch, or a counter went down) starts its history
+afresh, so no delta is ever negative.  The network panel draws the matrix next
+to the message-rate sparklines: rows are senders, columns receivers, a cell
+reads ``4ms 0%`` (``·``: no traffic; red from 20 % loss, yellow from 5 %; dim when
+the receiver's heartbeat is older than ``stale_s`` or it is down).
+
+The faults in force are the union of what the live robots with a fresh
+heartbeat report (:class:`FaultRow`): each id once, with the robots reporting it
+and the least time left among them (counted down since each report; None: until
+healed).  The faults panel lists them ("none" when there are none), the robots
+whose clock is skewed (``robot 2 clock +300 ms``) and the last commands seen.
+Heartbeats from robots outside ``0..k-1`` are ignored and counted.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from rich.console import Group, JustifyMethod, RenderableType
+from rich.console import Console, ConsoleOptions, Group, JustifyMethod, RenderableType, RenderResult
+from rich.layout import Layout
 from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
@@ -50,9 +82,13 @@ __all__ = [
     "DEFAULT_GOAL",
     "DEFAULT_HALF",
     "FOOTER",
+    "CommandRow",
+    "FaultRow",
     "InvariantStatus",
+    "LinkCell",
     "Model",
     "RobotRow",
+    "RobotStats",
     "RoundRow",
     "Snapshot",
     "VerdictRow",
@@ -68,15 +104,34 @@ DEFAULT_HALF = 2.0  # the world's arena spans [-2, 2] m in x and y
 DEFAULT_GOAL = (1.1, 1.1, 1.9, 1.9)  # x0, y0, x1, y1 of the world's goal zone
 FOOTER = "q quit · p pause · 0-9 select"
 SPARK = "▁▂▃▄▅▆▇█"
-MAP_W = 40  # mini-map interior, in characters (a character is about twice as tall as wide)
-MAP_H = 18
+MAP_W = 36  # mini-map interior, in characters (a character is about twice as tall as wide)
+MAP_H = 14
+SIDE_W = MAP_W + 6  # the right-hand column (the arena with its border, in a panel), the faults
 GOAL_CHAR = "░"
 DECOY_CHAR = "o"
 TARGET_CHAR = "T"
 _PSEUDO = frozenset({"boot", "resync", "stop"})
+_HISTORY_MAX = 64  # samples kept per link, whatever the heartbeat rate
+LOSS_RED = 0.20  # a link cell is red from this loss fraction on
+LOSS_YELLOW = 0.05
 
 
 # --------------------------------------------------------------------------- the snapshot
+
+
+@dataclass(frozen=True)
+class RobotStats:
+    """A robot's latest heartbeat: its own counters (this incarnation) and clock skew."""
+
+    at: float  # ``now`` when it arrived
+    state: str
+    restarts: int
+    step: int
+    sent: int
+    received: int
+    rejected: int
+    skew_ms: float  # the robot's injected HLC offset
+    stale: bool  # older than the model's ``stale_s``, or the robot is down since
 
 
 @dataclass(frozen=True)
@@ -94,6 +149,7 @@ class RobotRow:
     last_seen: float | None  # ``now`` of the last transition or presence change
     label: str = ""  # the last transition's label
     restarts: int = 0
+    stats: RobotStats | None = None  # None: no heartbeat yet
 
     @property
     def alive(self) -> bool:
@@ -102,6 +158,60 @@ class RobotRow:
     @property
     def crashed(self) -> bool:
         return self.status == "crashed"
+
+    @property
+    def skew_ms(self) -> float | None:
+        """The clock offset the robot last reported (None: no heartbeat yet)."""
+        return None if self.stats is None else self.stats.skew_ms
+
+
+@dataclass(frozen=True)
+class LinkCell:
+    """Messages from one robot to another over the recent past, as the receiver counted them."""
+
+    delivered: int = 0
+    lost: int = 0  # by the substrate emulation (range, cone, loss)
+    faulted: int = 0  # by injected faults (partition, loss fault)
+    delay_ms: float | None = None  # the mean emulated delay of the delivered ones (None: none delivered)
+    stale: bool = False  # the receiver's heartbeat is old or it is down
+
+    @property
+    def dropped(self) -> int:
+        return self.lost + self.faulted
+
+    @property
+    def loss(self) -> float | None:
+        """The fraction dropped (lost or faulted); None without traffic."""
+        total = self.delivered + self.dropped
+        return self.dropped / total if total > 0 else None
+
+
+@dataclass(frozen=True)
+class FaultRow:
+    """A fault in force at one or more robots."""
+
+    id: str
+    text: str
+    left_s: float | None  # the least time left among the robots reporting it; None: until healed
+    robots: tuple[int, ...]  # the robots reporting it, sorted
+
+
+@dataclass(frozen=True)
+class CommandRow:
+    """A fault command seen on ``fault/net``."""
+
+    at: float
+    sender: int
+    action: str
+    args: tuple[tuple[str, Any], ...]
+
+    @property
+    def text(self) -> str:
+        """``set f3 loss p=0.5 for_s=10``: the id and kind first, then the other arguments that are set."""
+        args = dict(self.args)
+        head = [str(args.pop(k)) for k in ("id", "kind") if args.get(k) is not None]
+        rest = [f"{k}={_arg(v)}" for k, v in args.items() if v is not None]
+        return " ".join([self.action, *head, *rest])
 
 
 @dataclass(frozen=True)
@@ -168,10 +278,14 @@ class Snapshot:
     rates_out: Mapping[int, tuple[int, ...]]  # robot -> messages per bucket, oldest first
     rates_in: Mapping[int, tuple[int, ...]]
     bucket_s: float
-    faults: tuple[str, ...] = ()
+    faults: tuple[FaultRow, ...] = ()  # the faults in force, by id
     has_consensus: bool = True
     transitions: int = 0
     rejected: int = 0
+    links: tuple[tuple[LinkCell, ...], ...] = ()  # links[src][dst], k x k; the diagonal is empty
+    link_window_s: float = 5.0
+    commands: tuple[CommandRow, ...] = ()  # the last fault commands seen, oldest first
+    ignored: int = 0  # heartbeats from robots outside 0..k-1
 
     @property
     def legal(self) -> bool:
@@ -183,6 +297,19 @@ class Snapshot:
 
     def robot(self, robot: int) -> RobotRow | None:
         return self.robots[robot] if 0 <= robot < len(self.robots) else None
+
+    def link(self, src: int, dst: int) -> LinkCell | None:
+        """The cell of messages from ``src`` to ``dst`` (None: out of range)."""
+        if 0 <= src < len(self.links) and 0 <= dst < len(self.links[src]):
+            return self.links[src][dst]
+        return None
+
+    @property
+    def skewed(self) -> tuple[RobotRow, ...]:
+        """The robots whose fresh heartbeat reports a clock offset (of half a millisecond or more)."""
+        return tuple(
+            r for r in self.robots if r.stats is not None and not r.stats.stale and abs(r.stats.skew_ms) >= 0.5
+        )
 
 
 # --------------------------------------------------------------------------- the model
@@ -207,6 +334,35 @@ class _Robot:
 
 
 @dataclass
+class _Sample:
+    """One heartbeat's counters for one sender."""
+
+    at: float
+    delivered: int
+    lost: int
+    faulted: int
+    delay_ms: float
+
+    def above(self, later: _Sample) -> bool:
+        """Did a counter go down from this sample to ``later`` (a restart the body did not tell)?"""
+        return later.delivered < self.delivered or later.lost < self.lost or later.faulted < self.faulted
+
+
+_Fault = tuple[str, str, float | None]
+
+
+@dataclass
+class _Beat:
+    """A robot's latest heartbeat and its links' recent history (this incarnation)."""
+
+    epoch: int
+    seq: int
+    stats: RobotStats
+    faults: tuple[_Fault, ...]
+    links: dict[int, deque[_Sample]]
+
+
+@dataclass
 class _Round:
     master: int | None = None
     started: float | None = None
@@ -224,16 +380,21 @@ class Model:
         *,
         swarm: str = "",
         verdicts: int = 8,
-        rounds: int = 6,
+        rounds: int = 5,
         bucket_s: float = 1.0,
-        buckets: int = 20,
+        buckets: int = 12,
         half: float = DEFAULT_HALF,
         goal: tuple[float, float, float, float] = DEFAULT_GOAL,
+        link_window_s: float = 5.0,
+        stale_s: float = 3.0,
+        commands: int = 5,
     ) -> None:
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k!r}")
         if bucket_s <= 0 or buckets < 1:
             raise ValueError("bucket_s must be > 0 and buckets >= 1")
+        if link_window_s <= 0 or stale_s <= 0:
+            raise ValueError("link_window_s and stale_s must be > 0")
         self.spec = spec
         self.k = k
         self.swarm = swarm
@@ -243,10 +404,14 @@ class Model:
         self.half = half
         self.goal = goal
         self.max_rounds = rounds
-        self.faults: list[str] = []  # faults in force (fault injection is not wired yet)
+        self.link_window_s = link_window_s
+        self.stale_s = stale_s
         self.rejected = 0  # frames the adapter could not open
+        self.ignored = 0  # heartbeats from robots outside 0..k-1
         self.transitions = 0
         self._robots = [_Robot() for _ in range(k)]
+        self._beats: list[_Beat | None] = [None] * k
+        self._commands: deque[CommandRow] = deque(maxlen=commands)
         self._verdicts: deque[VerdictRow] = deque(maxlen=verdicts)
         self._rounds: dict[int, _Round] = {}
         self._world: WorldView | None = None
@@ -349,9 +514,62 @@ class Model:
             in_goal=bool(body.get("in_goal", False)),
         )
 
+    def on_stats(self, env: Envelope, now: float) -> None:
+        """A robot's STATS heartbeat (opened and checked), received at ``now``.
+
+        Heartbeats are ordered by the envelope's (epoch, seq); an older or repeated one
+        is dropped.  A new epoch or a grown ``restarts`` is a new incarnation: its
+        links' history starts afresh.  Senders outside ``0..k-1`` are skipped.
+        """
+        if env.kind is not MsgKind.STATS or not 0 <= env.sender < self.k:
+            self.ignored += 1
+            return
+        b = env.body
+        old = self._beats[env.sender]
+        if old is not None and (env.epoch, env.seq) <= (old.epoch, old.seq):
+            return  # a duplicate, or late
+        self._seen(now)
+        restarts = int(b["restarts"])
+        same = old is not None and old.epoch == env.epoch and old.stats.restarts == restarts
+        cutoff = now - self.link_window_s
+        links: dict[int, deque[_Sample]] = {}
+        for src, delivered, lost, faulted, delay_ms in b["links"]:
+            if not 0 <= src < self.k or src == env.sender or src in links:
+                continue
+            sample = _Sample(now, int(delivered), int(lost), int(faulted), float(delay_ms))
+            hist = old.links.get(src) if old is not None and same else None
+            if hist is None or (hist and hist[-1].above(sample)):
+                hist = deque()
+            hist.append(sample)
+            while len(hist) > _HISTORY_MAX or (len(hist) > 1 and hist[1].at <= cutoff):
+                hist.popleft()  # keep the newest sample at or before the cutoff: the baseline
+            links[src] = hist
+        stats = RobotStats(
+            at=now,
+            state=str(b["state"]),
+            restarts=restarts,
+            step=int(b["step"]),
+            sent=int(b["sent"]),
+            received=int(b["received"]),
+            rejected=int(b["rejected"]),
+            skew_ms=float(b["skew_ms"]),
+            stale=False,
+        )
+        faults = tuple((str(f[0]), str(f[1]), None if f[2] is None else float(f[2])) for f in b["faults"])
+        self._beats[env.sender] = _Beat(env.epoch, env.seq, stats, faults, links)
+
+    def on_fault_command(self, env: Envelope, now: float) -> None:
+        """An operator's FAULT envelope seen on ``fault/net`` (``action``, ``args``): logged, not applied."""
+        if env.kind is not MsgKind.FAULT:
+            return
+        self._seen(now)
+        args = env.body.get("args")
+        pairs = tuple((str(k), v) for k, v in args.items()) if isinstance(args, Mapping) else ()
+        self._commands.append(CommandRow(now, env.sender, str(env.body.get("action", "?")), pairs))
+
     def on_message(self, env: Envelope, now: float) -> None:
         """A protocol message seen on ``msg/<n>`` or ``bcast``: out for its sender, in for its receivers."""
-        if env.kind in (MsgKind.TRANSITION, MsgKind.VERDICT, MsgKind.FAULT):
+        if env.kind in (MsgKind.TRANSITION, MsgKind.STATS, MsgKind.VERDICT, MsgKind.FAULT):
             return
         self._seen(now)
         bucket = math.floor(now / self.bucket_s)
@@ -388,8 +606,41 @@ class Model:
             return "candidate"
         return "-"
 
+    def _stale(self, robot: int, beat: _Beat, now: float) -> bool:
+        """Is ``beat`` too old, or did its robot go down after sending it?"""
+        r = self._robots[robot]
+        down = r.status in ("crashed", "stopped") and r.last_seen is not None and r.last_seen >= beat.stats.at
+        return down or now - beat.stats.at > self.stale_s
+
+    def _links(self, stale: Sequence[bool]) -> tuple[tuple[LinkCell, ...], ...]:
+        cells = [[LinkCell() for _ in range(self.k)] for _ in range(self.k)]
+        for dst, beat in enumerate(self._beats):
+            if beat is None:
+                continue
+            for src, hist in beat.links.items():
+                cells[src][dst] = _cell(hist, stale[dst])
+        return tuple(tuple(row) for row in cells)
+
+    def _faults(self, stale: Sequence[bool], now: float) -> tuple[FaultRow, ...]:
+        seen: dict[str, tuple[str, list[float], list[int]]] = {}
+        for robot, beat in enumerate(self._beats):
+            if beat is None or stale[robot]:
+                continue
+            age = max(0.0, now - beat.stats.at)
+            for fid, text, left in beat.faults:
+                _, lefts, robots = seen.setdefault(fid, (text, [], []))
+                if left is not None:
+                    lefts.append(max(0.0, left - age))
+                if robot not in robots:
+                    robots.append(robot)
+        return tuple(
+            FaultRow(fid, text, min(lefts) if lefts else None, tuple(sorted(robots)))
+            for fid, (text, lefts, robots) in sorted(seen.items(), key=lambda kv: _natural(kv[0]))
+        )
+
     def snapshot(self, now: float) -> Snapshot:
         world = self._world
+        stale = [beat is not None and self._stale(i, beat, now) for i, beat in enumerate(self._beats)]
         bucket = math.floor(now / self.bucket_s)
         span = range(bucket - self.buckets + 1, bucket + 1)
         rows: list[RobotRow] = []
@@ -412,6 +663,7 @@ class Model:
                     last_seen=r.last_seen,
                     label=r.label,
                     restarts=max(0, r.restarts),
+                    stats=None if (beat := self._beats[i]) is None else replace(beat.stats, stale=stale[i]),
                 )
             )
             meta.append(r.state if r.status in ("alive", "unknown") else None)
@@ -444,11 +696,41 @@ class Model:
             rates_out={i: tuple(r.out_buckets.get(b, 0) for b in span) for i, r in enumerate(self._robots)},
             rates_in={i: tuple(r.in_buckets.get(b, 0) for b in span) for i, r in enumerate(self._robots)},
             bucket_s=self.bucket_s,
-            faults=tuple(self.faults),
+            faults=self._faults(stale, now),
             has_consensus=self.cons is not None,
             transitions=self.transitions,
             rejected=self.rejected,
+            links=self._links(stale),
+            link_window_s=self.link_window_s,
+            commands=tuple(self._commands),
+            ignored=self.ignored,
         )
+
+
+def _cell(hist: Sequence[_Sample], stale: bool) -> LinkCell:
+    """The deltas from the oldest kept sample to the newest (from zero when there is only one)."""
+    last = hist[-1]
+    base = hist[0] if len(hist) > 1 else _Sample(last.at, 0, 0, 0, 0.0)
+    delivered = max(0, last.delivered - base.delivered)
+    delay = None
+    if delivered > 0:
+        delay = max(0.0, (last.delay_ms * last.delivered - base.delay_ms * base.delivered) / delivered)
+    return LinkCell(
+        delivered=delivered,
+        lost=max(0, last.lost - base.lost),
+        faulted=max(0, last.faulted - base.faulted),
+        delay_ms=delay,
+        stale=stale,
+    )
+
+
+def _natural(s: str) -> tuple[tuple[int, int, str], ...]:
+    """A sort key putting ``f2`` before ``f10``."""
+    return tuple((0, int(c), "") if c.isdigit() else (1, 0, c) for c in re.findall(r"\d+|\D+", s))
+
+
+def _arg(v: object) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _pose(p: object) -> Pose:
@@ -626,7 +908,22 @@ def _recent_rate(counts: Sequence[int], bucket_s: float, n: int = 5) -> float:
     return sum(recent) / (len(recent) * bucket_s) if recent else 0.0
 
 
+def _link_text(cell: LinkCell | None, diagonal: bool) -> Text:
+    """``4ms 0%``: the mean delay and the loss; ``·`` without traffic, ``—`` on the diagonal."""
+    if diagonal:
+        return Text("—", style="dim")
+    loss = None if cell is None else cell.loss
+    if cell is None or loss is None:
+        return Text("·", style="dim")
+    delay = "-" if cell.delay_ms is None else f"{cell.delay_ms:.0f}ms"
+    style = "red" if loss >= LOSS_RED else ("yellow" if loss >= LOSS_YELLOW else "")
+    if cell.stale:
+        style = f"{style} dim".strip()
+    return Text(f"{delay} {loss:.0%}", style=style)
+
+
 def _network_panel(snap: Snapshot) -> Panel:
+    """Per robot: its message rates (sparklines) and, as a sender, its row of the link matrix."""
     width = len(next(iter(snap.rates_out.values()), ()))
     t = Table.grid(padding=(0, 1))
     t.add_column(justify="right", no_wrap=True)
@@ -634,8 +931,20 @@ def _network_panel(snap: Snapshot) -> Panel:
     t.add_column(justify="right", no_wrap=True)
     t.add_column(no_wrap=True, min_width=width)
     t.add_column(justify="right", no_wrap=True)
+    t.add_column(no_wrap=True)  # the rule between the rates and the matrix
+    for _ in range(snap.k):
+        t.add_column(justify="right", no_wrap=True)
     top = max((max(v, default=0) for v in (*snap.rates_out.values(), *snap.rates_in.values())), default=0)
-    t.add_row(Text("id", style="bold"), Text("out", style="bold"), "", Text("in", style="bold"), "")
+    rule = Text("│", style="dim")
+    t.add_row(
+        Text("id", style="bold"),
+        Text("out", style="bold"),
+        "",
+        Text("in", style="bold"),
+        "",
+        rule,
+        *(Text(f"to {j}", style="bold") for j in range(snap.k)),
+    )
     for i in range(snap.k):
         out = snap.rates_out.get(i, ())
         inn = snap.rates_in.get(i, ())
@@ -645,20 +954,52 @@ def _network_panel(snap: Snapshot) -> Panel:
             f"{_recent_rate(out, snap.bucket_s):.1f}/s",
             Text(sparkline(inn, top), style="cyan"),
             f"{_recent_rate(inn, snap.bucket_s):.1f}/s",
+            rule,
+            *(_link_text(snap.link(i, j), i == j) for j in range(snap.k)),
         )
     span = width * snap.bucket_s
-    return Panel(t, title=f"network · msgs per {snap.bucket_s:g}s, last {span:g}s", title_align="left")
+    return Panel(
+        t,
+        title=f"network · msgs per {snap.bucket_s:g}s, last {span:g}s",
+        title_align="left",
+        subtitle=f"links row → column: delay, loss · last {snap.link_window_s:g}s",
+        subtitle_align="right",
+        expand=False,
+    )
 
 
 def _faults_panel(snap: Snapshot) -> Panel:
-    body = Text("\n".join(snap.faults)) if snap.faults else Text("none", style="dim")
-    return Panel(body, title="faults", title_align="left")
+    """The faults in force (from the robots' heartbeats), the skewed clocks, the last commands seen."""
+    lines: list[RenderableType] = []
+    if not snap.faults:
+        lines.append(Text("none", style="dim"))
+    else:
+        t = Table.grid(padding=(0, 1), expand=True)
+        t.add_column(ratio=1)
+        t.add_column(justify="right", no_wrap=True)
+        t.add_column(no_wrap=True)
+        t.add_row(*(Text(h, style="dim") for h in ("in force", "left", "robots")))
+        for f in snap.faults:
+            robots = "all" if len(f.robots) == snap.k > 1 else ",".join(map(str, f.robots))
+            t.add_row(
+                Text.assemble((f.id, "bold"), " ", (f.text, "yellow")),
+                "∞" if f.left_s is None else f"{f.left_s:.1f}s",
+                robots,
+            )
+        lines.append(t)
+    for r in snap.skewed:
+        assert r.stats is not None
+        lines.append(Text(f"robot {r.id} clock {r.stats.skew_ms:+.0f} ms", style="yellow"))
+    if snap.commands:
+        lines.append(Text("commands seen", style="dim"))
+    for c in snap.commands:
+        age = max(0.0, snap.now - c.at)
+        lines.append(Text(f"{age:.1f}s ago {c.text}", no_wrap=True, overflow="ellipsis"))
+    title = f"faults · {len(snap.faults)} in force" if snap.faults else "faults"
+    return Panel(Group(*lines), title=title, title_align="left")
 
 
-def _detail_panel(snap: Snapshot, selected: int | None) -> Panel:
-    r = snap.robot(selected) if selected is not None else None
-    if r is None:
-        return Panel(Text("press 0-9 to select a robot", style="dim"), title="robot", title_align="left")
+def _detail_panel(snap: Snapshot, r: RobotRow) -> Panel:
     q = "-" if r.round is None else " ".join(map(str, queue(r.round, snap.k)))
     pose = "-" if r.pose is None else f"{r.pose[0]:+.3f}, {r.pose[1]:+.3f} m, {math.degrees(r.pose[2]):+.1f}°"
     lines = [
@@ -670,27 +1011,62 @@ def _detail_panel(snap: Snapshot, selected: int | None) -> Panel:
         f"messages in {'-' if r.msgs_in is None else r.msgs_in} · out {'-' if r.msgs_out is None else r.msgs_out}",
         f"{r.status} · restarts {r.restarts} · seen at {_rel(snap, r.last_seen)}",
     ]
-    return Panel(Text("\n".join(lines)), title=f"robot {r.id}", title_align="left")
+    st = r.stats
+    if st is None:
+        lines.append("no heartbeat yet")
+    else:
+        ago = max(0.0, snap.now - st.at)
+        lines.append(f"heartbeat {ago:.1f}s ago{', stale' if st.stale else ''} · {st.state}")
+        lines.append(f"clock {st.skew_ms:+.0f} ms · rejected {st.rejected}")
+        lines.append(f"sent {st.sent} · received {st.received}")
+    return Panel(Text("\n".join(lines)), title=f"robot {r.id}", title_align="left", width=SIDE_W)
 
 
-def render(snap: Snapshot, *, selected: int | None = None, paused: bool = False) -> RenderableType:
-    """The whole dashboard for ``snap``: a group of tables and panels, top to bottom."""
+def render(
+    snap: Snapshot, *, selected: int | None = None, paused: bool = False, height: int | None = None
+) -> RenderableType:
+    """The whole dashboard for ``snap``, top to bottom.
+
+    Below the robots and the meta-state, the left column holds the network panel
+    (rates and the link matrix), the verdicts and the consensus rounds; the right one
+    the arena -- or the selected robot's detail in its place -- and the faults.
+    With ``height`` (a terminal's) the frame is exactly that tall: what does not fit
+    is cut from the bottom of the columns (the oldest rounds, the last commands) and
+    the footer stays on the last line.  Without it, the frame is as tall as it needs.
+    """
     head = Text.assemble(
         ("swarmrt dash", "bold"),
         f" · design {snap.design}",
         f" · swarm {snap.swarm}" if snap.swarm else "",
         f" · k={snap.k} · t={snap.now - snap.t0:.1f}s · transitions {snap.transitions}",
         f" · rejected {snap.rejected}" if snap.rejected else "",
+        f" · ignored {snap.ignored}" if snap.ignored else "",
     )
-    middle = Table.grid(expand=True, padding=(0, 1))
-    middle.add_column(ratio=1)
-    middle.add_column()
-    middle.add_row(Group(_verdicts_panel(snap), _rounds_table(snap)), _map_panel(snap))
-    bottom = Table.grid(expand=True, padding=(0, 1))
-    bottom.add_column(ratio=3)
-    bottom.add_column(ratio=2)
-    bottom.add_row(_network_panel(snap), Group(_faults_panel(snap), _detail_panel(snap, selected)))
+    robot = snap.robot(selected) if selected is not None else None
+    columns = Table.grid(expand=True, padding=(0, 1))
+    columns.add_column(ratio=1)
+    columns.add_column(max_width=SIDE_W)
+    columns.add_row(
+        Group(_network_panel(snap), _verdicts_panel(snap), _rounds_table(snap)),
+        Group(_map_panel(snap) if robot is None else _detail_panel(snap, robot), _faults_panel(snap)),
+    )
     footer = Text(FOOTER, style="dim")
     if paused:
         footer = Text.assemble(("PAUSED", "bold black on yellow"), " ", footer)
-    return Group(head, _robots_table(snap, selected), _meta_panel(snap), middle, bottom, footer)
+    body = Group(head, _robots_table(snap, selected), _meta_panel(snap), columns)
+    if height is None:
+        return Group(body, footer)
+    frame = Layout()
+    frame.split_column(Layout(body, name="body"), Layout(footer, name="footer", size=1))
+    return _Sized(frame, max(2, height))
+
+
+class _Sized:
+    """``renderable`` drawn exactly ``height`` lines tall (a :class:`Layout` fills the height it is given)."""
+
+    def __init__(self, renderable: RenderableType, height: int) -> None:
+        self.renderable = renderable
+        self.height = height
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        yield from console.render(self.renderable, options.update(height=self.height))

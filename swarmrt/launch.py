@@ -11,6 +11,12 @@ a run replays from its seed up to the machine's scheduling jitter.
 Stopping escalates by pid: SIGINT, then SIGTERM, then SIGKILL.  The supervisor
 is stopped last so that it sees every robot's last transition; its report,
 together with the robots' counters, makes the summary.
+
+Process faults (``swarmrt inject kill|stop|cont|restart``) are carried out by
+the launcher on its own pids: the tool drops a request file in the run's
+``control/`` directory, the launcher's loop (every 0.2 s) performs it, writes
+the outcome next to it and keeps ``run.json``'s pids current.  A robot that dies
+once the swarm runs is reported, not fatal: breaking robots is allowed.
 """
 
 from __future__ import annotations
@@ -59,6 +65,10 @@ class UpOptions:
     quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
     world: bool = False  # run the pymunk world server and put the robots in its arena
     record_video: str = ""  # with world: an MP4 of the arena seen from above
+    # other hosts (e.g. network namespaces): one listen address and one command prefix per process, in mesh
+    # order (supervisor, world if any, robots); empty: every process on loopback, started as is
+    hosts: list[str] = field(default_factory=list)
+    wrap: list[list[str]] = field(default_factory=list)
 
 
 def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
@@ -100,6 +110,10 @@ class Swarm:
             raise UsageError("--record-video needs --world (the video is the world seen from above)")
         if opts.duration < 0:
             raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
+        n = self.k + (2 if opts.world else 1)
+        for what, v in (("hosts", opts.hosts), ("wrap", opts.wrap)):
+            if v and len(v) != n:
+                raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
         self.profile = profile
         stamp = time.strftime("%Y%m%d-%H%M%S")
         derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
@@ -115,6 +129,10 @@ class Swarm:
         self.stopped_by: dict[str, str] = {}
         self.cancelled = threading.Event()  # set by cancel() (e.g. on Ctrl-C): run() stops early
         self.interrupted = False
+        self.frozen: set[str] = set()  # SIGSTOPped, not yet continued
+        self.exits: list[dict[str, Any]] = []  # robots that ended while the swarm ran, not by our hand
+        self.process_faults: list[dict[str, Any]] = []
+        self.control_dir = self.run_dir / "control"
 
     # ------------------------------------------------------------------ commands
 
@@ -123,7 +141,7 @@ class Swarm:
         if o.zenoh_connect:
             return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect)]
         assert self.ports is not None
-        opts = mesh(self.ports)[index]  # one link per pair of processes
+        opts = mesh(self.ports, self.opts.hosts)[index]  # one link per pair of processes
         args = ["--zenoh-mode", "peer", "--zenoh-listen", opts.listen[0]]
         if opts.connect:
             args += ["--zenoh-connect", ",".join(opts.connect)]
@@ -167,7 +185,16 @@ class Swarm:
             cmd.append("--world")
         return cmd + self._zenoh_args(robot + self.first_robot)
 
+    def _index(self, name: str) -> int:
+        if name == "supervisor":
+            return 0
+        if name == "world":
+            return 1
+        return int(name.split("-")[1]) + self.first_robot
+
     def _spawn(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
+        if self.opts.wrap:
+            cmd = [*self.opts.wrap[self._index(name)], *cmd]  # e.g. ip netns exec NS: it execs, the pid stays
         logf = open(self.run_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
         self.logs.append(logf)
         env = dict(os.environ)
@@ -189,7 +216,12 @@ class Swarm:
             self._spawn("world", self.world_cmd())
         for i in range(self.k):
             self._spawn(f"robot-{i}", self.robot_cmd(i))
-        (self.run_dir / "run.json").write_text(
+        self.control_dir.mkdir(exist_ok=True)
+        self._write_run_json()
+
+    def _write_run_json(self) -> None:
+        tmp = self.run_dir / "run.json.tmp"
+        tmp.write_text(
             json.dumps(
                 {
                     "design": self.design,
@@ -202,10 +234,13 @@ class Swarm:
                     "ports": self.ports,
                     "commands": {n: p.args for n, p in self.procs.items()},
                     "pids": {n: p.pid for n, p in self.procs.items()},
+                    "launcher_pid": os.getpid(),
+                    "control": str(self.control_dir),
                 },
                 indent=2,
             )
         )
+        os.replace(tmp, self.run_dir / "run.json")
 
     def wait_started(self, timeout: float = 30.0) -> None:
         """Until the FSMs' start time has passed (and no process died on the way)."""
@@ -228,23 +263,118 @@ class Swarm:
             return "(no log)"
         return " | ".join(text[-lines:]) or "(empty log)"
 
-    def kill(self, robot: int, sig: int = signal.SIGKILL) -> None:
-        p = self.procs[f"robot-{robot}"]
-        os.kill(p.pid, sig)
-        p.wait(timeout=10)
-        self.stopped_by[f"robot-{robot}"] = signal.Signals(sig).name
+    def _robot_proc(self, robot: int) -> subprocess.Popen[bytes]:
+        if not isinstance(robot, int) or isinstance(robot, bool) or not 0 <= robot < self.k:
+            raise UsageError(f"robot {robot!r}: not a robot of this swarm (ids 0..{self.k - 1})")
+        return self.procs[f"robot-{robot}"]
 
-    def restart(self, robot: int) -> None:
+    def _note(self, action: str, robot: int, outcome: str) -> str:
+        self.process_faults.append(
+            {
+                "t_s": round((time.time_ns() - self.start_at_ns) / 1e9, 3),
+                "action": action,
+                "robot": robot,
+                "outcome": outcome,
+            }
+        )
+        return outcome
+
+    def kill(self, robot: int, sig: int = signal.SIGKILL) -> str:
+        """Kill robot ``robot`` (SIGKILL: a crash) and reap it."""
         name = f"robot-{robot}"
-        old = self.procs[name]
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note("kill", robot, f"{name} was not running (exit code {p.returncode})")
+        os.kill(p.pid, sig)
+        if name in self.frozen and sig not in (signal.SIGKILL, signal.SIGCONT):
+            os.kill(p.pid, signal.SIGCONT)  # a stopped process handles no other signal
+        self.frozen.discard(name)
+        p.wait(timeout=10)
+        self.stopped_by[name] = signal.Signals(sig).name
+        return self._note("kill", robot, f"{name} (pid {p.pid}) killed with {signal.Signals(sig).name}")
+
+    def freeze(self, robot: int) -> str:
+        """SIGSTOP: the robot hangs (its links stay open until their lease ends)."""
+        name = f"robot-{robot}"
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note("stop", robot, f"{name} is not running")
+        os.kill(p.pid, signal.SIGSTOP)
+        self.frozen.add(name)
+        return self._note("stop", robot, f"{name} (pid {p.pid}) stopped (SIGSTOP)")
+
+    def thaw(self, robot: int) -> str:
+        name = f"robot-{robot}"
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note("cont", robot, f"{name} is not running")
+        os.kill(p.pid, signal.SIGCONT)
+        self.frozen.discard(name)
+        return self._note("cont", robot, f"{name} (pid {p.pid}) continued (SIGCONT)")
+
+    def restart(self, robot: int, *, force: bool = False) -> str:
+        """Start robot ``robot`` again from its durable record; ``force`` kills a running one first."""
+        name = f"robot-{robot}"
+        old = self._robot_proc(robot)
         if old.poll() is None:
-            raise UsageError(f"{name} (pid {old.pid}) is still running")
+            if not force:
+                raise UsageError(f"{name} (pid {old.pid}) is still running")
+            self.kill(robot)
         self.stopped_by.pop(name, None)
-        self._spawn(name, self.robot_cmd(robot))
+        p = self._spawn(name, self.robot_cmd(robot))
+        self._write_run_json()
+        return self._note("restart", robot, f"{name} restarted (pid {p.pid})")
+
+    def process_fault(self, action: str, robot: int) -> str:
+        """One of kill, stop, cont, restart on robot ``robot``; returns what was done."""
+        if action == "kill":
+            return self.kill(robot)
+        if action == "stop":
+            return self.freeze(robot)
+        if action == "cont":
+            return self.thaw(robot)
+        if action == "restart":
+            return self.restart(robot, force=True)
+        raise UsageError(f"unknown process fault {action!r} (known: kill, stop, cont, restart)")
+
+    def serve_control(self) -> None:
+        """Carry out the process-fault requests in ``control/`` (see the module docstring)."""
+        if not self.control_dir.is_dir():
+            return
+        for req in sorted(self.control_dir.glob("*.request.json"))[:16]:
+            done = req.with_name(req.name.replace(".request.json", ".done.json"))
+            try:
+                obj = json.loads(req.read_text())
+                action, robot = obj["action"], obj["robot"]
+                outcome: dict[str, Any] = {"ok": True, "text": self.process_fault(str(action), robot)}
+            except (ValueError, KeyError, TypeError) as e:
+                outcome = {"ok": False, "text": f"{req.name}: not a process-fault request ({e})"}
+            except (UsageError, OSError, subprocess.SubprocessError) as e:
+                outcome = {"ok": False, "text": str(e)}
+            tmp = done.with_suffix(".tmp")
+            tmp.write_text(json.dumps(outcome))
+            os.replace(tmp, done)
+            req.unlink(missing_ok=True)
+
+    def note_exits(self) -> None:
+        """Record robots that ended on their own (or by someone else's signal) while the swarm runs."""
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is None or name in self.stopped_by:
+                continue
+            if name in ("supervisor", "world"):
+                raise UsageError(f"{name} exited with code {code}; its log says: {self.log_tail(name)}")
+            how = signal.Signals(-code).name if code < 0 and -code in signal.valid_signals() else f"exit code {code}"
+            self.stopped_by[name] = how
+            self.exits.append({"t_s": round((time.time_ns() - self.start_at_ns) / 1e9, 3), "name": name, "how": how})
 
     def stop(self) -> None:
         """Robots first (all at once, escalating), then the supervisor."""
         robots = [(n, p) for n, p in self.procs.items() if n not in ("supervisor", "world")]
+        for n in sorted(self.frozen):  # a stopped process would sit out SIGINT and SIGTERM
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.procs[n].pid, signal.SIGCONT)
+        self.frozen.clear()
         for _n, p in robots:
             if p.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
@@ -274,7 +404,8 @@ class Swarm:
             self.wait_started()
             deadline = time.monotonic() + self.opts.duration
             while time.monotonic() < deadline and not self.cancelled.is_set():
-                self.check_alive()
+                self.note_exits()
+                self.serve_control()
                 self.cancelled.wait(min(0.2, max(0.0, deadline - time.monotonic())))
         except KeyboardInterrupt:
             self.interrupted = True
@@ -338,6 +469,8 @@ class Swarm:
             "report": str(report_path),
             "recordings": recordings,
             "stopped_by": dict(self.stopped_by),
+            "exits": list(self.exits),
+            "process_faults": list(self.process_faults),
             "interrupted": self.interrupted,
             "world": world,
             "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,

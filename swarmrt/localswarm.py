@@ -81,6 +81,7 @@ class LocalSwarm:
             sink=self.records.append,
             variant=self.variant,
             config=self.config,
+            seed=self.seed,
         )
         self.nodes[robot] = node
         node.start()

@@ -24,7 +24,7 @@ body      a map whose schema depends on ``kind`` (below)
 Who may send what (anything else is ``bad-sender`` / ``bad-receiver``):
 
 * consensus kinds and ``PLAIN``: robot -> robot or ``BROADCAST``;
-* ``TRANSITION``: robot -> ``SUPERVISOR`` or ``BROADCAST``;
+* ``TRANSITION`` and ``STATS``: robot -> ``SUPERVISOR`` or ``BROADCAST``;
 * ``VERDICT``: ``SUPERVISOR`` -> anyone;
 * ``FAULT``: ``OPERATOR`` or ``SUPERVISOR`` -> anyone.
 
@@ -42,7 +42,12 @@ below that name a robot, a round or a ballot part may use -1 for "none".
   ``restarts: int >= 0``, ``step: int >= 0``;
 * ``VERDICT``: ``verdict: str (1..64)``, ``text: str (<= 2048)``, ``robots: [int >= 0] (<= 256)``,
   ``round: int``, ``start: [wall, logical]``, ``end: [wall, logical] | nil``;
-* ``FAULT``: ``action: str (1..64)``, ``args: {str (1..64): nil|bool|int|float|str (<= 1024)}`` (<= 32).
+* ``FAULT``: ``action: str (1..64)``, ``args: {str (1..64): nil|bool|int|float|str (<= 1024)}`` (<= 32);
+* ``STATS`` (a robot's heartbeat, about once a second): ``state: str (1..64)``, ``restarts: int >= 0``,
+  ``step: int >= 0``, ``sent, received, rejected: int >= 0``, ``skew_ms: float``,
+  ``links: [[src: int >= 0, delivered: int >= 0, lost: int >= 0, faulted: int >= 0, delay_ms: float >= 0]]``
+  (<= 256; per sender, counted since the robot started; ``delay_ms`` is the mean emulated delay),
+  ``faults: [[id: str (1..64), text: str (<= 1024), left_s: float >= 0 | nil]]`` (<= 32; the faults in force).
 
 Every array decodes as a tuple, so decoded paths are hashable.
 
@@ -169,6 +174,7 @@ class MsgKind(enum.IntEnum):
     STATUS = 9
     PLAIN = 20  # a message on a spec channel that no consensus block owns
     TRANSITION = 30  # a robot FSM transition, for the supervisor
+    STATS = 35  # a robot's heartbeat: its counters, links and the faults in force
     VERDICT = 40  # from the supervisor
     FAULT = 50  # from an operator's fault-injection tool
 
@@ -314,6 +320,48 @@ def _robots(v: object, where: str) -> tuple[int, ...]:
     return tuple(check_int(x, f"{where}[{i}]", 0) for i, x in enumerate(v))
 
 
+_Check = Callable[[object, str], Any]
+
+
+def _real(v: object, where: str, lo: float = -math.inf) -> float:
+    """A finite float (an int is accepted and converted) >= ``lo``."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise SchemaError(where, f"expected a number, got {type(v).__name__}")
+    x = float(v)
+    if not math.isfinite(x) or x < lo:
+        raise SchemaError(where, f"{short_repr(v)} is not a finite number >= {lo:g}")
+    return x
+
+
+def _rows(v: object, where: str, cols: tuple[_Check, ...], most: int) -> tuple[tuple[Any, ...], ...]:
+    """An array of at most ``most`` fixed-width arrays, column i checked by ``cols[i]``."""
+    if not isinstance(v, list | tuple):
+        raise SchemaError(where, f"expected an array, got {type(v).__name__}")
+    if len(v) > most:
+        raise SchemaError(where, f"{len(v)} entries, at most {most}")
+    out = []
+    for i, row in enumerate(v):
+        at = f"{where}[{i}]"
+        if not isinstance(row, list | tuple) or len(row) != len(cols):
+            raise SchemaError(at, f"expected an array of {len(cols)} values")
+        out.append(tuple(check(x, f"{at}[{j}]") for j, (check, x) in enumerate(zip(cols, row, strict=True))))
+    return tuple(out)
+
+
+_LINK_COLS: tuple[_Check, ...] = (
+    lambda v, w: check_int(v, w, 0),
+    lambda v, w: check_int(v, w, 0),
+    lambda v, w: check_int(v, w, 0),
+    lambda v, w: check_int(v, w, 0),
+    lambda v, w: _real(v, w, 0.0),
+)
+_FAULT_COLS: tuple[_Check, ...] = (
+    lambda v, w: _str(v, w, 1, NAME_MAX),
+    lambda v, w: _str(v, w, 0, FAULT_STR_MAX),
+    lambda v, w: None if v is None else _real(v, w, 0.0),
+)
+
+
 def _fault_args(v: object, where: str) -> dict[str, Any]:
     if not isinstance(v, Mapping):
         raise SchemaError(where, f"expected a map, got {type(v).__name__}")
@@ -337,8 +385,6 @@ def _fault_args(v: object, where: str) -> dict[str, Any]:
             raise SchemaError(at, f"expected nil, bool, int, float or str, got {type(x).__name__}")
     return out
 
-
-_Check = Callable[[object, str], Any]
 
 _CONSENSUS_SCHEMA: dict[str, _Check] = {
     "ballot": _ballot,
@@ -371,6 +417,17 @@ _SCHEMAS: dict[MsgKind, dict[str, _Check]] = {
         "end": _opt_hlc_pair,
     },
     MsgKind.FAULT: {"action": _name, "args": _fault_args},
+    MsgKind.STATS: {
+        "state": _name,
+        "restarts": _count,
+        "step": _count,
+        "sent": _count,
+        "received": _count,
+        "rejected": _count,
+        "skew_ms": _real,
+        "links": lambda v, w: _rows(v, w, _LINK_COLS, VERDICT_ROBOTS_MAX),
+        "faults": lambda v, w: _rows(v, w, _FAULT_COLS, FAULT_ARGS_MAX),
+    },
 }
 
 
@@ -391,7 +448,7 @@ def _check_body(kind: MsgKind, body: object) -> dict[str, Any]:
 
 
 def _robot_kind(kind: MsgKind) -> bool:
-    return kind in CONSENSUS_KINDS or kind is MsgKind.PLAIN or kind is MsgKind.TRANSITION
+    return kind in CONSENSUS_KINDS or kind in (MsgKind.PLAIN, MsgKind.TRANSITION, MsgKind.STATS)
 
 
 def _sender_may(kind: MsgKind, sender: int) -> bool:
@@ -403,7 +460,7 @@ def _sender_may(kind: MsgKind, sender: int) -> bool:
 
 
 def _receiver_may(kind: MsgKind, receiver: int) -> bool:
-    if kind is MsgKind.TRANSITION:
+    if kind in (MsgKind.TRANSITION, MsgKind.STATS):
         return receiver in (SUPERVISOR, BROADCAST)
     if _robot_kind(kind):
         return receiver >= 0 or receiver == BROADCAST

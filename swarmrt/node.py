@@ -15,6 +15,13 @@ the code the checker explored.  The node only supplies the world around it:
   on the receive side, then delivered to the core;
 * **timers** -- the core's retry / wait / resync timers on the clock;
 * **presence** -- liveliness of the peers becomes ``peer_down`` / ``peer_up``;
+* **injected faults** -- ``FAULT`` commands on ``fault/net`` (:mod:`swarmrt.faults`)
+  drop, delay, duplicate or hold back received messages after the substrate's
+  emulation, hide the peers across a partition (they are seen down until it
+  heals) and offset the robot's HLC (``skew``); duplicates are made past the
+  replay window, so the protocol itself sees them;
+* **heartbeat** -- about once a second a ``STATS`` envelope on ``robot/<n>/stats``:
+  counters, per-sender delivery and loss, the faults in force;
 * **durability** -- ``Persist`` effects go to a :class:`DurableStore` before the
   sends that rely on them; a restarted robot resumes from it;
 * **observability** -- every transition is published on ``robot/<n>/state``
@@ -28,6 +35,7 @@ transport's handlers only post work to it.
 from __future__ import annotations
 
 import logging
+import random
 from collections import Counter, deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
@@ -37,8 +45,18 @@ from swarmrt.clock import Clock, Handle
 from swarmrt.consensus import Decision, Durable, Msg, Persist, Phase, Role, Send, SetTimer, Timer, Variant
 from swarmrt.environment import Environment
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
+from swarmrt.faults import FaultError, FaultSet, parse_command
 from swarmrt.hlc import HlcClock
-from swarmrt.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, Sealer, consensus_body, to_consensus
+from swarmrt.messages import (
+    BROADCAST,
+    Envelope,
+    MsgKind,
+    Opener,
+    Rejected,
+    Sealer,
+    consensus_body,
+    to_consensus,
+)
 from swarmrt.ratelog import RateLog
 from swarmrt.spec import Action, ChannelKind, Spec, Transition
 from swarmrt.substrate import Substrate
@@ -85,6 +103,7 @@ class NodeConfig:
     resync_s: float = 0.4  # a restarted robot asks again where the swarm is
     start_at_ns: int = 0  # wall time at which the FSM starts (0: at once), so that a swarm starts together
     mailbox: int = 64  # plain-channel messages kept per channel while the robot cannot receive them
+    stats_s: float = 1.0  # the heartbeat period (0: none)
 
     def timer_s(self, timer: Timer) -> float:
         return {Timer.RETRY: self.retry_s, Timer.WAIT: self.wait_s, Timer.RESYNC: self.resync_s}[timer]
@@ -111,6 +130,7 @@ class RobotNode:
         sink: Sink | None = None,
         variant: Variant = Variant.CORRECT,
         config: NodeConfig | None = None,
+        seed: int = 0,
     ) -> None:
         self.spec = spec
         self.me = me
@@ -126,7 +146,9 @@ class RobotNode:
         self.config = config or NodeConfig()
         self.post = post or self._post_later
         self.ex = Executor(spec, robots, variant)
-        self.hlc = HlcClock(clock.wall_ns)
+        self.faults = FaultSet(me, robots, random.Random(f"{seed}/{me}/faults"))
+        self.skew_ns = 0
+        self.hlc = HlcClock(self._hlc_wall)
         self.robot: Robot = self.ex.start(me)
         self.restarts = 0
         self.step = 0
@@ -141,6 +163,15 @@ class RobotNode:
         self.resyncing = False
         self.stats: Counter[str] = Counter()
         self.log = RateLog(log)
+        self.links: dict[int, list[float]] = {}  # sender -> [delivered, lost, faulted, delay sum (s)]
+        self.alive: dict[int, bool] = {}  # peer -> its liveliness
+        self.seen_up: dict[int, bool] = {}  # peer -> what the core was told (liveliness, minus partitions)
+        self.fault_log: list[dict[str, Any]] = []
+        self._fault_timer: Handle | None = None
+        self._stats_timer: Handle | None = None
+
+    def _hlc_wall(self) -> int:
+        return self.clock.wall_ns() + self.skew_ns
 
     def _post_later(self, fn: Callable[[], None]) -> None:
         self.clock.call_later(0.0, fn)
@@ -157,6 +188,7 @@ class RobotNode:
         self._save()
         self.transport.subscribe(keys.msg(self.me), self._on_sample, remote_only=True)
         self.transport.subscribe(keys.BCAST, self._on_sample, remote_only=True)
+        self.transport.subscribe(keys.FAULT_NET, self._on_fault_sample)
         self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.transport.declare_presence(keys.alive(self.me))
         state = self.spec.states[self.robot.state]
@@ -171,6 +203,8 @@ class RobotNode:
         self.started = True
         self.t0 = self.clock.now()
         self._plan()
+        if self.config.stats_s > 0:
+            self._heartbeat()
 
     def stop(self, close: bool = True) -> None:
         """A clean shutdown: say so (the supervisor then counts no crash), cancel timers, leave the bus.
@@ -186,6 +220,9 @@ class RobotNode:
         for h in self.timers.values():
             h.cancel()
         self.timers.clear()
+        for extra in (self._fault_timer, self._stats_timer):
+            if extra is not None:
+                extra.cancel()
         if close:
             self.transport.close()
 
@@ -193,6 +230,9 @@ class RobotNode:
 
     def _on_sample(self, key: str, payload: bytes) -> None:
         self.post(lambda: self._on_frame(payload))
+
+    def _on_fault_sample(self, key: str, payload: bytes) -> None:
+        self.post(lambda: self._on_fault(payload))
 
     def _on_presence(self, key: str, alive: bool) -> None:
         peer = keys.robot_of(key)
@@ -223,20 +263,30 @@ class RobotNode:
             return
         if env.receiver not in (self.me, BROADCAST):
             return  # someone else's (a misrouted unicast): not ours to count as received
-        try:
-            self.hlc.observe(env.hlc)
-        except ValueError:
+        if env.hlc.wall - self._hlc_wall() > self.hlc.max_skew_ns:
             self.stats["rejected"] += 1
             self.opener.rejected["future-timestamp"] += 1
             return
         now = self.clock.now()
+        link = self.links.setdefault(env.sender, [0, 0, 0, 0.0])
         geometry = self.env.geometry(env.sender, self.me)
         at = self.substrate.arrival(env.sender, len(frame), now, geometry)
         if at is None:
             self.stats["lost"] += 1
+            link[1] += 1
             return
+        extra, why = self.faults.route(env.sender, now)
+        if not extra:
+            self.stats["faulted"] += 1
+            self.stats[f"faulted-{why}"] += 1
+            link[2] += 1
+            return
+        self.hlc.observe(env.hlc)  # only what arrives moves the clock (checked against the skew bound above)
         self.stats["received"] += 1
-        self.clock.call_later(at - now, lambda: self._deliver(env))
+        link[0] += 1
+        link[3] += at - now + extra[0]
+        for d in extra:
+            self.clock.call_later(at - now + d, lambda: self._deliver(env))
 
     def _deliver(self, env: Envelope) -> None:
         if self.stopped:
@@ -254,10 +304,100 @@ class RobotNode:
     def _on_peer(self, peer: int, alive: bool) -> None:
         if self.stopped:
             return
-        if alive:
+        self.alive[peer] = alive
+        self._tell_presence(peer)
+
+    def _tell_presence(self, peer: int) -> None:
+        """Tell the core whether ``peer`` is up: alive by liveliness and not across a partition."""
+        up = self.alive.get(peer, False) and self.faults.reachable(peer, self.clock.now())
+        if self.seen_up.get(peer) == up or (peer not in self.seen_up and not up and peer not in self.alive):
+            return
+        self.seen_up[peer] = up
+        if up:
             self._step(self.ex.peer_up(self.robot, peer))
         else:
             self._step(self.ex.peer_down(self.robot, peer))
+
+    # ------------------------------------------------------------------ injected faults
+
+    def _on_fault(self, frame: bytes) -> None:
+        if self.stopped:
+            return
+        try:
+            env = self.opener.open(frame)
+        except Rejected as r:
+            self.stats["rejected"] += 1
+            self.log.warning(r.reason, "robot %d rejected a fault command (%s): %s", self.me, r.reason, r.detail)
+            return
+        if env.kind is not MsgKind.FAULT or env.receiver not in (self.me, BROADCAST):
+            if env.kind is not MsgKind.FAULT:
+                self.stats["unexpected"] += 1
+            return
+        where = f"fault command {env.body['action']!r} from {env.sender} (seq {env.seq})"
+        try:
+            item = parse_command(str(env.body["action"]), env.body["args"], self.k, where)
+        except (FaultError, ValueError, TypeError) as e:  # never a crash on a command, whatever it holds
+            self.stats["rejected"] += 1
+            self.opener.rejected["bad-fault"] += 1
+            self.log.warning("bad-fault", "robot %d rejected a fault command: %s", self.me, e)
+            return
+        now = self.clock.now()
+        ended = self.faults.apply(item, now)
+        text = item.text()
+        self.stats["fault-commands"] += 1
+        self.fault_log.append({"t": round(now - self.t0, 3), "command": text, "ended": [f.id for f in ended]})
+        del self.fault_log[:-256]
+        ends = f" (ends {', '.join(f.id for f in ended)})" if ended else ""
+        log.warning("robot %d: fault command: %s%s", self.me, text, ends)
+        self._faults_changed()
+
+    def _faults_changed(self) -> None:
+        """Re-derive what depends on the faults in force: the clock skew, presence, the next expiry."""
+        now = self.clock.now()
+        self.faults.expire(now)
+        self.skew_ns = int(self.faults.skew_ms(now) * 1e6)
+        for peer in range(self.k):
+            if peer != self.me:
+                self._tell_presence(peer)
+        if self._fault_timer is not None:
+            self._fault_timer.cancel()
+            self._fault_timer = None
+        nxt = self.faults.next_expiry()
+        if nxt is not None:
+            self._fault_timer = self.clock.call_later(max(0.0, nxt - now), self._faults_changed)
+        if self.started and self.config.stats_s > 0:
+            self._publish_stats()
+
+    # ------------------------------------------------------------------ heartbeat
+
+    def _heartbeat(self) -> None:
+        if self.stopped:
+            return
+        self._publish_stats()
+        self._stats_timer = self.clock.call_later(self.config.stats_s, self._heartbeat)
+
+    def stats_body(self) -> dict[str, Any]:
+        now = self.clock.now()
+        links = [
+            [src, int(v[0]), int(v[1]), int(v[2]), (v[3] / v[0] * 1000.0) if v[0] else 0.0]
+            for src, v in sorted(self.links.items())
+        ]
+        faults = [[f.id, f.text(), left] for f, left in self.faults.active(now)][:32]
+        return {
+            "state": self.state_name(),
+            "restarts": self.restarts,
+            "step": self.step,
+            "sent": self.stats["sent"],
+            "received": self.stats["received"],
+            "rejected": self.stats["rejected"],
+            "skew_ms": self.skew_ns / 1e6,
+            "links": links,
+            "faults": faults,
+        }
+
+    def _publish_stats(self) -> None:
+        frame = self.sealer.seal(BROADCAST, MsgKind.STATS, self._round(), self.hlc.now(), self.stats_body())
+        self.transport.publish(keys.stats(self.me), frame)
 
     def _on_timer(self, timer: Timer, handle: Handle) -> None:
         if self.stopped or self.timers.get(timer) is not handle:
@@ -505,6 +645,15 @@ class RobotNode:
             "stats": dict(self.stats),
             "rejected": dict(self.opener.rejected),
             "substrate": self.substrate.stats.as_dict(),
+            "links": {
+                str(src): {"delivered": int(v[0]), "lost": int(v[1]), "faulted": int(v[2])}
+                for src, v in sorted(self.links.items())
+            },
+            "faults": {
+                "dropped": dict(self.faults.dropped),
+                "duplicated": self.faults.duplicated,
+                "commands": list(self.fault_log),
+            },
         }
 
 

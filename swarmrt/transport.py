@@ -11,9 +11,11 @@ Key-expression layout (relative to ``swarm/<id>/``)
 ``bcast``                   protocol messages to every robot (sealed envelopes, RELIABLE, BLOCK)
 ``robot/<n>/state``         robot n's FSM transitions (sealed envelopes), for the supervisor
 ``robot/<n>/alive``         robot n's liveliness token (presence)
+``robot/<n>/stats``         robot n's heartbeat, about once a second: counters, per-link delivery, faults in force
 ``supervisor/alive``        the supervisor's liveliness token
 ``verdict``                 the supervisor's verdicts (sealed envelopes)
-``fault/...``               fault injection commands (issue: operating the swarm)
+``fault/net``               network and clock faults for the robots' substrate layer (sealed FAULT envelopes)
+``fault/world``             faults for the world server (``pause``)
 ``world/...``               the world server (issue: the world)
 ==========================  ===========================================================
 
@@ -50,6 +52,9 @@ class keys:  # a namespace of key builders
     ALL_STATES = "robot/*/state"
     ALL_ALIVE = "robot/*/alive"
     ALL_MSG = "msg/*"
+    ALL_STATS = "robot/*/stats"
+    FAULT_NET = "fault/net"
+    FAULT_WORLD = "fault/world"
 
     @staticmethod
     def msg(robot: int) -> str:
@@ -62,6 +67,10 @@ class keys:  # a namespace of key builders
     @staticmethod
     def alive(robot: int) -> str:
         return f"robot/{robot}/alive"
+
+    @staticmethod
+    def stats(robot: int) -> str:
+        return f"robot/{robot}/stats"
 
     @staticmethod
     def robot_of(key: str) -> int | None:

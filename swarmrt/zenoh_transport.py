@@ -47,10 +47,22 @@ Topologies (:class:`ZenohOptions`)
   the router; peers (mode ``peer``) connected to the router work too and keep
   their own listen endpoints.  The router is how a swarm outgrows one machine;
   nothing else changes.
+* **TLS** (what ``compose.yaml`` runs): the router listens on ``tls/...`` and
+  every process connects ``tls/<router-host>:7447`` with the CA that signed the
+  router's certificate (``SWARMRT_ZENOH_TLS_ROOT_CA``).  With mutual TLS
+  (``SWARMRT_ZENOH_TLS_MTLS=1``) each process also shows its own certificate
+  (``SWARMRT_ZENOH_TLS_CERT``/``SWARMRT_ZENOH_TLS_KEY``), which the router
+  checks against the same CA.  A process's certificate and key serve both for
+  its connect links and, if it listens on ``tls/``, for its listener.
+  ``swarmrt certs`` makes the CA and the certificates; ``swarmrt router`` is a
+  TLS router.  A client that does not trust the router (or, with mTLS, that
+  the router does not trust) never joins: opening its session fails.
 
 Configuration comes from ``SWARMRT_ZENOH_MODE``, ``SWARMRT_ZENOH_CONNECT``,
 ``SWARMRT_ZENOH_LISTEN`` (comma-separated endpoints such as
-``tcp/127.0.0.1:7447``) and ``SWARMRT_ZENOH_LEASE_MS``, or from the matching
+``tcp/127.0.0.1:7447``), ``SWARMRT_ZENOH_LEASE_MS``, ``SWARMRT_ZENOH_TLS_ROOT_CA``,
+``SWARMRT_ZENOH_TLS_CERT``, ``SWARMRT_ZENOH_TLS_KEY`` (files) and
+``SWARMRT_ZENOH_TLS_MTLS`` (1/true/yes or 0/false/no), or from the matching
 command-line flags (:func:`add_cli_flags`), which win over the environment.
 Mistakes are :class:`~swarmrt.errors.UsageError` naming the variable or flag.
 """
@@ -61,6 +73,7 @@ import argparse
 import atexit
 import json
 import logging
+import os
 import re
 import socket
 import threading
@@ -78,6 +91,10 @@ __all__ = [
     "ENV_LEASE_MS",
     "ENV_LISTEN",
     "ENV_MODE",
+    "ENV_TLS_CERT",
+    "ENV_TLS_KEY",
+    "ENV_TLS_MTLS",
+    "ENV_TLS_ROOT_CA",
     "ZenohOptions",
     "ZenohTransport",
     "add_cli_flags",
@@ -93,6 +110,10 @@ ENV_MODE = "SWARMRT_ZENOH_MODE"
 ENV_CONNECT = "SWARMRT_ZENOH_CONNECT"
 ENV_LISTEN = "SWARMRT_ZENOH_LISTEN"
 ENV_LEASE_MS = "SWARMRT_ZENOH_LEASE_MS"
+ENV_TLS_ROOT_CA = "SWARMRT_ZENOH_TLS_ROOT_CA"
+ENV_TLS_CERT = "SWARMRT_ZENOH_TLS_CERT"
+ENV_TLS_KEY = "SWARMRT_ZENOH_TLS_KEY"
+ENV_TLS_MTLS = "SWARMRT_ZENOH_TLS_MTLS"
 
 MODES = ("peer", "client")
 
@@ -101,6 +122,15 @@ MODES = ("peer", "client")
 CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
 
 _IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_TLS_PROTOCOLS = ("tls", "quic")  # the links that take their certificates from transport/link/tls
+_TRUE = ("1", "true", "yes")
+_FALSE = ("0", "false", "no")
+# option -> (flag, environment variable), for the TLS options
+_TLS_FILES = {
+    "tls_root_ca": ("--zenoh-tls-root-ca", ENV_TLS_ROOT_CA),
+    "tls_cert": ("--zenoh-tls-cert", ENV_TLS_CERT),
+    "tls_key": ("--zenoh-tls-key", ENV_TLS_KEY),
+}
 _OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "vsock", "serial")
 _HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+)$")
 _LOG_FIRST_ERRORS = 10  # handler exceptions logged with a traceback; after that one line every 100
@@ -126,6 +156,15 @@ class ZenohOptions:
       presence tokens of the process behind it vanish.  This bounds how late a
       frozen (not killed) process is reported; a killed one is reported at once.
     * ``keep_alive``: keep-alive messages sent per lease on an idle link.
+    * ``tls_root_ca``: the CA certificate (a PEM file) that the certificates of
+      the routers/peers this process connects to over ``tls/`` must chain to
+      (and, with ``tls_mtls``, those of the processes connecting to it).
+      Empty: the system's roots.
+    * ``tls_cert`` / ``tls_key``: this process's certificate and private key
+      (PEM files, both or neither): shown when it connects with mutual TLS, and
+      used by its listener if it listens on ``tls/``.
+    * ``tls_mtls``: mutual TLS: show ``tls_cert`` when connecting and demand a
+      certificate signed by ``tls_root_ca`` from whoever connects.
     """
 
     mode: str = "peer"
@@ -134,6 +173,10 @@ class ZenohOptions:
     scouting: bool = False
     lease_ms: int = 1000
     keep_alive: int = 4
+    tls_root_ca: str = ""
+    tls_cert: str = ""
+    tls_key: str = ""
+    tls_mtls: bool = False
 
     def __post_init__(self) -> None:
         _check_mode(self.mode, "ZenohOptions.mode")
@@ -146,6 +189,14 @@ class ZenohOptions:
         _check_lease(self.lease_ms, "ZenohOptions.lease_ms")
         _check_keep_alive(self.keep_alive, self.lease_ms, "ZenohOptions.keep_alive")
         _check_client(self, "ZenohOptions.connect")
+        for name in _TLS_FILES:
+            value = getattr(self, name)
+            if not isinstance(value, str):
+                raise UsageError(f"ZenohOptions.{name}: expected a file path (str), found {value!r}")
+        if not isinstance(self.tls_mtls, bool):
+            raise UsageError(f"ZenohOptions.tls_mtls: expected True or False, found {self.tls_mtls!r}")
+        where = {name: f"ZenohOptions.{name}" for name in (*_TLS_FILES, "tls_mtls", "listen")}
+        _check_tls(lambda name: getattr(self, name), where)
 
     @classmethod
     def from_env(cls, env: Mapping[str, str], **overrides: Any) -> ZenohOptions:
@@ -188,13 +239,80 @@ def _resolve(env: Mapping[str, str], given: Mapping[str, tuple[Any, str]]) -> Ze
     for name in ("scouting", "keep_alive"):
         if name in given:
             kwargs[name] = given[name][0]
+    where_tls: dict[str, str] = {"listen": ENV_LISTEN if "listen" not in given else given["listen"][1]}
+    for name, (flag, var) in _TLS_FILES.items():
+        if (f := source(name, var)) is not None:
+            value, where = f
+            kwargs[name] = _check_file(value, where)
+            where_tls[name] = where
+        else:
+            where_tls[name] = f"{flag}/{var}"
+    if (mt := source("tls_mtls", ENV_TLS_MTLS)) is not None:
+        value, where = mt
+        kwargs["tls_mtls"] = _parse_bool(value, where)
+        where_tls["tls_mtls"] = where
+    else:
+        where_tls["tls_mtls"] = f"--zenoh-tls-mtls/{ENV_TLS_MTLS}"
     mode = kwargs.get("mode", ZenohOptions.mode)
     if mode == "client" and not kwargs.get("connect") and not kwargs.get("scouting", False):
         raise UsageError(
             f"{where_connect}: client mode needs the endpoint of a Zenoh router to connect to "
             f"(e.g. tcp/192.168.1.10:7447), found none"
         )
+    _check_tls(lambda name: kwargs.get(name, getattr(ZenohOptions, name)), where_tls)
     return ZenohOptions(**kwargs)
+
+
+def _check_tls(get: Callable[[str], Any], where: Mapping[str, str]) -> None:
+    """Cert and key together; mTLS needs a root CA and a certificate; a ``tls/`` listener needs a certificate.
+
+    ``get(option)`` is the option's value; ``where`` names each option in messages.
+    """
+    cert, key = get("tls_cert"), get("tls_key")
+    if bool(cert) != bool(key):
+        given, missing = ("tls_cert", "tls_key") if cert else ("tls_key", "tls_cert")
+        what = "a certificate needs its private key" if cert else "a private key needs its certificate"
+        raise UsageError(f"{where[given]}: {what} ({where[missing]}), found none")
+    if get("tls_mtls"):
+        if not get("tls_root_ca"):
+            raise UsageError(
+                f"{where['tls_mtls']}: mutual TLS needs the CA that certificates must be signed by "
+                f"({where['tls_root_ca']}), found none"
+            )
+        if not cert:
+            raise UsageError(
+                f"{where['tls_mtls']}: mutual TLS needs this process's certificate and key "
+                f"({where['tls_cert']}, {where['tls_key']}), found none"
+            )
+    tls_listen = [ep for ep in get("listen") if ep.partition("/")[0] in _TLS_PROTOCOLS]
+    if tls_listen and not cert:
+        raise UsageError(
+            f"{where['listen']}: listening on {tls_listen[0]!r} needs this process's certificate and key "
+            f"({where['tls_cert']}, {where['tls_key']}), found none"
+        )
+
+
+def _check_file(value: Any, where: str) -> str:
+    """A readable file; returns the path as given (a str)."""
+    if not isinstance(value, (str, os.PathLike)) or not os.fspath(value).strip():
+        raise UsageError(f"{where}: expected a file path, found {value!r}")
+    path = os.fspath(value).strip()
+    if not os.path.isfile(path):
+        raise UsageError(f"{where} {path!r}: no such file")
+    if not os.access(path, os.R_OK):
+        raise UsageError(f"{where} {path!r}: permission denied")
+    return str(path)
+
+
+def _parse_bool(value: Any, where: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in _TRUE:
+        return True
+    if text in _FALSE:
+        return False
+    raise UsageError(f"{where}: expected 1, true, yes, 0, false or no, found {value!r}")
 
 
 def _check_mode(value: Any, where: str) -> str:
@@ -266,7 +384,8 @@ def _check_endpoint(ep: Any, where: str, *, listen: bool) -> str:
 
 
 def add_cli_flags(parser: argparse.ArgumentParser) -> None:
-    """Add ``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms`` (they win over env)."""
+    """Add ``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms`` and the
+    ``--zenoh-tls-*`` flags (they win over env)."""
     group = parser.add_argument_group("zenoh", "how this process joins the Zenoh network (default: env, then peer)")
     group.add_argument("--zenoh-mode", metavar="MODE", help=f"peer or client (env {ENV_MODE})")
     group.add_argument(
@@ -276,6 +395,21 @@ def add_cli_flags(parser: argparse.ArgumentParser) -> None:
         "--zenoh-listen", metavar="ENDPOINTS", help=f"comma-separated, e.g. tcp/127.0.0.1:7447 (env {ENV_LISTEN})"
     )
     group.add_argument("--zenoh-lease-ms", metavar="MS", help=f"link lease in ms (env {ENV_LEASE_MS}; default 1000)")
+    group.add_argument(
+        "--zenoh-tls-root-ca",
+        metavar="FILE",
+        help=f"CA certificate the router's (and, with mTLS, peers') certificates chain to (env {ENV_TLS_ROOT_CA})",
+    )
+    group.add_argument(
+        "--zenoh-tls-cert", metavar="FILE", help=f"this process's TLS certificate, with its key (env {ENV_TLS_CERT})"
+    )
+    group.add_argument("--zenoh-tls-key", metavar="FILE", help=f"this process's TLS private key (env {ENV_TLS_KEY})")
+    group.add_argument(
+        "--zenoh-tls-mtls",
+        action="store_true",
+        default=None,
+        help=f"mutual TLS: show --zenoh-tls-cert to the router (env {ENV_TLS_MTLS}=1)",
+    )
 
 
 def options_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> ZenohOptions:
@@ -286,6 +420,10 @@ def options_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Zenoh
         ("connect", "--zenoh-connect"),
         ("listen", "--zenoh-listen"),
         ("lease_ms", "--zenoh-lease-ms"),
+        ("tls_root_ca", "--zenoh-tls-root-ca"),
+        ("tls_cert", "--zenoh-tls-cert"),
+        ("tls_key", "--zenoh-tls-key"),
+        ("tls_mtls", "--zenoh-tls-mtls"),
     ):
         value = getattr(args, "zenoh_" + name, None)
         if value is not None:
@@ -309,12 +447,42 @@ def zenoh_config(opts: ZenohOptions) -> zenoh.Config:
     ]
     if not opts.scouting:
         entries += [("scouting/multicast/enabled", False), ("scouting/gossip/enabled", False)]
+    entries += tls_entries(opts)
     for key, value in entries:
         try:
             config.insert_json5(key, json.dumps(value))
         except zenoh.ZError as exc:
             raise UsageError(f"zenoh config {key}={value!r}: {zenoh_message(exc)}") from None
     return config
+
+
+def tls_entries(opts: ZenohOptions) -> list[tuple[str, Any]]:
+    """The ``transport/link/tls/...`` json5 entries for ``opts`` (none without TLS options).
+
+    The certificate and key are the connect certificate (shown with mTLS) and, if
+    the process listens on ``tls/``, the listen certificate.  Paths are checked
+    (a readable file, else :class:`UsageError` naming the option) and made absolute.
+    (``swarmrt.router.tls_config_entries`` builds the same keys; it is not used
+    here because ``swarmrt.router`` imports this module.)
+    """
+    entries: list[tuple[str, Any]] = []
+
+    def path(name: str) -> str:
+        return os.path.abspath(_check_file(getattr(opts, name), f"ZenohOptions.{name}"))
+
+    if opts.tls_root_ca:
+        entries.append(("transport/link/tls/root_ca_certificate", path("tls_root_ca")))
+    if opts.tls_cert and opts.tls_key:
+        cert, key = path("tls_cert"), path("tls_key")
+        roles = ["connect"]
+        if any(ep.partition("/")[0] in _TLS_PROTOCOLS for ep in opts.listen):
+            roles.insert(0, "listen")
+        for role in roles:
+            entries.append((f"transport/link/tls/{role}_certificate", cert))
+            entries.append((f"transport/link/tls/{role}_private_key", key))
+    if opts.tls_mtls:
+        entries.append(("transport/link/tls/enable_mtls", True))
+    return entries
 
 
 def zenoh_message(exc: BaseException) -> str:
@@ -342,7 +510,7 @@ def free_tcp_ports(n: int) -> list[int]:
             s.close()
 
 
-def mesh(ports: Sequence[int]) -> list[ZenohOptions]:
+def mesh(ports: Sequence[int], hosts: Sequence[str] = ()) -> list[ZenohOptions]:
     """Peer options for ``len(ports)`` processes in a full mesh on loopback.
 
     Process ``i`` listens on ``tcp/127.0.0.1:<ports[i]>`` and connects to the
@@ -352,10 +520,16 @@ def mesh(ports: Sequence[int]) -> list[ZenohOptions]:
     pairs of a 4-process mesh never exchanged a sample.)  A restarted process
     reconnects to those before it; those after it retry their connect endpoint
     until it is back.  Any process may come up first.
+
+    ``hosts`` (one address per process) puts the processes on other hosts, e.g. network
+    namespaces; then two processes may share a port.
     """
-    if len(set(ports)) != len(ports):
-        raise UsageError(f"mesh: expected distinct ports, found {list(ports)!r}")
-    eps = [f"tcp/127.0.0.1:{p}" for p in ports]
+    if hosts and len(hosts) != len(ports):
+        raise UsageError(f"mesh: {len(hosts)} hosts for {len(ports)} processes")
+    where = list(zip(hosts, ports, strict=True)) if hosts else [("127.0.0.1", p) for p in ports]
+    if len(set(where)) != len(where):
+        raise UsageError(f"mesh: expected distinct endpoints, found {where!r}")
+    eps = [f"tcp/{h}:{p}" for h, p in where]
     return [ZenohOptions(mode="peer", listen=(ep,), connect=tuple(eps[:i])) for i, ep in enumerate(eps)]
 
 
@@ -527,9 +701,11 @@ def _open_session(opts: ZenohOptions) -> Any:
                 reason = "address already in use" if "in use" in text else text
                 raise UsageError(f"zenoh listen endpoint {ep!r}: cannot listen: {reason}") from None
         if opts.mode == "client":
+            hint = "is zenohd running there?"
+            if any(ep.partition("/")[0] in _TLS_PROTOCOLS for ep in opts.connect):
+                hint += " does the TLS root CA sign its certificate" + (", and it ours?" if opts.tls_mtls else "?")
             raise UsageError(
-                f"zenoh connect endpoints {list(opts.connect)!r}: cannot reach a Zenoh router "
-                f"(is zenohd running there?): {text}"
+                f"zenoh connect endpoints {list(opts.connect)!r}: cannot reach a Zenoh router ({hint}): {text}"
             ) from None
         raise UsageError(
             f"zenoh session (mode {opts.mode}, listen {list(opts.listen)}, connect {list(opts.connect)}): "

@@ -12,7 +12,9 @@ from typing import Any
 
 import pytest
 import yaml
+import zenoh
 
+from swarmrt.certs import CertSet, generate
 from swarmrt.cli import build_parser
 from swarmrt.launch import Swarm, UpOptions
 from swarmrt.spec import load_spec
@@ -23,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
 KEY_FILE = "/run/secrets/swarm_key"
 SWARMRT_SERVICES = ["world", "supervisor", "robot-0", "robot-1", "robot-2", "dashboard"]
+CERTS = "/certs"  # where the services see ./certs
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
 
 
@@ -76,6 +79,25 @@ def _flags(cmd: list[str]) -> dict[str, list[str]]:
     return out
 
 
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> CertSet:
+    """What `swarmrt certs --out certs --hosts router,...` (the command in the header) makes, in a tmp dir."""
+    if shutil.which("openssl") is None:
+        pytest.skip("swarmrt certs needs the openssl command line")
+    header = COMPOSE.read_text().split("\nx-swarmrt", 1)[0]
+    m = re.search(r"swarmrt certs --out certs --hosts (\S+)", header)
+    assert m, "the header documents the `swarmrt certs` command"
+    hosts = m.group(1).split(",")
+    assert sorted(hosts) == sorted(["router", *SWARMRT_SERVICES])
+    return generate(tmp_path_factory.mktemp("compose") / "certs", hosts)
+
+
+def _mapped(env: dict[str, str], certs: CertSet) -> dict[str, str]:
+    """``env`` with /certs/... paths pointing into ``certs`` (what the bind mount does)."""
+    base = str(certs.ca_cert.parent)
+    return {k: base + v[len(CERTS) :] if v.startswith(CERTS + "/") else v for k, v in env.items()}
+
+
 # ---------------------------------------------------------------------------------------------- structure
 
 
@@ -85,14 +107,30 @@ def test_services_and_shared_settings() -> None:
     assert set(services) == {"router", *SWARMRT_SERVICES}
     router = services["router"]
     assert router["image"].startswith("eclipse/zenoh:")
-    assert "tcp/0.0.0.0:7447" in router["command"]
+    assert router["command"][router["command"].index("--listen") + 1] == "tls/0.0.0.0:7447"
+    assert "./certs:/certs:ro" in router["volumes"]
+    cfg = dict(a.removeprefix("--cfg=").split(":", 1) for a in router["command"] if a.startswith("--cfg="))
+    assert cfg["transport/link/tls/listen_certificate"] == '"/certs/router.crt"'
+    assert cfg["transport/link/tls/listen_private_key"] == '"/certs/router.key"'
+    assert cfg["transport/link/tls/root_ca_certificate"] == '"/certs/ca.crt"'
+    assert cfg["transport/link/tls/enable_mtls"] == "true"
+    assert cfg["transport/link/tx/lease"] == "1000" and cfg["transport/link/tx/keep_alive"] == "4"
+    config = zenoh.Config()  # zenohd's --cfg KEY:VALUE takes json5 values, as insert_json5 does
+    for key, value in cfg.items():
+        config.insert_json5(key, value)
     assert doc["secrets"]["swarm_key"]["file"] == "./swarm.key"
     for name in SWARMRT_SERVICES:
         svc = services[name]
         assert svc["image"] == "swarmrt:latest"
         assert svc["build"] == "."
         assert svc["environment"]["SWARMRT_ZENOH_MODE"] == "client"
-        assert svc["environment"]["SWARMRT_ZENOH_CONNECT"] == "tcp/router:7447"
+        assert svc["environment"]["SWARMRT_ZENOH_CONNECT"] == "tls/router:7447"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_ROOT_CA"] == "/certs/ca.crt"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_CERT"] == f"/certs/{name}.crt"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_KEY"] == f"/certs/{name}.key"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_MTLS"] == "1"
+        assert "./certs:/certs:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
+        assert "PYTHONUNBUFFERED" in svc["environment"]
         assert svc["secrets"] == ["swarm_key"]
         assert "router" in svc["depends_on"]
         assert _flags(svc["command"])["--key-file"] == [KEY_FILE]
@@ -123,16 +161,27 @@ def test_variables_reach_every_command(env: dict[str, str]) -> None:
 
 
 @pytest.mark.parametrize("name", SWARMRT_SERVICES)
-def test_command_is_a_valid_invocation(name: str) -> None:
+def test_command_is_a_valid_invocation(name: str, certs: CertSet) -> None:
     svc = _compose()["services"][name]
     program, args = _parse(svc["command"])
     expected = {"world": "world", "supervisor": "supervisor", "dashboard": "dash"}.get(name, "robot")
     assert program == expected
     assert args.swarm == "compose"
     assert args.key_file == KEY_FILE
-    # the Zenoh options the process would build from its environment: a client of the router
-    opts = options_from_args(args, svc["environment"])
-    assert (opts.mode, opts.connect) == ("client", ("tcp/router:7447",))
+    # the Zenoh options the process would build from its environment: a mutual-TLS client of the router
+    opts = options_from_args(args, _mapped(svc["environment"], certs))
+    assert (opts.mode, opts.connect) == ("client", ("tls/router:7447",))
+    assert opts.tls_mtls is True
+    assert (opts.tls_root_ca, opts.tls_cert, opts.tls_key) == (
+        str(certs.ca_cert),
+        str(certs.cert(name)),
+        str(certs.key(name)),
+    )
+    # its certificate is one the router's CA signed
+    verify = subprocess.run(
+        ["openssl", "verify", "-CAfile", opts.tls_root_ca, opts.tls_cert], capture_output=True, check=False
+    )
+    assert verify.returncode == 0, verify.stderr
     # the files the image holds at /app are the repository's
     spec = load_spec(str(ROOT / args.spec)) if getattr(args, "spec", None) else None
     assert args.robots == 3
@@ -206,4 +255,6 @@ def test_docker_compose_config(tmp_path: Path) -> None:
     assert set(resolved["services"]) == set(ours["services"])
     for name, svc in resolved["services"].items():
         assert [str(a) for a in svc["command"]] == ours["services"][name]["command"], name
+        if name in SWARMRT_SERVICES:  # the per-service environment merged over the shared one
+            assert {k: str(v) for k, v in svc["environment"].items()} == ours["services"][name]["environment"]
     assert resolved["secrets"]["swarm_key"]["file"] == env["SWARMRT_KEY_FILE"]

@@ -16,10 +16,10 @@ from typing import Any
 import pytest
 from rich.console import Console
 
-from swarmrt.dashboard import Model, Snapshot, WorldView, arena_map, render, sparkline
+from swarmrt.dashboard import LinkCell, Model, Snapshot, WorldView, arena_map, render, sparkline
 from swarmrt.hlc import Hlc
 from swarmrt.launch import Swarm, UpOptions
-from swarmrt.messages import BROADCAST, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
+from swarmrt.messages import BROADCAST, OPERATOR, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
 from swarmrt.spec import Spec, load_spec
 from tools import dash
 
@@ -39,6 +39,7 @@ class Feed:
         self.k = k
         self.sealers = [Sealer(self.key, SWARM, i, 1) for i in range(k)]
         self.supervisor = Sealer(self.key, SWARM, SUPERVISOR, 1)
+        self.operator = Sealer(self.key, SWARM, OPERATOR, 1)
         self.opener = Opener(self.key, SWARM, k)
         self.model = Model(spec, k, swarm=SWARM)
         self.steps = [0] * k
@@ -67,6 +68,39 @@ class Feed:
         for i in range(self.k):
             self.model.on_presence(i, True, T0 + now)
             self.move(i, self.states[i], "boot", now, round_)
+
+    def stats(
+        self,
+        robot: int,
+        now: float,
+        links: list[list[Any]] | None = None,
+        faults: list[list[Any]] | None = None,
+        *,
+        skew_ms: float = 0.0,
+        restarts: int = 0,
+    ) -> None:
+        """Robot ``robot``'s heartbeat: ``links`` rows [src, delivered, lost, faulted, delay_ms]."""
+        body = {
+            "state": self.states[robot],
+            "restarts": restarts,
+            "step": self.steps[robot],
+            "sent": 10 * robot,
+            "received": 20 * robot,
+            "rejected": robot,
+            "skew_ms": skew_ms,
+            "links": links or [],
+            "faults": faults or [],
+        }
+        self.model.on_stats(self.env(robot, MsgKind.STATS, 0, body), T0 + now)
+
+    def restart(self, robot: int) -> None:
+        """A new incarnation of ``robot``: a new epoch, seqs from 1 again."""
+        self.sealers[robot] = Sealer(self.key, SWARM, robot, self.sealers[robot].epoch + 1)
+
+    def command(self, body: dict[str, Any], now: float) -> None:
+        self.wall += 1000
+        frame = self.operator.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(self.wall, 0), body)
+        self.model.on_fault_command(self.opener.open(frame), T0 + now)
 
     def verdict(self, body: dict[str, Any], now: float) -> None:
         self.wall += 1000
@@ -288,15 +322,234 @@ def test_messages_are_counted_per_robot_and_drawn_as_sparklines() -> None:
     assert any("▂▃▄▅▆█" in ln.replace(" ", "") for ln in text.splitlines()), text
 
 
-def test_the_selected_robot_detail_and_the_paused_footer() -> None:
+def test_the_selected_robot_detail_takes_the_arenas_place_and_the_paused_footer() -> None:
     f = Feed(load_spec(CORRECTED))
     one_round(f)
     text = text_of(f.snapshot(2.0), selected=1, paused=True)
     assert "robot 1" in text and "round 0 · role master" in text and "queue position 1 of [0 1 2]" in text
-    assert "state path_finding for 0.5s" in text and "last event sync!" in text
+    assert "state path_finding for 0.5s" in text and "last event sync!" in text and "no heartbeat yet" in text
     assert "PAUSED q quit · p pause · 0-9 select" in text
-    assert "press 0-9 to select a robot" in text_of(f.snapshot(2.0))
+    assert "no world" not in text
+    unselected = text_of(f.snapshot(2.0))
+    assert "no world: no world/state seen" in unselected and "last event" not in unselected
     assert "faults" in text and "none" in text
+    f.stats(1, 2.0, skew_ms=-40.0)
+    text = text_of(f.snapshot(2.5), selected=1)
+    assert "heartbeat 0.5s ago · path_finding" in text and "clock -40 ms · rejected 1" in text
+    assert "sent 10 · received 20" in text
+
+
+# --------------------------------------------------------------------------- heartbeats: links, faults
+
+
+def matrix_row(text: str, robot: int) -> list[str]:
+    """The link cells of ``robot``'s row (it as the sender) in the network panel."""
+    for line in text.splitlines():
+        cells = line.split("│")
+        if len(cells) > 3 and cells[1].split()[:1] == [str(robot)] and "/s" in cells[1]:
+            return re.findall(r"—|·|(?:\d+ms|-) \d+%", cells[2])
+    raise AssertionError(f"no network row for robot {robot} in:\n{text}")
+
+
+def counts(cell: LinkCell | None) -> tuple[int, int, int, float | None]:
+    """A cell's delivered, lost and faulted messages and its mean delay (to the microsecond)."""
+    assert cell is not None
+    return cell.delivered, cell.lost, cell.faulted, None if cell.delay_ms is None else round(cell.delay_ms, 6)
+
+
+def faults_of(snap: Snapshot) -> list[tuple[str, str, float | None, tuple[int, ...]]]:
+    return [(f.id, f.text, None if f.left_s is None else round(f.left_s, 6), f.robots) for f in snap.faults]
+
+
+def styled_of(snap: Snapshot, **kw: Any) -> str:
+    console = Console(record=True, width=120, force_terminal=True, color_system="standard")
+    console.print(render(snap, **kw))
+    return console.export_text(styles=True)
+
+
+def two_heartbeats(f: Feed) -> None:
+    """Robots 0 and 1 report twice, a second apart; robot 2 never does."""
+    f.stats(0, 1.0, [[1, 10, 0, 0, 4.0], [2, 5, 0, 0, 10.0]])
+    f.stats(1, 1.0, [[0, 10, 0, 0, 3.0]])
+    f.stats(0, 2.0, [[1, 20, 0, 0, 4.0], [2, 10, 3, 2, 12.0]])
+    f.stats(1, 2.0, [[0, 30, 2, 0, 3.0]])
+
+
+def test_the_link_matrix_shows_the_recent_delay_and_loss_of_every_pair() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    two_heartbeats(f)
+    snap = f.snapshot(2.2)
+    assert counts(snap.link(1, 0)) == (10, 0, 0, 4.0)
+    two_to_zero = snap.link(2, 0)  # 5 delivered, 3 lost, 2 faulted since the last second; (120 - 50) / 5 ms
+    assert two_to_zero is not None and counts(two_to_zero) == (5, 3, 2, 14.0)
+    assert two_to_zero.loss == pytest.approx(0.5) and two_to_zero.dropped == 5
+    assert counts(snap.link(0, 1)) == (20, 2, 0, 3.0)
+    assert snap.link(0, 2) == LinkCell() and LinkCell().loss is None  # robot 2 sent no heartbeat
+    text = text_of(snap)
+    assert matrix_row(text, 0) == ["—", "3ms 9%", "·"]
+    assert matrix_row(text, 1) == ["4ms 0%", "—", "·"]
+    assert matrix_row(text, 2) == ["14ms 50%", "·", "—"]
+    assert "links row → column: delay, loss · last 5s" in text
+    styled = styled_of(snap)
+    assert re.search(r"\x1b\[31m *14ms 50%", styled), "50% loss is red"
+    assert re.search(r"\x1b\[33m *3ms 9%", styled), "9% loss is yellow"
+    assert not re.search(r"\x1b\[3[13]m *4ms 0%", styled), "no loss is plain"
+
+
+def test_with_one_heartbeat_the_totals_count_and_an_old_baseline_slides_out() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.stats(1, 1.0, [[0, 8, 2, 0, 6.0]])
+    assert counts(f.snapshot(1.0).link(0, 1)) == (8, 2, 0, 6.0)
+    for t in range(2, 12):  # 10 more a second, none lost, 2 ms
+        f.stats(1, float(t), [[0, 8 + 10 * (t - 1), 2, 0, (6.0 * 8 + 2.0 * 10 * (t - 1)) / (8 + 10 * (t - 1))]])
+    cell = f.snapshot(11.0).link(0, 1)
+    assert counts(cell) == (50, 0, 0, 2.0)  # the last 5 s only
+    assert matrix_row(text_of(f.snapshot(11.0)), 0)[1] == "2ms 0%"
+
+
+def test_a_restart_starts_the_links_afresh_without_negative_values() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.stats(1, 1.0, [[0, 100, 10, 0, 5.0], [2, 50, 0, 0, 5.0]])
+    f.stats(1, 2.0, [[0, 200, 20, 0, 5.0], [2, 100, 0, 0, 5.0]])
+    assert counts(f.snapshot(2.0).link(0, 1)) == (100, 10, 0, 5.0)
+    f.restart(1)
+    f.stats(1, 3.0, [[0, 3, 1, 0, 6.0], [2, 4, 0, 0, 1.0]], restarts=1)
+    snap = f.snapshot(3.0)
+    assert counts(snap.link(0, 1)) == (3, 1, 0, 6.0)
+    assert counts(snap.link(2, 1)) == (4, 0, 0, 1.0)
+    robot = snap.robots[1].stats
+    assert robot is not None and robot.restarts == 1 and not robot.stale
+    f.stats(1, 4.0, [[0, 13, 1, 0, 6.0], [2, 2, 0, 0, 1.0]], restarts=1)  # robot 2's counter went down: afresh
+    snap = f.snapshot(4.0)
+    assert counts(snap.link(0, 1)) == (10, 0, 0, 6.0)
+    assert counts(snap.link(2, 1)) == (2, 0, 0, 1.0)
+    cells = [c for row in snap.links for c in row]
+    assert all(c.delivered >= 0 and c.lost >= 0 and c.faulted >= 0 for c in cells)
+    assert all(c.loss is None or 0.0 <= c.loss <= 1.0 for c in cells)
+    assert all(c.delay_ms is None or c.delay_ms >= 0.0 for c in cells)
+    text = text_of(snap)
+    assert matrix_row(text, 0) == ["—", "6ms 0%", "·"] and matrix_row(text, 2) == ["·", "1ms 0%", "—"]
+
+
+def test_a_late_heartbeat_is_dropped() -> None:
+    f = Feed(load_spec(CORRECTED))
+    body = {"state": "idle", "restarts": 0, "step": 0, "sent": 0, "received": 0, "rejected": 0, "skew_ms": 0.0}
+    older = f.env(1, MsgKind.STATS, 0, {**body, "links": [[0, 5, 5, 0, 1.0]], "faults": []})
+    newer = f.env(1, MsgKind.STATS, 0, {**body, "links": [[0, 9, 5, 0, 1.0]], "faults": []})
+    f.model.on_stats(newer, T0 + 1.0)
+    f.model.on_stats(older, T0 + 1.1)  # overtaken on the way: a lower seq, dropped
+    assert counts(f.snapshot(1.2).link(0, 1)) == (9, 5, 0, 1.0)
+
+
+def test_heartbeats_from_unknown_robots_and_links_from_unknown_senders_are_ignored() -> None:
+    f = Feed(load_spec(CORRECTED))
+    wide = Opener(f.key, SWARM, 8)
+    body = {
+        "state": "idle",
+        "restarts": 0,
+        "step": 0,
+        "sent": 0,
+        "received": 0,
+        "rejected": 0,
+        "skew_ms": 500.0,
+        "links": [[0, 5, 5, 0, 1.0]],
+        "faults": [["f1", "loss 50% on all links", None]],
+    }
+    stranger = wide.open(Sealer(f.key, SWARM, 5, 1).seal(BROADCAST, MsgKind.STATS, 0, Hlc(f.wall, 0), body))
+    f.model.on_stats(stranger, T0 + 1.0)
+    f.stats(0, 1.0, [[7, 5, 5, 0, 1.0], [0, 5, 5, 0, 1.0], [1, 4, 0, 0, 2.0]])  # from robot 7, from itself
+    snap = f.snapshot(1.5)
+    assert snap.ignored == 1 and snap.faults == () and snap.skewed == ()
+    assert [(i, j) for i in range(3) for j in range(3) if snap.links[i][j] != LinkCell()] == [(1, 0)]
+    text = text_of(snap)
+    assert " · ignored 1" in text.splitlines()[0]
+    assert matrix_row(text, 0) == ["—", "·", "·"] and matrix_row(text, 1) == ["2ms 0%", "—", "·"]
+
+
+LOSS = ["f3", "loss 50% on all links", 4.2]
+PARTITION = ["f4", "partition 0,1|2", None]
+SKEW = ["f10", "skew robot 2 +300 ms", None]
+
+
+def test_the_faults_panel_lists_the_faults_in_force_the_robots_and_the_skewed_clocks() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    f.stats(0, 2.0, faults=[LOSS, PARTITION])
+    f.stats(1, 2.0, faults=[[*LOSS[:2], 3.2], PARTITION])
+    f.stats(2, 1.5, faults=[PARTITION, SKEW], skew_ms=300.0)
+    snap = f.snapshot(2.5)
+    assert faults_of(snap) == [
+        ("f3", "loss 50% on all links", 2.7, (0, 1)),  # the least time left, counted down since the report
+        ("f4", "partition 0,1|2", None, (0, 1, 2)),
+        ("f10", "skew robot 2 +300 ms", None, (2,)),  # f10 after f4
+    ]
+    assert [r.id for r in snap.skewed] == [2] and snap.robots[2].skew_ms == 300.0
+    text = text_of(snap)
+    assert "faults · 3 in force" in text
+    assert re.search(r"│ f3 loss 50% on all links +2\.7s 0,1 +│", text), text
+    assert re.search(r"│ f4 partition 0,1\|2 +∞ all +│", text)
+    assert re.search(r"│ f10 skew robot 2 \+300 ms +∞ 2 +│", text)
+    assert "robot 2 clock +300 ms" in text
+    assert "│ none " not in text
+    # a robot whose heartbeat is old (or that went down since) no longer counts
+    f.model.on_presence(0, False, T0 + 2.6)
+    snap = f.snapshot(5.0)  # robot 2's heartbeat is 3.5 s old
+    assert faults_of(snap) == [("f3", "loss 50% on all links", 0.2, (1,)), ("f4", "partition 0,1|2", None, (1,))]
+    assert snap.skewed == ()
+    assert snap.robots[2].stats is not None and snap.robots[2].stats.stale
+
+
+def test_the_faults_panel_shows_the_last_commands_seen_with_their_age() -> None:
+    f = Feed(load_spec(CORRECTED))
+    for i in range(7):
+        f.command({"action": "set", "args": {"id": f"f{i}", "kind": "loss", "for_s": 10.0, "p": 0.5}}, 1.0 + i)
+    f.command({"action": "heal", "args": {"id": None, "kind": "partition"}}, 8.0)
+    snap = f.snapshot(9.0)
+    assert [c.text for c in snap.commands] == [
+        "set f3 loss for_s=10 p=0.5",
+        "set f4 loss for_s=10 p=0.5",
+        "set f5 loss for_s=10 p=0.5",
+        "set f6 loss for_s=10 p=0.5",
+        "heal partition",
+    ]
+    text = text_of(snap)
+    assert "commands seen" in text and "5.0s ago set f3 loss for_s=10 p=0.5" in text
+    assert "1.0s ago heal partition" in text
+    assert "f2 loss" not in text and snap.faults == ()  # commands are what was asked, not what is in force
+
+
+def test_no_faults_in_force_renders_none() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    for i in range(3):
+        f.stats(i, 1.0, [[(i + 1) % 3, 1, 0, 0, 1.0]])
+    snap = f.snapshot(1.5)
+    assert snap.faults == () and snap.skewed == ()
+    panel = text_of(snap).split("╭─ faults ")[1]
+    assert panel.startswith("─") and "│ none " in panel and "in force" not in panel
+
+
+def test_a_fitted_frame_keeps_the_footer_on_its_last_line() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    f.model.on_world_state(WORLD, T0 + 1.0)
+    for i in range(8):
+        f.model.on_verdict({"verdict": "stall", "text": f"stall {i}", "robots": [0], "round": i}, T0 + 1.0)
+    for rnd in range(1, 6):
+        f.move(1, "idle", "done", 1.6 + rnd / 10, round_=rnd)
+        f.move(1, "consensus", "detect", 1.61 + rnd / 10, round_=rnd)
+    f.stats(0, 2.0, [[1, 1, 0, 0, 1.0]], faults=[LOSS, PARTITION, SKEW])
+    for i in range(5):
+        f.command({"action": "heal", "args": {"id": f"f{i}"}}, 2.0)
+    assert len(text_of(f.snapshot(2.5)).splitlines()) > 40  # as tall as it needs: too tall
+    console = Console(record=True, width=120, height=40)
+    console.print(render(f.snapshot(2.5), height=40))
+    lines = console.export_text().splitlines()
+    assert len(lines) == 40 and lines[-1].startswith("q quit · p pause · 0-9 select")
+    assert lines[0].startswith("swarmrt dash") and any("to 0" in ln for ln in lines)
+    assert any("f3 loss 50% on all links" in ln for ln in lines)
+    assert all(len(ln) <= 120 for ln in lines)
 
 
 # --------------------------------------------------------------------------- the adapter, without Zenoh
@@ -353,14 +606,33 @@ def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Pa
     body = {"src": "idle", "dst": "idle", "label": "boot", "master": -1, "path": None, "restarts": 0, "step": 0}
     frame = good.seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
     forged = Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
+    stats = {
+        "state": "idle",
+        "restarts": 0,
+        "step": 0,
+        "sent": 1,
+        "received": 2,
+        "rejected": 0,
+        "skew_ms": 0.0,
+        "links": [[1, 4, 1, 0, 2.0]],
+        "faults": [["f1", "loss 20% on all links", None]],
+    }
+    heartbeat = good.seal(BROADCAST, MsgKind.STATS, 0, Hlc(time.time_ns(), 0), stats)
+    operator = Sealer(key, SWARM, OPERATOR, time.time_ns())
+    command = operator.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(time.time_ns(), 0), {"action": "heal", "args": {}})
     d.put("state", frame)
     d.put("state", forged)
+    d.put("stats", heartbeat)
+    d.put("stats", Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, MsgKind.STATS, 0, Hlc(1, 0), stats))
+    d.put("fault", command)
     d.put("alive", ("robot/0/alive", True))
     for ch in "2p":
         d.put("key", ch)
     d.drain()
     snap = d.model.snapshot(time.time())
-    assert snap.robots[0].state == "idle" and snap.robots[0].alive and snap.rejected == 1
+    assert snap.robots[0].state == "idle" and snap.robots[0].alive and snap.rejected == 2
+    assert counts(snap.link(1, 0)) == (4, 1, 0, 2.0)
+    assert [fr.id for fr in snap.faults] == ["f1"] and [c.text for c in snap.commands] == ["heal"]
     assert d.selected == 2 and d.paused
     d.on_key("2")
     d.on_key("9")  # no robot 9
@@ -404,6 +676,7 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
         assert [r[0] for r in rows] == ["0", "1", "2"], screen
         assert all(r[1] in states for r in rows) and any(r[1] != "idle" for r in rows), screen
         assert "meta-state" in screen and "q quit · p pause · 0-9 select" in screen
+        assert "network" in screen and "to 0" in screen and "faults" in screen  # the matrix may still be empty
         _tmux(sock, "send-keys", "-t", "dash", "q")
         deadline = time.monotonic() + 10
         while not rc_file.exists() and time.monotonic() < deadline:

@@ -111,6 +111,17 @@ VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
         "end": None,
     },
     MsgKind.FAULT: {"action": "crash", "args": {"robot": 2, "after": 0.5, "why": "test", "hard": True, "x": None}},
+    MsgKind.STATS: {
+        "state": "idle",
+        "restarts": 1,
+        "step": 7,
+        "sent": 10,
+        "received": 9,
+        "rejected": 0,
+        "skew_ms": -250.0,
+        "links": [[1, 5, 1, 2, 3.5], [2, 4, 0, 0, 4.0]],
+        "faults": [["f1", "loss 0.5", 2.5], ["f2", "partition 0|1,2", None]],
+    },
 }
 # (sender, receiver) that may carry each kind
 ROUTE: dict[MsgKind, tuple[int, int]] = {
@@ -119,6 +130,7 @@ ROUTE: dict[MsgKind, tuple[int, int]] = {
     MsgKind.TRANSITION: (3, SUPERVISOR),
     MsgKind.VERDICT: (SUPERVISOR, BROADCAST),
     MsgKind.FAULT: (OPERATOR, 4),
+    MsgKind.STATS: (2, BROADCAST),
 }
 
 
@@ -218,6 +230,23 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             ),
         }
     ),
+    MsgKind.STATS: st.fixed_dictionaries(
+        {
+            "state": NAMES,
+            "restarts": COUNT,
+            "step": COUNT,
+            "sent": COUNT,
+            "received": COUNT,
+            "rejected": COUNT,
+            "skew_ms": st.floats(-1e6, 1e6),
+            "links": st.lists(
+                st.tuples(COUNT, COUNT, COUNT, COUNT, st.floats(0, 1e6)).map(list), max_size=16
+            ),
+            "faults": st.lists(
+                st.tuples(NAMES, st.text(max_size=100), st.none() | st.floats(0, 1e6)).map(list), max_size=32
+            ),
+        }
+    ),
 }
 
 
@@ -227,7 +256,7 @@ def envelopes(draw: st.DrawFn) -> tuple[MsgKind, int, int, int, Hlc, dict[str, A
     if kind in CONSENSUS_KINDS or kind is MsgKind.PLAIN:
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.integers(-1, ROBOTS - 1))
-    elif kind is MsgKind.TRANSITION:
+    elif kind in (MsgKind.TRANSITION, MsgKind.STATS):
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.sampled_from([SUPERVISOR, BROADCAST]))
     elif kind is MsgKind.VERDICT:
@@ -705,6 +734,30 @@ BAD_BY_CHECK: dict[str, list[Any]] = {
     ],
 }
 BAD_BY_CHECK["opt_hlc"] = BAD_BY_CHECK["hlc"]
+BAD_BY_CHECK["real"] = [float("nan"), float("inf"), -float("inf"), "1.0", None, True, [1.0], b"1"]
+BAD_BY_CHECK["links"] = [
+    [[0, 1, 2, 3]],
+    [[0, 1, 2, 3, 4.0, 5]],
+    [[-1, 0, 0, 0, 0.0]],
+    [[0, 0, 0, 0, -1.0]],
+    [[0, 0, 0, 0, float("nan")]],
+    [[0, 0, True, 0, 0.0]],
+    [[0, 0, 0, 0, 0.0]] * 257,
+    "0,1,2,3,4",
+    None,
+    [None],
+]
+BAD_BY_CHECK["faults"] = [
+    [["", "t", 1.0]],
+    [["f", "t" * 1025, 1.0]],
+    [["f", "t", -1.0]],
+    [["f", "t"]],
+    [["f", 5, 1.0]],
+    [["f", "t", "1"]],
+    [["f", "t", None]] * 33,
+    {"f": "t"},
+    None,
+]
 CHECK_OF: dict[MsgKind, dict[str, str]] = {
     **{
         k: {
@@ -737,6 +790,17 @@ CHECK_OF: dict[MsgKind, dict[str, str]] = {
         "end": "opt_hlc",
     },
     MsgKind.FAULT: {"action": "name", "args": "args"},
+    MsgKind.STATS: {
+        "state": "name",
+        "restarts": "count",
+        "step": "count",
+        "sent": "count",
+        "received": "count",
+        "rejected": "count",
+        "skew_ms": "real",
+        "links": "links",
+        "faults": "faults",
+    },
 }
 # envelope fields: index -> values that are always wrong there
 BAD_FIELD: dict[int, list[Any]] = {
@@ -872,8 +936,9 @@ class Fuzzer:
                 f[10][rng.choice(["extra", "Ballot", "", "master ", "x" * 64])] = rng.choice([0, None, "v"])
             elif r < 0.94:  # a route that kind may not take
                 group = "robot" if kind not in (MsgKind.VERDICT, MsgKind.FAULT) else kind.name.lower()
-                if kind is MsgKind.TRANSITION or (group == "robot" and rng.random() < 0.5):
-                    f[3] = rng.choice([0, 4, OPERATOR] if kind is MsgKind.TRANSITION else [SUPERVISOR, OPERATOR])
+                to_supervisor = kind in (MsgKind.TRANSITION, MsgKind.STATS)
+                if to_supervisor or (group == "robot" and rng.random() < 0.5):
+                    f[3] = rng.choice([0, 4, OPERATOR] if to_supervisor else [SUPERVISOR, OPERATOR])
                 else:
                     f[2] = rng.choice(WRONG_SENDER[group])
             else:

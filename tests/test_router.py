@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import queue
 import shutil
@@ -20,9 +21,17 @@ import pytest
 import zenoh
 
 from swarmrt.certs import CertSet, generate
+from swarmrt.errors import UsageError
 from swarmrt.launch import Swarm, UpOptions, safety_violated, stop_process
-from swarmrt.router import insert_entries, main, tls_config_entries
-from swarmrt.zenoh_transport import ZenohOptions, free_tcp_ports, zenoh_config
+from swarmrt.router import insert_entries, main, router_config, tls_config_entries
+from swarmrt.zenoh_transport import (
+    ZenohOptions,
+    ZenohTransport,
+    add_cli_flags,
+    free_tcp_ports,
+    options_from_args,
+    zenoh_config,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"
@@ -221,6 +230,109 @@ def test_tls_router_admits_and_refuses(certs: tuple[CertSet, CertSet], mtls: boo
             _refused(port, tls_config_entries(root_ca=ours.ca_cert))
             rogue_cert = {"connect_cert": rogue.cert("robot-0"), "connect_key": rogue.key("robot-0")}
             _refused(port, tls_config_entries(root_ca=ours.ca_cert, mtls=True, **rogue_cert))
+
+
+# ------------------------------------------------------------------------------ swarmrt processes over TLS
+
+
+def _process_opts(argv: list[str], env: dict[str, str] | None = None) -> ZenohOptions:
+    """The Zenoh options a swarmrt process (robot, supervisor, world, dash, inject) builds from its flags."""
+    p = argparse.ArgumentParser()
+    add_cli_flags(p)
+    return options_from_args(p.parse_args(argv), env or {})
+
+
+def _transport_exchange(a: ZenohTransport, b: ZenohTransport, *, timeout: float = 10.0) -> bool:
+    """True once a publication of ``a`` reached ``b`` (retried while the subscription propagates)."""
+    got: queue.Queue[bytes] = queue.Queue()
+    b.subscribe("tls/**", lambda _key, payload: got.put(payload))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        a.publish("tls/x", b"hello")
+        try:
+            if got.get(timeout=0.2) == b"hello":
+                return True
+        except queue.Empty:
+            continue
+    return False
+
+
+@contextmanager
+def _tls_router(port: int, ours: CertSet, *, mtls: bool) -> Iterator[Any]:
+    """A Zenoh router session in this process, listening on tls/127.0.0.1:<port>."""
+    tls = tls_config_entries(
+        root_ca=ours.ca_cert, listen_cert=ours.cert("router"), listen_key=ours.key("router"), mtls=mtls
+    )
+    session = zenoh.open(router_config([f"tls/127.0.0.1:{port}"], tls))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("mtls", [False, True], ids=["tls", "mtls"])
+def test_transports_join_a_tls_router_from_their_flags(certs: tuple[CertSet, CertSet], mtls: bool) -> None:
+    ours, rogue = certs
+    (port,) = free_tcp_ports(1)
+
+    def argv(host: str, who: str | None, ca: Path = ours.ca_cert, cs: CertSet = ours) -> list[str]:
+        out = ["--zenoh-mode", "client", "--zenoh-connect", f"tls/{host}:{port}", "--zenoh-tls-root-ca", str(ca)]
+        if who is not None:
+            out += ["--zenoh-tls-cert", str(cs.cert(who)), "--zenoh-tls-key", str(cs.key(who)), "--zenoh-tls-mtls"]
+        return out
+
+    me = "robot-0" if mtls else None
+    with _tls_router(port, ours, mtls=mtls):
+        # one process configured by flags, the other by the environment (as in compose.yaml)
+        a = ZenohTransport("tls", _process_opts(argv("localhost", me)))
+        env = {
+            "SWARMRT_ZENOH_MODE": "client",
+            "SWARMRT_ZENOH_CONNECT": f"tls/127.0.0.1:{port}",  # the certificates name 127.0.0.1 too
+            "SWARMRT_ZENOH_TLS_ROOT_CA": str(ours.ca_cert),
+        }
+        if mtls:
+            env |= {
+                "SWARMRT_ZENOH_TLS_CERT": str(ours.cert("robot-1")),
+                "SWARMRT_ZENOH_TLS_KEY": str(ours.key("robot-1")),
+                "SWARMRT_ZENOH_TLS_MTLS": "1",
+            }
+        b = ZenohTransport("tls", _process_opts([], env))
+        try:
+            assert b.opts.tls_mtls is mtls
+            assert _transport_exchange(a, b), "no sample crossed the TLS router within 10 s"
+            assert _transport_exchange(b, a)
+            # never admitted: a client trusting another CA; with mTLS, one without a certificate or with a rogue one
+            strangers = [argv("localhost", None, ca=rogue.ca_cert)]
+            if mtls:
+                strangers += [argv("localhost", None), argv("localhost", "robot-0", cs=rogue)]
+            for stranger in strangers:
+                _never_exchanges(_process_opts(stranger), a)
+        finally:
+            b.close()
+            a.close()
+
+
+def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3.0) -> None:
+    """A client with ``opts`` neither receives from nor sends to ``member`` within ``wait`` seconds."""
+    try:
+        t = ZenohTransport("tls", opts)
+    except UsageError as exc:  # refused at the handshake: the session does not open
+        assert "cannot reach a Zenoh router" in str(exc), exc
+        return
+    try:  # it opened after all: it must still never see a sample of the swarm
+        got: queue.Queue[bytes] = queue.Queue()
+        t.subscribe("tls/**", lambda _key, payload: got.put(payload))
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            member.publish("tls/x", b"secret")
+            t.publish("tls/x", b"intruder")
+            with pytest.raises(queue.Empty):
+                got.get(timeout=0.2)
+    finally:
+        t.close()
+    pytest.fail(f"a client with {opts} opened a session through the TLS router")
 
 
 def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

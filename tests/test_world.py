@@ -726,3 +726,39 @@ def test_world_process_over_zenoh_moves_robot_0_and_streams_frames(tmp_path):
     summary = json.loads((run_dir / "world.json").read_text())
     assert summary["commands"] >= 10 and summary["rejected"] == {"bad-mac": 1}
     assert summary["steps"] > 60 and summary["frames"] > 0
+
+
+def test_pause_world_hangs_physics_and_publications_then_resumes_without_catching_up():
+    from swarmrt.hlc import Hlc
+    from swarmrt.messages import BROADCAST, OPERATOR, MsgKind, Opener, Sealer
+    from swarmrt.transport import keys
+
+    h = Harness()
+    h.server.fault_opener = Opener(KEY, SWARM, 2, now_ns=lambda: 10**18)
+    h.server.start()
+    op = Sealer(KEY, SWARM, OPERATOR, 1)
+    h.clock.advance(1.0)
+    steps, published = h.world.steps, len(h.seen)
+    assert steps == pytest.approx(60, abs=1)
+
+    def fault(action: str, args: dict) -> None:
+        body = {"action": action, "args": args}
+        h.robot_t.publish(keys.FAULT_WORLD, op.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(10**18, 0), body))
+
+    fault("pause", {"for_s": 2.0})
+    h.clock.advance(1.9)
+    assert h.world.steps == steps and len(h.seen) == published  # hung: no step, no publication
+    h.clock.advance(1.1)  # 1 s after the pause ended: one second of steps, not three (no catch-up)
+    assert h.world.steps - steps == pytest.approx(60, abs=2)
+    assert len(h.seen) > published
+    # bad commands are counted and change nothing
+    fault("pause", {"for_s": -1.0})
+    fault("pause", {"for_s": 1.0, "extra": 1})
+    fault("freeze", {"for_s": 1.0})
+    h.robot_t.publish(keys.FAULT_WORLD, b"junk")
+    before = h.world.steps
+    h.clock.advance(0.5)
+    assert h.world.steps > before
+    assert h.server.stats["faults_rejected"] == 4
+    h.server.stop()
+    assert h.server.summary()["pauses"] == [{"at_s": 1.0, "for_s": 2.0}]

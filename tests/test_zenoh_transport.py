@@ -573,3 +573,130 @@ def test_mesh_and_free_ports() -> None:
     with pytest.raises(UsageError, match="distinct"):
         mesh([1, 1])
     assert free_tcp_ports(0) == []
+
+
+# ---------------------------------------------------------------------------------------------- TLS options
+
+
+@pytest.fixture
+def pem(tmp_path: Path) -> dict[str, str]:
+    """Three readable files standing in for a CA certificate, a certificate and a key (contents unchecked here)."""
+    files = {}
+    for name in ("ca.crt", "me.crt", "me.key"):
+        (tmp_path / name).write_text("-----BEGIN PLACEHOLDER-----\n")
+        files[name] = str(tmp_path / name)
+    return files
+
+
+def _tls_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser()
+    add_cli_flags(parser)
+    return parser
+
+
+def test_tls_options_default_off_and_change_nothing() -> None:
+    o = ZenohOptions()
+    assert (o.tls_root_ca, o.tls_cert, o.tls_key, o.tls_mtls) == ("", "", "", False)
+    args = _tls_parser().parse_args([])
+    assert args.zenoh_tls_mtls is None  # absent: the environment decides
+    assert options_from_args(args, {}) == ZenohOptions()
+    keys = json.loads(zenoh_config(o).get_json("transport/link/tls"))
+    assert keys.get("root_ca_certificate") is None and keys.get("connect_certificate") is None
+    assert keys.get("enable_mtls") in (None, False)
+
+
+def test_tls_from_env_and_flags_win(pem: dict[str, str], tmp_path: Path) -> None:
+    env = {
+        "SWARMRT_ZENOH_MODE": "client",
+        "SWARMRT_ZENOH_CONNECT": "tls/router:7447",
+        "SWARMRT_ZENOH_TLS_ROOT_CA": pem["ca.crt"],
+        "SWARMRT_ZENOH_TLS_CERT": pem["me.crt"],
+        "SWARMRT_ZENOH_TLS_KEY": pem["me.key"],
+        "SWARMRT_ZENOH_TLS_MTLS": " Yes ",
+    }
+    o = options_from_args(_tls_parser().parse_args([]), env)
+    assert o == ZenohOptions(
+        mode="client",
+        connect=("tls/router:7447",),
+        tls_root_ca=pem["ca.crt"],
+        tls_cert=pem["me.crt"],
+        tls_key=pem["me.key"],
+        tls_mtls=True,
+    )
+    assert ZenohOptions.from_env(env) == o
+    for raw, expected in [("1", True), ("true", True), ("0", False), ("FALSE", False), ("no", False), ("", False)]:
+        assert ZenohOptions.from_env({**env, "SWARMRT_ZENOH_TLS_MTLS": raw}).tls_mtls is expected, raw
+    # flags win over the environment, one option at a time
+    other = tmp_path / "other.crt"
+    other.write_text("x")
+    args = _tls_parser().parse_args(["--zenoh-tls-root-ca", str(other), "--zenoh-tls-mtls"])
+    o = options_from_args(args, {**env, "SWARMRT_ZENOH_TLS_MTLS": "0"})
+    assert (o.tls_root_ca, o.tls_cert, o.tls_mtls) == (str(other), pem["me.crt"], True)
+    # the json5 entries: root CA, the certificate as the connect certificate, mTLS; no listener on tls/
+    c = zenoh_config(o)
+
+    def get(key: str) -> Any:
+        return json.loads(c.get_json(key))
+
+    assert get("transport/link/tls/root_ca_certificate") == str(other)
+    assert get("transport/link/tls/connect_certificate") == pem["me.crt"]
+    assert get("transport/link/tls/connect_private_key") == pem["me.key"]
+    assert get("transport/link/tls/enable_mtls") is True
+    assert get("transport/link/tls/listen_certificate") is None
+
+
+def test_tls_listener_uses_the_same_certificate(pem: dict[str, str], tmp_path: Path, monkeypatch: Any) -> None:
+    monkeypatch.chdir(tmp_path)
+    o = ZenohOptions(listen=("tls/127.0.0.1:7001",), tls_cert="me.crt", tls_key="me.key")  # relative paths
+    c = zenoh_config(o)
+    for role in ("listen", "connect"):
+        assert json.loads(c.get_json(f"transport/link/tls/{role}_certificate")) == pem["me.crt"]  # made absolute
+        assert json.loads(c.get_json(f"transport/link/tls/{role}_private_key")) == pem["me.key"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "env", "needle"),
+    [
+        (["--zenoh-tls-root-ca", "/nonexistent/ca.crt"], {}, "--zenoh-tls-root-ca '/nonexistent/ca.crt': no such file"),
+        ([], {"SWARMRT_ZENOH_TLS_ROOT_CA": "/no/ca.crt"}, "SWARMRT_ZENOH_TLS_ROOT_CA '/no/ca.crt': no such file"),
+        ([], {"SWARMRT_ZENOH_TLS_CERT": "/no/me.crt"}, "SWARMRT_ZENOH_TLS_CERT '/no/me.crt': no such file"),
+        (["--zenoh-tls-key", "/no/me.key"], {}, "--zenoh-tls-key '/no/me.key': no such file"),
+        ([], {"SWARMRT_ZENOH_TLS_MTLS": "maybe"},
+         "SWARMRT_ZENOH_TLS_MTLS: expected 1, true, yes, 0, false or no, found 'maybe'"),
+        (["--zenoh-tls-cert", "{me.crt}"], {}, "--zenoh-tls-cert: a certificate needs its private key"),
+        ([], {"SWARMRT_ZENOH_TLS_KEY": "{me.key}"}, "SWARMRT_ZENOH_TLS_KEY: a private key needs its certificate"),
+        (["--zenoh-tls-mtls", "--zenoh-tls-cert", "{me.crt}", "--zenoh-tls-key", "{me.key}"], {},
+         "--zenoh-tls-mtls: mutual TLS needs the CA"),
+        ([], {"SWARMRT_ZENOH_TLS_MTLS": "1", "SWARMRT_ZENOH_TLS_ROOT_CA": "{ca.crt}"},
+         "SWARMRT_ZENOH_TLS_MTLS: mutual TLS needs this process's certificate and key"),
+        (["--zenoh-listen", "tls/127.0.0.1:7001"], {}, "--zenoh-listen: listening on 'tls/127.0.0.1:7001' needs"),
+    ],
+)  # fmt: skip
+def test_tls_errors_name_the_flag_or_variable(
+    argv: list[str], env: dict[str, str], needle: str, pem: dict[str, str]
+) -> None:
+    def fill(text: str) -> str:
+        return re.sub(r"\{([^}]+)\}", lambda m: pem[m.group(1)], text)
+
+    args = _tls_parser().parse_args([fill(a) for a in argv])
+    with pytest.raises(UsageError) as err:
+        options_from_args(args, {k: fill(v) for k, v in env.items()})
+    assert needle in str(err.value), str(err.value)
+
+
+def test_tls_direct_construction_is_checked(pem: dict[str, str]) -> None:
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_cert: a certificate needs its private key"):
+        ZenohOptions(tls_cert=pem["me.crt"])
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_mtls: mutual TLS needs the CA"):
+        ZenohOptions(tls_cert=pem["me.crt"], tls_key=pem["me.key"], tls_mtls=True)
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_mtls: mutual TLS needs this process's certificate"):
+        ZenohOptions(tls_root_ca=pem["ca.crt"], tls_mtls=True)
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_mtls: expected True or False"):
+        ZenohOptions(tls_mtls="yes")  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_root_ca: expected a file path"):
+        ZenohOptions(tls_root_ca=None)  # type: ignore[arg-type]
+    # a file that vanished after the options were made: named when the session config is built
+    with pytest.raises(UsageError, match=r"ZenohOptions.tls_root_ca '/gone/ca.crt': no such file"):
+        zenoh_config(ZenohOptions(tls_root_ca="/gone/ca.crt"))
+    with pytest.raises(UsageError, match=r"tls_root_ca '/gone/ca.crt': no such file"):
+        ZenohOptions.from_env({}, tls_root_ca="/gone/ca.crt")

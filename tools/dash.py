@@ -7,11 +7,15 @@
 It joins the swarm's Zenoh network as one more peer (by default it connects to
 every endpoint the run's processes listen on; ``--zenoh-*`` flags or
 ``SWARMRT_ZENOH_*`` choose otherwise), subscribes to ``robot/*/state``,
-``robot/*/alive``, ``verdict``, ``world/state`` and the protocol messages
-(``bcast``, ``msg/*``), opens and checks every frame with the swarm key, and
-redraws about four times a second.  Keys: ``q`` quits, ``p`` pauses the picture
-(the model keeps up underneath), a digit selects a robot (the same digit again
-deselects it).  Ctrl-C exits cleanly; errors are one line on stderr, exit code 2.
+``robot/*/alive``, the robots' heartbeats ``robot/*/stats`` (counters, the link
+matrix, the faults in force), ``verdict``, the operator's fault commands on
+``fault/net``, ``world/state`` and the protocol messages (``bcast``, ``msg/*``),
+opens and checks every frame with the swarm key (a frame that fails is counted
+as rejected), and redraws about four times a second, fitted to the terminal's
+height.  Keys: ``q`` quits, ``p`` pauses the picture (the model keeps up
+underneath), a digit selects a robot, whose detail then takes the arena's place
+(the same digit again deselects it).  Ctrl-C exits cleanly; errors are one line
+on stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -41,10 +45,6 @@ from swarmrt.messages import MsgKind, Opener, Rejected, load_key
 from swarmrt.spec import load_spec
 from swarmrt.transport import keys
 from swarmrt.zenoh_transport import (
-    ENV_CONNECT,
-    ENV_LEASE_MS,
-    ENV_LISTEN,
-    ENV_MODE,
     ZenohOptions,
     ZenohTransport,
     add_cli_flags,
@@ -137,8 +137,9 @@ def resolve(args: argparse.Namespace, env: dict[str, str]) -> Target:
     if robots is not None and (not isinstance(robots, int) or isinstance(robots, bool) or robots < 1):
         raise UsageError(f"--robots {robots!r}: expected an integer >= 1")
     key = load_key(key_file, env)
-    flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in ("mode", "connect", "listen", "lease_ms"))
-    from_env = any(v in env for v in (ENV_MODE, ENV_CONNECT, ENV_LISTEN, ENV_LEASE_MS))
+    names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls")
+    flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
+    from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
     found = _run_endpoints(run) if run else None
     opts = options_from_args(args, env) if flags or from_env or found is None else found
     return Target(swarm, key, spec_path, robots, opts)
@@ -221,7 +222,9 @@ class Dash:
         t = ZenohTransport(self.target.swarm, self.target.zenoh)
         self.transport = t
         t.subscribe(keys.ALL_STATES, lambda key, payload: self.put("state", payload))
+        t.subscribe(keys.ALL_STATS, lambda key, payload: self.put("stats", payload))
         t.subscribe(keys.VERDICT, lambda key, payload: self.put("verdict", payload))
+        t.subscribe(keys.FAULT_NET, lambda key, payload: self.put("fault", payload))
         t.subscribe(keys.BCAST, lambda key, payload: self.put("msg", payload))
         t.subscribe(keys.ALL_MSG, lambda key, payload: self.put("msg", payload))
         t.subscribe(wkeys.STATE, lambda key, payload: self.put("world", payload))
@@ -264,6 +267,10 @@ class Dash:
                 return
             if what == "state" and env.kind is MsgKind.TRANSITION:
                 m.on_transition(env, now)
+            elif what == "stats" and env.kind is MsgKind.STATS:
+                m.on_stats(env, now)
+            elif what == "fault" and env.kind is MsgKind.FAULT:
+                m.on_fault_command(env, now)
             elif what == "verdict" and env.kind is MsgKind.VERDICT:
                 m.on_verdict(env.body, now)
             elif what == "msg":
@@ -294,9 +301,11 @@ class Dash:
     def live(self) -> None:
         reader = KeyReader(lambda ch: self.put("key", ch))
         reader.start()
+        console = Console()
         try:
             snap = self.model.snapshot(time.time())
-            with Live(render(snap), auto_refresh=False, screen=True, redirect_stderr=False) as live:
+            first = render(snap, height=console.size.height)
+            with Live(first, console=console, auto_refresh=False, screen=True, redirect_stderr=False) as live:
                 period = 1.0 / REFRESH_HZ
                 next_at = 0.0
                 while not self.quit.is_set():
@@ -307,7 +316,8 @@ class Dash:
                         self.dirty = False
                         if not self.paused:  # paused: the same picture, the model keeps up underneath
                             snap = self.model.snapshot(time.time())
-                        live.update(render(snap, selected=self.selected, paused=self.paused), refresh=True)
+                        frame = render(snap, selected=self.selected, paused=self.paused, height=console.size.height)
+                        live.update(frame, refresh=True)
                     self.quit.wait(0.02)
         finally:
             reader.close()

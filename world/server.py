@@ -45,8 +45,8 @@ import cv2
 
 from swarmrt.clock import Clock, WallClock
 from swarmrt.errors import SwarmError, UsageError
-from swarmrt.messages import load_key
-from swarmrt.transport import Transport
+from swarmrt.messages import MsgKind, Opener, Rejected, load_key
+from swarmrt.transport import Transport, keys
 from world.protocol import (
     MAX_JPEG,
     WORLD,
@@ -141,6 +141,7 @@ class WorldServer:
         video: VideoSink | None = None,
         perf: Callable[[], float] = time.perf_counter,
         jpeg_quality: int = JPEG_QUALITY,
+        fault_opener: Opener | None = None,
     ) -> None:
         if sealer.sender != WORLD:
             raise UsageError(f"WorldServer: the sealer's sender is {sealer.sender}, expected WORLD ({WORLD})")
@@ -150,6 +151,9 @@ class WorldServer:
         self.sealer = sealer
         self.opener = opener
         self.video = video
+        self.fault_opener = fault_opener  # operators' FAULT envelopes (pause) on fault/world; None: not listened to
+        self.paused_until: float | None = None
+        self.pauses: list[dict[str, float]] = []
         self._post = post if post is not None else (lambda fn: fn())
         self._perf = perf
         self._quality = jpeg_quality
@@ -167,6 +171,7 @@ class WorldServer:
         self.stopped_at: float | None = None
         self.episode_wall: list[float] = []  # seconds since start at each episode's end
         self.stats = {
+            "faults_rejected": 0,
             "ticks": 0,
             "dropped_steps": 0,
             "states": 0,
@@ -185,6 +190,8 @@ class WorldServer:
 
     def start(self) -> None:
         self.transport.subscribe(wkeys.ALL_CMD, self._on_sample)
+        if self.fault_opener is not None:
+            self.transport.subscribe(keys.FAULT_WORLD, lambda key, payload: self._post(lambda: self._on_fault(payload)))
         self.transport.declare_presence(wkeys.ALIVE)  # last: whoever sees it alive finds us subscribed
         now = self.clock.now()
         self.started_at = now
@@ -222,6 +229,32 @@ class WorldServer:
         self._latest[msg.sender] = (command_of(msg), self.clock.now())
         self.stats["commands"] += 1
 
+    def _on_fault(self, payload: bytes) -> None:
+        """``pause`` (args ``for_s``): the physics and every publication stop for that long, as if the world hung."""
+        if not self._running or self.fault_opener is None:
+            return
+        try:
+            env = self.fault_opener.open(payload)
+        except Rejected as r:
+            self.stats["faults_rejected"] += 1
+            log.warning("rejected a fault command (%s): %s", r.reason, r.detail)
+            return
+        for_s = env.body["args"].get("for_s") if env.kind is MsgKind.FAULT else None
+        if (
+            env.kind is not MsgKind.FAULT
+            or env.body["action"] != "pause"
+            or set(env.body["args"]) != {"for_s"}
+            or (isinstance(for_s, bool) or not isinstance(for_s, int | float) or not 0 < for_s <= 3600)
+        ):
+            self.stats["faults_rejected"] += 1
+            log.warning("rejected a fault command: expected pause with for_s in (0, 3600] s, got %r", env.body)
+            return
+        now = self.clock.now()
+        self.paused_until = max(self.paused_until or now, now + float(for_s))
+        start = now - self.started_at if self.started_at is not None else 0.0
+        self.pauses.append({"at_s": round(start, 3), "for_s": float(for_s)})
+        log.warning("world paused for %g s", for_s)
+
     def _commands(self, now: float) -> dict[int, Command]:
         out: dict[int, Command] = {}
         for robot in sorted(self._latest):
@@ -241,6 +274,13 @@ class WorldServer:
         t0 = self._perf()
         now = self.clock.now()
         w = self.world
+        if self.paused_until is not None:
+            if now < self.paused_until:  # hung: no steps, nothing published; no catch-up afterwards either
+                self._base, self._base_steps = now, w.steps
+                self._handle = self.clock.call_later(min(1.0 / self._hz, self.paused_until - now), self._tick)
+                return
+            self.paused_until = None
+            self._base, self._base_steps = now, w.steps
         behind = int((now - self._base) * self._hz + 1e-9) - (w.steps - self._base_steps)
         n = min(max(behind, 0), MAX_CATCHUP)
         if behind > MAX_CATCHUP:  # drop the backlog: the world runs slow rather than spiral
@@ -324,6 +364,7 @@ class WorldServer:
             "episode_end_times": [step * w.dt for step, _, _ in w.events],
             "episode_end_wall_s": [round(t, 6) for t in self.episode_wall],
             "started_wall_ns": self.started_wall_ns,
+            "pauses": list(self.pauses),
             "steps": w.steps,
             "sim_time_s": w.time,
             "wall_time_s": wall,
@@ -394,6 +435,7 @@ def run(args: argparse.Namespace) -> int:
         clock,
         WorldSealer(key, args.swarm, WORLD, now_ns=clock.wall_ns),
         WorldOpener(key, args.swarm, args.robots, now_ns=clock.wall_ns),
+        fault_opener=Opener(key, args.swarm, args.robots, now_ns=clock.wall_ns),
         post=clock.post,
         video=video,
     )
