@@ -293,24 +293,21 @@ class Swarm:
         self.stopped_by[name] = signal.Signals(sig).name
         return self._note("kill", robot, f"{name} (pid {p.pid}) killed with {signal.Signals(sig).name}")
 
+    def _signal(self, robot: int, action: str, sig: signal.Signals, done: str) -> str:
+        name = f"robot-{robot}"
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note(action, robot, f"{name} is not running")
+        os.kill(p.pid, sig)
+        (self.frozen.add if sig is signal.SIGSTOP else self.frozen.discard)(name)
+        return self._note(action, robot, f"{name} (pid {p.pid}) {done} ({sig.name})")
+
     def freeze(self, robot: int) -> str:
         """SIGSTOP: the robot hangs (its links stay open until their lease ends)."""
-        name = f"robot-{robot}"
-        p = self._robot_proc(robot)
-        if p.poll() is not None:
-            return self._note("stop", robot, f"{name} is not running")
-        os.kill(p.pid, signal.SIGSTOP)
-        self.frozen.add(name)
-        return self._note("stop", robot, f"{name} (pid {p.pid}) stopped (SIGSTOP)")
+        return self._signal(robot, "stop", signal.SIGSTOP, "stopped")
 
     def thaw(self, robot: int) -> str:
-        name = f"robot-{robot}"
-        p = self._robot_proc(robot)
-        if p.poll() is not None:
-            return self._note("cont", robot, f"{name} is not running")
-        os.kill(p.pid, signal.SIGCONT)
-        self.frozen.discard(name)
-        return self._note("cont", robot, f"{name} (pid {p.pid}) continued (SIGCONT)")
+        return self._signal(robot, "cont", signal.SIGCONT, "continued")
 
     def restart(self, robot: int, *, force: bool = False) -> str:
         """Start robot ``robot`` again from its durable record; ``force`` kills a running one first."""

@@ -241,14 +241,20 @@ class RobotNode:
 
     # ------------------------------------------------------------------ inputs on the clock's thread
 
-    def _on_frame(self, frame: bytes) -> None:
+    def _open(self, frame: bytes, what: str) -> Envelope | None:
+        """The frame opened and checked, or None (counted and logged) if it is forged, replayed or malformed."""
         if self.stopped:
-            return
+            return None
         try:
-            env = self.opener.open(frame)
+            return self.opener.open(frame)
         except Rejected as r:
             self.stats["rejected"] += 1
-            self.log.warning(r.reason, "robot %d rejected a message (%s): %s", self.me, r.reason, r.detail)
+            self.log.warning(r.reason, "robot %d rejected a %s (%s): %s", self.me, what, r.reason, r.detail)
+            return None
+
+    def _on_frame(self, frame: bytes) -> None:
+        env = self._open(frame, "message")
+        if env is None:
             return
         if env.sender == self.me:
             # we never subscribe to our own publications: this is someone replaying one of our frames
@@ -321,13 +327,8 @@ class RobotNode:
     # ------------------------------------------------------------------ injected faults
 
     def _on_fault(self, frame: bytes) -> None:
-        if self.stopped:
-            return
-        try:
-            env = self.opener.open(frame)
-        except Rejected as r:
-            self.stats["rejected"] += 1
-            self.log.warning(r.reason, "robot %d rejected a fault command (%s): %s", self.me, r.reason, r.detail)
+        env = self._open(frame, "fault command")
+        if env is None:
             return
         if env.kind is not MsgKind.FAULT or env.receiver not in (self.me, BROADCAST):
             if env.kind is not MsgKind.FAULT:

@@ -35,7 +35,7 @@ from typing import Any
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.faults import Fault, Heal
 from swarmrt.launch import Swarm, UpOptions, safety_violated
-from swarmrt.messages import BROADCAST, MsgKind, Opener, Rejected, load_key
+from swarmrt.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, load_key
 from swarmrt.monitor import DISAGREEMENTS
 from swarmrt.scenario import Action, Scenario, Timeline, load_scenario
 from swarmrt.spec import load_spec
@@ -147,25 +147,24 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
         inj = Injector(transport, key, swarm.swarm, swarm.k).start()
         opener = Opener(key, swarm.swarm, swarm.k, now_ns=time.time_ns)
 
-        def on_state(key_: str, payload: bytes) -> None:
+        def opened(payload: bytes, kind: MsgKind) -> Envelope | None:
             try:
                 env = opener.open(payload)
             except Rejected:
                 with lock:
                     played.rejected += 1
-                return
-            if env.kind is MsgKind.TRANSITION and keys.robot_of(key_) == env.sender:
+                return None
+            return env if env.kind is kind else None
+
+        def on_state(key_: str, payload: bytes) -> None:
+            env = opened(payload, MsgKind.TRANSITION)
+            if env is not None and keys.robot_of(key_) == env.sender:
                 with lock:
                     seen.append((env.sender, str(env.body["dst"]), str(env.body["label"])))
 
         def on_verdict(key_: str, payload: bytes) -> None:
-            try:
-                env = opener.open(payload)
-            except Rejected:
-                with lock:
-                    played.rejected += 1
-                return
-            if env.kind is MsgKind.VERDICT:
+            env = opened(payload, MsgKind.VERDICT)
+            if env is not None:
                 line = f"[{rel():7.2f} s] {env.body['verdict']}: {env.body['text']}"
                 with lock:
                     played.verdicts.append(line)
