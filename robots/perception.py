@@ -91,7 +91,7 @@ def _mask(hsv: np.ndarray, colour: str) -> np.ndarray:
     ranges = COLOUR_RANGES[colour]
     mask = cv2.inRange(hsv, np.array(ranges[0][0], np.uint8), np.array(ranges[0][1], np.uint8))
     for lo, hi in ranges[1:]:
-        mask |= cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8))
+        mask = cv2.bitwise_or(mask, cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8)))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _KERNEL)
     return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _KERNEL)
 

@@ -87,8 +87,8 @@ class WorldEnvironment:
         self.period = 1.0 / control_hz
         self.abstract = AbstractEnvironment(seed, me, robots, env_model)
         self.rng = random.Random(f"{seed}/{me}/behaviour")
-        self.sealer = WorldSealer(key, swarm, me)
-        self.opener = WorldOpener(key, swarm, robots)
+        self.sealer = WorldSealer(key, swarm, me, now_ns=clock.wall_ns)  # the clock's time: wall or virtual
+        self.opener = WorldOpener(key, swarm, robots, now_ns=clock.wall_ns)
         self.node: Trigger | None = None
         self.state = spec.initial
         self.world: dict[str, Any] | None = None  # the latest world/state body

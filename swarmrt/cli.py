@@ -35,6 +35,8 @@ PROCESSES = {
     "dash": ("tools.dash", "main"),
     "inject": ("tools.inject", "main"),
     "scenario": ("tools.scenario", "main"),
+    "fuzz": ("tools.fuzz", "main"),
+    "campaign": ("tools.campaign", "main"),
 }
 
 

@@ -548,9 +548,21 @@ class Core:
             return self, ()
         return self._follow(msg.master, msg.path)
 
+    def _followed(self) -> Durable:
+        """The durable record once this robot completed its round as a follower: the next round's, fresh.
+
+        Without it a restarted follower would resume in the round it had completed and, hearing first
+        from a peer that missed that round, could resynchronise to it: its view of the queue would go
+        back.  (The acceptor record of a completed round is no longer needed: a robot still in that
+        round gets the outcome as a STATUS.)
+        """
+        return Durable(round=self.round + 1, led=self.durable.led, path=self.durable.path)
+
     def _follow(self, master: int, path: Hashable) -> tuple[Core, tuple[Effect, ...]]:
-        done = self._complete(master, path, self.durable)
+        durable = self._followed()
+        done = self._complete(master, path, durable)
         return done, (
+            Persist(durable),
             SetTimer(Timer.RETRY, on=False),
             SetTimer(Timer.WAIT, on=False),
             Decision(Role.FOLLOWER, self.round, master, path),
@@ -592,7 +604,10 @@ class Core:
                 core, more = replace(core, round=msg.last_round)._follow(msg.last_master, msg.path)
                 effects.extend(more)
             else:
-                core = replace(core, round=msg.last_round)._complete(msg.last_master, msg.path, core.durable)
+                core = replace(core, round=msg.last_round)
+                durable = core._followed()
+                core = core._complete(msg.last_master, msg.path, durable)
+                effects.append(Persist(durable))
         if msg.round > core.round:
             core = core._moved_on(msg.round)
         if resyncing:

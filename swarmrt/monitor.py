@@ -267,6 +267,8 @@ class Monitor:
         self._finding_states = frozenset(s for inv in spec.invariants for s in inv.of)
 
         self._heap: list[tuple[int, int, int, int, int, _Item]] = []
+        self._inc_top: dict[int, tuple[int, HLC | None]] = {}  # robot -> (incarnation, highest key pushed in it)
+        self._inc_floor: dict[int, tuple[int, HLC | None]] = {}  # robot -> (incarnation, highest key before it)
         self._seq = 0
         self._out: list[Verdict] = []
         self._counts: dict[str, int] = dict.fromkeys(KINDS, 0)
@@ -324,7 +326,33 @@ class Monitor:
         norm = self._validate(event)
         if norm is None:
             return
-        self._push(norm.hlc[0], norm.hlc[1], norm.robot, norm.step, norm)
+        wall, logical = self._program_order(norm)
+        self._push(wall, logical, norm.robot, norm.step, norm)
+
+    def _program_order(self, e: Event) -> HLC:
+        """The key ``e`` is ordered by: its HLC, but never before its robot's earlier incarnations' events.
+
+        A restarted robot's clock starts afresh from its physical clock, which may lie below the
+        timestamps its previous incarnation had taken from a peer whose clock runs ahead; its boot would
+        then sort before its own last transitions of the incarnation before.  Those are released first:
+        the new incarnation's events are keyed no lower than just after the older ones.
+        """
+        r, n = e.robot, e.restarts
+        cur = self._inc_top.get(r)
+        if cur is not None and n < cur[0]:
+            return e.hlc  # a late event of a superseded incarnation: ordered as stamped (and judged late)
+        if cur is not None and n > cur[0]:
+            older = [k for k in (cur[1], self._inc_floor.get(r, (0, None))[1]) if k is not None]
+            if older:
+                self._inc_floor[r] = (n, max(older))
+            cur = None
+        key = e.hlc
+        floor = self._inc_floor.get(r)
+        if floor is not None and floor[0] == n and floor[1] is not None and key <= floor[1]:
+            key = (floor[1][0], floor[1][1] + 1)
+        best = cur[1] if cur is not None and cur[1] is not None and cur[1] > key else key
+        self._inc_top[r] = (n, best)
+        return key
 
     def robot_up(self, robot: int, now_ns: int) -> None:
         """Robot ``robot``'s liveliness token appeared."""
@@ -694,7 +722,9 @@ class Monitor:
             self._path_sent(e)
         elif e.label == f"{cons.path}?":
             self._path_taken(e)
-        if rnd > self._complete_prefix() and rnd not in self._round_checks:
+        # not on boot: a restarted robot's clock starts afresh, so its boot may be stamped before the very path
+        # it learnt its round from (a peer's clock may run ahead); its resync, after hearing peers, is checked
+        if e.label != BOOT and rnd > self._complete_prefix() and rnd not in self._round_checks:
             self._round_checks.add(rnd)
             check = _RoundCheck(rnd, e)
             self._push(e.hlc[0] + self.grace_ns, _AFTER_ALL, self.k, 0, check)

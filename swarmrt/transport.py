@@ -26,6 +26,7 @@ event loop (:meth:`swarmrt.clock.WallClock.post`) and return.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Protocol
 
@@ -108,8 +109,9 @@ class Transport(Protocol):
         ...
 
 
+@functools.lru_cache(maxsize=4096)
 def keyexpr_matches(expr: str, key: str) -> bool:
-    """Zenoh's matching for the wildcards we use: ``*`` one chunk, ``**`` zero or more chunks."""
+    """Zenoh's matching for the wildcards we use: ``*`` one chunk, ``**`` zero or more chunks (memoised)."""
     return _match(expr.split("/"), key.split("/"))
 
 

@@ -492,3 +492,21 @@ def test_messages_not_for_this_robot_are_ignored() -> None:
         Msg(Kind.SYNC, 7, -1, 0, (0, 2)),  # not a robot of this swarm
     ):
         assert c.receive(m) == (c, ())
+
+
+def test_a_follower_keeps_the_round_it_completed_across_a_restart() -> None:
+    # Robot 1 follows round 0 (robot 0 leads) while robot 2 hears nothing of it; robot 1 crashes and
+    # restarts, and the first answer it gets is robot 2's, still in round 0.  The round it completed
+    # is durable, so it resumes in round 1: its view of the queue does not go back.
+    c = Core(me=1, k=3)
+    c, _ = c.receive(Msg(Kind.SYNC, 0, -1, 0, (0, 2)))
+    c, _ = c.receive(Msg(Kind.DECIDE, 0, -1, 0, (0, 2), master=0))
+    c, out = c.receive(Msg(Kind.PATH, 0, -1, 0, master=0, path=("p", 0)))
+    assert c.round == 1 and Decision(Role.FOLLOWER, 0, 0, ("p", 0)) in out
+    saved = [e.durable for e in out if isinstance(e, Persist)]
+    assert saved and saved[-1].round == 1 and saved[-1].promised is None and saved[-1] == c.durable
+    r, _ = Core.restart(1, 3, saved[-1])
+    assert r.round == 1 and r.phase is Phase.RESYNCING
+    lagging = Msg(Kind.STATUS, 2, 1, 0, master=-1, last_round=-1, last_master=-1)
+    r, _ = r.receive(lagging)
+    assert r.round == 1 and r.phase is Phase.IDLE

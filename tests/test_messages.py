@@ -239,9 +239,7 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             "received": COUNT,
             "rejected": COUNT,
             "skew_ms": st.floats(-1e6, 1e6),
-            "links": st.lists(
-                st.tuples(COUNT, COUNT, COUNT, COUNT, st.floats(0, 1e6)).map(list), max_size=16
-            ),
+            "links": st.lists(st.tuples(COUNT, COUNT, COUNT, COUNT, st.floats(0, 1e6)).map(list), max_size=16),
             "faults": st.lists(
                 st.tuples(NAMES, st.text(max_size=100), st.none() | st.floats(0, 1e6)).map(list), max_size=32
             ),

@@ -747,3 +747,34 @@ def test_broken_consensus_variants_are_caught_on_executed_traces() -> None:
         mon, _ = monitor_run(executor_trace([rng.randrange(2**16) for _ in range(400)], variant=Variant.ACK_TWICE), [])
         caught += mon.summary()["consensus_disagreements"] > 0
     assert caught >= 1
+
+
+def test_a_restarted_robots_events_never_sort_before_its_previous_incarnations() -> None:
+    # Robot 2 leads round 0 with timestamps taken from a peer whose clock runs 2 s ahead, crashes,
+    # and boots again at once: its fresh clock stamps the boot *below* its own last transitions.
+    # Program order wins: the old incarnation's path is judged (no lost events, no round without
+    # a master), then the new incarnation's boot and resync.
+    tr = Trace()
+    ahead = 2000.0
+    for r in range(3):
+        tr.boot(r, 0)
+    tr.move(2, "idle", "detection", "locate", 100, 0)
+    tr.move(2, "detection", "consensus", "detect", 101 + ahead, 0)
+    tr.move(2, "consensus", "path_finding", "sync!", 102 + ahead, 0)
+    for r in (0, 1):
+        tr.move(r, "idle", "awaiting_path", "sync?", 103 + ahead, 0)
+    tr.move(2, "path_finding", "path_following", "path!", 104 + ahead, 0, 2, ("p", 0))
+    for r in (0, 1):
+        tr.move(r, "awaiting_path", "path_following", "path?", 105 + ahead, 0, 2, ("p", 0))
+    tr.boot(2, 300, round_=1, restarts=1)  # 300 ms on its own clock: below 2104
+    tr.resync(2, 106 + ahead, 1)
+    mon = Monitor(CORRECTED, 3, window_ns=WINDOW, grace_ns=500 * MS)
+    for r in range(3):
+        mon.robot_up(r, 0)
+    out: list[Verdict] = []
+    for e in tr.events:
+        mon.submit(e)
+    out += mon.tick(int(3000 * MS))
+    out += mon.finish(int(3000 * MS))
+    assert [v for v in findings(out) if v.verdict in ("lost-event", *DISAGREEMENTS)] == [], findings(out)
+    assert mon.summary()["rounds_completed"] == 1
