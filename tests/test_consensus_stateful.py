@@ -604,7 +604,7 @@ TestConsensus.settings = SETTINGS
 # ---------------------------------------------------------------------- the broken variants are caught
 
 VARIANT_SETTINGS = settings(
-    max_examples=3000,
+    max_examples=10_000,  # amnesia needs about 1,100-2,000 of them (since followers keep their round durably)
     stateful_step_count=50,
     deadline=None,
     derandomize=True,

@@ -2,9 +2,10 @@
 
 The flawed design on the physical substrate, with the paper's timing deltas scaled by 0.1
 (``dt_scale``: robots finish detection close together, so the race shows often -- about a
-quarter of 6 s trials in the simulator), run as a handful of live swarms and as many
-simulated trials on the same seeds and the same profile.  The two incidences of illegal
-meta-states must agree within their Wilson 95 % intervals, and seed by seed the live swarm
+quarter of 6 s trials in the simulator), run as a handful of live swarms and, on the same
+seeds and the same profile, in the simulator (which also runs 60 seeds, to show the race is
+common there).  The two incidences of illegal meta-states on the same seeds must agree within
+their Wilson 95 % intervals, and seed by seed the live swarm
 mostly meets the race exactly when the simulator does (all but at most two of the live seeds).
 The parameters reach the robot processes as substrate overrides, which the live transition
 times confirm.
@@ -49,11 +50,14 @@ def test_live_and_sim_incidences_agree(tmp_path: Path) -> None:
     assert wall < LIVE_TRIALS * (DURATION + 8)
 
     rows = {r.engine: r for r in incidence([*sim, *live], by=("design", "substrate", "engine"))}
-    for r in rows.values():
+    live_seeds = {r.seed for r in live}
+    paired = incidence([r for r in sim if r.seed in live_seeds], by=("design", "substrate", "engine"))[0]
+    for r in (*rows.values(), paired):
         print(f"{r.engine}: {r.illegal_trials}/{r.trials} illegal, 95 % CI [{r.low:.3f}, {r.high:.3f}]")
     assert rows["sim"].trials == SIM_TRIALS and rows["live"].trials == LIVE_TRIALS
     assert rows["sim"].illegal_trials >= 5, rows["sim"]  # meaningful: the race shows in the simulator
-    assert agree(rows["live"], rows["sim"]), (rows["live"], rows["sim"])
+    # the same seeds and profile in both engines (a paired design): the incidences agree within their intervals
+    assert agree(rows["live"], paired), (rows["live"], paired)
 
     # paired: a live swarm mostly meets the race exactly when the simulator does on the same seed
     by_seed = {r.seed: r.illegal > 0 for r in sim}
