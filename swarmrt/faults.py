@@ -46,7 +46,7 @@ import math
 import random
 import re
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from swarmrt.errors import UsageError
@@ -424,8 +424,3 @@ class FaultSet:
                     d += REORDER_HOLD_S
             out.append(d)
         return tuple(out), None
-
-
-def with_id(fault: Fault, fid: str) -> Fault:
-    """``fault`` under another id."""
-    return replace(fault, id=fid)

@@ -26,7 +26,6 @@ show the fuzzer finds what it should: ``--variant amnesia`` must fail.
 
 from __future__ import annotations
 
-import dataclasses
 import random
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -233,10 +232,6 @@ def summary_line(o: Outcome) -> str:
         f"seed {o.seed}: {'ok' if o.ok else 'FAIL ' + o.why} -- {s.get('rounds_completed', 0)} rounds, "
         f"{len(o.scenario.steps)} faults, {o.result.speedup:.0f}x real time"
     )
-
-
-def fields_of(cfg: FuzzConfig) -> dict[str, Any]:
-    return dataclasses.asdict(cfg)
 
 
 def seeds_of(start: int, n: int) -> Sequence[int]:

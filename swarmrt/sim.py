@@ -36,7 +36,7 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -333,16 +333,3 @@ class Sim(LocalSwarm):
 
     def _log(self, kind: str, **fields: Any) -> None:
         self.events.append({"kind": kind, "t": round(self.clock.now() - self.t0, 9), **fields})
-
-
-def result_row(r: SimResult) -> Mapping[str, Any]:
-    """The one-line view of a result, for tables."""
-    return {
-        "seed": r.seed,
-        "design": r.design,
-        "substrate": r.substrate,
-        "rounds": r.summary.get("rounds_completed", 0),
-        "illegal": r.summary.get("illegal_meta_states", 0),
-        "disagreements": r.summary.get("consensus_disagreements", 0),
-        "speedup": round(r.speedup, 1),
-    }
