@@ -14,7 +14,7 @@ from typing import Any
 
 from swarmrt.clock import VirtualClock
 from swarmrt.consensus import Variant
-from swarmrt.environment import AbstractEnvironment, EnvModel
+from swarmrt.environment import AbstractEnvironment, Environment, EnvModel
 from swarmrt.messages import Opener, Sealer, generate_key
 from swarmrt.monitor import Monitor, Verdict, event_of
 from swarmrt.node import MemoryStore, NodeConfig, RobotNode
@@ -65,7 +65,8 @@ class LocalSwarm:
 
     # ------------------------------------------------------------------ robots
 
-    def boot(self, robot: int) -> RobotNode:
+    def boot(self, robot: int, environment: Environment | None = None) -> RobotNode:
+        """Start robot ``robot`` (again, from its durable record); ``environment``: the abstract one if None."""
         self.epochs[robot] += 1
         node = RobotNode(
             spec=self.spec,
@@ -76,7 +77,7 @@ class LocalSwarm:
             sealer=Sealer(self.key, self.swarm, robot, self.epochs[robot]),
             opener=Opener(self.key, self.swarm, self.k),
             substrate=Substrate(self.profile, self.seed, robot),  # as the robot process: --seed
-            environment=AbstractEnvironment(self.seed, robot, self.k, self.env),
+            environment=environment or AbstractEnvironment(self.seed, robot, self.k, self.env),
             store=self.stores[robot],
             sink=self.records.append,
             variant=self.variant,

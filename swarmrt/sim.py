@@ -192,41 +192,14 @@ class Sim(LocalSwarm):
 
     # ------------------------------------------------------------------ robots
 
-    def boot(self, robot: int) -> RobotNode:
-        env = self._environment(robot)
-        node = super().boot(robot) if env is None else self._boot_with(robot, env)
+    def boot(self, robot: int, environment: Environment | None = None) -> RobotNode:
+        env = environment or self._environment(robot)
+        node = super().boot(robot, env)
+        attach = getattr(env, "attach", None)
+        if attach is not None:
+            attach(node)  # the world environment drives the robot once its node is up
         self._log("boot", robot=robot, restarts=node.restarts)
         return node
-
-    def _boot_with(self, robot: int, environment: Environment) -> RobotNode:
-        self.epochs[robot] += 1
-        node = RobotNode(
-            spec=self.spec,
-            me=robot,
-            robots=self.k,
-            clock=self.clock,
-            transport=MemoryTransport(self.bus, self.swarm),
-            sealer=Sealer(self.key, self.swarm, robot, self.epochs[robot]),
-            opener=Opener(self.key, self.swarm, self.k),
-            substrate=self._substrate(robot),
-            environment=environment,
-            store=self.stores[robot],
-            sink=self.records.append,
-            variant=self.variant,
-            config=self.config,
-            seed=self.seed,
-        )
-        self.nodes[robot] = node
-        node.start()
-        attach = getattr(environment, "attach", None)
-        if attach is not None:
-            attach(node)
-        return node
-
-    def _substrate(self, robot: int) -> Any:
-        from swarmrt.substrate import Substrate
-
-        return Substrate(self.profile, self.seed, robot)
 
     def crash(self, robot: int) -> None:
         if self.nodes[robot] is None:
