@@ -35,7 +35,7 @@ from robots.planning import approach_points, approach_standoff, path_from_wire, 
 from swarmrt.clock import Clock
 from swarmrt.environment import AbstractEnvironment, EnvModel
 from swarmrt.ratelog import RateLog
-from swarmrt.spec import Spec, Transition
+from swarmrt.spec import Action, Spec, Transition
 from swarmrt.substrate import Geometry
 from swarmrt.transport import Transport
 from world.protocol import WorldOpener, WorldRejected, WorldSealer
@@ -95,7 +95,13 @@ class WorldEnvironment:
         self.verdict = "none"  # the latest frame's classification
         self.sees_target = False
         self.ignore_decoys_until = 0.0
-        self.frames = 0
+        self.frames = 0  # frames classified (only while looking)
+        self.frames_ignored = 0  # frames that arrived while the robot was not looking
+        # The states whose way out depends on the camera: locate (something coloured in view) and the
+        # detect / reject classification.  Elsewhere the robot does not look, so a frame changes nothing.
+        self.looking_states = frozenset(
+            t.src for t in spec.transitions if t.action is Action.EVENT and t.label in (LOCATE, DETECT, REJECT)
+        )
         self.path: list[tuple[float, float]] = []
         self.path_index = 0
         self.slot = 0.0  # this robot's sideways offset while pushing
@@ -158,8 +164,13 @@ class WorldEnvironment:
         a, b = poses[src], poses[dst]
         return Geometry(a, b, self._occluded(a, b, (src, dst)))
 
+    def looking(self) -> bool:
+        """Whether the robot's camera matters now (a frame that arrives otherwise is ignored)."""
+        return not self.stopped and self.state in self.looking_states
+
     def moved(self, state: str, master: int, path: Hashable) -> None:
-        if self.state != self.spec.initial and state == self.spec.initial and self.verdict != "target":
+        came_back = self.state != self.spec.initial and state == self.spec.initial
+        if came_back and self.state in self.looking_states and self.verdict != "target":
             self.ignore_decoys_until = self.clock.now() + DECOY_MEMORY_S  # back from rejecting a decoy
         self.state = state
         if state == self.following_state() and path is not None:
@@ -202,7 +213,10 @@ class WorldEnvironment:
 
     def _on_frame(self, payload: bytes) -> None:
         try:
-            msg = self.opener.open(payload)
+            msg = self.opener.open(payload)  # checked even when unused: a forged frame is counted either way
+            if not self.looking():
+                self.frames_ignored += 1
+                return
             frame = decode_frame(bytes(msg.body["jpeg"]))
         except WorldRejected as r:
             self.log.warning(r.reason, "robot %d rejected a world message (%s)", self.me, r.reason)

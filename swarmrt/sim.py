@@ -27,6 +27,12 @@ every robot, every fault carried out, every verdict), in order, on virtual time;
 same digest, whatever the process's hash seed: a failing run replays from its
 seed (and the git commit, which the callers record).
 
+With the world, the server draws a robot's camera frame only while that robot is
+looking (:meth:`robots.world_env.WorldEnvironment.looking`: it is in a state whose
+way out depends on the camera); a robot process ignores frames in the other
+states just the same, so nothing the robots do changes.  The map
+(``world/topdown``), which only the dashboard reads, is not drawn.
+
 It never stands in for an end-to-end claim; those start real processes.
 """
 
@@ -165,8 +171,15 @@ class Sim(LocalSwarm):
             WorldOpener(self.key, self.swarm, self.k, now_ns=self.clock.wall_ns),
             post=self._post,
             fault_opener=Opener(self.key, self.swarm, self.k, now_ns=self.clock.wall_ns),
+            camera_wanted=self._looking,
+            topdown=False,
         )
         self.world_server.start()
+
+    def _looking(self, robot: int) -> bool:
+        """Whether ``robot``'s camera matters now: frames for a robot that would ignore them are not drawn."""
+        env = self.world_envs.get(robot)
+        return env is not None and bool(env.looking())
 
     def _environment(self, robot: int) -> Environment | None:
         if not self.world:

@@ -346,3 +346,31 @@ def test_world_server_accepts_the_robots_commands(corrected: Spec) -> None:
     assert dict(server.opener.rejected) == {}, dict(server.opener.rejected)  # actual: {'future-timestamp': ~180}
     assert server.stats["commands"] > 0
     assert any(before[i][:2] != after[i][:2] for i in before), "some robot drove somewhere"
+
+
+def _world_run(spec: Spec, profile: Profile, seed: int, seconds: float, *, gated: bool) -> tuple[SimResult, Sim]:
+    sim = Sim(spec, profile, seed=seed, world=True)
+    if not gated:
+        sim.world_server.camera_wanted = None  # draw every robot's camera, as the live world server does
+    return sim.play(None, seconds), sim
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_the_simulator_draws_only_the_cameras_that_matter_and_nothing_the_robots_do_changes(
+    corrected: Spec, physical: Profile, seed: int
+) -> None:
+    """Frames for robots that are not looking are not drawn; the run is the one with every frame drawn."""
+    gated, gsim = _world_run(corrected, physical, seed, 45, gated=True)
+    full, fsim = _world_run(corrected, physical, seed, 45, gated=False)
+    assert kinds(gated, "transition"), "the swarm did something"
+    assert any(e["dst"] == "path_following" for e in kinds(gated, "transition")), "a round completed"
+    assert gated.digest() == full.digest()
+    g, f = gsim.world_server.stats, fsim.world_server.stats
+    # (the full run's first frames fall due at start, before any robot has booted)
+    assert g["frames_unwanted"] > 10 * max(1, f["frames_unwanted"])
+    assert g["frames"] + g["frames_unwanted"] == f["frames"] + f["frames_unwanted"]
+    assert g["topdowns"] == 0  # nobody reads the map in the simulator
+    # the frames the full run drew for robots that were not looking were opened and ignored
+    ignored = sum(e.frames_ignored for e in fsim.world_envs.values())
+    assert ignored > 0
+    assert sum(e.frames_ignored for e in gsim.world_envs.values()) == 0

@@ -10,6 +10,7 @@ from swarmrt.clock import VirtualClock
 from swarmrt.messages import generate_key
 from swarmrt.spec import load_spec
 from swarmrt.transport import MemoryBus, MemoryTransport
+from world.render import encode_frame
 from world.scene import WorldConfig
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
@@ -25,6 +26,9 @@ class Node:
         return True
 
 
+KEY = generate_key()
+
+
 def env(me: int = 0) -> WorldEnvironment:
     clock = VirtualClock()
     return WorldEnvironment(
@@ -35,7 +39,7 @@ def env(me: int = 0) -> WorldEnvironment:
         config=WorldConfig(robots=3),
         transport=MemoryTransport(MemoryBus(), "t"),
         clock=clock,
-        key=generate_key(),
+        key=KEY,
         swarm="t",
         post=lambda fn: fn(),
     )
@@ -93,3 +97,38 @@ def test_follower_takes_its_own_path_and_transported_fires_on_the_next_episode()
     assert node.triggered == []  # the same episode: not yet
     e.apply_state(dict(e.world, episode=5))
     assert node.triggered == ["transported"]
+
+
+def test_the_robot_looks_only_where_its_way_out_depends_on_the_camera_but_checks_every_frame():
+    from world.protocol import WORLD, WorldSealer
+    from world.render import render_camera
+    from world.scene import TARGET_RGB, Scene, Thing
+
+    e = env(me=0)
+    node = Node()
+    e.node = node
+    assert e.looking_states == {"idle", "detection"}  # locate; detect / reject
+    target = Thing("target", 0, 0.8, 0.0, 0.3, "box", 0.15, TARGET_RGB)  # 0.8 m ahead of robot 0
+    cfg = WorldConfig(robots=3)
+    scene = Scene(cfg.half, (target,), (1.2, 1.2, 1.8, 1.8))
+    jpeg = encode_frame(render_camera(scene, (0.0, 0.0, 0.0), cfg.camera))
+    sealer = WorldSealer(KEY, "t", WORLD, now_ns=e.clock.wall_ns)
+    e._on_frame(sealer.seal("frame", {"robot": 0, "step": 1, "jpeg": jpeg}))
+    assert node.triggered == ["locate"] and e.frames == 1 and e.verdict == "target"
+    node.triggered.clear()
+    frames, verdict = e.frames, e.verdict
+    e.moved("path_following", 1, None)
+    assert not e.looking()
+    e._on_frame(sealer.seal("frame", {"robot": 0, "step": 2, "jpeg": jpeg}))
+    assert (e.frames, e.verdict, e.frames_ignored, node.triggered) == (frames, verdict, 1, [])
+    forged = bytearray(sealer.seal("frame", {"robot": 0, "step": 2, "jpeg": jpeg}))
+    forged[-1] ^= 1
+    e._on_frame(bytes(forged))  # not looking, yet a forgery is still caught and counted
+    assert e.opener.rejected["bad-mac"] == 1 and e.frames_ignored == 1
+    # back to idle from path following (the object is home): no decoy memory; from rejecting a decoy: some
+    e.moved("idle", 1, None)
+    assert e.ignore_decoys_until == 0.0 and e.looking()
+    e.moved("detection", 1, None)
+    e.verdict = "decoy"
+    e.moved("idle", 1, None)
+    assert e.ignore_decoys_until > 0.0

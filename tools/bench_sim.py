@@ -11,8 +11,11 @@ Items (``--only`` takes their names):
               time, once on the ``physical`` and once on the ``simulation`` substrate, no
               faults.  Target: at least 100x real time each.
 ``world``     the same swarm with the pymunk world server and each robot's camera
-              environment (``Sim(world=True)``), physical substrate, 20 s of virtual time.
-              Target: at least 10x real time.
+              environment (``Sim(world=True)``), physical substrate, 60 s of virtual time
+              (searching, consensus, planning and pushing: about two episodes), seeds 1
+              and 2.  The world's modules (pymunk, OpenCV) are imported before the clock
+              starts: a one-off cost of the process, not of simulating.  Target: at least
+              10x real time.
 ``fuzz``      :func:`swarmrt.fuzz.run_seed` on seeds 1..100 (the default fault schedule,
               30 s each), corrected design, physical substrate: seeds per second.  Target:
               the abstract target, 100x real time (3.3 seeds/s at 30 s a seed).
@@ -46,7 +49,7 @@ ITEMS = ("abstract", "world", "fuzz")
 ROBOTS = 3
 ABSTRACT_S = 120.0
 ABSTRACT_TARGET = 100.0
-WORLD_S = 20.0
+WORLD_S = 60.0
 WORLD_TARGET = 10.0
 FUZZ_TARGET = 100.0  # x real time
 
@@ -82,6 +85,7 @@ def one_run(substrate: str, seconds: float, world: bool, seed: int = 1) -> dict[
     r, wall, cpu = timed(lambda: Sim(spec, profile, robots=ROBOTS, seed=seed, world=world).play(None, seconds))
     return {
         "substrate": substrate,
+        "seed": seed,
         "world": world,
         "robots": ROBOTS,
         "virtual_s": seconds,
@@ -97,7 +101,7 @@ def one_run(substrate: str, seconds: float, world: bool, seed: int = 1) -> dict[
 
 
 def show_run(item: str, res: dict[str, Any], target: float) -> None:
-    what = f"{res['substrate']}, {res['robots']} robots, {res['virtual_s']:g} s virtual"
+    what = f"{res['substrate']}, {res['robots']} robots, {res['virtual_s']:g} s virtual, seed {res['seed']}"
     row(item, what, f"{res['x_real_time']:.1f}x real", verdict(res["x_real_time"], target))
     row(
         item,
@@ -124,11 +128,14 @@ def bench_abstract() -> dict[str, Any]:
 
 
 def bench_world() -> dict[str, Any]:
-    res = one_run("physical", WORLD_S, world=True)
-    res["target_x"] = WORLD_TARGET
-    res["pass"] = res["x_real_time"] >= WORLD_TARGET
-    show_run("world", res, WORLD_TARGET)
-    return res
+    import robots.world_env  # noqa: F401  (the imports' one-off cost stays out of the figure)
+    import world.server  # noqa: F401
+
+    runs = [one_run("physical", WORLD_S, world=True, seed=seed) for seed in (1, 2)]
+    for res in runs:
+        show_run("world", res, WORLD_TARGET)
+    worst = min(runs, key=lambda r: r["x_real_time"])
+    return {**worst, "runs": runs, "target_x": WORLD_TARGET, "pass": worst["x_real_time"] >= WORLD_TARGET}
 
 
 def bench_fuzz(n: int) -> dict[str, Any]:

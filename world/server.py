@@ -142,6 +142,8 @@ class WorldServer:
         perf: Callable[[], float] = time.perf_counter,
         jpeg_quality: int = JPEG_QUALITY,
         fault_opener: Opener | None = None,
+        camera_wanted: Callable[[int], bool] | None = None,
+        topdown: bool = True,
     ) -> None:
         if sealer.sender != WORLD:
             raise UsageError(f"WorldServer: the sealer's sender is {sealer.sender}, expected WORLD ({WORLD})")
@@ -152,6 +154,10 @@ class WorldServer:
         self.opener = opener
         self.video = video
         self.fault_opener = fault_opener  # operators' FAULT envelopes (pause) on fault/world; None: not listened to
+        # Which robots' cameras to draw when frames fall due (None: every robot's).  The simulator, which sees
+        # every robot, passes "the robot is looking": a frame for a robot that would ignore it is not drawn.
+        self.camera_wanted = camera_wanted
+        self.topdown = topdown  # publish world/topdown (nobody subscribes to it in the simulator)
         self.paused_until: float | None = None
         self.pauses: list[dict[str, float]] = []
         self._post = post if post is not None else (lambda fn: fn())
@@ -177,6 +183,7 @@ class WorldServer:
             "states": 0,
             "frames": 0,
             "frames_skipped": 0,
+            "frames_unwanted": 0,
             "topdowns": 0,
             "video_frames": 0,
             "commands": 0,
@@ -311,7 +318,7 @@ class WorldServer:
         def due(rate: float) -> bool:
             return first or _due(after, rate, self._hz) > _due(before, rate, self._hz)
 
-        cams, top = due(cfg.camera_hz), due(TOPDOWN_HZ)
+        cams, top = due(cfg.camera_hz), self.topdown and due(TOPDOWN_HZ)
         vid = self.video is not None and due(VIDEO_FPS)
         if not (cams or top or vid):
             return
@@ -323,6 +330,9 @@ class WorldServer:
             self.stats["states"] += 1
             poses = w.poses()
             for robot in range(cfg.robots):
+                if self.camera_wanted is not None and not self.camera_wanted(robot):
+                    self.stats["frames_unwanted"] += 1
+                    continue
                 img = render_camera(scene, poses[robot], cfg.camera, exclude_robot=robot)
                 jpeg = encode_frame(img, self._quality)
                 if len(jpeg) > MAX_JPEG:
