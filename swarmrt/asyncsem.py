@@ -348,7 +348,7 @@ class AsyncSystem:
                             continue
                         self._prune("channel_bound")
                         return step, None
-                    links[i * k + j] = (*link, copy)
+                    links[i * k + j] = _sorted((*link, copy)) if self.options.reorder else (*link, copy)
             elif isinstance(e, Decision):
                 if e.role is Role.MASTER:
                     seen = ghost.get(e.round)
@@ -398,7 +398,7 @@ class AsyncSystem:
         shift = low if self.options.symmetry else low - low % k
         if shift == 0:
             return g, 0
-        return _renamed(g, shift, shift % k, k), shift
+        return _renamed(g, shift, shift % k, k, self.options.reorder), shift
 
 
 def _slot_round(slot: Slot) -> int:
@@ -481,7 +481,12 @@ def _rmsg(m: Message, shift: int, rot: int, k: int) -> Message:
     )
 
 
-def _renamed(g: GState, shift: int, rot: int, k: int) -> GState:
+def _sorted(link: tuple[Message, ...]) -> tuple[Message, ...]:
+    """A link in its normal form when messages may overtake each other: its order then means nothing."""
+    return tuple(sorted(link, key=_msg_key))
+
+
+def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -> GState:
     robots: list[Slot] = [Down(Durable())] * k
     for i, s in enumerate(g.robots):
         j = _rid(i, rot, k)
@@ -494,7 +499,8 @@ def _renamed(g: GState, shift: int, rot: int, k: int) -> GState:
         for b in range(k):
             link = g.links[a * k + b]
             if link:
-                links[_rid(a, rot, k) * k + _rid(b, rot, k)] = tuple(_rmsg(m, shift, rot, k) for m in link)
+                moved = tuple(_rmsg(m, shift, rot, k) for m in link)
+                links[_rid(a, rot, k) * k + _rid(b, rot, k)] = _sorted(moved) if unordered else moved
     cut = 0
     if g.cut:
         side = [i for i in range(k) if (g.cut >> i) & 1]

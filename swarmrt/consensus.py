@@ -616,7 +616,10 @@ class Core:
             if msg.round == core.round and msg.master == core.me and core.durable.led < core.round:
                 return core._resume_master(effects)
             if len(heard) + 1 >= majority(core.k):
-                core = replace(core, phase=Phase.IDLE, heard=frozenset())
+                # A robot that joined this round while resynchronising (an ACCEPT or SYNC it answered)
+                # waits on that round's path again: its FSM already follows the round.
+                joined = core.waiting_on >= 0
+                core = replace(core, phase=Phase.WAITING if joined else Phase.IDLE, heard=frozenset())
                 effects.append(SetTimer(Timer.RESYNC, on=False))
                 if msg.round == core.round and msg.master >= 0:
                     core, more = core._decided(msg.master, announce=False)
@@ -624,6 +627,8 @@ class Core:
                 elif core.candidate:
                     core, more = core._prepare(0)
                     effects.extend(more)
+                elif joined:
+                    effects.append(SetTimer(Timer.WAIT))
         elif msg.round == core.round and msg.master >= 0 and core.master < 0:
             core, more = core._decided(msg.master, announce=False)
             effects.extend(more)

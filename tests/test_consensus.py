@@ -336,6 +336,24 @@ def test_a_resyncing_robot_waits_for_a_majority_of_answers() -> None:
     assert r.phase is Phase.IDLE and r.round == 4 and SetTimer(Timer.RESYNC, on=False) in out
 
 
+def test_a_robot_that_joined_a_round_while_resyncing_waits_on_its_path_and_looks_it_up() -> None:
+    """Found by the async checker (k=2, loss, crash): the restarted follower's core went IDLE in the
+    round its FSM follows, so a lost PATH was never looked up."""
+    r, _ = Core.restart(1, 2, Durable())
+    r, out = r.receive(Msg(Kind.ACCEPT, 0, -1, 0, (0, 1), 0))  # phase 2 of robot 0's ballot, while resyncing
+    assert r.phase is Phase.RESYNCING and r.waiting_on == 0
+    assert [m.kind for m in sends(out)] == [Kind.ACCEPTED] and Decision(Role.JOINED, 0) in decisions(out)
+    r, out = r.receive(Msg(Kind.STATUS, 0, 1, 0))  # robot 0 has not decided yet: a majority of 2 answered
+    assert r.phase is Phase.WAITING and r.waiting_on == 0 and r.round == 0
+    assert SetTimer(Timer.WAIT) in out and SetTimer(Timer.RESYNC, on=False) in out
+    r, out = r.timeout(Timer.WAIT)  # the PATH was lost: look it up
+    assert sends(out) == [Msg(Kind.RESYNC, 1, -1, 0, master=-1)]
+    done = Msg(Kind.STATUS, 0, 1, 1, last_round=0, last_master=0, path="p")  # robot 0 completed round 0
+    r, out = r.receive(done)
+    assert r.round == 1 and r.last == (0, 0, "p")
+    assert any(d.role is Role.FOLLOWER and d.path == "p" for d in decisions(out))
+
+
 def test_a_restarted_master_resumes_when_the_swarm_still_waits_for_its_path() -> None:
     s = Swarm(3)
     s.trigger(0)
