@@ -90,6 +90,8 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
     cut = [g in system.truncated or system.accepting(g) for g in order]
     if graph.frontier >= 0:
         cut[graph.frontier :] = [True] * (len(order) - graph.frontier)
+    if opts.pool:  # a pooled message may always arrive later: neither deadlock nor livelock means anything
+        cut = [True] * len(order)
     deadlock_id = next((i for i, out in enumerate(succ) if not out and not cut[i]), None)
     deadlock = (
         make("deadlock", "deadlock", deadlock_id, note="nothing can happen any more")
@@ -129,6 +131,7 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
             "complete": graph.frontier < 0,
             "rounds": opts.rounds if spec.consensus else None,
             "variant": opts.variant.value,
+            "liveness_judged": not opts.pool,
         },
     )
 

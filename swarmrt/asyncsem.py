@@ -22,6 +22,16 @@ Nondeterministic choices, one step each:
 * with ``partition=N``, up to N times the robots split into two groups that
   cannot talk (each side sees the other go down) until the partition heals.
 
+With ``pool`` (safety only), loss, duplication and reordering come together in
+a smaller graph: a link is the set of every message sent on it that its
+receiver may still use, unbounded, and delivering one leaves it there.  Any of
+them may arrive, any number of times, in any order, or never, and timers may
+expire at any time.  Every run of the lossy, duplicating, reordering bounded
+links is a run here too (a lost message is one never delivered, a kept copy is
+the pool itself), so an invariant that holds here holds there.  Liveness is not
+judged: a message that may be delivered at any later time stands for a sender
+that retransmits for ever, which would hide a missing retransmission.
+
 Messages the receiver will ignore forever (:meth:`Core.ignores`) are dropped as
 soon as they become stale: delivering them later or losing them is the same.
 
@@ -64,8 +74,22 @@ class AsyncOptions:
     max_states: int = 0  # stop expanding after this many states (0: exhaustive)
     symmetry: bool = True
     variant: Variant = Variant.CORRECT
+    pool: bool = False  # links as sets of every usable message sent (loss + dup + reorder; safety only)
+
+    def __post_init__(self) -> None:
+        if self.pool and not (self.loss and self.dup and self.reorder):
+            object.__setattr__(self, "loss", True)
+            object.__setattr__(self, "dup", True)
+            object.__setattr__(self, "reorder", True)
 
     def describe(self) -> str:
+        if self.pool:
+            faults = ["loss, dup and reorder as message pools (unbounded links; safety only)"]
+            if self.crash:
+                faults.append(f"crash+restart {self.crash}")
+            if self.partition:
+                faults.append(f"partition {self.partition}")
+            return ", ".join(faults)
         faults = [n for n in ("loss", "dup", "reorder") if getattr(self, n)]
         if self.crash:
             faults.append(f"crash+restart {self.crash}")
@@ -207,8 +231,9 @@ class AsyncSystem:
                 for j in targets:
                     robot, eff = ex.send_plain(slot, t, i, j)
                     yield self._commit(g, AsyncStep("send", i, -1 if j is None else j, t), i, robot, eff)
-            if slot.core is not None and not any(g.links[j * k + i] for j in range(k)):
+            if slot.core is not None and (opt.pool or not any(g.links[j * k + i] for j in range(k))):
                 # timers are slower than the network: one expires only when nothing is on its way here
+                # (with pools, any time: what is on its way may never come)
                 for timer in Timer:
                     robot, eff = ex.timeout(slot, timer)
                     if any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff):
@@ -219,6 +244,10 @@ class AsyncSystem:
                 if not link:
                     continue
                 target = g.robots[dst]
+                if opt.pool:
+                    if isinstance(target, Robot):
+                        yield from self._deliver_pooled(g, src, dst, target, link)
+                    continue
                 choices = sorted(set(link), key=_msg_key) if opt.reorder else [link[0]]
                 for msg in choices:
                     if isinstance(target, Robot):
@@ -253,6 +282,21 @@ class AsyncSystem:
             else:
                 robot, eff = self.ex.deliver(target, msg)
                 yield self._commit(base, AsyncStep(kind, dst, src, msg), dst, robot, eff)
+
+    def _deliver_pooled(
+        self, g: GState, src: int, dst: int, target: Robot, link: tuple[Message, ...]
+    ) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """Any message of the pool arrives (and stays); one that changes nothing is not a step."""
+        for msg in link:
+            if isinstance(msg, ChanMsg):
+                for t in self.ex.plain_receives(target, msg.channel):
+                    robot, eff = self.ex.receive_plain(target, t)
+                    yield self._commit(g, AsyncStep("dup", dst, src, (msg, t)), dst, robot, eff)
+                continue
+            robot, eff = self.ex.deliver(target, msg)
+            if robot == target and not any(isinstance(e, Send) and not self._in_flight(g, dst, e.msg) for e in eff):
+                continue  # a copy already answered: the same state again
+            yield self._commit(g, AsyncStep("dup", dst, src, msg), dst, robot, eff)
 
     def _crash(self, g: GState, i: int, slot: Robot) -> tuple[AsyncStep, GState | None]:
         assert slot.core is not None or not self.spec.consensus
@@ -343,7 +387,7 @@ class AsyncSystem:
                     link = links[i * k + j]
                     if copy in link:
                         continue
-                    if len(link) >= self.options.channel_bound:
+                    if len(link) >= self.options.channel_bound and not self.options.pool:
                         if self.options.loss:
                             continue
                         self._prune("channel_bound")

@@ -93,7 +93,18 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if result.clean else 1
 
 
-ASYNC_FLAGS = ("loss", "dup", "reorder", "crash", "partition", "channel_bound", "rounds", "max_lag", "max_states")
+ASYNC_FLAGS = (
+    "loss",
+    "dup",
+    "reorder",
+    "pool",
+    "crash",
+    "partition",
+    "channel_bound",
+    "rounds",
+    "max_lag",
+    "max_states",
+)
 
 
 def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
@@ -114,6 +125,7 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
         max_states=args.max_states or 0,
         symmetry=args.symmetry == "on",
         variant=Variant(args.variant),
+        pool=args.pool,
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
@@ -526,6 +538,11 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--loss", action="store_true", help="any message may be lost")
     net.add_argument("--dup", action="store_true", help="any message may be delivered twice")
     net.add_argument("--reorder", action="store_true", help="messages of a link may overtake each other")
+    net.add_argument(
+        "--pool",
+        action="store_true",
+        help="loss, dup and reorder as unbounded message pools: a smaller graph, safety verdicts only",
+    )
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
     net.add_argument(
         "--partition",

@@ -103,7 +103,9 @@ def render_result(result: CheckResult) -> str:
     verdicts.append(("livelock", result.livelock))
     for title, cx in verdicts:
         mark = "FAIL" if cx else "ok  "
-        if title in ("deadlock", "livelock"):
+        if title in ("deadlock", "livelock") and result.extra.get("liveness_judged") is False:
+            lines.append(f"  skip  {title}: not judged with message pools (check it without --pool)")
+        elif title in ("deadlock", "livelock"):
             lines.append(f"  {mark}  {title}: {title if cx else 'none'}")
         else:
             lines.append(f"  {mark}  {title}: {'violated' if cx else 'holds'}")

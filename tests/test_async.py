@@ -100,3 +100,42 @@ def test_counterexample_replays_in_robot_ids() -> None:
         assert (step, reached) in list(system.successors(state))
         state = reached
     assert sum(isinstance(s, Robot) and FLAWED.states[s.state] == "path_finding" for s in state.robots) == 2
+
+
+# ---------------------------------------------------------------------- message pools (safety only)
+
+
+def _robots_view(system: AsyncSystem, g: object) -> tuple[object, ...]:
+    """A state without its links, in the normal form its robots alone give (links may hold older rounds)."""
+    k = system.k
+    bare, _ = system.canonical(g._replace(links=((),) * (k * k)))  # type: ignore[attr-defined]
+    assert bare is not None
+    return (bare.robots, bare.ghost, bare.bad, bare.cut, bare.crashes, bare.partitions, bare.limit)
+
+
+@pytest.mark.parametrize("faults", [{}, {"partition": 1}], ids=["links", "partition"])
+def test_message_pools_reach_every_state_the_lossy_duplicating_reordering_links_reach(faults: dict[str, int]) -> None:
+    from swarmrt.checker import explore
+
+    explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, loss=True, dup=True, reorder=True, **faults))
+    pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, **faults))
+    e, p = explore(explicit), explore(pooled)
+    assert e.frontier < 0 and p.frontier < 0  # both complete
+    seen_e = {_robots_view(explicit, g) for g in e.order}
+    seen_p = {_robots_view(pooled, g) for g in p.order}
+    assert seen_e <= seen_p  # every robot configuration of the bounded lossy links is reached with pools
+    assert len(p.order) < len(e.order)  # in fewer states
+
+
+def test_message_pools_judge_safety_only_and_still_catch_two_masters() -> None:
+    ok = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True))
+    assert ok.extra["complete"] and ok.extra["liveness_judged"] is False
+    assert ok.deadlock is None and ok.livelock is None and not any(ok.violations.values())
+    text = render_result(ok)
+    assert "skip  deadlock: not judged with message pools" in text and "skip  livelock" in text
+    assert "message pools (unbounded links; safety only)" in text
+    for variant in (Variant.ACK_TWICE, Variant.IGNORE_ACCEPTED):
+        bad = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant))
+        cx = bad.violations[ONE_MASTER]
+        assert isinstance(cx, AsyncCounterexample), variant
+        assert "FAIL  invariant one-master-per-round (built in): violated" in render_result(bad)

@@ -141,3 +141,9 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     )
     assert broken.returncode == 1
     assert "FAIL  invariant one-master-per-round" in broken.stdout
+    pooled = swarmrt("check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--json")
+    assert pooled.returncode == 0, pooled.stdout + pooled.stderr
+    j = json.loads(pooled.stdout)
+    assert j["clean"] is True and j["liveness_judged"] is False and j["complete"] is True
+    assert "message pools" in j["network"]
+    assert "--pool need" in swarmrt("check", corrected, "--pool").stderr

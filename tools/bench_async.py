@@ -3,6 +3,9 @@
 Run by hand: ``python tools/bench_async.py [--max-k 5] [--max-states 50000] [--rounds 1]``.
 Each row is one search; "complete" means exhaustive within the bounds printed
 (channel bound, rounds, lag), "bounded" that it stopped at --max-states.
+The ``pool`` rows model loss, duplication and reordering as message pools
+(``swarmrt check --pool``): every run of the bounded lossy links is one of
+theirs, in fewer states, and only their safety verdicts are judged.
 """
 
 from __future__ import annotations
@@ -27,6 +30,11 @@ FAULTS: dict[str, dict[str, object]] = {
     "crash 1": {"crash": 1},
     "partition 1": {"partition": 1},
     "all": {"loss": True, "dup": True, "reorder": True, "crash": 1, "partition": 1},
+    # message pools: loss + dup + reorder as unbounded sets (safety verdicts only), the same faults otherwise
+    "pool": {"pool": True},
+    "pool+crash 1": {"pool": True, "crash": 1},
+    "pool+partition 1": {"pool": True, "partition": 1},
+    "pool+all": {"pool": True, "crash": 1, "partition": 1},
 }
 
 
@@ -35,19 +43,24 @@ def main() -> int:
     parser.add_argument("--max-k", type=int, default=5)
     parser.add_argument("--max-states", type=int, default=50000)
     parser.add_argument("--rounds", type=int, default=1)
+    parser.add_argument("--only", default="", help="comma-separated fault rows (default all)")
     args = parser.parse_args()
     spec = load_spec(ROOT / "robots" / "specs" / "paper_corrected.yaml")
     print(f"corrected design, rounds={args.rounds}, channel bound 2, max lag 2, budget {args.max_states} states")
-    head = f"{'k':>2} {'faults':<12} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
+    head = f"{'k':>2} {'faults':<16} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
     print(head + "  verdicts")
     for k in range(2, args.max_k + 1):
         for name, faults in FAULTS.items():
+            if args.only and name not in args.only.split(","):
+                continue
             opts = AsyncOptions(rounds=args.rounds, max_states=args.max_states, **faults)  # type: ignore[arg-type]
             r = check_async(spec, robots=k, options=opts)
             verdict = ", ".join(n for n, bad in r.verdicts().items() if bad) or "clean"
+            if r.extra.get("liveness_judged") is False:
+                verdict += " (safety)"
             search = "complete" if r.extra["complete"] else "bounded"
             rate = r.states / r.seconds if r.seconds else 0.0
-            row = f"{k:>2} {name:<12} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
+            row = f"{k:>2} {name:<16} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
             print(f"{row}  {verdict}", flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MB")
