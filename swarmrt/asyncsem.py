@@ -374,6 +374,9 @@ class AsyncSystem:
         ghost = dict(g.ghost)
         bad = g.bad
         moved = list(step.moved)
+        # Every state's links hold nothing their receiver ignores; here only robot i changed and only
+        # links out of i gained messages, so those links are the ones to look at again.
+        touched = {a * k + i for a in range(k)}
         for e in effects:
             if isinstance(e, Moved):
                 moved.append((i, e))
@@ -393,6 +396,7 @@ class AsyncSystem:
                         self._prune("channel_bound")
                         return step, None
                     links[i * k + j] = _sorted((*link, copy)) if self.options.reorder else (*link, copy)
+                    touched.add(i * k + j)
             elif isinstance(e, Decision):
                 if e.role is Role.MASTER:
                     seen = ghost.get(e.round)
@@ -401,13 +405,13 @@ class AsyncSystem:
                     ghost.setdefault(e.round, i)
                 elif e.role is Role.FOLLOWER and (ghost.get(e.round) != e.master or e.path != e.master) and not bad:
                     bad = FOLLOWS_MASTER
-        for j, slot in enumerate(robots):
-            if isinstance(slot, Robot) and slot.core is not None:
+        for at in touched:
+            link = links[at]
+            slot = robots[at % k]
+            if link and isinstance(slot, Robot) and slot.core is not None:
                 core = slot.core
-                for a in range(k):
-                    link = links[a * k + j]
-                    if link and any(isinstance(m, Msg) and core.ignores(m) for m in link):
-                        links[a * k + j] = tuple(m for m in link if not (isinstance(m, Msg) and core.ignores(m)))
+                if any(isinstance(m, Msg) and core.ignores(m) for m in link):
+                    links[at] = tuple(m for m in link if not (isinstance(m, Msg) and core.ignores(m)))
         nxt = GState(
             tuple(robots), tuple(links), g.cut, g.crashes, g.partitions, tuple(sorted(ghost.items())), bad, g.limit
         )
