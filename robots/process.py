@@ -5,11 +5,19 @@
 
 It wires the adapters around :class:`swarmrt.node.RobotNode`: the Zenoh
 transport, the monotonic wall clock, a durable file for the consensus core's
-record (written atomically before the sends that rely on it), and an MCAP log
-of every transition, written through to the operating system at each one, so a
-killed process loses no transition it had published.  ``--fsync`` also syncs
-both to the disk at every write, to survive a power loss; it costs about a
-millisecond per write on this machine's disk, on the consensus round's path.
+record (an append-only log of CRC-checked records, :class:`FileStore`, written
+before the sends that rely on it), and an MCAP log of every transition, written
+through to the operating system at each one, so a killed process loses no
+transition it had published.
+
+Durability comes in two levels.  By default a write has returned once it is in
+the kernel: it survives the robot process being killed (SIGKILL included),
+which is the failure the protocol and the tests assume.  ``--fsync`` also syncs
+both files to the disk at every write, to survive a power loss or a kernel
+crash; an fsync costs 0.1 to 8 ms on this machine's disk, depending on the
+moment (``python tools/bench_runtime.py --only consensus`` prints it), four
+times on a consensus round's path.
+
 SIGINT and SIGTERM stop it cleanly: the loop ends, the Zenoh session closes
 (the liveliness token goes with it) and the log gets its footer.  A restarted
 robot (same ``--run-dir``) resumes from its durable record and re-synchronises
@@ -23,8 +31,10 @@ import json
 import logging
 import os
 import signal
+import struct
 import sys
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -44,31 +54,117 @@ from swarmrt.zenoh_transport import ZenohTransport, add_cli_flags, options_from_
 log = logging.getLogger("robots")
 
 
+DURABLE_MAGIC = b"swarmrt-durable/2\n"  # the first bytes of a durable log (the format before it: one msgpack map)
+_RECORD = struct.Struct("<II")  # a record's head: payload length, CRC-32 of the payload
+
+
 class FileStore:
-    """The durable record in a file: msgpack, written to a temporary file, fsynced, renamed."""
+    """The durable record in a file: an append-only log of msgpack records, each behind its length and CRC-32.
+
+    :meth:`save` appends one record with one ``write(2)`` on a file kept open.  Once it has returned,
+    the record is in the kernel's page cache and survives the process being killed (SIGKILL); with
+    ``fsync=True`` it is also ``fdatasync``-ed, to survive a power loss.  A record costs about 10 µs
+    (40 µs in a running swarm, caches cold); the rewrite-and-rename of the whole file it replaces cost
+    0.1-0.3 ms, and 4 ms at the 99th percentile (ext4 starts writing a file back when it is renamed
+    over another), four times on a consensus round's path.
+
+    A writer killed in the middle of a ``write`` can leave a torn last record.  :meth:`load` returns
+    the last record that is complete and whose CRC matches, and the first :meth:`save` of a process
+    rewrites the file (to a temporary file, fsynced with ``fsync=True``, then renamed) with that record
+    alone, so a torn tail is never followed by good records; the log is rewritten so too whenever it
+    passes :data:`COMPACT_BYTES`.  A file of the format before the log (one msgpack map) is read too.
+    """
+
+    COMPACT_BYTES = 1 << 18
 
     def __init__(self, path: Path, fsync: bool = False) -> None:
         self.path = path
         self.fsync = fsync
+        self._fd: int | None = None  # the log, open for appending, after the first save
+        self._size = 0  # its length in bytes
 
     def load(self) -> Saved | None:
         if not self.path.exists():
             return None
+        data = self.path.read_bytes()
         try:
-            return saved_from_obj(msgpack.unpackb(self.path.read_bytes(), raw=False))
+            if not data.startswith(DURABLE_MAGIC):
+                return saved_from_obj(msgpack.unpackb(data, raw=False))
+            payload = _last_record(data)
+            # no complete record: the first save was cut short, so nothing was ever acknowledged from it
+            return None if payload is None else saved_from_obj(msgpack.unpackb(payload, raw=False))
         except (ValueError, msgpack.UnpackException, msgpack.ExtraData) as e:
             raise UsageError(
                 f"{self.path}: the robot's durable record is unreadable ({e}); delete it to start afresh"
             ) from None
 
     def save(self, saved: Saved) -> None:
+        payload = msgpack.packb(saved_to_obj(saved), use_bin_type=True)
+        record = _RECORD.pack(len(payload), zlib.crc32(payload)) + payload
+        fd = self._fd
+        if fd is None or self._size + len(record) > self.COMPACT_BYTES:
+            self._rewrite(record)
+            return
+        try:
+            _write_all(fd, record)
+            if self.fsync:
+                os.fdatasync(fd)
+        except BaseException:
+            self.close()  # the next save rewrites the log: no record may follow a torn one
+            raise
+        self._size += len(record)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def _rewrite(self, record: bytes) -> None:
+        self.close()
         tmp = self.path.with_suffix(".tmp")
         with open(tmp, "wb") as f:
-            f.write(msgpack.packb(saved_to_obj(saved), use_bin_type=True))
+            f.write(DURABLE_MAGIC + record)
             f.flush()
             if self.fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, self.path)
+        if self.fsync:
+            _fsync_dir(self.path.parent)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        self._size = len(DURABLE_MAGIC) + len(record)
+
+
+def _last_record(data: bytes) -> bytes | None:
+    """The payload of the last complete record with a matching CRC in a durable log (None: none)."""
+    last = None
+    at = len(DURABLE_MAGIC)
+    while at + _RECORD.size <= len(data):
+        n, crc = _RECORD.unpack_from(data, at)
+        end = at + _RECORD.size + n
+        if end > len(data):
+            break  # torn: the writer was killed during this record
+        payload = data[at + _RECORD.size : end]
+        if zlib.crc32(payload) != crc:
+            break
+        last = payload
+        at = end
+    return last
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    n = os.write(fd, data)
+    if n < len(data):  # a regular file takes it all at once but in a corner (a signal, a full disk)
+        view = memoryview(data)[n:]
+        while view:
+            view = view[os.write(fd, view) :]
+
+
+def _fsync_dir(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -194,5 +290,6 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(0.05)  # let the "stop" transition reach the supervisor before the liveliness token goes
         transport.close()
         recorder.close()
+        store.close()
         write_stats()
     return 0

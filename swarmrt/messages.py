@@ -479,6 +479,154 @@ def _check_key(key: object) -> bytes:
     return bytes(key)
 
 
+# --------------------------------------------------------------------------- fast checks
+#
+# The checks above are the reference: they word every refusal.  The kinds on a consensus round's
+# path (the consensus kinds, PLAIN and TRANSITION) also have a fast check, written as flat type and
+# range tests.  It accepts a body only when every part of it is already of its exact normal type
+# (``type(v) is int``, not a subclass; a float where the reference wants a float; an ASCII str), so
+# that the reference would accept it and return it unchanged (arrays as tuples, which msgpack packs
+# as it packs lists), in the schema's key order.  On anything else it answers None and the
+# reference decides: fast accepted => reference accepted, and every refusal keeps its reason and
+# its words.  ``tests/test_perf_messages.py`` checks the two against each other.
+
+
+def _fast_leaves(v: tuple[Any, ...] | list[Any], depth: int) -> int:
+    """Scalars in the PATHVALUE array ``v`` (at nesting ``depth``), or -1: ask the reference."""
+    n = 0
+    for x in v:
+        t = type(x)
+        if t is float:
+            if x - x != 0.0:  # inf or nan
+                return -1
+            n += 1
+        elif t is int:
+            if not INT64_MIN <= x <= INT64_MAX:
+                return -1
+            n += 1
+        elif x is None or t is bool:
+            n += 1
+        elif t is str:
+            if len(x) > PATH_STR_MAX or not x.isascii():
+                return -1
+            n += 1
+        elif t is tuple or t is list:
+            if depth + 1 >= PATH_DEPTH_MAX:
+                return -1
+            m = _fast_leaves(x, depth + 1)
+            if m < 0:
+                return -1
+            n += m
+        else:
+            return -1
+    return n if n <= PATH_LEAVES_MAX else -1
+
+
+def _fast_pathvalue(v: Any) -> bool:
+    t = type(v)
+    if v is None or t is bool:
+        return True
+    if t is tuple or t is list:
+        return _fast_leaves(v, 0) >= 0
+    if t is int:
+        return bool(INT64_MIN <= v <= INT64_MAX)
+    if t is float:
+        return bool(v - v == 0.0)
+    if t is str:
+        return len(v) <= PATH_STR_MAX and v.isascii()
+    return False
+
+
+def _fast_name(v: object) -> bool:
+    return type(v) is str and 0 < len(v) <= NAME_MAX and v.isascii()
+
+
+def _fast_ballot(v: Any) -> bool:
+    t = type(v)
+    if (t is not tuple and t is not list) or len(v) != 2:
+        return False
+    a, b = v
+    return type(a) is int and type(b) is int and -1 <= a <= INT64_MAX and -1 <= b <= INT64_MAX
+
+
+_CONSENSUS_KEYS = tuple(_CONSENSUS_SCHEMA)
+_TRANSITION_KEYS = tuple(_SCHEMAS[MsgKind.TRANSITION])
+_PLAIN_KEYS = tuple(_SCHEMAS[MsgKind.PLAIN])
+
+
+def _in_order(b: dict[str, Any], order: tuple[str, ...]) -> dict[str, Any]:
+    return b if tuple(b) == order else {k: b[k] for k in order}
+
+
+def _fast_consensus(b: dict[str, Any]) -> dict[str, Any] | None:
+    if len(b) != 7:
+        return None
+    try:
+        master = b["master"]
+        last_round = b["last_round"]
+        last_master = b["last_master"]
+        ok = (
+            _fast_ballot(b["ballot"])
+            and _fast_ballot(b["extra_ballot"])
+            and type(master) is int
+            and type(last_round) is int
+            and type(last_master) is int
+            and -1 <= master <= INT64_MAX
+            and -1 <= last_round <= INT64_MAX
+            and -1 <= last_master <= INT64_MAX
+            and type(b["restarted"]) is bool
+            and _fast_pathvalue(b["path"])
+        )
+    except KeyError:
+        return None
+    return _in_order(b, _CONSENSUS_KEYS) if ok else None
+
+
+def _fast_transition(b: dict[str, Any]) -> dict[str, Any] | None:
+    if len(b) != 7:
+        return None
+    try:
+        master = b["master"]
+        restarts = b["restarts"]
+        step = b["step"]
+        ok = (
+            _fast_name(b["src"])
+            and _fast_name(b["dst"])
+            and _fast_name(b["label"])
+            and type(master) is int
+            and type(restarts) is int
+            and type(step) is int
+            and -1 <= master <= INT64_MAX
+            and 0 <= restarts <= INT64_MAX
+            and 0 <= step <= INT64_MAX
+            and _fast_pathvalue(b["path"])
+        )
+    except KeyError:
+        return None
+    return _in_order(b, _TRANSITION_KEYS) if ok else None
+
+
+def _fast_plain(b: dict[str, Any]) -> dict[str, Any] | None:
+    if len(b) != 2:
+        return None
+    try:
+        ok = _fast_name(b["channel"]) and _fast_pathvalue(b["data"])
+    except KeyError:
+        return None
+    return _in_order(b, _PLAIN_KEYS) if ok else None
+
+
+_FastBody = Callable[[dict[str, Any]], "dict[str, Any] | None"]
+
+# kind value -> (the kind, its fast body check, whether it goes to the supervisor): the robot kinds
+# with a fast path; any other kind is checked by the reference alone
+_FAST: dict[int, tuple[MsgKind, _FastBody, bool]] = {
+    **{int(k): (k, _fast_consensus, False) for k in CONSENSUS_KINDS},
+    int(MsgKind.PLAIN): (MsgKind.PLAIN, _fast_plain, False),
+    int(MsgKind.TRANSITION): (MsgKind.TRANSITION, _fast_transition, True),
+}
+
+
 # --------------------------------------------------------------------------- consensus helpers
 
 
@@ -495,34 +643,51 @@ def consensus_body(msg: Msg) -> dict[str, Any]:
     }
 
 
+_TO_KIND: dict[MsgKind, Kind] = {MsgKind(k.value): k for k in Kind}
+
+
 def to_consensus(env: Envelope) -> Msg:
     """The :class:`swarmrt.consensus.Msg` an envelope of a consensus kind carries."""
-    if env.kind not in CONSENSUS_KINDS:
+    kind = _TO_KIND.get(env.kind)
+    if kind is None:
         raise ValueError(f"a {env.kind.name} envelope carries no consensus message")
     b = env.body
+    ballot, extra = b["ballot"], b["extra_ballot"]
     return Msg(
-        kind=Kind(int(env.kind)),
-        src=env.sender,
-        dst=env.receiver,
-        round=env.round,
-        ballot=(b["ballot"][0], b["ballot"][1]),
-        master=b["master"],
-        path=b["path"],
-        extra_ballot=(b["extra_ballot"][0], b["extra_ballot"][1]),
-        last_round=b["last_round"],
-        last_master=b["last_master"],
-        restarted=b["restarted"],
+        kind,
+        env.sender,
+        env.receiver,
+        env.round,
+        (ballot[0], ballot[1]),
+        b["master"],
+        b["path"],
+        (extra[0], extra[1]),
+        b["last_round"],
+        b["last_master"],
+        b["restarted"],
     )
 
 
 # --------------------------------------------------------------------------- sealing
 
 
+def mac_template(key: bytes, domain: bytes) -> Any:
+    """HMAC-SHA256 under ``key``, fed ``domain``: a template to ``copy()``, ``update()`` and ``digest()``.
+
+    The OpenSSL object behind :func:`hmac.new` where there is one (a copy, update and digest of it
+    cost about a quarter less than through the wrapper), else the wrapper itself; the digests are
+    the same.
+    """
+    mac = hmac.new(key, domain, hashlib.sha256)
+    inner = getattr(mac, "_hmac", None)
+    return inner if inner is not None and hasattr(inner, "copy") else mac
+
+
 class Sealer:
     """Seals one sender's messages in one incarnation (``epoch``), numbering them 1, 2, 3, ..."""
 
     def __init__(self, key: bytes, swarm: str, sender: int, epoch: int) -> None:
-        self._mac = hmac.new(_check_key(key), DOMAIN, hashlib.sha256)
+        self._mac = mac_template(_check_key(key), DOMAIN)
         self.swarm = _check_swarm(swarm)
         if (
             not isinstance(sender, int)
@@ -536,6 +701,9 @@ class Sealer:
         except SchemaError as e:
             raise ValueError(str(e)) from None
         self._seq = 0
+        self._packer = msgpack.Packer(use_bin_type=True)  # one per sealer: a Packer is not thread-safe
+        # the kinds this sender may send that have a fast path (robots only)
+        self._fast = {k: v for k, v in _FAST.items() if _sender_may(v[0], self.sender)}
 
     @property
     def seq(self) -> int:
@@ -544,6 +712,38 @@ class Sealer:
 
     def seal(self, receiver: int, kind: MsgKind, round: int, hlc: Hlc, body: Mapping[str, Any]) -> bytes:
         """One frame with the next seq; :class:`ValueError` (naming the field / key path) for bad input."""
+        fast = self._fast.get(kind) if type(kind) is MsgKind else None
+        if (
+            fast is not None
+            and type(receiver) is int
+            and (receiver in (SUPERVISOR, BROADCAST) if fast[2] else BROADCAST <= receiver <= INT64_MAX)
+            and type(round) is int
+            and -1 <= round <= INT64_MAX
+            and type(hlc) is Hlc
+            and type(body) is dict
+            and self._seq < U64_MAX
+        ):
+            wall, logical = hlc
+            norm = (
+                fast[1](body)
+                if type(wall) is int and type(logical) is int and 0 <= wall <= INT64_MAX and 0 <= logical <= INT64_MAX
+                else None
+            )
+            if norm is not None:
+                seq = self._seq + 1
+                payload = self._packer.pack(
+                    [VERSION, self.swarm, self.sender, receiver, int(kind), round, self.epoch, seq, wall, logical, norm]
+                )
+                mac = self._mac.copy()
+                mac.update(payload)
+                frame: bytes = mac.digest() + payload
+                if len(frame) <= MAX_FRAME:
+                    self._seq = seq
+                    return frame
+        return self._seal(receiver, kind, round, hlc, body)
+
+    def _seal(self, receiver: int, kind: MsgKind, round: int, hlc: Hlc, body: Mapping[str, Any]) -> bytes:
+        """The reference: every check of the module docstring, in order, each refusal worded."""
         if isinstance(kind, bool) or not isinstance(kind, int) or int(kind) not in _KIND_VALUES:
             raise ValueError(f"kind: {short_repr(kind)} is not a MsgKind")
         kind = MsgKind(int(kind))
@@ -569,11 +769,11 @@ class Sealer:
         )
         mac = self._mac.copy()
         mac.update(payload)
-        frame = mac.digest() + payload
-        if len(frame) > MAX_FRAME:
-            raise ValueError(f"body: the frame would be {len(frame)} bytes, more than MAX_FRAME={MAX_FRAME}")
+        sealed: bytes = mac.digest() + payload
+        if len(sealed) > MAX_FRAME:
+            raise ValueError(f"body: the frame would be {len(sealed)} bytes, more than MAX_FRAME={MAX_FRAME}")
         self._seq = seq
-        return frame
+        return sealed
 
 
 # --------------------------------------------------------------------------- opening
@@ -666,7 +866,7 @@ class Opener:
         now_ns: Callable[[], int] | None = None,
         max_skew_ns: int = 5_000_000_000,
     ) -> None:
-        self._mac = hmac.new(_check_key(key), DOMAIN, hashlib.sha256)
+        self._mac = mac_template(_check_key(key), DOMAIN)
         self.swarm = _check_swarm(swarm)
         if isinstance(robots, bool) or not isinstance(robots, int) or robots < 1:
             raise ValueError(f"robots must be an int >= 1, got {robots!r}")
@@ -701,6 +901,38 @@ class Opener:
         return self._envelope(obj)
 
     def _envelope(self, obj: object) -> Envelope:
+        if type(obj) is tuple and len(obj) == _FIELDS:  # the fast path (see "fast checks"), else the reference
+            version, swarm, sender, receiver, kind, rnd, epoch, seq, wall, logical, body = obj
+            fast = _FAST.get(kind) if type(kind) is int else None
+            if (
+                fast is not None
+                and type(version) is int
+                and version == VERSION
+                and type(swarm) is str
+                and swarm == self.swarm
+                and type(sender) is int
+                and type(receiver) is int
+                and type(rnd) is int
+                and type(epoch) is int
+                and type(seq) is int
+                and type(wall) is int
+                and type(logical) is int
+                and type(body) is dict
+                and 0 <= sender < self.robots
+                and (receiver in (SUPERVISOR, BROADCAST) if fast[2] else BROADCAST <= receiver < self.robots)
+                and -1 <= rnd <= INT64_MAX
+                and 0 <= epoch <= U64_MAX
+                and 1 <= seq <= U64_MAX
+                and 0 <= wall <= INT64_MAX
+                and 0 <= logical <= INT64_MAX
+            ):
+                norm = fast[1](body)
+                if norm is not None:
+                    self._fresh(sender, epoch, seq, wall)
+                    return Envelope(self.swarm, sender, receiver, fast[0], rnd, epoch, seq, Hlc(wall, logical), norm)
+        return self._reference_envelope(obj)
+
+    def _reference_envelope(self, obj: object) -> Envelope:
         if type(obj) is not tuple or not obj:
             raise Rejected("malformed", f"the payload is not a non-empty array but {type(obj).__name__}")
         if type(obj[0]) is not int:

@@ -467,6 +467,29 @@ class Monitor:
         self._emit("bad-event", f"bad event ignored: {what}", (), -1, self._last_hlc or (0, 0))
 
     def _validate(self, event: object) -> Event | None:
+        if type(event) is Event:  # the usual event, checked flat: exact types only, else the checks below decide
+            stamp = event.hlc
+            if (
+                type(stamp) is tuple
+                and len(stamp) == 2
+                and type(stamp[0]) is int
+                and type(stamp[1]) is int
+                and type(event.robot) is int
+                and type(event.round) is int
+                and type(event.step) is int
+                and type(event.restarts) is int
+                and type(event.master) is int
+                and type(event.arrived_ns) is int
+                and type(event.src) is str
+                and type(event.dst) is str
+                and type(event.label) is str
+                and 0 <= event.robot < self.k
+                and event.src in self._states
+                and event.dst in self._states
+                and event.step >= 0
+                and event.restarts >= 0
+            ):
+                return event
         if not isinstance(event, Event):
             self._bad_input(f"not an event: {type(event).__name__}")
             return None

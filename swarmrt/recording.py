@@ -123,6 +123,10 @@ EVENT_SCHEMA: dict[str, Any] = {
 }
 
 
+# json.dumps(record, separators=(",", ":")), without making an encoder for every record
+_ENCODER = json.JSONEncoder(separators=(",", ":"))
+
+
 def _encode_schema(schema: Mapping[str, Any]) -> bytes:
     return json.dumps(schema, separators=(",", ":"), sort_keys=True).encode()
 
@@ -211,7 +215,7 @@ class Recorder:
         for name, value in (("log_time_ns", log_time_ns), ("publish_time_ns", publish)):
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < _U64:
                 raise ValueError(f"{name} must be an integer in [0, 2**64), got {value!r}")
-        data = json.dumps(record, separators=(",", ":")).encode()
+        data = _ENCODER.encode(record).encode()
         with self._lock:
             self._check_open()
             known = self._topics.get(topic)

@@ -136,9 +136,10 @@ def test_inject_cli_against_a_running_swarm(tmp_path: Path) -> None:
         _wait_for(run_dir / "run.json", 20)
         time.sleep(4.0)  # the FSMs start about 2.4 s after launch
         d = ["--run-dir", str(run_dir)]
-        loss = swarmrt("inject", *d, "loss", "100%", "--for", "3", "--id", "blackout", timeout=40)
+        # long enough that robot 1's restart below (and its RESYNC) falls inside it even on a busy machine
+        loss = swarmrt("inject", *d, "loss", "100%", "--for", "6", "--id", "blackout", timeout=40)
         assert loss.returncode == 0, loss.stdout
-        assert "loss 100% on all links for 3 s [blackout]: confirmed by robot(s) 0, 1, 2" in loss.stdout
+        assert "loss 100% on all links for 6 s [blackout]: confirmed by robot(s) 0, 1, 2" in loss.stdout
         bad = swarmrt("inject", *d, "partition", "0,5|1", timeout=40)
         assert bad.returncode == 2 and "robot 5" in bad.stdout and "ids 0..2" in bad.stdout, bad.stdout
         pid_before = json.loads((run_dir / "run.json").read_text())["pids"]["robot-1"]
@@ -157,7 +158,9 @@ def test_inject_cli_against_a_running_swarm(tmp_path: Path) -> None:
     assert report["crashes"] >= 1 and report["rejoins"] >= 1
     assert report["illegal_meta_states"] == 0 and report["consensus_disagreements"] == 0
     robot0 = json.loads((run_dir / "robot-0.json").read_text())
-    assert robot0["stats"].get("faulted-loss", 0) > 0
-    assert [c["command"] for c in robot0["faults"]["commands"]] == ["loss 100% on all links for 3 s"]
+    robot2 = json.loads((run_dir / "robot-2.json").read_text())
+    # the blackout dropped what reached the robots that lived through it (the restarted robot's RESYNC at least)
+    assert robot0["stats"].get("faulted-loss", 0) + robot2["stats"].get("faulted-loss", 0) > 0
+    assert [c["command"] for c in robot0["faults"]["commands"]] == ["loss 100% on all links for 6 s"]
     # the launcher keeps run.json's pids current: the restarted robot's pid is the new process's
     assert json.loads((run_dir / "run.json").read_text())["pids"]["robot-1"] != pid_before

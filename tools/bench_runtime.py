@@ -6,15 +6,23 @@ Every figure is measured in this run; latencies are also given as a ratio of
 the raw Zenoh round trip measured first (:func:`tools.bench_zenoh.measure_rtt`).
 Items (``--only`` takes their names; the baseline always runs):
 
-``baseline``    raw Zenoh round trip between two processes (ping-pong through a queue), p50 / p99.
+``baseline``    raw Zenoh round trip between two processes (ping-pong through a queue), p50 / p99; and the
+                sealed round trip (:func:`tools.bench_zenoh.measure_sealed_rtt`): a sealed SYNC opened on a
+                robot's event loop and answered with a sealed ACK -- two message hops of the runtime's own
+                code, no protocol step, durable write or transition.  A consensus round is four hops, so two
+                sealed round trips are the floor under it; and the round's message pattern in bare Zenoh
+                (:func:`tools.bench_zenoh.measure_round`: 3 processes, a broadcast answered by two, twice),
+                after 100 ms of quiet as a round comes after the robots' own work, and back to back.
 ``consensus``   one consensus round (phase 1 + phase 2) with zero emulated link delay: the corrected
                 design, 3 robots, physical profile with ``latency_s=0 jitter_s=0 tail_prob=0
                 stall_rate_hz=0`` and ``speed=4`` (``--consensus-speed``: the environment and the timing
                 rows run faster, for more rounds in 20 s; a round itself is message-driven); the
                 supervisor's ``consensus->path_finding`` timing and, from the robots' MCAP logs, per round
                 the HLC of ``detect`` (into consensus) to ``sync!`` (into path_finding), and of the first
-                hop (detect to a peer's ``sync?``).  Also the cost of one fsync in the run directory: the
-                robots fsync their transition log and their durable record on the way.
+                hop (detect to a peer's ``sync?``).  Also the cost of one fsync in the run directory: what a
+                robot started with ``--fsync`` pays at each write of its transition log and its durable record,
+                to survive a power loss (by default both are written to the kernel only, which survives a killed
+                process).
 ``throughput``  protocol messages handled per second by one robot process: a corrected-design swarm of
                 4 in which robot 3 is not started; this process joins the mesh as robot 3 and keeps a
                 bounded number of restarted-robot RESYNC lookups in flight to robot 0, which opens,
@@ -25,9 +33,12 @@ Items (``--only`` takes their names; the baseline always runs):
                 robot is in path_finding; with the default 5 ms reorder window and with 1 ms, each twice
                 (``--supervisor-repeats``), with the supervisor's queue before decoding (its recorded
                 arrival time minus the HLC wall) to tell a busy loop from the window.
-``detect``      how long the supervisor takes to see a killed robot (SIGKILL) and a frozen one (SIGSTOP,
+``detect``      how long the supervisor takes to see a killed robot (SIGKILL, 5 times: restarted from its durable
+                record and back in the swarm in between; the median) and a frozen one (SIGSTOP,
                 bounded by the Zenoh link lease): the ``crash`` verdict's start HLC in supervisor.mcap
-                against the wall time just before ``os.kill``.
+                against the wall time just before ``os.kill``; for the killed one also when ``wait`` returned
+                (the kernel tears the process down, closing its sockets -- which is how its peers see it go
+                -- near the end, just before it reports the exit).
 ``scale``       the largest stable swarm: the corrected design on the physical profile with K robots
                 (8, 16, 32), resident memory and CPU of every process, machine load.
 
@@ -64,7 +75,7 @@ from swarmrt.messages import BROADCAST, MsgKind, Opener, Rejected, Sealer, load_
 from swarmrt.recording import TRANSITION_TOPIC, VERDICT_TOPIC, read_records  # noqa: E402
 from swarmrt.transport import keys  # noqa: E402
 from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
-from tools.bench_zenoh import measure_rtt  # noqa: E402
+from tools.bench_zenoh import measure_round, measure_rtt, measure_sealed_rtt  # noqa: E402
 
 SPECS = ROOT / "robots" / "specs"
 CORRECTED = str(SPECS / "paper_corrected.yaml")
@@ -249,6 +260,24 @@ def bench_baseline(quick: bool) -> dict[str, Any]:
     r = measure_rtt(n=500 if quick else 2000, warmup=100 if quick else 200, time_limit=30.0)
     row("baseline", f"zenoh raw round trip p50 (n={r['n']})", fmt(r["p50_ms"]))
     row("baseline", "zenoh raw round trip p99", fmt(r["p99_ms"]))
+    sealed = measure_sealed_rtt(n=500 if quick else 2000, warmup=100 if quick else 200, time_limit=30.0)
+    r["sealed"] = sealed
+    row(
+        "baseline",
+        f"sealed round trip SYNC -> ACK p50 (n={sealed['n']})",
+        fmt(sealed["p50_ms"]),
+        f"x{ratio(sealed['p50_ms'], r['p50_ms'])} RTT; two hops of the runtime's code, no protocol step",
+    )
+    row("baseline", "sealed round trip p99", fmt(sealed["p99_ms"]))
+    rnd = measure_round(n=30 if quick else 60, idle_s=0.1, time_limit=60.0)
+    r["bare_round"] = rnd
+    row(
+        "baseline",
+        "bare Zenoh 4-hop round, 3 procs, p50",
+        fmt(rnd["p50_ms"]),
+        f"x{ratio(rnd['p50_ms'], r['p50_ms'])} RTT after {rnd['idle_ms']:g} ms idle; "
+        f"back to back {fmt(rnd['hot_p50_ms'])} (x{ratio(rnd['hot_p50_ms'], r['p50_ms'])})",
+    )
     return r
 
 
@@ -292,7 +321,9 @@ def rounds_from_logs(run_dir: Path) -> list[dict[str, Any]]:
     return sorted(out, key=lambda x: x["round"])
 
 
-def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float) -> dict[str, Any]:
+def bench_consensus(
+    base: Path, quick: bool, rtt_p50: float | None, speed: float, sealed_p50: float | None = None
+) -> dict[str, Any]:
     duration = 10.0 if quick else 20.0
     sub = [*ZERO_DELAY] + ([f"speed={speed:g}"] if speed != 1 else [])
     s = Swarm(
@@ -326,6 +357,8 @@ def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float
         "first_hop_n": len(hops),
         "ratio_mean_to_rtt_p50": ratio(t.get("mean_ms"), rtt_p50),
         "ratio_p50_to_rtt_p50": ratio(pct(lat, 0.5), rtt_p50),
+        "floor_ms": r3(2 * sealed_p50) if sealed_p50 else None,
+        "ratio_mean_to_floor": ratio(t.get("mean_ms"), 2 * sealed_p50 if sealed_p50 else None),
         "target": "mean within 3 raw round trips",
         "fsync": fs,
         "run_dir": str(s.run_dir),
@@ -344,6 +377,12 @@ def bench_consensus(base: Path, quick: bool, rtt_p50: float | None, speed: float
         f"first hop (detect -> a peer's sync?, n={len(hops)}) p50",
         fmt(pct(hops, 0.5)),
         f"x{ratio(pct(hops, 0.5), rtt_p50)} RTT",
+    )
+    row(
+        "consensus",
+        "floor: 4 hops = 2 sealed round trips",
+        fmt(res["floor_ms"]),
+        f"x{ratio(res['floor_ms'], rtt_p50)} RTT; the round's mean is x{res['ratio_mean_to_floor']} the floor",
     )
     row(
         "consensus",
@@ -656,49 +695,83 @@ def bench_supervisor(base: Path, quick: bool, repeats: int) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------- 5 detect
 
 
-def crash_verdict(run_dir: Path, robot: int) -> dict[str, Any] | None:
-    """The first ``crash`` verdict about ``robot`` in supervisor.mcap, with the record's log time."""
+def crash_verdicts(run_dir: Path, robot: int) -> list[dict[str, Any]]:
+    """The ``crash`` verdicts about ``robot`` in supervisor.mcap, in order, with each record's log time."""
     try:
         recs = read_records(run_dir / "supervisor.mcap")
     except Exception:
-        return None
-    for topic, r, log_ns in recs:
-        if topic == VERDICT_TOPIC and r.get("verdict") == "crash" and list(r.get("robots", [])) == [robot]:
-            return {**r, "log_ns": log_ns}
-    return None
+        return []
+    return [
+        {**r, "log_ns": log_ns}
+        for topic, r, log_ns in recs
+        if topic == VERDICT_TOPIC and r.get("verdict") == "crash" and list(r.get("robots", [])) == [robot]
+    ]
 
 
-def bench_detect(base: Path, quick: bool) -> dict[str, Any]:
+def crash_verdict(run_dir: Path, robot: int, nth: int = 0) -> dict[str, Any] | None:
+    """The ``nth`` (from 0) ``crash`` verdict about ``robot``, or None."""
+    found = crash_verdicts(run_dir, robot)
+    return found[nth] if len(found) > nth else None
+
+
+def bench_detect(base: Path, quick: bool, kills: int = 5) -> dict[str, Any]:
+    """Robot 1 is killed ``kills`` times (restarted, and back in the swarm, in between); robot 2 is frozen once."""
     s = Swarm(UpOptions(spec=CORRECTED, robots=3, substrate="physical", duration=0, run_dir=str(base / "detect")))
     res: dict[str, Any] = {"lease_ms": 1000}
     frozen_pid: int | None = None
+    kills = 2 if quick else kills
     try:
         s.start()
         s.wait_started()
         time.sleep(1.0 if quick else 2.0)
-        for what, robot, sig in (("killed", 1, signal.SIGKILL), ("frozen", 2, signal.SIGSTOP)):
-            p = s.procs[f"robot-{robot}"]
-            t0 = time.time_ns()
-            os.kill(p.pid, sig)
-            if sig == signal.SIGSTOP:
-                frozen_pid = p.pid
-            else:
-                p.wait(timeout=10)
-                s.stopped_by[f"robot-{robot}"] = "SIGKILL"
-            v = None
-            deadline = time.monotonic() + 5.0
-            while v is None and time.monotonic() < deadline:
-                time.sleep(0.02)
-                v = crash_verdict(s.run_dir, robot)
-            res[what] = {
-                "robot": robot,
-                "signal": signal.Signals(sig).name,
-                "seen_ms": r3((v["start"][0] - t0) / 1e6) if v else None,
-                "verdict_logged_ms": r3((v["log_ns"] - t0) / 1e6) if v else None,
-            }
-            if sig == signal.SIGSTOP:
-                os.kill(p.pid, signal.SIGCONT)
-                frozen_pid = None
+        samples: list[dict[str, Any]] = []
+        for what, robot, sig, times in (("killed", 1, signal.SIGKILL, kills), ("frozen", 2, signal.SIGSTOP, 1)):
+            for nth in range(times):
+                p = s.procs[f"robot-{robot}"]
+                t0 = time.time_ns()
+                os.kill(p.pid, sig)
+                reaped_ms = None
+                if sig == signal.SIGSTOP:
+                    frozen_pid = p.pid
+                else:
+                    p.wait(timeout=10)
+                    reaped_ms = r3((time.time_ns() - t0) / 1e6)  # the kernel closed its sockets on the way
+                    s.stopped_by[f"robot-{robot}"] = "SIGKILL"
+                v = None
+                deadline = time.monotonic() + 5.0
+                while v is None and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                    v = crash_verdict(s.run_dir, robot, nth)
+                sample = {
+                    "robot": robot,
+                    "signal": signal.Signals(sig).name,
+                    "seen_ms": r3((v["start"][0] - t0) / 1e6) if v else None,
+                    "verdict_logged_ms": r3((v["log_ns"] - t0) / 1e6) if v else None,
+                    "reaped_ms": reaped_ms,
+                }
+                if sig == signal.SIGSTOP:
+                    os.kill(p.pid, signal.SIGCONT)
+                    frozen_pid = None
+                    res[what] = sample
+                    continue
+                samples.append(sample)
+                if nth + 1 < times:  # back from its durable record, rejoined and settled, before the next kill
+                    s.restart(robot)
+                    time.sleep(3.0)
+        seen = [x["seen_ms"] for x in samples if x["seen_ms"] is not None]
+        reaped = [x["reaped_ms"] for x in samples if x["reaped_ms"] is not None]
+        res["killed"] = {
+            **samples[0],
+            "kills": len(samples),
+            "seen_ms": r3(statistics.median(seen)) if seen else None,
+            "seen_ms_each": seen,
+            "reaped_ms": r3(statistics.median(reaped)) if reaped else None,
+            "verdict_logged_ms": r3(
+                statistics.median([x["verdict_logged_ms"] for x in samples if x["verdict_logged_ms"] is not None])
+            )
+            if seen
+            else None,
+        }
         res["target"] = "killed within 5 ms; frozen bounded by the lease"
     finally:
         if frozen_pid is not None:
@@ -707,11 +780,14 @@ def bench_detect(base: Path, quick: bool) -> dict[str, Any]:
         s.stop()
     for what in ("killed", "frozen"):
         r = res.get(what, {})
+        many = f" (median of {r['kills']})" if r.get("kills", 1) > 1 else ""
         row(
             "detect",
-            f"{what} robot ({r.get('signal')}) seen by supervisor",
+            f"{what} robot ({r.get('signal')}) seen{many}",
             fmt(r.get("seen_ms")),
-            f"verdict logged at {fmt(r.get('verdict_logged_ms'))}",
+            f"verdict logged at {fmt(r.get('verdict_logged_ms'))}"
+            + (f"; process reaped at {fmt(r.get('reaped_ms'))}" if r.get("reaped_ms") is not None else "")
+            + (f"; each {r['seen_ms_each']}" if many else ""),
         )
     return res
 
@@ -912,7 +988,8 @@ def main(argv: list[str] | None = None) -> int:
         run("baseline", lambda: bench_baseline(args.quick))
         rtt_p50 = results["baseline"].get("p50_ms")
         if "consensus" in only:
-            run("consensus", lambda: bench_consensus(base, args.quick, rtt_p50, args.consensus_speed))
+            sealed_p50 = results["baseline"].get("sealed", {}).get("p50_ms")
+            run("consensus", lambda: bench_consensus(base, args.quick, rtt_p50, args.consensus_speed, sealed_p50))
         if "throughput" in only:
             run("throughput", lambda: bench_throughput(base, args.quick))
         if "supervisor" in only:
