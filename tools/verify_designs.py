@@ -3,7 +3,9 @@
 * flawed: deadlock, one-path-finder violated and livelock at k=3 (csp semantics);
 * corrected: clean under csp semantics for k=2..6;
 * corrected: clean under async semantics with loss, duplication, reordering, one crash
-  and restart and one partition for k=2..4 (a bounded search: see the state counts).
+  and restart and one partition for k=2..4 (a bounded search: see the state counts);
+* corrected: safe with message pools (loss, duplication and reordering as unbounded sets)
+  at k=2, with one partition and with one crash and restart: exhaustive safety verdicts.
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -43,6 +45,16 @@ def main() -> int:
             f"{'clean' if r.clean else 'NOT CLEAN'}"
         )
         ok &= r.clean
+    # message pools (loss + dup + reorder as unbounded sets): exhaustive safety verdicts at k=2
+    for extra in ({"partition": 1}, {"crash": 1}):
+        pooled = AsyncOptions(rounds=1, pool=True, crash=extra.get("crash", 0), partition=extra.get("partition", 0))
+        r = check_async(corrected, robots=2, options=pooled)
+        search = "complete" if r.extra["complete"] else "bounded"
+        print(
+            f"corrected pooled k=2: {r.states:>7} states ({search}, {r.seconds:.1f} s, {pooled.describe()})  "
+            f"{'safe' if r.clean else 'NOT SAFE'}"
+        )
+        ok &= r.clean and r.extra["complete"]
     print("verdicts as expected" if ok else "UNEXPECTED VERDICTS")
     return 0 if ok else 1
 
