@@ -112,6 +112,8 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
 
+    if args.pool and args.channel_bound:
+        raise UsageError(f"--channel-bound {args.channel_bound} means nothing with --pool: pooled links are unbounded")
     defaults = AsyncOptions()
     options = AsyncOptions(
         loss=args.loss,

@@ -147,3 +147,5 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     assert j["clean"] is True and j["liveness_judged"] is False and j["complete"] is True
     assert "message pools" in j["network"]
     assert "--pool need" in swarmrt("check", corrected, "--pool").stderr
+    bounded = swarmrt("check", corrected, "--semantics", "async", "--pool", "--channel-bound", "3")
+    assert bounded.returncode == 2 and "--channel-bound 3 means nothing with --pool" in bounded.stderr
