@@ -18,6 +18,7 @@ from swarmrt.asyncsem import AsyncOptions, AsyncStep, AsyncSystem, Down, GState,
 from swarmrt.checker import CheckResult, Witness, cannot_progress, explore, lasso, path_to
 from swarmrt.consensus import Kind, Msg
 from swarmrt.executor import ChanMsg, Robot
+from swarmrt.reduction import Reduction, explore_reduced
 from swarmrt.spec import Spec, Transition
 
 __all__ = ["AsyncCounterexample", "check_async", "render_async"]
@@ -66,7 +67,11 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
     opts = options or AsyncOptions()
     start = time.perf_counter()
     system = AsyncSystem(spec, k, opts)
-    graph = explore(system, max_states=opts.max_states)
+    reduction: Reduction | None = None
+    if opts.pool and opts.reduce:
+        graph, reduction = explore_reduced(system, max_states=opts.max_states)
+    else:
+        graph = explore(system, max_states=opts.max_states)
     order: list[GState] = graph.order
     succ = graph.succ
 
@@ -132,6 +137,7 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
             "rounds": opts.rounds if spec.consensus else None,
             "variant": opts.variant.value,
             "liveness_judged": not opts.pool,
+            **({"reduction": reduction.to_json()} if reduction else {}),
         },
     )
 
@@ -176,6 +182,13 @@ def describe_step(step: AsyncStep) -> str:
         return f"network loses {describe_msg(d) if isinstance(d, Msg | ChanMsg) else d}"
     if step.kind == "timeout":
         return f"timer {getattr(d, 'name', d)} expires"
+    if step.kind == "suspect":
+        return f"suspects {step.other}" + (" (it crashed)" if d else "")
+    if step.kind == "trust":
+        return f"trusts {step.other} again"
+    if step.kind == "faults" and isinstance(d, tuple):
+        who = ", ".join(f"robot {i} {n}x" for i, n in enumerate(d) if n)
+        return f"may crash: {who or 'nobody'}"
     if step.kind in ("partition", "heal"):
         side = [str(i) for i in range(64) if isinstance(d, int) and (d >> i) & 1]
         return f"{'partition' if step.kind == 'partition' else 'heal'}: {{{','.join(side)}}} | rest"

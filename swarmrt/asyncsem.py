@@ -26,11 +26,29 @@ With ``pool`` (safety only), loss, duplication and reordering come together in
 a smaller graph: a link is the set of every message sent on it that its
 receiver may still use, unbounded, and delivering one leaves it there.  Any of
 them may arrive, any number of times, in any order, or never, and timers may
-expire at any time.  Every run of the lossy, duplicating, reordering bounded
-links is a run here too (a lost message is one never delivered, a kept copy is
-the pool itself), so an invariant that holds here holds there.  Liveness is not
-judged: a message that may be delivered at any later time stands for a sender
-that retransmits for ever, which would hide a missing retransmission.
+expire at any time.  Liveness is not judged: a message that may be delivered at
+any later time stands for a sender that retransmits for ever, which would hide
+a missing retransmission.
+
+With pools every step is one robot's own, so that steps of different robots
+are independent and :mod:`swarmrt.reduction` can skip their interleavings:
+
+* a robot's events, sends, path and timers, and the delivery of a message of a
+  pool to it;
+* a crash: the robot is down until its restart, which is its own step too.  The
+  ``crash`` crashes are shared out among the robots at the root of the graph,
+  every way (step ``faults``).  The pools keep the messages to a crashed robot
+  and take the ones sent to it while it is down;
+* a suspicion: the robot sees a peer go down (``peer_down``), either because the
+  peer crashed since it last noticed, or without cause, up to ``partition`` x
+  (k-1) times (what ``partition`` partitions can show it); and it may trust a
+  suspected peer again at any time (``peer_up``: the heal, the restart).
+
+Every run of the explicit links is one of these runs (a test walks them side by
+side): a lost message is one never delivered; a crash is the victim's crash
+and each peer's suspicion; a partition is the suspicions of both sides, and
+messages that cross it are ones never delivered until the heal.  So an
+invariant that holds here holds there.
 
 Messages the receiver will ignore forever (:meth:`Core.ignores`) are dropped as
 soon as they become stale: delivering them later or losing them is the same.
@@ -52,9 +70,10 @@ from typing import Any, NamedTuple
 
 from swarmrt.consensus import Core, Decision, Durable, Msg, Role, Send, Timer, Variant
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
+from swarmrt.reduction import Group
 from swarmrt.spec import Spec
 
-__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Down", "GState"]
+__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState"]
 
 ONE_MASTER = "one-master-per-round"
 FOLLOWS_MASTER = "follower-follows-its-master"
@@ -75,6 +94,7 @@ class AsyncOptions:
     symmetry: bool = True
     variant: Variant = Variant.CORRECT
     pool: bool = False  # links as sets of every usable message sent (loss + dup + reorder; safety only)
+    reduce: bool = True  # with pools: partial-order reduction (swarmrt.reduction)
 
     def __post_init__(self) -> None:
         if self.pool and not (self.loss and self.dup and self.reorder):
@@ -86,9 +106,13 @@ class AsyncOptions:
         if self.pool:
             faults = ["loss, dup and reorder as message pools (unbounded links; safety only)"]
             if self.crash:
-                faults.append(f"crash+restart {self.crash}")
+                faults.append(f"crash+restart {self.crash} (messages kept)")
             if self.partition:
-                faults.append(f"partition {self.partition}")
+                faults.append(
+                    f"partition {self.partition} (as suspicions without cause, {self.partition}x(k-1) per robot)"
+                )
+            if self.reduce:
+                faults.append("partial-order reduction")
             return ", ".join(faults)
         faults = [n for n in ("loss", "dup", "reorder") if getattr(self, n)]
         if self.crash:
@@ -106,19 +130,29 @@ Slot = Robot | Down
 Message = Msg | ChanMsg
 
 
+class Budget(NamedTuple):
+    """With pools, the faults one robot may still perform itself."""
+
+    crashes: int  # crashes left
+    suspicions: int  # peers it may still suspect without cause
+    crashed: int  # how often it crashed (its peers may notice each)
+    noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed
+
+
 class GState(NamedTuple):
     robots: tuple[Slot, ...]
     links: tuple[tuple[Message, ...], ...]  # index src * k + dst
     cut: int  # bitmask of one side of the partition, 0 when none
     crashes: int  # crashes so far
     partitions: int  # partitions so far
-    ghost: tuple[tuple[int, int], ...]  # (round, master) decided so far, rounds still in play
-    bad: str  # the first safety violation seen on the way here, "" if none
+    ghost: tuple[tuple[int, int], ...]  # every (round, master) decided so far, rounds still in play, sorted
+    bad: tuple[str, ...]  # the safety violations seen on the way here, sorted
     limit: int  # robots may trigger rounds below this one (-1: no limit)
+    local: tuple[Budget, ...] = ()  # with pools: each robot's own fault budget (() at the root: not chosen yet)
 
 
 class AsyncStep(NamedTuple):
-    kind: str  # event, send, path, deliver, dup, lose, timeout, crash, restart, partition, heal
+    kind: str  # event, send, path, deliver, dup, lose, timeout, crash, restart, partition, heal, suspect, trust, faults
     robot: int  # the actor (-1 for the network)
     other: int = -1  # the sender of a delivered message, the receiver of a unicast send
     detail: Hashable = None  # the transition, the message, the timer, the partition mask
@@ -152,7 +186,14 @@ class AsyncSystem:
     def initial_state(self) -> GState:
         robots = tuple(self.ex.start(i) for i in range(self.k))
         limit = self.options.rounds if self.spec.consensus and self.options.rounds > 0 else -1
-        return GState(robots, ((),) * (self.k * self.k), 0, 0, 0, (), "", limit)
+        local: tuple[Budget, ...] = ()
+        if self.options.pool and not self.options.crash:
+            local = self._budgets((0,) * self.k)
+        return GState(robots, ((),) * (self.k * self.k), 0, 0, 0, (), (), limit, local)
+
+    def _budgets(self, crashes: Sequence[int]) -> tuple[Budget, ...]:
+        k = self.k
+        return tuple(Budget(c, self.options.partition * (k - 1), 0, (0,) * k) for c in crashes)
 
     def accepting(self, g: GState) -> bool:
         """The bounded run is over: every robot is up, past the last round allowed, and out of rounds."""
@@ -172,8 +213,7 @@ class AsyncSystem:
         for name, states, at_most in self.invariants:
             if sum(1 for r in g.robots if isinstance(r, Robot) and r.state in states) > at_most:
                 out.append(name)
-        if g.bad:
-            out.append(g.bad)
+        out.extend(g.bad)
         return out
 
     def replay(self, path: Sequence[AsyncStep]) -> list[tuple[AsyncStep, GState]]:
@@ -198,56 +238,72 @@ class AsyncSystem:
     def successors(self, g: GState) -> Iterator[tuple[AsyncStep, GState]]:
         self._expanding = g
         for step, raw in self._raw_successors(g):
-            if raw is None:
-                continue
-            canon, _shift = self.canonical(raw)
-            if canon is None:
-                self._prune("max_lag")
-                continue
-            if self.options.max_in_flight and sum(map(len, canon.links)) > self.options.max_in_flight:
-                self._prune("max_in_flight")
-                continue
-            yield step, canon
+            canon = self._normal(raw)
+            if canon is not None:
+                yield step, canon
+
+    def groups(self, g: GState) -> Iterator[Group]:
+        """With pools, the steps of each robot apart (for :func:`~swarmrt.reduction.explore_reduced`).
+
+        Each step is marked visible when it changes what a safety verdict reads: whether
+        its robot is (up and) in the states of each invariant, or the violations recorded.
+        """
+        assert self.options.pool, "steps are one robot's own only with message pools"
+        self._expanding = g
+        if not g.local:
+            yield Group(
+                -1, [(step, canon, True) for step, raw in self._choose_faults(g) if (canon := self._normal(raw))]
+            )
+            return
+        for i in range(self.k):
+            watched = self._watched(g.robots[i])
+            steps = []
+            for step, raw in self._robot_steps(g, i):
+                canon = self._normal(raw)
+                if canon is None:
+                    continue
+                assert raw is not None
+                visible = raw.bad != g.bad or self._watched(raw.robots[i]) != watched
+                steps.append((step, canon, visible))
+            yield Group(i, steps)
+
+    def _watched(self, slot: Slot) -> tuple[bool, ...]:
+        """What the invariants read of one robot: is it (up and) in each invariant's states."""
+        state = slot.state if isinstance(slot, Robot) else -1
+        return tuple(state in states for _, states, _ in self.invariants)
+
+    def _normal(self, raw: GState | None) -> GState | None:
+        if raw is None:
+            return None
+        canon, _shift = self.canonical(raw)
+        if canon is None:
+            self._prune("max_lag")
+            return None
+        if self.options.max_in_flight and sum(map(len, canon.links)) > self.options.max_in_flight:
+            self._prune("max_in_flight")
+            return None
+        return canon
 
     # ------------------------------------------------------------------ steps
 
     def _raw_successors(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
-        k, ex, opt = self.k, self.ex, self.options
+        if self.options.pool:
+            if not g.local:
+                yield from self._choose_faults(g)
+                return
+            for i in range(self.k):
+                yield from self._robot_steps(g, i)
+            return
+        k, opt = self.k, self.options
         for i, slot in enumerate(g.robots):
-            if not isinstance(slot, Robot):
-                continue
-            for t in ex.local_events(slot):
-                if g.limit >= 0 and slot.core is not None and t is self.trigger and slot.core.round >= g.limit:
-                    continue  # the bounded run starts no more rounds
-                robot, eff = ex.fire(slot, t)
-                yield self._commit(g, AsyncStep("event", i, detail=t), i, robot, eff)
-            if ex.can_send_path(slot):
-                robot, eff = ex.path_ready(slot, i)
-                yield self._commit(g, AsyncStep("path", i), i, robot, eff)
-            for t in ex.plain_sends(slot):
-                targets: Sequence[int | None] = (
-                    [None] if self.spec.channels[t.label].value == "broadcast" else [j for j in range(k) if j != i]
-                )
-                for j in targets:
-                    robot, eff = ex.send_plain(slot, t, i, j)
-                    yield self._commit(g, AsyncStep("send", i, -1 if j is None else j, t), i, robot, eff)
-            if slot.core is not None and (opt.pool or not any(g.links[j * k + i] for j in range(k))):
-                # timers are slower than the network: one expires only when nothing is on its way here
-                # (with pools, any time: what is on its way may never come)
-                for timer in Timer:
-                    robot, eff = ex.timeout(slot, timer)
-                    if any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff):
-                        yield self._commit(g, AsyncStep("timeout", i, detail=timer), i, robot, eff)
+            if isinstance(slot, Robot):
+                yield from self._own_steps(g, i, slot)
         for src in range(k):
             for dst in range(k):
                 link = g.links[src * k + dst]
                 if not link:
                     continue
                 target = g.robots[dst]
-                if opt.pool:
-                    if isinstance(target, Robot):
-                        yield from self._deliver_pooled(g, src, dst, target, link)
-                    continue
                 choices = sorted(set(link), key=_msg_key) if opt.reorder else [link[0]]
                 for msg in choices:
                     if isinstance(target, Robot):
@@ -266,6 +322,98 @@ class AsyncSystem:
                         yield self._partition(g, mask)
             elif g.cut:
                 yield self._heal(g)
+
+    def _own_steps(self, g: GState, i: int, slot: Robot) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """What a robot that is up does by itself: events, plain sends, its path, timers."""
+        k, ex, opt = self.k, self.ex, self.options
+        for t in ex.local_events(slot):
+            if g.limit >= 0 and slot.core is not None and t is self.trigger and slot.core.round >= g.limit:
+                continue  # the bounded run starts no more rounds
+            robot, eff = ex.fire(slot, t)
+            yield self._commit(g, AsyncStep("event", i, detail=t), i, robot, eff)
+        if ex.can_send_path(slot):
+            robot, eff = ex.path_ready(slot, i)
+            yield self._commit(g, AsyncStep("path", i), i, robot, eff)
+        for t in ex.plain_sends(slot):
+            targets: Sequence[int | None] = (
+                [None] if self.spec.channels[t.label].value == "broadcast" else [j for j in range(k) if j != i]
+            )
+            for j in targets:
+                robot, eff = ex.send_plain(slot, t, i, j)
+                yield self._commit(g, AsyncStep("send", i, -1 if j is None else j, t), i, robot, eff)
+        if slot.core is not None and (opt.pool or not any(g.links[j * k + i] for j in range(k))):
+            # timers are slower than the network: one expires only when nothing is on its way here
+            # (with pools, any time: what is on its way may never come)
+            for timer in Timer:
+                robot, eff = ex.timeout(slot, timer)
+                if any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff):
+                    yield self._commit(g, AsyncStep("timeout", i, detail=timer), i, robot, eff)
+
+    # ------------------------------------------------------------------ pools: every step is one robot's own
+
+    def _choose_faults(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """At the root: which robots may crash (``crash`` crashes shared out among them, every way)."""
+        for share in _compositions(self.options.crash, self.k):
+            yield AsyncStep("faults", -1, detail=share), g._replace(local=self._budgets(share))
+
+    def _robot_steps(self, g: GState, i: int) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """Everything robot i does with pools; none of it touches another robot's state.
+
+        Besides its own steps: a message of a pool to it arrives; it crashes (its budget)
+        or restarts; it suspects a peer -- one that crashed since it last noticed, or
+        without cause while its suspicion budget lasts (what a partition shows it) -- or
+        trusts a suspected peer again.  Messages stay in the pools when their receiver
+        crashes, and are sent to robots that are down or suspected: a pool may lose any
+        of them anyway, so every run of crashes and partitions is one of these runs.
+        """
+        k = self.k
+        slot = g.robots[i]
+        budget = g.local[i]
+        if isinstance(slot, Down):
+            yield self._restart_local(g, i, slot)
+            return
+        assert isinstance(slot, Robot)
+        yield from self._own_steps(g, i, slot)
+        for src in range(k):
+            link = g.links[src * k + i]
+            if link:
+                yield from self._deliver_pooled(g, src, i, slot, link)
+        if budget.crashes:
+            yield self._crash_local(g, i, slot)
+        if slot.core is None:
+            return
+        for peer in range(k):
+            if peer == i:
+                continue
+            if peer in slot.core.down:
+                robot, eff = self.ex.peer_up(slot, peer)
+                yield self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
+                continue
+            cause = g.local[peer].crashed > budget.noticed[peer]
+            if cause or budget.suspicions:
+                robot, eff = self.ex.peer_down(slot, peer)
+                step, nxt = self._commit(g, AsyncStep("suspect", i, peer, "crashed" if cause else ""), i, robot, eff)
+                if nxt is not None:
+                    spent = (
+                        budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
+                        if cause
+                        else budget._replace(suspicions=budget.suspicions - 1)
+                    )
+                    nxt = nxt._replace(local=_put(nxt.local, i, spent))
+                yield step, nxt
+
+    def _crash_local(self, g: GState, i: int, slot: Robot) -> tuple[AsyncStep, GState | None]:
+        durable = slot.core.durable if slot.core else Durable()
+        budget = g.local[i]
+        spent = budget._replace(crashes=budget.crashes - 1, crashed=budget.crashed + 1)
+        return AsyncStep("crash", i), g._replace(robots=_put(g.robots, i, Down(durable)), local=_put(g.local, i, spent))
+
+    def _restart_local(self, g: GState, i: int, slot: Down) -> tuple[AsyncStep, GState | None]:
+        robot, eff = self.ex.restart(i, slot.durable)
+        step, nxt = self._commit(g, AsyncStep("restart", i), i, robot, eff)
+        if nxt is not None:  # a restarted robot starts with no suspicion, and may notice every crash again
+            nxt = nxt._replace(local=_put(nxt.local, i, g.local[i]._replace(noticed=(0,) * self.k)))
+        return step, nxt
 
     def _deliver(
         self, g: GState, src: int, dst: int, target: Robot, msg: Message
@@ -356,6 +504,8 @@ class AsyncSystem:
         """Every copy of ``msg`` that would be sent is already on its way (or cannot be sent)."""
         k = self.k
         dsts = [j for j in range(k) if j != i] if msg.dst == -1 else [msg.dst]
+        if self.options.pool:  # pools take every message, to robots down or suspected too
+            return all(msg._replace(dst=j) in g.links[i * k + j] for j in dsts)
         return all(
             not isinstance(g.robots[j], Robot) or self._cut(g, i, j) or msg._replace(dst=j) in g.links[i * k + j]
             for j in dsts
@@ -371,8 +521,9 @@ class AsyncSystem:
         robots = list(g.robots)
         robots[i] = robot
         links = list(g.links)
-        ghost = dict(g.ghost)
-        bad = g.bad
+        ghost = set(g.ghost)
+        bad = set(g.bad)
+        pool = self.options.pool
         moved = list(step.moved)
         # Every state's links hold nothing their receiver ignores; here only robot i changed and only
         # links out of i gained messages, so those links are the ones to look at again.
@@ -384,27 +535,26 @@ class AsyncSystem:
                 msg = e.msg if isinstance(e, Send) else e
                 dsts = [j for j in range(k) if j != i] if msg.dst == -1 else [msg.dst]
                 for j in dsts:
-                    if not isinstance(robots[j], Robot) or self._cut(g, i, j):
+                    if not pool and (not isinstance(robots[j], Robot) or self._cut(g, i, j)):
                         continue  # nobody there to receive it: lost with the link
                     copy = msg._replace(dst=j)
                     link = links[i * k + j]
                     if copy in link:
                         continue
-                    if len(link) >= self.options.channel_bound and not self.options.pool:
+                    if len(link) >= self.options.channel_bound and not pool:
                         if self.options.loss:
                             continue
                         self._prune("channel_bound")
                         return step, None
                     links[i * k + j] = _sorted((*link, copy)) if self.options.reorder else (*link, copy)
                     touched.add(i * k + j)
-            elif isinstance(e, Decision):
+            elif isinstance(e, Decision):  # the ghost is a set, so decisions of different robots commute
                 if e.role is Role.MASTER:
-                    seen = ghost.get(e.round)
-                    if seen is not None and seen != i and not bad:
-                        bad = ONE_MASTER
-                    ghost.setdefault(e.round, i)
-                elif e.role is Role.FOLLOWER and (ghost.get(e.round) != e.master or e.path != e.master) and not bad:
-                    bad = FOLLOWS_MASTER
+                    if any(r == e.round and m != i for r, m in ghost):
+                        bad.add(ONE_MASTER)
+                    ghost.add((e.round, i))
+                elif e.role is Role.FOLLOWER and ((e.round, e.master) not in ghost or e.path != e.master):
+                    bad.add(FOLLOWS_MASTER)
         for at in touched:
             link = links[at]
             slot = robots[at % k]
@@ -413,7 +563,15 @@ class AsyncSystem:
                 if any(isinstance(m, Msg) and core.ignores(m) for m in link):
                     links[at] = tuple(m for m in link if not (isinstance(m, Msg) and core.ignores(m)))
         nxt = GState(
-            tuple(robots), tuple(links), g.cut, g.crashes, g.partitions, tuple(sorted(ghost.items())), bad, g.limit
+            tuple(robots),
+            tuple(links),
+            g.cut,
+            g.crashes,
+            g.partitions,
+            tuple(sorted(ghost)),
+            tuple(sorted(bad)),
+            g.limit,
+            g.local,
         )
         return step._replace(moved=tuple(moved)), nxt
 
@@ -460,6 +618,17 @@ def _msg_key(m: Message) -> tuple[Any, ...]:
         return (0, m.channel, m.src, m.dst)
     return (1, m.kind, m.src, m.dst, m.round, m.ballot, m.master, m.extra_ballot, m.last_round, m.last_master,
             -2 if m.path is None else m.path)  # fmt: skip
+
+
+def _put(items: tuple[Any, ...], at: int, value: Any) -> tuple[Any, ...]:
+    return (*items[:at], value, *items[at + 1 :])
+
+
+def _compositions(total: int, parts: int) -> list[tuple[int, ...]]:
+    """Every way to share ``total`` out among ``parts`` (in order)."""
+    if parts == 1:
+        return [(total,)]
+    return [(first, *rest) for first in range(total, -1, -1) for rest in _compositions(total - first, parts - 1)]
 
 
 def _remove(links: tuple[tuple[Message, ...], ...], at: int, msg: Message) -> tuple[tuple[Message, ...], ...]:
@@ -557,7 +726,16 @@ def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -
             cut = ((1 << k) - 1) ^ cut
     ghost = tuple(sorted((r - shift, _rid(m, rot, k)) for r, m in g.ghost if r - shift >= 0))
     limit = g.limit - shift if g.limit >= 0 else g.limit
-    return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit)
+    local = g.local
+    if local and rot:
+        turned: list[Budget] = list(local)
+        for i, budget in enumerate(local):
+            noticed = [0] * k
+            for peer, n in enumerate(budget.noticed):
+                noticed[_rid(peer, rot, k)] = n
+            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed))
+        local = tuple(turned)
+    return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit, local)
 
 
 def rename_step(step: AsyncStep, shift: int, rot: int, k: int) -> AsyncStep:

@@ -98,6 +98,7 @@ ASYNC_FLAGS = (
     "dup",
     "reorder",
     "pool",
+    "no_reduction",
     "crash",
     "partition",
     "channel_bound",
@@ -112,6 +113,8 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
 
+    if args.no_reduction and not args.pool:
+        raise UsageError("--no-reduction needs --pool: the reduction applies to message pools only")
     if args.pool and args.channel_bound:
         raise UsageError(f"--channel-bound {args.channel_bound} means nothing with --pool: pooled links are unbounded")
     defaults = AsyncOptions()
@@ -128,6 +131,7 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
         symmetry=args.symmetry == "on",
         variant=Variant(args.variant),
         pool=args.pool,
+        reduce=not args.no_reduction,
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
@@ -544,6 +548,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--pool",
         action="store_true",
         help="loss, dup and reorder as unbounded message pools: a smaller graph, safety verdicts only",
+    )
+    net.add_argument(
+        "--no-reduction",
+        action="store_true",
+        help="with --pool: explore every interleaving (no partial-order reduction)",
     )
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
     net.add_argument(

@@ -92,6 +92,11 @@ def render_result(result: CheckResult) -> str:
         )
     if result.extra.get("rounds"):
         lines.append(f"  runs start at most {result.extra['rounds']} consensus round(s)")
+    if red := result.extra.get("reduction"):
+        lines.append(
+            f"  partial-order reduction: {red['reduced_states']} state(s) expanded with one robot's steps, "
+            f"{red['fully_expanded_states']} fully; {red['steps_skipped']} step(s) not explored"
+        )
     for why, n in result.extra.get("pruned", {}).items():
         lines.append(f"  bound {why} cut {n} step(s): runs beyond it are not explored")
     if result.extra.get("cutoff"):
@@ -114,6 +119,7 @@ def render_result(result: CheckResult) -> str:
             head = f"shortest counterexample: {title}, {len(cx.steps)} step(s)"
             lines += ["", render_counterexample(cx, headline=head)]
         elif isinstance(cx, AsyncCounterexample):
-            head = f"shortest counterexample: {title}, {len(cx.steps)} step(s)"
+            shortest = "" if result.extra.get("reduction") else "shortest "  # the reduced search is depth first
+            head = f"{shortest}counterexample: {title}, {len(cx.steps)} step(s)"
             lines += ["", render_async(cx, headline=head)]
     return "\n".join(lines)

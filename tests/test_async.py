@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 
 import pytest
 
 from swarmrt.asynccheck import AsyncCounterexample, check_async
-from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem
+from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, GState
 from swarmrt.consensus import Variant
 from swarmrt.executor import Robot
-from swarmrt.spec import load_spec
+from swarmrt.spec import Spec, load_spec
 from swarmrt.timeline import render_result
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -85,7 +86,7 @@ def test_broken_protocols_are_caught_with_a_timeline(
     assert cx.steps
     if verdict != "livelock":
         assert f"FAIL  invariant {verdict}" in text
-        assert cx.final().bad == verdict
+        assert verdict in cx.final().bad
     else:
         assert "FAIL  livelock" in text
 
@@ -105,26 +106,135 @@ def test_counterexample_replays_in_robot_ids() -> None:
 # ---------------------------------------------------------------------- message pools (safety only)
 
 
-def _robots_view(system: AsyncSystem, g: object) -> tuple[object, ...]:
-    """A state without its links, in the normal form its robots alone give (links may hold older rounds)."""
-    k = system.k
-    bare, _ = system.canonical(g._replace(links=((),) * (k * k)))  # type: ignore[attr-defined]
-    assert bare is not None
-    return (bare.robots, bare.ghost, bare.bad, bare.cut, bare.crashes, bare.partitions, bare.limit)
+def _covers(explicit: GState, pooled: GState, k: int) -> bool:
+    """The same robots, and every message on its way in ``explicit`` is in ``pooled``'s pool."""
+    return explicit.robots == pooled.robots and all(
+        set(explicit.links[x]) <= set(pooled.links[x]) for x in range(k * k)
+    )
 
 
-@pytest.mark.parametrize("faults", [{}, {"partition": 1}], ids=["links", "partition"])
-def test_message_pools_reach_every_state_the_lossy_duplicating_reordering_links_reach(faults: dict[str, int]) -> None:
-    from swarmrt.checker import explore
+def _pooled_step(
+    system: AsyncSystem, g: GState, robot: int, kind: str, other: int = -1, detail: object = None
+) -> GState:
+    for step, nxt in system._robot_steps(g, robot):
+        if nxt is not None and step.kind == kind and step.other == other and (detail is None or step.detail == detail):
+            return nxt
+    raise AssertionError(f"robot {robot} has no pooled step {kind} {other} {detail} in {g}")
 
-    explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, loss=True, dup=True, reorder=True, **faults))
+
+def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int) -> int:
+    """Walk every run of ``explicit`` (raw states, no normal form) beside a run of ``pooled`` that covers it.
+
+    Each explicit step is matched by the pooled steps that do the same: a delivery by a
+    delivery from the pool, a loss by nothing, a crash by the victim's crash and each
+    robot that was told suspecting it, a partition by the suspicions it causes, a heal
+    or a restart by the trust restored.  Returns the number of state pairs walked.
+    """
+    k = explicit.k
+    e0, p0 = explicit.initial_state(), pooled.initial_state()
+    if not p0.local:
+        p0 = p0._replace(local=pooled._budgets([explicit.options.crash * (i == victim) for i in range(k)]))
+    seen = {(e0, p0)}
+    todo = deque(seen)
+    while todo:
+        e, p = todo.popleft()
+        assert len(seen) < 400_000
+        for step, e2 in explicit._raw_successors(e):
+            if e2 is None or (step.kind == "crash" and step.robot != victim):
+                continue
+            q = p
+            told = [j for j in range(k) if j != step.robot and isinstance(e2.robots[j], Robot)]
+            if step.kind == "crash":
+                q = _pooled_step(pooled, q, step.robot, "crash")
+                for j in told:
+                    if step.robot not in q.robots[j].core.down:  # type: ignore[union-attr]
+                        q = _pooled_step(pooled, q, j, "suspect", step.robot)
+            elif step.kind == "restart":
+                q = _pooled_step(pooled, q, step.robot, "restart")
+                for j in told:
+                    if step.robot in q.robots[j].core.down and step.robot not in e2.robots[j].core.down:  # type: ignore[union-attr]
+                        q = _pooled_step(pooled, q, j, "trust", step.robot)
+            elif step.kind in ("partition", "heal"):
+                mask = step.detail
+                assert isinstance(mask, int)
+                for a in range(k):
+                    for b in range(k):
+                        if a == b or (mask >> a) & 1 == (mask >> b) & 1 or not isinstance(q.robots[a], Robot):
+                            continue
+                        down = b in q.robots[a].core.down  # type: ignore[union-attr]
+                        if step.kind == "partition" and not down:
+                            q = _pooled_step(pooled, q, a, "suspect", b)
+                        elif step.kind == "heal" and down and b not in e2.robots[a].core.down:  # type: ignore[union-attr]
+                            q = _pooled_step(pooled, q, a, "trust", b)
+            elif step.kind == "lose" or _covers(e2, p, k):
+                pass  # nothing to do: the pools already hold what this step sent
+            elif step.kind in ("deliver", "dup"):
+                q = _pooled_step(pooled, p, step.robot, "dup", step.other, step.detail)
+            else:
+                q = _pooled_step(pooled, p, step.robot, step.kind, step.other, step.detail)
+            assert _covers(e2, q, k), (step, e, p)
+            if (e2, q) not in seen:
+                seen.add((e2, q))
+                todo.append((e2, q))
+    return len(seen)
+
+
+@pytest.mark.parametrize(
+    ("links", "faults"),
+    [
+        ({"loss": True, "dup": True, "reorder": True}, {}),
+        ({"loss": True}, {"partition": 1}),
+        ({}, {"crash": 1}),
+    ],
+    ids=["lossy-links", "partition", "crash"],
+)
+def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_pools(
+    links: dict[str, bool], faults: dict[str, int]
+) -> None:
+    explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, **links, **faults))  # type: ignore[arg-type]
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, **faults))
-    e, p = explore(explicit), explore(pooled)
-    assert e.frontier < 0 and p.frontier < 0  # both complete
-    seen_e = {_robots_view(explicit, g) for g in e.order}
-    seen_p = {_robots_view(pooled, g) for g in p.order}
-    assert seen_e <= seen_p  # every robot configuration of the bounded lossy links is reached with pools
-    assert len(p.order) < len(e.order)  # in fewer states
+    for victim in range(2) if faults.get("crash") else [0]:
+        assert _simulate(explicit, pooled, victim) > 1000
+
+
+def _views(system: AsyncSystem, order: list[GState]) -> set[object]:
+    return {(tuple(system._watched(r) for r in g.robots), g.bad) for g in order}
+
+
+@pytest.mark.parametrize(
+    ("spec", "k", "faults", "watch_all"),
+    [(CORRECTED, 2, {}, True), (FLAWED, 3, {}, False), (FLAWED, 2, {"crash": 1}, False), (CORRECTED, 2, {}, False)],
+)
+def test_partial_order_reduction_reaches_what_the_verdicts_read_in_fewer_states(
+    spec: Spec, k: int, faults: dict[str, int], watch_all: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The reduced graph reaches every combination of what is watched: the invariants' states, or every FSM state."""
+    from swarmrt.checker import explore
+    from swarmrt.reduction import explore_reduced
+
+    if watch_all:
+        monkeypatch.setattr(
+            AsyncSystem, "_watched", lambda self, slot: (slot.state if isinstance(slot, Robot) else -1,)
+        )
+    reduced = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
+    full = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, reduce=False, **faults))  # type: ignore[arg-type]
+    r, stats = explore_reduced(reduced)
+    f = explore(full)
+    assert r.frontier < 0 and f.frontier < 0
+    assert _views(reduced, r.order) == _views(full, f.order)
+    assert len(r.order) < len(f.order) and stats.reduced > 0
+
+
+def test_partial_order_reduction_keeps_the_safety_verdicts() -> None:
+    for variant in (Variant.CORRECT, Variant.ACK_TWICE, Variant.IGNORE_ACCEPTED):
+        on = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant))
+        off = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant, reduce=False))
+        assert on.verdicts() == off.verdicts(), variant
+        assert on.states < off.states
+        assert on.extra["reduction"]["reduced_states"] > 0 and "reduction" not in off.extra
+    text = render_result(on)
+    assert "partial-order reduction:" in text and "counterexample: invariant one-master-per-round" in text
+    assert "shortest counterexample" not in text  # the reduced search is depth first
 
 
 def test_message_pools_judge_safety_only_and_still_catch_two_masters() -> None:

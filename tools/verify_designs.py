@@ -5,7 +5,8 @@
 * corrected: clean under async semantics with loss, duplication, reordering, one crash
   and restart and one partition for k=2..4 (a bounded search: see the state counts);
 * corrected: safe with message pools (loss, duplication and reordering as unbounded sets)
-  at k=2, with one partition and with one crash and restart: exhaustive safety verdicts.
+  and partial-order reduction at k=2 with one partition, at k=2 with one crash and
+  restart, and at k=3: exhaustive safety verdicts.
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -45,13 +46,13 @@ def main() -> int:
             f"{'clean' if r.clean else 'NOT CLEAN'}"
         )
         ok &= r.clean
-    # message pools (loss + dup + reorder as unbounded sets): exhaustive safety verdicts at k=2
-    for extra in ({"partition": 1}, {"crash": 1}):
+    # message pools (loss + dup + reorder as unbounded sets) with partial-order reduction: exhaustive safety
+    for k, extra in ((2, {"partition": 1}), (2, {"crash": 1}), (3, {})):
         pooled = AsyncOptions(rounds=1, pool=True, crash=extra.get("crash", 0), partition=extra.get("partition", 0))
-        r = check_async(corrected, robots=2, options=pooled)
+        r = check_async(corrected, robots=k, options=pooled)
         search = "complete" if r.extra["complete"] else "bounded"
         print(
-            f"corrected pooled k=2: {r.states:>7} states ({search}, {r.seconds:.1f} s, {pooled.describe()})  "
+            f"corrected pooled k={k}: {r.states:>7} states ({search}, {r.seconds:.1f} s, {pooled.describe()})  "
             f"{'safe' if r.clean else 'NOT SAFE'}"
         )
         ok &= r.clean and r.extra["complete"]
