@@ -4,7 +4,9 @@ The same breadth-first search as the csp checker, over :class:`AsyncSystem`:
 the spec's invariants, the built-in consensus properties (one master per round;
 every follower follows its round's master), deadlock, and livelock under the
 network's fairness (from every reachable state some run -- delivering, healing,
-restarting -- still reaches a progress event).
+restarting -- still reaches a progress event).  With message pools only the
+safety verdicts are judged, and the search is the depth-first one of
+:mod:`swarmrt.reduction` unless ``AsyncOptions.reduce`` is off.
 """
 
 from __future__ import annotations

@@ -52,6 +52,7 @@ invariant that holds here holds there.
 
 Messages the receiver will ignore forever (:meth:`Core.ignores`) are dropped as
 soon as they become stale: delivering them later or losing them is the same.
+(With pools, not while the receiver may still crash: see :meth:`AsyncSystem._commit`.)
 
 Bounds that keep the graph finite, each reported when it cut anything: at most
 ``channel_bound`` messages per link (a send into a full link is lost when loss
@@ -558,6 +559,11 @@ class AsyncSystem:
         for at in touched:
             link = links[at]
             slot = robots[at % k]
+            if pool and g.local and g.local[at % k].crashes:
+                # A robot that may still crash keeps what it ignores: its restarted core may not
+                # ignore it, and the pools keep messages sent to it while it is down, so dropping
+                # them here would make a send and that crash not commute.
+                continue
             if link and isinstance(slot, Robot) and slot.core is not None:
                 core = slot.core
                 if any(isinstance(m, Msg) and core.ignores(m) for m in link):
