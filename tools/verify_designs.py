@@ -14,6 +14,7 @@ Exits 1 when a verdict is not the expected one.
 from __future__ import annotations
 
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from swarmrt.asynccheck import check_async
@@ -22,6 +23,22 @@ from swarmrt.checker import check
 from swarmrt.spec import load_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
+
+
+POOLED: list[tuple[int, dict[str, int]]] = [(2, {"partition": 1}), (2, {"crash": 1}), (3, {})]
+
+
+def _pooled(job: tuple[int, dict[str, int]]) -> tuple[str, bool]:
+    k, extra = job
+    corrected = load_spec(SPECS / "paper_corrected.yaml")
+    pooled = AsyncOptions(rounds=1, pool=True, crash=extra.get("crash", 0), partition=extra.get("partition", 0))
+    r = check_async(corrected, robots=k, options=pooled)
+    search = "complete" if r.extra["complete"] else "bounded"
+    line = (
+        f"corrected pooled k={k}: {r.states:>7} states ({search}, {r.seconds:.1f} s, {pooled.describe()})  "
+        f"{'safe' if r.clean else 'NOT SAFE'}"
+    )
+    return line, r.clean and r.extra["complete"]
 
 
 def main() -> int:
@@ -46,16 +63,12 @@ def main() -> int:
             f"{'clean' if r.clean else 'NOT CLEAN'}"
         )
         ok &= r.clean
-    # message pools (loss + dup + reorder as unbounded sets) with partial-order reduction: exhaustive safety
-    for k, extra in ((2, {"partition": 1}), (2, {"crash": 1}), (3, {})):
-        pooled = AsyncOptions(rounds=1, pool=True, crash=extra.get("crash", 0), partition=extra.get("partition", 0))
-        r = check_async(corrected, robots=k, options=pooled)
-        search = "complete" if r.extra["complete"] else "bounded"
-        print(
-            f"corrected pooled k={k}: {r.states:>7} states ({search}, {r.seconds:.1f} s, {pooled.describe()})  "
-            f"{'safe' if r.clean else 'NOT SAFE'}"
-        )
-        ok &= r.clean and r.extra["complete"]
+    # message pools (loss + dup + reorder as unbounded sets) with partial-order reduction: exhaustive safety;
+    # the three searches run side by side (one per core), and print in order
+    with ProcessPoolExecutor(max_workers=2) as workers:
+        for line, good in workers.map(_pooled, POOLED):
+            print(line)
+            ok &= good
     print("verdicts as expected" if ok else "UNEXPECTED VERDICTS")
     return 0 if ok else 1
 
