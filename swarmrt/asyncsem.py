@@ -40,9 +40,10 @@ are independent and :mod:`swarmrt.reduction` can skip their interleavings:
   every way (step ``faults``).  The pools keep the messages to a crashed robot
   and take the ones sent to it while it is down;
 * a suspicion: the robot sees a peer go down (``peer_down``), either because the
-  peer crashed since it last noticed, or without cause, up to ``partition`` x
-  (k-1) times (what ``partition`` partitions can show it); and it may trust a
-  suspected peer again at any time (``peer_up``: the heal, the restart).
+  peer crashed since it last noticed, or without cause, up to ``partition``
+  times per peer (each of ``partition`` partitions cuts it from a peer at most
+  once); and it may trust a suspected peer again at any time (``peer_up``: the
+  heal, the restart).
 
 Every run of the explicit links is one of these runs (a test walks them side by
 side): a lost message is one never delivered; a crash is the victim's crash
@@ -109,9 +110,7 @@ class AsyncOptions:
             if self.crash:
                 faults.append(f"crash+restart {self.crash} (messages kept)")
             if self.partition:
-                faults.append(
-                    f"partition {self.partition} (as suspicions without cause, {self.partition}x(k-1) per robot)"
-                )
+                faults.append(f"partition {self.partition} (as suspicions without cause, {self.partition} per peer)")
             if self.reduce:
                 faults.append("partial-order reduction")
             return ", ".join(faults)
@@ -135,7 +134,7 @@ class Budget(NamedTuple):
     """With pools, the faults one robot may still perform itself."""
 
     crashes: int  # crashes left
-    suspicions: int  # peers it may still suspect without cause
+    suspicions: tuple[int, ...]  # per peer: how often it may still suspect that peer without cause
     crashed: int  # how often it crashed (its peers may notice each)
     noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed
 
@@ -152,12 +151,24 @@ class GState(NamedTuple):
     local: tuple[Budget, ...] = ()  # with pools: each robot's own fault budget (() at the root: not chosen yet)
 
 
+MOVES_CACHED = 400_000  # robot contexts whose moves are kept (the cache starts again when full)
+
+
 class AsyncStep(NamedTuple):
     kind: str  # event, send, path, deliver, dup, lose, timeout, crash, restart, partition, heal, suspect, trust, faults
     robot: int  # the actor (-1 for the network)
     other: int = -1  # the sender of a delivered message, the receiver of a unicast send
     detail: Hashable = None  # the transition, the message, the timer, the partition mask
     moved: tuple[tuple[int, Moved], ...] = ()  # FSM transitions this step caused
+
+
+Move = tuple[
+    Slot,  # robot i's new slot
+    Budget,  # and fault budget
+    tuple[tuple[int, tuple[Message, ...], tuple[Message, ...]], ...],  # (link, its new messages, those added)
+    tuple[tuple[int, int], ...],  # the ghost record after the move
+    tuple[str, ...],  # the violations seen after it
+]
 
 
 @dataclass
@@ -170,6 +181,7 @@ class AsyncSystem:
 
     def __post_init__(self) -> None:
         self._expanding: GState | None = None
+        self._moves: dict[Hashable, list[tuple[AsyncStep, Move | None, bool]]] = {}
         self.ex = Executor(self.spec, self.k, self.options.variant)
         self.idx = self.ex.idx
         self.progress = frozenset(self.spec.progress)
@@ -194,7 +206,10 @@ class AsyncSystem:
 
     def _budgets(self, crashes: Sequence[int]) -> tuple[Budget, ...]:
         k = self.k
-        return tuple(Budget(c, self.options.partition * (k - 1), 0, (0,) * k) for c in crashes)
+        return tuple(
+            Budget(c, tuple(0 if j == i else self.options.partition for j in range(k)), 0, (0,) * k)
+            for i, c in enumerate(crashes)
+        )
 
     def accepting(self, g: GState) -> bool:
         """The bounded run is over: every robot is up, past the last round allowed, and out of rounds."""
@@ -257,15 +272,12 @@ class AsyncSystem:
             )
             return
         for i in range(self.k):
-            watched = self._watched(g.robots[i])
             steps = []
-            for step, raw in self._robot_steps(g, i):
-                canon = self._normal(raw)
-                if canon is None:
-                    continue
-                assert raw is not None
-                visible = raw.bad != g.bad or self._watched(raw.robots[i]) != watched
-                steps.append((step, canon, visible))
+            for step, move, visible in self._moves_of(g, i):
+                if move is not None:
+                    canon = self._normal(self._apply(g, i, move))
+                    if canon is not None:
+                        steps.append((step, canon, visible))
             yield Group(i, steps)
 
     def _watched(self, slot: Slot) -> tuple[bool, ...]:
@@ -358,6 +370,84 @@ class AsyncSystem:
             yield AsyncStep("faults", -1, detail=share), g._replace(local=self._budgets(share))
 
     def _robot_steps(self, g: GState, i: int) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """Everything robot i does with pools (see :meth:`_local_steps`), from a cache.
+
+        What robot i does depends only on its context: its slot and budget, the pools
+        into and out of it, its peers' crash counts, the ghost record, the violations
+        seen and the round limit.  The same context recurs in many global states (the
+        other robots differ), so its moves are computed once: each move is the new
+        slot and budget of robot i, the pools it changed, and the ghost and violations
+        after it.  Applying a move prunes what a changed pool's receiver ignores.
+        """
+        for step, move, _ in self._moves_of(g, i):
+            yield step, g if move is None else self._apply(g, i, move)
+
+    def _moves_of(self, g: GState, i: int) -> list[tuple[AsyncStep, Move | None, bool]]:
+        """Robot i's moves in ``g``'s context (cached), each marked visible when it changes what a verdict reads:
+        whether the robot is (up and) in the states of each invariant, or the violations recorded.
+        A step that changes nothing has the move None."""
+        k = self.k
+        key = (
+            i,
+            g.robots[i],
+            g.local[i],
+            g.links[i::k],
+            g.links[i * k : i * k + k],
+            tuple(b.crashed for b in g.local),
+            g.ghost,
+            g.bad,
+            g.limit,
+        )
+        moves = self._moves.get(key)
+        if moves is not None:
+            return moves
+        moves = []
+        watched = self._watched(g.robots[i])
+        for step, raw in self._local_steps(g, i):
+            assert raw is not None, "with pools no bound cuts a step"
+            changed = tuple(  # only links into or out of robot i change, and out of it only by sends
+                (at, raw.links[at], tuple(m for m in raw.links[at] if m not in g.links[at]))
+                for at in range(k * k)
+                if raw.links[at] is not g.links[at]
+            )
+            if not changed and raw == g:
+                moves.append((step, None, False))  # it changes nothing: no step for the search
+                continue
+            visible = raw.bad != g.bad or self._watched(raw.robots[i]) != watched
+            moves.append((step, (raw.robots[i], raw.local[i], changed, raw.ghost, raw.bad), visible))
+        if len(self._moves) >= MOVES_CACHED:
+            self._moves.clear()
+        self._moves[key] = moves
+        return moves
+
+    def _apply(self, g: GState, i: int, move: Move) -> GState:
+        k = self.k
+        slot, budget, changed, ghost, bad = move
+        links = list(g.links)
+        for at, link, added in changed:
+            j = at % k
+            receiver = g.robots[j]
+            core = receiver.core if isinstance(receiver, Robot) else None
+            if j != i and added and core is not None and not g.local[j].crashes:
+                # Robot j keeps nothing it ignores (see _commit): the rest of the link was pruned
+                # when j last changed, or when it restarted, and what it ignores stays ignored.
+                ignored = [m for m in added if isinstance(m, Msg) and core.ignores(m)]
+                if ignored:
+                    link = tuple(m for m in link if m not in ignored)
+            links[at] = link
+        return GState(
+            _put(g.robots, i, slot),
+            tuple(links),
+            g.cut,
+            g.crashes,
+            g.partitions,
+            ghost,
+            bad,
+            g.limit,
+            _put(g.local, i, budget),
+        )
+
+    def _local_steps(self, g: GState, i: int) -> Iterator[tuple[AsyncStep, GState | None]]:
         """Everything robot i does with pools; none of it touches another robot's state.
 
         Besides its own steps: a message of a pool to it arrives; it crashes (its budget)
@@ -391,14 +481,14 @@ class AsyncSystem:
                 yield self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
                 continue
             cause = g.local[peer].crashed > budget.noticed[peer]
-            if cause or budget.suspicions:
+            if cause or budget.suspicions[peer]:
                 robot, eff = self.ex.peer_down(slot, peer)
                 step, nxt = self._commit(g, AsyncStep("suspect", i, peer, "crashed" if cause else ""), i, robot, eff)
                 if nxt is not None:
                     spent = (
                         budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
                         if cause
-                        else budget._replace(suspicions=budget.suspicions - 1)
+                        else budget._replace(suspicions=_put(budget.suspicions, peer, budget.suspicions[peer] - 1))
                     )
                     nxt = nxt._replace(local=_put(nxt.local, i, spent))
                 yield step, nxt
@@ -548,7 +638,8 @@ class AsyncSystem:
                         self._prune("channel_bound")
                         return step, None
                     links[i * k + j] = _sorted((*link, copy)) if self.options.reorder else (*link, copy)
-                    touched.add(i * k + j)
+                    if not pool:  # with pools, _apply prunes what robot j ignores
+                        touched.add(i * k + j)
             elif isinstance(e, Decision):  # the ghost is a set, so decisions of different robots commute
                 if e.role is Role.MASTER:
                     if any(r == e.round and m != i for r, m in ghost):
@@ -596,11 +687,11 @@ class AsyncSystem:
         live = [_slot_round(s) for s in g.robots if isinstance(s, Robot) and s.core is not None]
         if not live:
             return g, 0  # no consensus: nothing carries a round
-        for link in g.links:
-            for m in link:
-                if isinstance(m, Msg):
-                    rounds.append(m.round)
         low = min(rounds)
+        if low > 0:
+            # Every round of a normal form is >= 0 and a step makes no round below one it read,
+            # so only when every robot is past round 0 may a message hold the oldest round.
+            low = min(low, min((m.round for link in g.links for m in link if isinstance(m, Msg)), default=low))
         if max(live) - low > self.options.max_lag:
             return None, 0
         k = self.k
@@ -736,10 +827,11 @@ def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -
     if local and rot:
         turned: list[Budget] = list(local)
         for i, budget in enumerate(local):
-            noticed = [0] * k
-            for peer, n in enumerate(budget.noticed):
-                noticed[_rid(peer, rot, k)] = n
-            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed))
+            noticed, suspicions = [0] * k, [0] * k
+            for peer in range(k):
+                noticed[_rid(peer, rot, k)] = budget.noticed[peer]
+                suspicions[_rid(peer, rot, k)] = budget.suspicions[peer]
+            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed), suspicions=tuple(suspicions))
         local = tuple(turned)
     return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit, local)
 

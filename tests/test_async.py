@@ -9,7 +9,7 @@ import pytest
 
 from swarmrt.asynccheck import AsyncCounterexample, check_async
 from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, GState
-from swarmrt.consensus import Variant
+from swarmrt.consensus import Msg, Variant
 from swarmrt.executor import Robot
 from swarmrt.spec import Spec, load_spec
 from swarmrt.timeline import render_result
@@ -195,6 +195,61 @@ def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_po
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, **faults))
     for victim in range(2) if faults.get("crash") else [0]:
         assert _simulate(explicit, pooled, victim) > 1000
+
+
+def _uncached_steps(system: AsyncSystem, g: GState, i: int) -> list[tuple[object, GState]]:
+    """Robot i's pooled steps computed afresh, every changed link pruned whole by its receiver (no cache)."""
+    k, out = system.k, []
+    for step, raw in system._local_steps(g, i):
+        assert raw is not None
+        links = list(raw.links)
+        for at in range(k * k):
+            j, slot = at % k, raw.robots[at % k]
+            core = slot.core if isinstance(slot, Robot) else None
+            if j != i and links[at] is not g.links[at] and core is not None and not raw.local[j].crashes:
+                links[at] = tuple(m for m in links[at] if not (isinstance(m, Msg) and core.ignores(m)))
+        out.append((step, raw._replace(links=tuple(links))))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("spec", "k", "faults"),
+    [(CORRECTED, 2, {"crash": 1, "partition": 1}), (CORRECTED, 3, {"partition": 1}), (FLAWED, 3, {"crash": 1})],
+)
+def test_cached_robot_moves_are_the_moves_computed_afresh(
+    spec: Spec, k: int, faults: dict[str, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The cache of each robot's moves by context is a pure cache, and pruning only what a send added is enough."""
+    from swarmrt import asyncsem
+    from swarmrt.reduction import explore_reduced
+
+    monkeypatch.setattr(asyncsem, "MOVES_CACHED", 500)  # the cache fills and starts again many times
+    system = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
+    graph, _ = explore_reduced(system, max_states=3000)
+    checked = 0
+    for g in graph.order:
+        if not g.local:
+            continue
+        for i in range(k):
+            cached = list(system._robot_steps(g, i))
+            assert cached == _uncached_steps(system, g, i), (g, i)
+            checked += len(cached)
+    assert checked > 10_000 and len(graph.order) == 3000
+
+
+def test_a_partition_lets_each_robot_suspect_each_peer_once_without_cause() -> None:
+    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1))
+    g = system.initial_state()
+
+    def suspects(state: GState, robot: int) -> set[int]:
+        return {s.other for s, nxt in system._robot_steps(state, robot) if s.kind == "suspect" and nxt is not None}
+
+    assert suspects(g, 0) == {1, 2}
+    g = _pooled_step(system, g, 0, "suspect", 1)
+    g = _pooled_step(system, g, 0, "trust", 1)
+    assert suspects(g, 0) == {2}  # a partition cuts robot 0 from robot 1 once: the heal ends it
+    g = _pooled_step(system, g, 0, "suspect", 2)
+    assert suspects(g, 0) == set() and suspects(g, 1) == {0, 2}
 
 
 def _views(system: AsyncSystem, order: list[GState]) -> set[object]:
