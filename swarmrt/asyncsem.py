@@ -165,7 +165,7 @@ class AsyncStep(NamedTuple):
 Move = tuple[
     Slot,  # robot i's new slot
     Budget,  # and fault budget
-    tuple[tuple[int, tuple[Message, ...], tuple[Message, ...]], ...],  # (link, its new messages, those added)
+    tuple[tuple[int, tuple[Message, ...], tuple[Message, ...]], ...],  # (link index, its messages, those added)
     tuple[tuple[int, int], ...],  # the ghost record after the move
     tuple[str, ...],  # the violations seen after it
 ]
