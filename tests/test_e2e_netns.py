@@ -109,7 +109,18 @@ def test_kernel_faults_and_emulated_faults_give_the_same_verdicts(lab: NetnsLab,
 
 
 def test_the_flawed_design_is_caught_across_hosts_under_both_kinds_of_fault(lab: NetnsLab, tmp_path: Path) -> None:
+    """Seed 15 makes two robots identify the object 0.87 s in, within one path-finding time of each other.
+
+    Whether the first robot's sync reaches the second while it is still detecting (and so
+    ignores it) depends on the network: the kernel's random drops and TCP's retransmissions
+    are not seeded, so a run may miss the race.  Up to three runs per kind of fault.
+    """
     for f in ("kernel", "app"):
-        s = _run(lab, tmp_path / f, FLAWED, "physical", 7, f, seed=15)
-        assert safety_violated(s), (f, s)
+        runs = []
+        for attempt in range(3):
+            s = _run(lab, tmp_path / f"{f}-{attempt}", FLAWED, "physical", 7, f, seed=15)
+            runs.append(s)
+            if safety_violated(s):
+                break
+        assert safety_violated(s), (f, [r["illegal_meta_states"] for r in runs], s)
         assert "illegal-meta-state" in s["verdict_kinds"], (f, s["verdict_kinds"])
