@@ -5,8 +5,8 @@ the spec's invariants, the built-in consensus properties (one master per round;
 every follower follows its round's master), deadlock, and livelock under the
 network's fairness (from every reachable state some run -- delivering, healing,
 restarting -- still reaches a progress event).  With message pools only the
-safety verdicts are judged, and the search is the depth-first one of
-:mod:`swarmrt.reduction` unless ``AsyncOptions.reduce`` is off.
+safety verdicts are judged, and the search is the covering search of
+:mod:`swarmrt.covering` unless ``AsyncOptions.reduce`` is off.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from typing import Any
 from swarmrt.asyncsem import AsyncOptions, AsyncStep, AsyncSystem, Down, GState, Message
 from swarmrt.checker import CheckResult, Witness, cannot_progress, explore, lasso, path_to
 from swarmrt.consensus import Kind, Msg
+from swarmrt.covering import Covering, explore_covering
 from swarmrt.executor import ChanMsg, Robot
-from swarmrt.reduction import Reduction, explore_reduced
 from swarmrt.spec import Spec, Transition
 
 __all__ = ["AsyncCounterexample", "check_async", "render_async"]
@@ -69,17 +69,25 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
     opts = options or AsyncOptions()
     start = time.perf_counter()
     system = AsyncSystem(spec, k, opts)
-    reduction: Reduction | None = None
+    covering: Covering | None = None
     if opts.pool and opts.reduce:
-        graph, reduction = explore_reduced(system, max_states=opts.max_states)
+        graph, covering = explore_covering(system, max_states=opts.max_states)
     else:
         graph = explore(system, max_states=opts.max_states)
     order: list[GState] = graph.order
     succ = graph.succ
 
     def make(verdict: str, name: str, i: int, loop: list[AsyncStep] | None = None, note: str = "") -> Witness:
-        path = path_to(graph, i)
-        run = system.replay(path + (loop or []))
+        path: list[AsyncStep] = path_to(graph, i)
+        closure: list[bool] = []
+        if covering is not None:  # each step is (step, the closure steps after it), the root's closure first
+            flat: list[AsyncStep] = list(graph.via[0][1])
+            closure = [True] * len(flat)
+            for step, added in path:  # type: ignore[misc]
+                flat += [step, *added]
+                closure += [False] + [True] * len(added)
+            path = flat
+        run = system.replay(path + (loop or []), closure)
         return AsyncCounterexample(
             verdict=verdict,
             name=name,
@@ -139,7 +147,7 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
             "rounds": opts.rounds if spec.consensus else None,
             "variant": opts.variant.value,
             "liveness_judged": not opts.pool,
-            **({"reduction": reduction.to_json()} if reduction else {}),
+            **({"covering": covering.to_json()} if covering else {}),
         },
     )
 

@@ -30,8 +30,8 @@ expire at any time.  Liveness is not judged: a message that may be delivered at
 any later time stands for a sender that retransmits for ever, which would hide
 a missing retransmission.
 
-With pools every step is one robot's own, so that steps of different robots
-are independent and :mod:`swarmrt.reduction` can skip their interleavings:
+With pools every step is one robot's own, so that a robot's moves depend only
+on its context and are computed once per context (:meth:`AsyncSystem._robot_steps`):
 
 * a robot's events, sends, path and timers, and the delivery of a message of a
   pool to it;
@@ -43,13 +43,27 @@ are independent and :mod:`swarmrt.reduction` can skip their interleavings:
   peer crashed since it last noticed, or without cause, up to ``partition``
   times per peer (each of ``partition`` partitions cuts it from a peer at most
   once); and it may trust a suspected peer again at any time (``peer_up``: the
-  heal, the restart).
+  heal, the restart).  Until it does, it hears nothing from a peer it suspects
+  without cause: across a partition nothing arrives until the heal.  (Without
+  this rule the pools would be infinite: two robots that each suspect the other
+  while their messages still arrive outbid each other's ballots for ever.  That
+  is safe but not live, and it is no run of the explicit links.)
 
 Every run of the explicit links is one of these runs (a test walks them side by
 side): a lost message is one never delivered; a crash is the victim's crash
 and each peer's suspicion; a partition is the suspicions of both sides, and
 messages that cross it are ones never delivered until the heal.  So an
 invariant that holds here holds there.
+
+The pooled semantics is *monotone* (:mod:`swarmrt.covering`): a state whose
+pools hold more messages, with the same robots, has every run of one with fewer
+(a delivery stays possible, a timer that would resend what is already there is
+no step), and the verdicts read no pool.  So the search takes each state's
+closure under the steps that only add messages, and skips a state that a stored
+one covers (:meth:`AsyncSystem.split`).  The one bound that reads the pools,
+``max_lag`` (through the oldest round a message holds), cuts nothing while the
+rounds a run may start are at most ``max_lag``; when it cuts, the output says so
+and the search is bounded by it.
 
 Messages the receiver will ignore forever (:meth:`Core.ignores`) are dropped as
 soon as they become stale: delivering them later or losing them is the same.
@@ -72,7 +86,6 @@ from typing import Any, NamedTuple
 
 from swarmrt.consensus import Core, Decision, Durable, Msg, Role, Send, Timer, Variant
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
-from swarmrt.reduction import Group
 from swarmrt.spec import Spec
 
 __all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState"]
@@ -96,9 +109,11 @@ class AsyncOptions:
     symmetry: bool = True
     variant: Variant = Variant.CORRECT
     pool: bool = False  # links as sets of every usable message sent (loss + dup + reorder; safety only)
-    reduce: bool = True  # with pools: partial-order reduction (swarmrt.reduction)
+    reduce: bool = True  # with pools: closures and covering (swarmrt.covering) rather than every state
 
     def __post_init__(self) -> None:
+        if self.pool and self.max_in_flight:
+            raise ValueError("max_in_flight cuts the bigger pools: with pools a search must keep every message")
         if self.pool and not (self.loss and self.dup and self.reorder):
             object.__setattr__(self, "loss", True)
             object.__setattr__(self, "dup", True)
@@ -112,7 +127,7 @@ class AsyncOptions:
             if self.partition:
                 faults.append(f"partition {self.partition} (as suspicions without cause, {self.partition} per peer)")
             if self.reduce:
-                faults.append("partial-order reduction")
+                faults.append("covering search")
             return ", ".join(faults)
         faults = [n for n in ("loss", "dup", "reorder") if getattr(self, n)]
         if self.crash:
@@ -137,6 +152,7 @@ class Budget(NamedTuple):
     suspicions: tuple[int, ...]  # per peer: how often it may still suspect that peer without cause
     crashed: int  # how often it crashed (its peers may notice each)
     noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed
+    deaf: tuple[bool, ...] = ()  # per peer: suspected without cause (cut off by a partition) and not trusted since
 
 
 class GState(NamedTuple):
@@ -181,7 +197,7 @@ class AsyncSystem:
 
     def __post_init__(self) -> None:
         self._expanding: GState | None = None
-        self._moves: dict[Hashable, list[tuple[AsyncStep, Move | None, bool]]] = {}
+        self._moves: dict[Hashable, list[tuple[AsyncStep, Move | None]]] = {}
         self.ex = Executor(self.spec, self.k, self.options.variant)
         self.idx = self.ex.idx
         self.progress = frozenset(self.spec.progress)
@@ -207,7 +223,7 @@ class AsyncSystem:
     def _budgets(self, crashes: Sequence[int]) -> tuple[Budget, ...]:
         k = self.k
         return tuple(
-            Budget(c, tuple(0 if j == i else self.options.partition for j in range(k)), 0, (0,) * k)
+            Budget(c, tuple(0 if j == i else self.options.partition for j in range(k)), 0, (0,) * k, (False,) * k)
             for i, c in enumerate(crashes)
         )
 
@@ -232,19 +248,27 @@ class AsyncSystem:
         out.extend(g.bad)
         return out
 
-    def replay(self, path: Sequence[AsyncStep]) -> list[tuple[AsyncStep, GState]]:
-        """The steps of a path of normal forms, as one run in the robots' own ids and rounds."""
+    def replay(self, path: Sequence[AsyncStep], closure: Sequence[bool] = ()) -> list[tuple[AsyncStep, GState]]:
+        """The steps of a path of normal forms, as one run in the robots' own ids and rounds.
+
+        A step marked in ``closure`` only added messages (see :mod:`swarmrt.covering`); it
+        is left out where an earlier one already sent them all.
+        """
         state = self.initial_state()
         shift = 0
         out: list[tuple[AsyncStep, GState]] = []
-        for step in path:
+        for at, step in enumerate(path):
             for s, raw in self._raw_successors(state):
                 if s == step and raw is not None:
                     canon, more = self.canonical(raw)
                     if canon is not None:
                         break
             else:
+                if at < len(closure) and closure[at]:
+                    continue
                 raise AssertionError(f"step {step} is not a step of its state")
+            if at < len(closure) and closure[at] and canon == state:
+                continue
             out.append(
                 (rename_step(step, -shift, -(shift % self.k), self.k), _renamed(raw, -shift, -(shift % self.k), self.k))
             )
@@ -258,32 +282,16 @@ class AsyncSystem:
             if canon is not None:
                 yield step, canon
 
-    def groups(self, g: GState) -> Iterator[Group]:
-        """With pools, the steps of each robot apart (for :func:`~swarmrt.reduction.explore_reduced`).
+    def split(self, g: GState) -> tuple[GState, tuple[frozenset[Message], ...]]:
+        """With pools (for :func:`~swarmrt.covering.explore_covering`): the state without its pools, and the pools.
 
-        Each step is marked visible when it changes what a safety verdict reads: whether
-        its robot is (up and) in the states of each invariant, or the violations recorded.
+        The pooled semantics is monotone: a state whose pools hold more messages has
+        every run of one with fewer, and the verdicts read no pool.
         """
-        assert self.options.pool, "steps are one robot's own only with message pools"
-        self._expanding = g
-        if not g.local:
-            yield Group(
-                -1, [(step, canon, True) for step, raw in self._choose_faults(g) if (canon := self._normal(raw))]
-            )
-            return
-        for i in range(self.k):
-            steps = []
-            for step, move, visible in self._moves_of(g, i):
-                if move is not None:
-                    canon = self._normal(self._apply(g, i, move))
-                    if canon is not None:
-                        steps.append((step, canon, visible))
-            yield Group(i, steps)
+        return g._replace(links=()), tuple(frozenset(link) for link in g.links)
 
-    def _watched(self, slot: Slot) -> tuple[bool, ...]:
-        """What the invariants read of one robot: is it (up and) in each invariant's states."""
-        state = slot.state if isinstance(slot, Robot) else -1
-        return tuple(state in states for _, states, _ in self.invariants)
+    def with_pools(self, g: GState, pools: tuple[frozenset[Message], ...]) -> GState:
+        return g._replace(links=tuple(_sorted(tuple(p)) for p in pools))
 
     def _normal(self, raw: GState | None) -> GState | None:
         if raw is None:
@@ -379,13 +387,11 @@ class AsyncSystem:
         slot and budget of robot i, the pools it changed, and the ghost and violations
         after it.  Applying a move prunes what a changed pool's receiver ignores.
         """
-        for step, move, _ in self._moves_of(g, i):
+        for step, move in self._moves_of(g, i):
             yield step, g if move is None else self._apply(g, i, move)
 
-    def _moves_of(self, g: GState, i: int) -> list[tuple[AsyncStep, Move | None, bool]]:
-        """Robot i's moves in ``g``'s context (cached), each marked visible when it changes what a verdict reads:
-        whether the robot is (up and) in the states of each invariant, or the violations recorded.
-        A step that changes nothing has the move None."""
+    def _moves_of(self, g: GState, i: int) -> list[tuple[AsyncStep, Move | None]]:
+        """Robot i's moves in ``g``'s context (cached); a step that changes nothing has the move None."""
         k = self.k
         key = (
             i,
@@ -402,7 +408,6 @@ class AsyncSystem:
         if moves is not None:
             return moves
         moves = []
-        watched = self._watched(g.robots[i])
         for step, raw in self._local_steps(g, i):
             assert raw is not None, "with pools no bound cuts a step"
             changed = tuple(  # only links into or out of robot i change, and out of it only by sends
@@ -411,10 +416,9 @@ class AsyncSystem:
                 if raw.links[at] is not g.links[at]
             )
             if not changed and raw == g:
-                moves.append((step, None, False))  # it changes nothing: no step for the search
+                moves.append((step, None))  # it changes nothing: no step for the search
                 continue
-            visible = raw.bad != g.bad or self._watched(raw.robots[i]) != watched
-            moves.append((step, (raw.robots[i], raw.local[i], changed, raw.ghost, raw.bad), visible))
+            moves.append((step, (raw.robots[i], raw.local[i], changed, raw.ghost, raw.bad)))
         if len(self._moves) >= MOVES_CACHED:
             self._moves.clear()
         self._moves[key] = moves
@@ -467,7 +471,7 @@ class AsyncSystem:
         yield from self._own_steps(g, i, slot)
         for src in range(k):
             link = g.links[src * k + i]
-            if link:
+            if link and not budget.deaf[src]:  # across a partition nothing arrives until the heal
                 yield from self._deliver_pooled(g, src, i, slot, link)
         if budget.crashes:
             yield self._crash_local(g, i, slot)
@@ -478,7 +482,10 @@ class AsyncSystem:
                 continue
             if peer in slot.core.down:
                 robot, eff = self.ex.peer_up(slot, peer)
-                yield self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
+                step, nxt = self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
+                if nxt is not None and budget.deaf[peer]:
+                    nxt = nxt._replace(local=_put(nxt.local, i, budget._replace(deaf=_put(budget.deaf, peer, False))))
+                yield step, nxt
                 continue
             cause = g.local[peer].crashed > budget.noticed[peer]
             if cause or budget.suspicions[peer]:
@@ -488,7 +495,10 @@ class AsyncSystem:
                     spent = (
                         budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
                         if cause
-                        else budget._replace(suspicions=_put(budget.suspicions, peer, budget.suspicions[peer] - 1))
+                        else budget._replace(
+                            suspicions=_put(budget.suspicions, peer, budget.suspicions[peer] - 1),
+                            deaf=_put(budget.deaf, peer, True),
+                        )
                     )
                     nxt = nxt._replace(local=_put(nxt.local, i, spent))
                 yield step, nxt
@@ -503,7 +513,8 @@ class AsyncSystem:
         robot, eff = self.ex.restart(i, slot.durable)
         step, nxt = self._commit(g, AsyncStep("restart", i), i, robot, eff)
         if nxt is not None:  # a restarted robot starts with no suspicion, and may notice every crash again
-            nxt = nxt._replace(local=_put(nxt.local, i, g.local[i]._replace(noticed=(0,) * self.k)))
+            fresh = g.local[i]._replace(noticed=(0,) * self.k, deaf=(False,) * self.k)
+            nxt = nxt._replace(local=_put(nxt.local, i, fresh))
         return step, nxt
 
     def _deliver(
@@ -652,8 +663,7 @@ class AsyncSystem:
             slot = robots[at % k]
             if pool and g.local and g.local[at % k].crashes:
                 # A robot that may still crash keeps what it ignores: its restarted core may not
-                # ignore it, and the pools keep messages sent to it while it is down, so dropping
-                # them here would make a send and that crash not commute.
+                # ignore it, and the pools keep what was sent to it before it crashed.
                 continue
             if link and isinstance(slot, Robot) and slot.core is not None:
                 core = slot.core
@@ -714,7 +724,7 @@ def _msg_key(m: Message) -> tuple[Any, ...]:
     if isinstance(m, ChanMsg):
         return (0, m.channel, m.src, m.dst)
     return (1, m.kind, m.src, m.dst, m.round, m.ballot, m.master, m.extra_ballot, m.last_round, m.last_master,
-            -2 if m.path is None else m.path)  # fmt: skip
+            -2 if m.path is None else m.path, m.restarted)  # fmt: skip
 
 
 def _put(items: tuple[Any, ...], at: int, value: Any) -> tuple[Any, ...]:
@@ -827,11 +837,14 @@ def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -
     if local and rot:
         turned: list[Budget] = list(local)
         for i, budget in enumerate(local):
-            noticed, suspicions = [0] * k, [0] * k
+            noticed, suspicions, deaf = [0] * k, [0] * k, [False] * k
             for peer in range(k):
                 noticed[_rid(peer, rot, k)] = budget.noticed[peer]
                 suspicions[_rid(peer, rot, k)] = budget.suspicions[peer]
-            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed), suspicions=tuple(suspicions))
+                deaf[_rid(peer, rot, k)] = budget.deaf[peer]
+            turned[_rid(i, rot, k)] = budget._replace(
+                noticed=tuple(noticed), suspicions=tuple(suspicions), deaf=tuple(deaf)
+            )
         local = tuple(turned)
     return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit, local)
 

@@ -98,7 +98,7 @@ ASYNC_FLAGS = (
     "dup",
     "reorder",
     "pool",
-    "no_reduction",
+    "no_covering",
     "crash",
     "partition",
     "channel_bound",
@@ -113,8 +113,8 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
 
-    if args.no_reduction and not args.pool:
-        raise UsageError("--no-reduction needs --pool: the reduction applies to message pools only")
+    if args.no_covering and not args.pool:
+        raise UsageError("--no-covering needs --pool: the covering search applies to message pools only")
     if args.pool and args.channel_bound:
         raise UsageError(f"--channel-bound {args.channel_bound} means nothing with --pool: pooled links are unbounded")
     defaults = AsyncOptions()
@@ -131,7 +131,7 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
         symmetry=args.symmetry == "on",
         variant=Variant(args.variant),
         pool=args.pool,
-        reduce=not args.no_reduction,
+        reduce=not args.no_covering,
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
@@ -550,9 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="loss, dup and reorder as unbounded message pools: a smaller graph, safety verdicts only",
     )
     net.add_argument(
-        "--no-reduction",
+        "--no-covering",
         action="store_true",
-        help="with --pool: explore every interleaving (no partial-order reduction)",
+        help="with --pool: store every state (no closures, no covering: see swarmrt.covering)",
     )
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
     net.add_argument(

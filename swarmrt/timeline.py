@@ -92,10 +92,10 @@ def render_result(result: CheckResult) -> str:
         )
     if result.extra.get("rounds"):
         lines.append(f"  runs start at most {result.extra['rounds']} consensus round(s)")
-    if red := result.extra.get("reduction"):
+    if cov := result.extra.get("covering"):
         lines.append(
-            f"  partial-order reduction: {red['reduced_states']} state(s) expanded with one robot's steps, "
-            f"{red['fully_expanded_states']} fully; {red['steps_skipped']} step(s) not explored"
+            f"  covering search: {cov['closure_steps']} step(s) that only added messages taken into closures; "
+            f"{cov['covered_states']} state(s) found covered by one stored"
         )
     for why, n in result.extra.get("pruned", {}).items():
         lines.append(f"  bound {why} cut {n} step(s): runs beyond it are not explored")
@@ -119,7 +119,7 @@ def render_result(result: CheckResult) -> str:
             head = f"shortest counterexample: {title}, {len(cx.steps)} step(s)"
             lines += ["", render_counterexample(cx, headline=head)]
         elif isinstance(cx, AsyncCounterexample):
-            shortest = "" if result.extra.get("reduction") else "shortest "  # the reduced search is depth first
+            shortest = "" if result.extra.get("covering") else "shortest "  # the covering search is depth first
             head = f"{shortest}counterexample: {title}, {len(cx.steps)} step(s)"
             lines += ["", render_async(cx, headline=head)]
     return "\n".join(lines)

@@ -221,11 +221,11 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
 ) -> None:
     """The cache of each robot's moves by context is a pure cache, and pruning only what a send added is enough."""
     from swarmrt import asyncsem
-    from swarmrt.reduction import explore_reduced
+    from swarmrt.covering import explore_covering
 
     monkeypatch.setattr(asyncsem, "MOVES_CACHED", 500)  # the cache fills and starts again many times
     system = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
-    graph, _ = explore_reduced(system, max_states=3000)
+    graph, _ = explore_covering(system, max_states=3000)
     checked = 0
     for g in graph.order:
         if not g.local:
@@ -234,7 +234,7 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
             cached = list(system._robot_steps(g, i))
             assert cached == _uncached_steps(system, g, i), (g, i)
             checked += len(cached)
-    assert checked > 10_000 and len(graph.order) == 3000
+    assert checked > 4000 and (len(graph.order) == 3000 or graph.frontier < 0)
 
 
 def test_a_partition_lets_each_robot_suspect_each_peer_once_without_cause() -> None:
@@ -252,44 +252,101 @@ def test_a_partition_lets_each_robot_suspect_each_peer_once_without_cause() -> N
     assert suspects(g, 0) == set() and suspects(g, 1) == {0, 2}
 
 
-def _views(system: AsyncSystem, order: list[GState]) -> set[object]:
-    return {(tuple(system._watched(r) for r in g.robots), g.bad) for g in order}
+def test_a_robot_hears_nothing_from_a_peer_it_suspects_without_cause_until_it_trusts_it_again() -> None:
+    """Across a partition nothing arrives; a crashed peer's late messages still may (so the pools stay finite)."""
+    system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, partition=1, crash=1))
+    g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (1, 0))  # 0 may crash
+    for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robot 1
+        g = _pooled_step(system, g, 0, "event")
+        if g.links[1]:
+            break
+    assert any(isinstance(m, Msg) and m.kind.name == "SYNC" for m in g.links[1])
+
+    def hears(state: GState) -> bool:
+        return any(s.kind == "dup" and s.other == 0 for s, nxt in system._robot_steps(state, 1) if nxt is not None)
+
+    assert hears(g)
+    cut = _pooled_step(system, g, 1, "suspect", 0)
+    assert not hears(cut) and cut.local[1].deaf == (True, False)
+    assert hears(_pooled_step(system, cut, 1, "trust", 0))
+    crashed = _pooled_step(system, g, 0, "crash")
+    noticed = _pooled_step(system, crashed, 1, "suspect", 0, "crashed")
+    assert hears(noticed) and noticed.local[1].deaf == (False, False)
+
+
+def _views(order: list[GState]) -> set[object]:
+    """What any safety verdict can read: every robot's FSM state (or down), and the violations seen."""
+    return {(tuple(r.state if isinstance(r, Robot) else -1 for r in g.robots), g.bad) for g in order}
 
 
 @pytest.mark.parametrize(
-    ("spec", "k", "faults", "watch_all"),
-    [(CORRECTED, 2, {}, True), (FLAWED, 3, {}, False), (FLAWED, 2, {"crash": 1}, False), (CORRECTED, 2, {}, False)],
+    ("spec", "k", "faults"),
+    [(CORRECTED, 2, {}), (CORRECTED, 2, {"partition": 1}), (FLAWED, 3, {}), (FLAWED, 2, {"crash": 1})],
 )
-def test_partial_order_reduction_reaches_what_the_verdicts_read_in_fewer_states(
-    spec: Spec, k: int, faults: dict[str, int], watch_all: bool, monkeypatch: pytest.MonkeyPatch
+def test_the_covering_search_reaches_every_meta_state_of_the_full_graph_in_fewer_states(
+    spec: Spec, k: int, faults: dict[str, int]
 ) -> None:
-    """The reduced graph reaches every combination of what is watched: the invariants' states, or every FSM state."""
     from swarmrt.checker import explore
-    from swarmrt.reduction import explore_reduced
+    from swarmrt.covering import explore_covering
 
-    if watch_all:
-        monkeypatch.setattr(
-            AsyncSystem, "_watched", lambda self, slot: (slot.state if isinstance(slot, Robot) else -1,)
-        )
-    reduced = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
+    covering = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
     full = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, reduce=False, **faults))  # type: ignore[arg-type]
-    r, stats = explore_reduced(reduced)
+    c, stats = explore_covering(covering)
     f = explore(full)
-    assert r.frontier < 0 and f.frontier < 0
-    assert _views(reduced, r.order) == _views(full, f.order)
-    assert len(r.order) < len(f.order) and stats.reduced > 0
+    assert c.frontier < 0 and f.frontier < 0
+    assert _views(c.order) == _views(f.order)
+    assert len(c.order) < len(f.order) and stats.covered > 0
+    assert stats.closure_steps > 0 or not spec.consensus  # the flawed design has no timers to retransmit
 
 
-def test_partial_order_reduction_keeps_the_safety_verdicts() -> None:
+def test_every_state_the_covering_search_stores_is_reached_by_its_run() -> None:
+    """A stored state is a closure: its step and closure steps, replayed, reach it (so counterexamples are real)."""
+    from swarmrt.checker import path_to
+    from swarmrt.covering import explore_covering
+
+    system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1))
+    graph, _ = explore_covering(system, max_states=400)
+    for i in range(0, len(graph.order), 7):
+        flat, closure = list(graph.via[0][1]), [True] * len(graph.via[0][1])
+        for step, added in path_to(graph, i):
+            flat += [step, *added]
+            closure += [False] + [True] * len(added)
+        run = system.replay(flat, closure)
+        last = run[-1][1] if run else system.initial_state()
+        assert system.canonical(last)[0] == graph.order[i]
+
+
+def test_more_messages_in_the_pools_allow_every_step_of_fewer() -> None:
+    """M1 of swarmrt.covering on the real semantics: drop one message, and each step is matched or covered."""
+    from swarmrt.covering import _covers, explore_covering
+
+    system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1, partition=1))
+    graph, _ = explore_covering(system, max_states=600)
+    checked = 0
+    for big in graph.order[1::5]:
+        for at, link in enumerate(big.links):
+            for m in link[:2]:
+                fewer = list(big.links)
+                fewer[at] = tuple(x for x in link if x != m)
+                small = big._replace(links=tuple(fewer))
+                bigger = [system.split(h) for _, h in system.successors(big)] + [system.split(big)]
+                for _, h in system.successors(small):
+                    key, pools = system.split(h)
+                    assert any(k2 == key and _covers(p2, pools) for k2, p2 in bigger), (small, h)
+                    checked += 1
+    assert checked > 1000
+
+
+def test_the_covering_search_keeps_the_safety_verdicts() -> None:
     for variant in (Variant.CORRECT, Variant.ACK_TWICE, Variant.IGNORE_ACCEPTED):
         on = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant))
         off = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant, reduce=False))
         assert on.verdicts() == off.verdicts(), variant
         assert on.states < off.states
-        assert on.extra["reduction"]["reduced_states"] > 0 and "reduction" not in off.extra
+        assert on.extra["covering"]["covered_states"] > 0 and "covering" not in off.extra
     text = render_result(on)
-    assert "partial-order reduction:" in text and "counterexample: invariant one-master-per-round" in text
-    assert "shortest counterexample" not in text  # the reduced search is depth first
+    assert "covering search:" in text and "counterexample: invariant one-master-per-round" in text
+    assert "shortest counterexample" not in text  # the covering search is depth first
 
 
 def test_message_pools_judge_safety_only_and_still_catch_two_masters() -> None:

@@ -149,10 +149,10 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     assert "--pool need" in swarmrt("check", corrected, "--pool").stderr
     bounded = swarmrt("check", corrected, "--semantics", "async", "--pool", "--channel-bound", "3")
     assert bounded.returncode == 2 and "--channel-bound 3 means nothing with --pool" in bounded.stderr
-    assert j["reduction"]["reduced_states"] > 0 and "partial-order reduction" in j["network"]
+    assert j["covering"]["covered_states"] > 0 and "covering search" in j["network"]
     full = swarmrt(
-        "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--no-reduction", "--json"
+        "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--no-covering", "--json"
     )
     assert full.returncode == 0 and json.loads(full.stdout)["states"] > j["states"], full.stdout + full.stderr
-    alone = swarmrt("check", corrected, "--semantics", "async", "--no-reduction")
-    assert alone.returncode == 2 and "--no-reduction needs --pool" in alone.stderr
+    alone = swarmrt("check", corrected, "--semantics", "async", "--no-covering")
+    assert alone.returncode == 2 and "--no-covering needs --pool" in alone.stderr

@@ -6,7 +6,8 @@ Each row is one search; "complete" means exhaustive within the bounds printed
 The ``pool`` rows model loss, duplication and reordering as message pools
 (``swarmrt check --pool``): every run of the bounded lossy links is one of
 theirs, in fewer states, and only their safety verdicts are judged; they use
-partial-order reduction (``swarmrt.reduction``) except in the row "pool no POR".
+the covering search (``swarmrt.covering``: closures and covered states skipped)
+except in the row "pool every state", the baseline that stores every state.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ FAULTS: dict[str, dict[str, object]] = {
     "all": {"loss": True, "dup": True, "reorder": True, "crash": 1, "partition": 1},
     # message pools: loss + dup + reorder as unbounded sets (safety verdicts only), the same faults otherwise
     "pool": {"pool": True},
-    "pool no POR": {"pool": True, "reduce": False},
+    "pool every state": {"pool": True, "reduce": False},
     "pool+crash 1": {"pool": True, "crash": 1},
     "pool+partition 1": {"pool": True, "partition": 1},
     "pool+all": {"pool": True, "crash": 1, "partition": 1},

@@ -4,9 +4,8 @@
 * corrected: clean under csp semantics for k=2..6;
 * corrected: clean under async semantics with loss, duplication, reordering, one crash
   and restart and one partition for k=2..4 (a bounded search: see the state counts);
-* corrected: safe with message pools (loss, duplication and reordering as unbounded sets)
-  and partial-order reduction at k=2 with one partition, at k=2 with one crash and
-  restart, and at k=3: exhaustive safety verdicts.
+* corrected: safe with message pools (loss, duplication and reordering as unbounded sets),
+  by the covering search: exhaustive safety verdicts for the searches in ``POOLED``.
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -63,8 +62,8 @@ def main() -> int:
             f"{'clean' if r.clean else 'NOT CLEAN'}"
         )
         ok &= r.clean
-    # message pools (loss + dup + reorder as unbounded sets) with partial-order reduction: exhaustive safety;
-    # the three searches run side by side (one per core), and print in order
+    # message pools (loss + dup + reorder as unbounded sets), covering search: exhaustive safety;
+    # the searches run side by side (one per core), and print in order
     with ProcessPoolExecutor(max_workers=2) as workers:
         for line, good in workers.map(_pooled, POOLED):
             print(line)

@@ -1,0 +1,148 @@
+"""Covering search: exhaustive safety for systems whose message pools only ever help.
+
+A *monotone* system splits each state into a rest (what the verdicts read, and
+what every step depends on exactly) and message pools, one set per link, and
+has two properties:
+
+* M1 (more messages, more runs): if two states have the same rest and the pools
+  of ``s`` are subsets of those of ``t``, every step of ``s`` either is a step of
+  ``t`` too, to a state with the same rest and pools that are again supersets of
+  those it reaches from ``s``, or reaches a state that ``t`` already covers (a
+  step that only adds messages ``t`` has);
+* M2: the verdicts read only the rest.
+
+Then ``t`` *covers* ``s``: by induction on the length of a run, every state a run
+from ``s`` reaches is covered by a state some run from ``t`` reaches, with the same
+rest.  So a search that never expands a covered state still reaches every rest,
+every violation and every meta-state.  Two things follow, and
+:func:`explore_covering` does both:
+
+* **Closure.**  A step that changes nothing but adds messages (a timer that
+  retransmits, a duplicate answered again) reaches a state that covers the one
+  it leaves, and is reached from it.  So each state is replaced by its closure
+  under every such step, before it is stored: the closure covers it and is
+  reachable from it.
+* **Covering.**  A state covered by one already stored is not stored: the one
+  stored reaches everything it reaches.
+
+The search is depth first and exhaustive; there is no partial-order reduction.
+(An ample set made of one robot's steps is not enough here: a peer's send may
+later enable a delivery to that robot that conflicts with the steps chosen,
+which breaks the ample-set condition C1, and a violation behind it would be
+missed.  ``tests/test_covering.py`` shows one.)  Each stored state is reached by
+a run: its ``via`` is the step from its parent and the closure steps after it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from swarmrt.checker import Graph
+
+__all__ = ["Covering", "MonotoneSystem", "explore_covering"]
+
+Pools = tuple[frozenset[Any], ...]
+
+MAX_CLOSURE = 10_000  # rounds of closure for one state; a system that needs more is not finite
+
+
+class MonotoneSystem(Protocol):
+    def initial_state(self) -> Any: ...
+    def successors(self, state: Any) -> Iterable[tuple[Any, Any]]: ...
+    def split(self, state: Any) -> tuple[Hashable, Pools]: ...
+    def with_pools(self, state: Any, pools: Pools) -> Any: ...
+
+
+@dataclass
+class Covering:
+    """How much the search saved."""
+
+    closure_steps: int = 0  # steps that only added messages, taken into a state's closure
+    covered: int = 0  # states found that a stored state covers (duplicates included)
+    stored: int = 0
+
+    def to_json(self) -> dict[str, int]:
+        return {"closure_steps": self.closure_steps, "covered_states": self.covered, "stored_states": self.stored}
+
+
+def _covers(big: Pools, small: Pools) -> bool:
+    return all(s <= b for s, b in zip(small, big, strict=True))
+
+
+def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Graph, Covering]:
+    """Depth-first search of the closures of ``system``'s states, skipping covered ones.
+
+    The same graph shape as :func:`~swarmrt.checker.explore`: ``parent``/``via`` give
+    a run to each state, where ``via[i]`` is ``(step, closure_steps)``; ``succ[i]``
+    lists the stored states that reach or cover each successor.  With ``max_states``
+    the search stops once it has stored that many, and ``frontier`` is 0.
+    """
+    stats = Covering()
+    index: dict[Hashable, list[tuple[Pools, int]]] = {}
+
+    def covered(key: Hashable, pools: Pools) -> int | None:
+        for big, j in index.get(key, ()):
+            if _covers(big, pools):
+                return j
+        return None
+
+    def close(state: Any) -> tuple[Any, Hashable, Pools, tuple[Any, ...], list[tuple[Any, Any]]]:
+        added: list[Any] = []
+        for _ in range(MAX_CLOSURE):
+            key, pools = system.split(state)
+            out = [(step, nxt) for step, nxt in system.successors(state) if nxt != state]
+            grow = []
+            for step, nxt in out:
+                k2, p2 = system.split(nxt)
+                if k2 == key and _covers(p2, pools):
+                    grow.append((step, p2))
+            if not grow:
+                return state, key, pools, tuple(added), out
+            added.extend(step for step, _ in grow)
+            stats.closure_steps += len(grow)
+            union = tuple(frozenset().union(*cols) for cols in zip(pools, *(p for _, p in grow), strict=True))
+            state = system.with_pools(state, union)
+        raise RuntimeError(f"the closure of a state did not end after {MAX_CLOSURE} rounds")
+
+    init, key, pools, added, out = close(system.initial_state())
+    order: list[Any] = [init]
+    parent = [-1]
+    via: list[Any] = [(None, added)]
+    succ: list[list[int]] = [[]]
+    index[key] = [(pools, 0)]
+    transitions = 0
+    frontier = -1
+    stack: list[tuple[int, list[tuple[Any, Any]], int]] = [(0, out, 0)]
+    while stack:
+        here, todo, at = stack[-1]
+        if at == len(todo):
+            stack.pop()
+            continue
+        stack[-1] = (here, todo, at + 1)
+        step, nxt = todo[at]
+        transitions += 1
+        j = covered(*system.split(nxt))
+        if j is None:
+            nxt, key, pools, added, out = close(nxt)
+            j = covered(key, pools)
+            if j is None:
+                if max_states and len(order) >= max_states:
+                    frontier = 0
+                    break
+                j = len(order)
+                order.append(nxt)
+                parent.append(here)
+                via.append((step, added))
+                succ.append([])
+                # a stored state it covers need not be looked at again: it covers what that one covers
+                index[key] = [(p, i) for p, i in index.get(key, ()) if not _covers(pools, p)] + [(pools, j)]
+                stack.append((j, out, 0))
+            else:
+                stats.covered += 1
+        else:
+            stats.covered += 1
+        succ[here].append(j)
+    stats.stored = len(order)
+    return Graph(order, parent, via, succ, [False] * len(order), transitions, frontier), stats
