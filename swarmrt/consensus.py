@@ -83,6 +83,12 @@ swarm will not pick a second path finder for a round while the first might
 still be computing behind a partition.  A robot that heard nothing of a round
 (every message of it lost) stays idle in the round before; it catches up with
 the first message of a later round, or with a ``STATUS`` as soon as it asks.
+Liveness also needs the failure detector to stop suspecting robots that can
+talk: two candidates that each see the other down while their messages still
+arrive start higher ballots at once, and can outbid each other for ever (safe,
+not live).  In the runtime a robot is seen down when its Zenoh liveliness
+token goes, with its session; the checker's pools cut a robot off from a peer
+it suspects without cause.
 """
 
 from __future__ import annotations
