@@ -19,7 +19,7 @@ from typing import Any
 from swarmrt.asyncsem import AsyncOptions, AsyncStep, AsyncSystem, Down, GState, Message
 from swarmrt.checker import CheckResult, Witness, cannot_progress, explore, lasso, path_to
 from swarmrt.consensus import Kind, Msg
-from swarmrt.covering import Covering, explore_covering
+from swarmrt.covering import Covering, explore_covering, run_to
 from swarmrt.executor import ChanMsg, Robot
 from swarmrt.spec import Spec, Transition
 
@@ -80,13 +80,8 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
     def make(verdict: str, name: str, i: int, loop: list[AsyncStep] | None = None, note: str = "") -> Witness:
         path: list[AsyncStep] = path_to(graph, i)
         closure: list[bool] = []
-        if covering is not None:  # each step is (step, the closure steps after it), the root's closure first
-            flat: list[AsyncStep] = list(graph.via[0][1])
-            closure = [True] * len(flat)
-            for step, added in path:  # type: ignore[misc]
-                flat += [step, *added]
-                closure += [False] + [True] * len(added)
-            path = flat
+        if covering is not None:  # each stored state's via is its step and the closure steps after it
+            path, closure = run_to(graph, i)
         run = system.replay(path + (loop or []), closure)
         return AsyncCounterexample(
             verdict=verdict,

@@ -30,8 +30,9 @@ expire at any time.  Liveness is not judged: a message that may be delivered at
 any later time stands for a sender that retransmits for ever, which would hide
 a missing retransmission.
 
-With pools every step is one robot's own, so that a robot's moves depend only
-on its context and are computed once per context (:meth:`AsyncSystem._robot_steps`):
+With pools every step but a partition and its heal is one robot's own, so that a
+robot's moves depend only on its context and are computed once per context
+(:meth:`AsyncSystem._robot_steps`):
 
 * a robot's events, sends, path and timers, and the delivery of a message of a
   pool to it;
@@ -39,21 +40,23 @@ on its context and are computed once per context (:meth:`AsyncSystem._robot_step
   ``crash`` crashes are shared out among the robots at the root of the graph,
   every way (step ``faults``).  The pools keep the messages to a crashed robot
   and take the ones sent to it while it is down;
-* a suspicion: the robot sees a peer go down (``peer_down``), either because the
-  peer crashed since it last noticed, or without cause, up to ``partition``
-  times per peer (each of ``partition`` partitions cuts it from a peer at most
-  once); and it may trust a suspected peer again at any time (``peer_up``: the
-  heal, the restart).  Until it does, it hears nothing from a peer it suspects
-  without cause: across a partition nothing arrives until the heal.  (Without
-  this rule the pools would be infinite: two robots that each suspect the other
-  while their messages still arrive outbid each other's ballots for ever.  That
-  is safe but not live, and it is no run of the explicit links.)
+* a suspicion: the robot sees a peer that crashed since it last noticed go down
+  (``peer_down``), and it may trust a suspected peer again at any time
+  (``peer_up``: the restart), unless a partition cuts it off.
+
+A partition is what it is on the explicit links, a step of the network: the
+robots split into two groups, each robot sees the other side go down at once,
+nothing crosses until the heal, and at the heal each sees the other side come
+back.  (The messages sent across stay in the pools: they may arrive after the
+heal, or never.)  It is not left to each robot's own pace, as a crash notice is:
+two robots that each suspected the other while still hearing of each other's
+ballots through a third would outbid each other for ever -- safe, not live, and
+no run of the explicit links -- and the pools would be infinite.
 
 Every run of the explicit links is one of these runs (a test walks them side by
 side): a lost message is one never delivered; a crash is the victim's crash
-and each peer's suspicion; a partition is the suspicions of both sides, and
-messages that cross it are ones never delivered until the heal.  So an
-invariant that holds here holds there.
+and each peer's suspicion; a partition is the same partition, and the messages
+it cut are ones never delivered.  So an invariant that holds here holds there.
 
 The pooled semantics is *monotone* (:mod:`swarmrt.covering`): a state whose
 pools hold more messages, with the same robots, has every run of one with fewer
@@ -125,7 +128,7 @@ class AsyncOptions:
             if self.crash:
                 faults.append(f"crash+restart {self.crash} (messages kept)")
             if self.partition:
-                faults.append(f"partition {self.partition} (as suspicions without cause, {self.partition} per peer)")
+                faults.append(f"partition {self.partition}")
             if self.reduce:
                 faults.append("covering search")
             return ", ".join(faults)
@@ -146,13 +149,11 @@ Message = Msg | ChanMsg
 
 
 class Budget(NamedTuple):
-    """With pools, the faults one robot may still perform itself."""
+    """With pools, the crashes one robot may still perform itself, and those of its peers it noticed."""
 
     crashes: int  # crashes left
-    suspicions: tuple[int, ...]  # per peer: how often it may still suspect that peer without cause
     crashed: int  # how often it crashed (its peers may notice each)
     noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed
-    deaf: tuple[bool, ...] = ()  # per peer: suspected without cause (cut off by a partition) and not trusted since
 
 
 class GState(NamedTuple):
@@ -167,7 +168,8 @@ class GState(NamedTuple):
     local: tuple[Budget, ...] = ()  # with pools: each robot's own fault budget (() at the root: not chosen yet)
 
 
-MOVES_CACHED = 400_000  # robot contexts whose moves are kept (the cache starts again when full)
+MOVES_CACHED = 20_000  # robot contexts whose moves are kept (the cache starts again when full)
+LINKS_CACHED = 1_000_000  # links whose messages' bits are kept (likewise)
 
 
 class AsyncStep(NamedTuple):
@@ -198,6 +200,11 @@ class AsyncSystem:
     def __post_init__(self) -> None:
         self._expanding: GState | None = None
         self._moves: dict[Hashable, list[tuple[AsyncStep, Move | None]]] = {}
+        # with pools: each (link, message) met, numbered, and each crash a robot may have left (link -1)
+        self._bit: dict[tuple[int, Message | tuple[int, int]], int] = {}
+        self._messages: list[tuple[int, Message | tuple[int, int]]] = []  # and by number
+        self._link_bits: dict[tuple[int, tuple[Message, ...]], int] = {}  # a link's messages as bits (a cache)
+        self._spare: dict[tuple[Budget, ...], tuple[tuple[Budget, ...], int]] = {}  # faults left as bits (a cache)
         self.ex = Executor(self.spec, self.k, self.options.variant)
         self.idx = self.ex.idx
         self.progress = frozenset(self.spec.progress)
@@ -221,11 +228,7 @@ class AsyncSystem:
         return GState(robots, ((),) * (self.k * self.k), 0, 0, 0, (), (), limit, local)
 
     def _budgets(self, crashes: Sequence[int]) -> tuple[Budget, ...]:
-        k = self.k
-        return tuple(
-            Budget(c, tuple(0 if j == i else self.options.partition for j in range(k)), 0, (0,) * k, (False,) * k)
-            for i, c in enumerate(crashes)
-        )
+        return tuple(Budget(c, 0, (0,) * self.k) for c in crashes)
 
     def accepting(self, g: GState) -> bool:
         """The bounded run is over: every robot is up, past the last round allowed, and out of rounds."""
@@ -282,16 +285,80 @@ class AsyncSystem:
             if canon is not None:
                 yield step, canon
 
-    def split(self, g: GState) -> tuple[GState, tuple[frozenset[Message], ...]]:
+    def split(self, g: GState) -> tuple[tuple[Any, ...], int]:
         """With pools (for :func:`~swarmrt.covering.explore_covering`): the state without its pools, and the pools.
 
         The pooled semantics is monotone: a state whose pools hold more messages has
-        every run of one with fewer, and the verdicts read no pool.
+        every run of one with fewer, and the verdicts read no pool.  So does a state
+        whose robots have more crashes left: a crash a robot may still do is one it
+        may also never do, and a robot that may still crash prunes nothing it
+        ignores, so its pools only hold more.  The rest is the state's fields but
+        ``links``, with the crashes left out; the pools are a set of bits, one per
+        (link, message) this system has met, and one per crash left (n crashes as n
+        bits, so that fewer is a subset).  See :mod:`swarmrt.covering`.
         """
-        return g._replace(links=()), tuple(frozenset(link) for link in g.links)
+        bits = 0
+        masks = self._link_bits
+        for at, link in enumerate(g.links):
+            if link:
+                mask = masks.get((at, link))
+                if mask is None:
+                    mask = self._bits_of(at, link)
+                bits |= mask
+        local = g.local
+        if local:
+            spare = self._spare.get(local)
+            if spare is None:
+                spare = self._spare_bits(local)
+            local, more = spare
+            bits |= more
+        return (g.robots, g.cut, g.crashes, g.partitions, g.ghost, g.bad, g.limit, local), bits
 
-    def with_pools(self, g: GState, pools: tuple[frozenset[Message], ...]) -> GState:
-        return g._replace(links=tuple(_sorted(tuple(p)) for p in pools))
+    def _spare_bits(self, local: tuple[Budget, ...]) -> tuple[tuple[Budget, ...], int]:
+        """The budgets without their crashes left, and those as bits."""
+        if len(self._spare) >= LINKS_CACHED:
+            self._spare.clear()
+        bits = 0
+        for i, budget in enumerate(local):
+            for unit in range(budget.crashes):
+                token = (-1, (i, unit))
+                bit = self._bit.get(token)
+                if bit is None:
+                    bit = self._bit[token] = len(self._messages)
+                    self._messages.append(token)
+                bits |= 1 << bit
+        rest = tuple(b._replace(crashes=0) for b in local)
+        self._spare[local] = (rest, bits)
+        return rest, bits
+
+    def _bits_of(self, at: int, link: tuple[Message, ...]) -> int:
+        if len(self._link_bits) >= LINKS_CACHED:
+            self._link_bits.clear()
+        mask = 0
+        for m in link:
+            bit = self._bit.get((at, m))
+            if bit is None:
+                bit = self._bit[(at, m)] = len(self._messages)
+                self._messages.append((at, m))
+            mask |= 1 << bit
+        self._link_bits[(at, link)] = mask
+        return mask
+
+    def with_pools(self, g: GState, pools: int) -> GState:
+        """``g`` with the messages of ``pools`` in its links (the closure of :mod:`swarmrt.covering`).
+
+        Its crashes left stay: the closure takes steps that only add to the pools, and no
+        step adds a crash to a budget.
+        """
+        links: list[list[Message]] = [[] for _ in g.links]
+        while pools:
+            low = pools & -pools
+            at, m = self._messages[low.bit_length() - 1]
+            if at >= 0:
+                assert isinstance(m, Msg | ChanMsg)
+                links[at].append(m)
+            pools ^= low
+        return g._replace(links=tuple(_sorted(tuple(link)) for link in links))
 
     def _normal(self, raw: GState | None) -> GState | None:
         if raw is None:
@@ -314,6 +381,7 @@ class AsyncSystem:
                 return
             for i in range(self.k):
                 yield from self._robot_steps(g, i)
+            yield from self._network_steps(g)
             return
         k, opt = self.k, self.options
         for i, slot in enumerate(g.robots):
@@ -336,10 +404,14 @@ class AsyncSystem:
                 yield self._crash(g, i, slot)
             if isinstance(slot, Down):
                 yield self._restart(g, i, slot)
-        if opt.partition and k >= 2:
-            if g.cut == 0 and g.partitions < opt.partition:
-                for mask in range(1, 1 << k, 2):  # groups that contain robot 0; the rest is the other side
-                    if mask != (1 << k) - 1:
+        yield from self._network_steps(g)
+
+    def _network_steps(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """A partition (at most ``partition`` of them, one at a time) and its heal."""
+        if self.options.partition and self.k >= 2:
+            if g.cut == 0 and g.partitions < self.options.partition:
+                for mask in range(1, 1 << self.k, 2):  # groups that contain robot 0; the rest is the other side
+                    if mask != (1 << self.k) - 1:
                         yield self._partition(g, mask)
             elif g.cut:
                 yield self._heal(g)
@@ -382,10 +454,11 @@ class AsyncSystem:
 
         What robot i does depends only on its context: its slot and budget, the pools
         into and out of it, its peers' crash counts, the ghost record, the violations
-        seen and the round limit.  The same context recurs in many global states (the
-        other robots differ), so its moves are computed once: each move is the new
-        slot and budget of robot i, the pools it changed, and the ghost and violations
-        after it.  Applying a move prunes what a changed pool's receiver ignores.
+        seen, the round limit and the partition in force.  The same context recurs in
+        many global states (the other robots differ), so its moves are computed once:
+        each move is the new slot and budget of robot i, the pools it changed, and the
+        ghost and violations after it.  Applying a move prunes what a changed pool's
+        receiver ignores.
         """
         for step, move in self._moves_of(g, i):
             yield step, g if move is None else self._apply(g, i, move)
@@ -403,6 +476,7 @@ class AsyncSystem:
             g.ghost,
             g.bad,
             g.limit,
+            g.cut,
         )
         moves = self._moves.get(key)
         if moves is not None:
@@ -454,12 +528,13 @@ class AsyncSystem:
     def _local_steps(self, g: GState, i: int) -> Iterator[tuple[AsyncStep, GState | None]]:
         """Everything robot i does with pools; none of it touches another robot's state.
 
-        Besides its own steps: a message of a pool to it arrives; it crashes (its budget)
-        or restarts; it suspects a peer -- one that crashed since it last noticed, or
-        without cause while its suspicion budget lasts (what a partition shows it) -- or
-        trusts a suspected peer again.  Messages stay in the pools when their receiver
-        crashes, and are sent to robots that are down or suspected: a pool may lose any
-        of them anyway, so every run of crashes and partitions is one of these runs.
+        Besides its own steps: a message of a pool to it arrives (unless a partition cuts
+        it off from the sender); it crashes (its budget) or restarts; it suspects a peer
+        that crashed since it last noticed, or trusts a suspected peer again (not one a
+        partition cuts it off from: the heal tells it).  Messages stay in the pools when
+        their receiver crashes, and are sent to robots that are down or suspected: a pool
+        may lose any of them anyway, so every run of crashes and partitions is one of
+        these runs.
         """
         k = self.k
         slot = g.robots[i]
@@ -471,7 +546,7 @@ class AsyncSystem:
         yield from self._own_steps(g, i, slot)
         for src in range(k):
             link = g.links[src * k + i]
-            if link and not budget.deaf[src]:  # across a partition nothing arrives until the heal
+            if link and not self._cut(g, src, i):  # across a partition nothing arrives until the heal
                 yield from self._deliver_pooled(g, src, i, slot, link)
         if budget.crashes:
             yield self._crash_local(g, i, slot)
@@ -481,25 +556,15 @@ class AsyncSystem:
             if peer == i:
                 continue
             if peer in slot.core.down:
-                robot, eff = self.ex.peer_up(slot, peer)
-                step, nxt = self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
-                if nxt is not None and budget.deaf[peer]:
-                    nxt = nxt._replace(local=_put(nxt.local, i, budget._replace(deaf=_put(budget.deaf, peer, False))))
-                yield step, nxt
+                if not self._cut(g, i, peer):  # across a partition, the heal tells it
+                    robot, eff = self.ex.peer_up(slot, peer)
+                    yield self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
                 continue
-            cause = g.local[peer].crashed > budget.noticed[peer]
-            if cause or budget.suspicions[peer]:
+            if g.local[peer].crashed > budget.noticed[peer]:
                 robot, eff = self.ex.peer_down(slot, peer)
-                step, nxt = self._commit(g, AsyncStep("suspect", i, peer, "crashed" if cause else ""), i, robot, eff)
+                step, nxt = self._commit(g, AsyncStep("suspect", i, peer, "crashed"), i, robot, eff)
                 if nxt is not None:
-                    spent = (
-                        budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
-                        if cause
-                        else budget._replace(
-                            suspicions=_put(budget.suspicions, peer, budget.suspicions[peer] - 1),
-                            deaf=_put(budget.deaf, peer, True),
-                        )
-                    )
+                    spent = budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
                     nxt = nxt._replace(local=_put(nxt.local, i, spent))
                 yield step, nxt
 
@@ -513,7 +578,7 @@ class AsyncSystem:
         robot, eff = self.ex.restart(i, slot.durable)
         step, nxt = self._commit(g, AsyncStep("restart", i), i, robot, eff)
         if nxt is not None:  # a restarted robot starts with no suspicion, and may notice every crash again
-            fresh = g.local[i]._replace(noticed=(0,) * self.k, deaf=(False,) * self.k)
+            fresh = g.local[i]._replace(noticed=(0,) * self.k)
             nxt = nxt._replace(local=_put(nxt.local, i, fresh))
         return step, nxt
 
@@ -574,7 +639,8 @@ class AsyncSystem:
         for a in range(k):
             for b in range(k):
                 if a != b and ((mask >> a) & 1) != ((mask >> b) & 1):
-                    links[a * k + b] = ()
+                    if not self.options.pool:  # a pool keeps them: they may arrive after the heal, or never
+                        links[a * k + b] = ()
                     pairs.append((a, b, False))
         g2 = g._replace(links=tuple(links), cut=mask, partitions=g.partitions + 1)
         return self._notify(g2, AsyncStep("partition", -1, detail=mask), pairs)
@@ -693,16 +759,24 @@ class AsyncSystem:
 
         Returns the normal form and the shift applied (ids rotate by shift mod k).
         """
-        rounds = [_slot_round(s) for s in g.robots]
-        live = [_slot_round(s) for s in g.robots if isinstance(s, Robot) and s.core is not None]
-        if not live:
+        low, top = -1, -1  # the oldest round of a robot, and the newest of a live one
+        for slot in g.robots:
+            if isinstance(slot, Down):
+                r = slot.durable.round
+            elif slot.core is None:
+                r = 0
+            else:
+                r = slot.core.round
+                top = max(top, r)
+            low = r if low < 0 else min(low, r)
+        if top < 0:
             return g, 0  # no consensus: nothing carries a round
-        low = min(rounds)
-        if low > 0:
-            # Every round of a normal form is >= 0 and a step makes no round below one it read,
-            # so only when every robot is past round 0 may a message hold the oldest round.
-            low = min(low, min((m.round for link in g.links for m in link if isinstance(m, Msg)), default=low))
-        if max(live) - low > self.options.max_lag:
+        if low == 0:  # the common case: nothing to shift, and no ghost round below 0
+            return (None, 0) if top > self.options.max_lag else (g, 0)
+        # Every round of a normal form is >= 0 and a step makes no round below one it read,
+        # so only when every robot is past round 0 may a message hold the oldest round.
+        low = _oldest(g.links, low)
+        if top - low > self.options.max_lag:
             return None, 0
         k = self.k
         ghost = tuple(x for x in g.ghost if x[0] >= low)
@@ -714,10 +788,15 @@ class AsyncSystem:
         return _renamed(g, shift, shift % k, k, self.options.reorder), shift
 
 
-def _slot_round(slot: Slot) -> int:
-    if isinstance(slot, Down):
-        return slot.durable.round
-    return slot.core.round if slot.core is not None else 0
+def _oldest(links: tuple[tuple[Message, ...], ...], low: int) -> int:
+    """The oldest round among ``low`` and the messages' (none is below 0: stop at the first 0)."""
+    for link in links:
+        for m in link:
+            if isinstance(m, Msg) and m.round < low:
+                low = m.round
+                if low == 0:
+                    return 0
+    return low
 
 
 def _msg_key(m: Message) -> tuple[Any, ...]:
@@ -837,14 +916,10 @@ def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -
     if local and rot:
         turned: list[Budget] = list(local)
         for i, budget in enumerate(local):
-            noticed, suspicions, deaf = [0] * k, [0] * k, [False] * k
+            noticed = [0] * k
             for peer in range(k):
                 noticed[_rid(peer, rot, k)] = budget.noticed[peer]
-                suspicions[_rid(peer, rot, k)] = budget.suspicions[peer]
-                deaf[_rid(peer, rot, k)] = budget.deaf[peer]
-            turned[_rid(i, rot, k)] = budget._replace(
-                noticed=tuple(noticed), suspicions=tuple(suspicions), deaf=tuple(deaf)
-            )
+            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed))
         local = tuple(turned)
     return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit, local)
 

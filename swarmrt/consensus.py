@@ -84,11 +84,12 @@ still be computing behind a partition.  A robot that heard nothing of a round
 (every message of it lost) stays idle in the round before; it catches up with
 the first message of a later round, or with a ``STATUS`` as soon as it asks.
 Liveness also needs the failure detector to stop suspecting robots that can
-talk: two candidates that each see the other down while their messages still
-arrive start higher ballots at once, and can outbid each other for ever (safe,
-not live).  In the runtime a robot is seen down when its Zenoh liveliness
-token goes, with its session; the checker's pools cut a robot off from a peer
-it suspects without cause.
+talk: two candidates that each see the other down while their messages, or
+news of their ballots through a third robot, still arrive start higher ballots
+at once, and can outbid each other for ever (safe, not live).  In the runtime a
+robot is seen down when its Zenoh liveliness token goes, with its session; in
+the checker a partition is seen by every robot at once and cuts every message
+across it until the heal.
 """
 
 from __future__ import annotations

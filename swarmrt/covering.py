@@ -1,8 +1,9 @@
 """Covering search: exhaustive safety for systems whose message pools only ever help.
 
 A *monotone* system splits each state into a rest (what the verdicts read, and
-what every step depends on exactly) and message pools, one set per link, and
-has two properties:
+what every step depends on exactly) and its pools: a set of what only ever helps,
+the messages on their way (and, for the robots' fault budgets, each fault a robot
+may still perform), and has two properties:
 
 * M1 (more messages, more runs): if two states have the same rest and the pools
   of ``s`` are subsets of those of ``t``, every step of ``s`` either is a step of
@@ -39,11 +40,13 @@ from collections.abc import Hashable, Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from swarmrt.checker import Graph
+from swarmrt.checker import Graph, path_to
 
-__all__ = ["Covering", "MonotoneSystem", "explore_covering"]
+__all__ = ["Covering", "MonotoneSystem", "Pools", "covers", "explore_covering", "run_to"]
 
-Pools = tuple[frozenset[Any], ...]
+Pools = int
+"""The messages in a state's pools, as a set of bits: bit n stands for the system's n-th message
+(a link and what is on it).  An int keeps it small, and a subset test is two operations."""
 
 MAX_CLOSURE = 10_000  # rounds of closure for one state; a system that needs more is not finite
 
@@ -67,8 +70,12 @@ class Covering:
         return {"closure_steps": self.closure_steps, "covered_states": self.covered, "stored_states": self.stored}
 
 
-def _covers(big: Pools, small: Pools) -> bool:
-    return all(s <= b for s, b in zip(small, big, strict=True))
+def covers(big: Pools, small: Pools) -> bool:
+    """Every message of ``small`` is in ``big``."""
+    return small | big == big
+
+
+Found = tuple[Any, Any, Hashable, Pools]  # a step, the state it reaches, and that state split
 
 
 def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Graph, Covering]:
@@ -84,29 +91,35 @@ def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Gr
 
     def covered(key: Hashable, pools: Pools) -> int | None:
         for big, j in index.get(key, ()):
-            if _covers(big, pools):
+            if pools | big == big:
                 return j
         return None
 
-    def close(state: Any) -> tuple[Any, Hashable, Pools, tuple[Any, ...], list[tuple[Any, Any]]]:
+    def close(state: Any, key: Hashable, pools: Pools) -> tuple[Any, Pools, tuple[Any, ...], list[Found]]:
         added: list[Any] = []
         for _ in range(MAX_CLOSURE):
-            key, pools = system.split(state)
-            out = [(step, nxt) for step, nxt in system.successors(state) if nxt != state]
-            grow = []
-            for step, nxt in out:
+            out: list[Found] = []
+            grown: list[Any] = []
+            union = pools
+            for step, nxt in system.successors(state):
+                if nxt == state:
+                    continue
                 k2, p2 = system.split(nxt)
-                if k2 == key and _covers(p2, pools):
-                    grow.append((step, p2))
-            if not grow:
-                return state, key, pools, tuple(added), out
-            added.extend(step for step, _ in grow)
-            stats.closure_steps += len(grow)
-            union = tuple(frozenset().union(*cols) for cols in zip(pools, *(p for _, p in grow), strict=True))
-            state = system.with_pools(state, union)
+                if p2 | pools == p2 and k2 == key:  # a step that only adds messages
+                    grown.append(step)
+                    union |= p2
+                out.append((step, nxt, k2, p2))
+            if not grown:
+                return state, pools, tuple(added), out
+            added.extend(grown)
+            stats.closure_steps += len(grown)
+            pools = union
+            state = system.with_pools(state, pools)
         raise RuntimeError(f"the closure of a state did not end after {MAX_CLOSURE} rounds")
 
-    init, key, pools, added, out = close(system.initial_state())
+    first = system.initial_state()
+    init, pools, added, out = close(first, *system.split(first))
+    key = system.split(init)[0]
     order: list[Any] = [init]
     parent = [-1]
     via: list[Any] = [(None, added)]
@@ -114,19 +127,19 @@ def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Gr
     index[key] = [(pools, 0)]
     transitions = 0
     frontier = -1
-    stack: list[tuple[int, list[tuple[Any, Any]], int]] = [(0, out, 0)]
+    stack: list[tuple[int, list[Found], int]] = [(0, out, 0)]
     while stack:
         here, todo, at = stack[-1]
         if at == len(todo):
             stack.pop()
             continue
         stack[-1] = (here, todo, at + 1)
-        step, nxt = todo[at]
+        step, nxt, key, pools = todo[at]
         transitions += 1
-        j = covered(*system.split(nxt))
+        j = covered(key, pools)
         if j is None:
-            nxt, key, pools, added, out = close(nxt)
-            j = covered(key, pools)
+            nxt, pools, added, out = close(nxt, key, pools)
+            j = covered(key, pools) if added else None
             if j is None:
                 if max_states and len(order) >= max_states:
                     frontier = 0
@@ -137,7 +150,7 @@ def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Gr
                 via.append((step, added))
                 succ.append([])
                 # a stored state it covers need not be looked at again: it covers what that one covers
-                index[key] = [(p, i) for p, i in index.get(key, ()) if not _covers(pools, p)] + [(pools, j)]
+                index[key] = [(p, i) for p, i in index.get(key, ()) if p | pools != pools] + [(pools, j)]
                 stack.append((j, out, 0))
             else:
                 stats.covered += 1
@@ -146,3 +159,17 @@ def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Gr
         succ[here].append(j)
     stats.stored = len(order)
     return Graph(order, parent, via, succ, [False] * len(order), transitions, frontier), stats
+
+
+def run_to(graph: Graph, i: int) -> tuple[list[Any], list[bool]]:
+    """The run that reaches stored state ``i``: the root's closure, then each step and its closure.
+
+    The second list marks the closure steps (a replay may find one of them a stutter,
+    when an earlier step already sent what it adds).
+    """
+    steps: list[Any] = list(graph.via[0][1])
+    closure = [True] * len(steps)
+    for step, added in path_to(graph, i):
+        steps += [step, *added]
+        closure += [False] + [True] * len(added)
+    return steps, closure

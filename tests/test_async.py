@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -122,13 +123,16 @@ def _pooled_step(
     raise AssertionError(f"robot {robot} has no pooled step {kind} {other} {detail} in {g}")
 
 
-def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int) -> int:
+def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: int = 400_000) -> tuple[int, int]:
     """Walk every run of ``explicit`` (raw states, no normal form) beside a run of ``pooled`` that covers it.
 
-    Each explicit step is matched by the pooled steps that do the same: a delivery by a
-    delivery from the pool, a loss by nothing, a crash by the victim's crash and each
-    robot that was told suspecting it, a partition by the suspicions it causes, a heal
-    or a restart by the trust restored.  Returns the number of state pairs walked.
+    The pooled run starts with ``victim`` the robot that may crash; the explicit runs where
+    another crashes are left out.  Each explicit step is matched by the pooled steps that do
+    the same: a delivery by a delivery from the pool, a loss by nothing, a crash by the
+    victim's crash and each robot that was told suspecting it, a restart by the victim's
+    restart and the trust restored, a partition or a heal by the same.  Returns the number
+    of state pairs walked (breadth first; with ``pairs`` the walk stops there, else it must
+    end before), and how many of them are across a partition.
     """
     k = explicit.k
     e0, p0 = explicit.initial_state(), pooled.initial_state()
@@ -138,7 +142,9 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int) -> int:
     todo = deque(seen)
     while todo:
         e, p = todo.popleft()
-        assert len(seen) < 400_000
+        if len(seen) >= pairs:
+            assert pairs < 400_000, "the walk did not end"
+            break
         for step, e2 in explicit._raw_successors(e):
             if e2 is None or (step.kind == "crash" and step.robot != victim):
                 continue
@@ -155,17 +161,9 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int) -> int:
                     if step.robot in q.robots[j].core.down and step.robot not in e2.robots[j].core.down:  # type: ignore[union-attr]
                         q = _pooled_step(pooled, q, j, "trust", step.robot)
             elif step.kind in ("partition", "heal"):
-                mask = step.detail
-                assert isinstance(mask, int)
-                for a in range(k):
-                    for b in range(k):
-                        if a == b or (mask >> a) & 1 == (mask >> b) & 1 or not isinstance(q.robots[a], Robot):
-                            continue
-                        down = b in q.robots[a].core.down  # type: ignore[union-attr]
-                        if step.kind == "partition" and not down:
-                            q = _pooled_step(pooled, q, a, "suspect", b)
-                        elif step.kind == "heal" and down and b not in e2.robots[a].core.down:  # type: ignore[union-attr]
-                            q = _pooled_step(pooled, q, a, "trust", b)
+                same = [nxt for s2, nxt in pooled._network_steps(q) if (s2.kind, s2.detail) == (step.kind, step.detail)]
+                assert len(same) == 1 and same[0] is not None, (step, q)
+                q = same[0]
             elif step.kind == "lose" or _covers(e2, p, k):
                 pass  # nothing to do: the pools already hold what this step sent
             elif step.kind in ("deliver", "dup"):
@@ -176,7 +174,7 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int) -> int:
             if (e2, q) not in seen:
                 seen.add((e2, q))
                 todo.append((e2, q))
-    return len(seen)
+    return len(seen), sum(1 for e, _ in seen if e.cut)
 
 
 @pytest.mark.parametrize(
@@ -194,7 +192,16 @@ def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_po
     explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, **links, **faults))  # type: ignore[arg-type]
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, **faults))
     for victim in range(2) if faults.get("crash") else [0]:
-        assert _simulate(explicit, pooled, victim) > 1000
+        walked, across = _simulate(explicit, pooled, victim)
+        assert walked > 1000 and (across > 100 or not faults.get("partition"))
+
+
+def test_every_run_of_three_robots_with_a_partition_is_a_run_with_pools() -> None:
+    """At k=3 a partition has three cuts: the pooled run takes the explicit run's."""
+    explicit = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, loss=True, partition=1))
+    pooled = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1))
+    walked, across = _simulate(explicit, pooled, 0, pairs=15_000)
+    assert walked >= 15_000 and across > 2000
 
 
 def _uncached_steps(system: AsyncSystem, g: GState, i: int) -> list[tuple[object, GState]]:
@@ -237,41 +244,39 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
     assert checked > 4000 and (len(graph.order) == 3000 or graph.frontier < 0)
 
 
-def test_a_partition_lets_each_robot_suspect_each_peer_once_without_cause() -> None:
-    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1))
-    g = system.initial_state()
-
-    def suspects(state: GState, robot: int) -> set[int]:
-        return {s.other for s, nxt in system._robot_steps(state, robot) if s.kind == "suspect" and nxt is not None}
-
-    assert suspects(g, 0) == {1, 2}
-    g = _pooled_step(system, g, 0, "suspect", 1)
-    g = _pooled_step(system, g, 0, "trust", 1)
-    assert suspects(g, 0) == {2}  # a partition cuts robot 0 from robot 1 once: the heal ends it
-    g = _pooled_step(system, g, 0, "suspect", 2)
-    assert suspects(g, 0) == set() and suspects(g, 1) == {0, 2}
-
-
-def test_a_robot_hears_nothing_from_a_peer_it_suspects_without_cause_until_it_trusts_it_again() -> None:
-    """Across a partition nothing arrives; a crashed peer's late messages still may (so the pools stay finite)."""
-    system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, partition=1, crash=1))
-    g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (1, 0))  # 0 may crash
-    for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robot 1
+def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_once() -> None:
+    """A partition is a step of the network, as on the explicit links; a crash notice is each robot's own."""
+    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1))
+    g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (1, 0, 0))  # 0 may crash
+    for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robots 1 and 2
         g = _pooled_step(system, g, 0, "event")
         if g.links[1]:
             break
-    assert any(isinstance(m, Msg) and m.kind.name == "SYNC" for m in g.links[1])
+    assert any(isinstance(m, Msg) and m.kind.name == "SYNC" for m in g.links[1] + g.links[2])
 
-    def hears(state: GState) -> bool:
-        return any(s.kind == "dup" and s.other == 0 for s, nxt in system._robot_steps(state, 1) if nxt is not None)
+    def hears(state: GState, robot: int, src: int) -> bool:
+        return any(
+            s.kind == "dup" and s.other == src for s, nxt in system._robot_steps(state, robot) if nxt is not None
+        )
 
-    assert hears(g)
-    cut = _pooled_step(system, g, 1, "suspect", 0)
-    assert not hears(cut) and cut.local[1].deaf == (True, False)
-    assert hears(_pooled_step(system, cut, 1, "trust", 0))
+    def steps(state: GState, robot: int, kind: str) -> set[int]:
+        return {s.other for s, nxt in system._robot_steps(state, robot) if s.kind == kind and nxt is not None}
+
+    cuts = {s.detail: nxt for s, nxt in system._network_steps(g)}
+    assert set(cuts) == {0b001, 0b011, 0b101}  # every cut; robot 0's side is the mask
+    cut = cuts[0b011]  # {0, 1} | {2}
+    assert cut is not None and cut.links == g.links  # the pools keep what crosses: it may arrive after the heal
+    assert [set(r.core.down) for r in cut.robots] == [{2}, {2}, {0, 1}]  # type: ignore[union-attr]
+    assert hears(cut, 1, 0) and not hears(cut, 2, 0)
+    assert steps(cut, 2, "trust") == set()  # the heal tells it, not its own pace
+    assert [s.kind for s, _ in system._network_steps(cut)] == ["heal"]
+    healed = next(nxt for _, nxt in system._network_steps(cut))
+    assert healed is not None and healed.cut == 0 and all(not r.core.down for r in healed.robots)  # type: ignore[union-attr]
+    assert hears(healed, 2, 0) and list(system._network_steps(healed)) == []  # one partition only
     crashed = _pooled_step(system, g, 0, "crash")
+    assert steps(crashed, 1, "suspect") == {0} == steps(crashed, 2, "suspect")  # each notices when it likes
     noticed = _pooled_step(system, crashed, 1, "suspect", 0, "crashed")
-    assert hears(noticed) and noticed.local[1].deaf == (False, False)
+    assert hears(noticed, 1, 0) and steps(noticed, 1, "trust") == {0}  # a crashed peer's late messages may arrive
 
 
 def _views(order: list[GState]) -> set[object]:
@@ -301,40 +306,50 @@ def test_the_covering_search_reaches_every_meta_state_of_the_full_graph_in_fewer
 
 def test_every_state_the_covering_search_stores_is_reached_by_its_run() -> None:
     """A stored state is a closure: its step and closure steps, replayed, reach it (so counterexamples are real)."""
-    from swarmrt.checker import path_to
-    from swarmrt.covering import explore_covering
+    from swarmrt.covering import explore_covering, run_to
 
     system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1))
     graph, _ = explore_covering(system, max_states=400)
     for i in range(0, len(graph.order), 7):
-        flat, closure = list(graph.via[0][1]), [True] * len(graph.via[0][1])
-        for step, added in path_to(graph, i):
-            flat += [step, *added]
-            closure += [False] + [True] * len(added)
-        run = system.replay(flat, closure)
+        run = system.replay(*run_to(graph, i))
         last = run[-1][1] if run else system.initial_state()
         assert system.canonical(last)[0] == graph.order[i]
 
 
-def test_more_messages_in_the_pools_allow_every_step_of_fewer() -> None:
-    """M1 of swarmrt.covering on the real semantics: drop one message, and each step is matched or covered."""
-    from swarmrt.covering import _covers, explore_covering
+def _fewer(big: GState, messages: bool) -> Iterator[GState]:
+    """``big`` with one message fewer in a pool (if ``messages``), or one crash fewer left to a robot."""
+    for at, link in enumerate(big.links if messages else ()):
+        for m in link[:2]:
+            fewer = list(big.links)
+            fewer[at] = tuple(x for x in link if x != m)
+            yield big._replace(links=tuple(fewer))
+    for i, budget in enumerate(big.local):
+        if budget.crashes:
+            yield big._replace(local=(*big.local[:i], budget._replace(crashes=budget.crashes - 1), *big.local[i + 1 :]))
+
+
+def test_more_messages_in_the_pools_and_more_crashes_left_allow_every_step_of_fewer() -> None:
+    """M1 of swarmrt.covering on the real semantics: take a message or a crash away, and each step is matched or
+    covered."""
+    from swarmrt.covering import covers, explore_covering
 
     system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1, partition=1))
     graph, _ = explore_covering(system, max_states=600)
-    checked = 0
-    for big in graph.order[1::5]:
-        for at, link in enumerate(big.links):
-            for m in link[:2]:
-                fewer = list(big.links)
-                fewer[at] = tuple(x for x in link if x != m)
-                small = big._replace(links=tuple(fewer))
-                bigger = [system.split(h) for _, h in system.successors(big)] + [system.split(big)]
-                for _, h in system.successors(small):
-                    key, pools = system.split(h)
-                    assert any(k2 == key and _covers(p2, pools) for k2, p2 in bigger), (small, h)
-                    checked += 1
-    assert checked > 1000
+    # and the states of a search without crashes, each robot in turn given one to spare
+    spared = explore_covering(AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, partition=1)))[0]
+    more = [g._replace(local=system._budgets(share)) for g in spared.order[::3] for share in ((1, 0), (0, 1))]
+    checked, budgets = 0, 0
+    for n, big in enumerate(graph.order[1::5] + more):
+        bigger = [system.split(h) for _, h in system.successors(big)] + [system.split(big)]
+        for small in _fewer(big, messages=n % 2 == 0):
+            key, pools = system.split(small)
+            assert any(k2 == key and covers(p2, pools) for k2, p2 in bigger[-1:]), "big covers small"
+            budgets += small.links == big.links
+            for _, h in system.successors(small):
+                key, pools = system.split(h)
+                assert any(k2 == key and covers(p2, pools) for k2, p2 in bigger), (small, h)
+                checked += 1
+    assert checked > 1000 and budgets > 500
 
 
 def test_the_covering_search_keeps_the_safety_verdicts() -> None:

@@ -41,11 +41,15 @@ class Race:
     def is_progress(self, step: str) -> bool:
         return False
 
-    def split(self, s: S) -> tuple[tuple[str, str], tuple[frozenset[str], ...]]:
-        return (s.a, s.b), (s.pool,)
+    def __init__(self) -> None:
+        self.names: list[str] = []  # message n is pool bit n
 
-    def with_pools(self, s: S, pools: tuple[frozenset[str], ...]) -> S:
-        return s._replace(pool=pools[0])
+    def split(self, s: S) -> tuple[tuple[str, str], int]:
+        self.names += sorted(m for m in s.pool if m not in self.names)
+        return (s.a, s.b), sum(1 << self.names.index(m) for m in s.pool)
+
+    def with_pools(self, s: S, pools: int) -> S:
+        return s._replace(pool=frozenset(m for n, m in enumerate(self.names) if pools >> n & 1))
 
 
 def _one_robot_at_a_time(system: Race) -> set[S]:

@@ -24,13 +24,18 @@ from swarmrt.spec import load_spec
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 
 
-POOLED: list[tuple[int, dict[str, int]]] = [(2, {"partition": 1}), (2, {"crash": 1}), (3, {})]
+POOLED: list[tuple[int, dict[str, int]]] = [
+    (2, {"partition": 1}),
+    (2, {"crash": 1}),
+    (2, {"crash": 1, "partition": 1}),
+    (3, {}),
+]
 
 
 def _pooled(job: tuple[int, dict[str, int]]) -> tuple[str, bool]:
     k, extra = job
     corrected = load_spec(SPECS / "paper_corrected.yaml")
-    pooled = AsyncOptions(rounds=1, pool=True, crash=extra.get("crash", 0), partition=extra.get("partition", 0))
+    pooled = AsyncOptions(rounds=1, pool=True, **extra)
     r = check_async(corrected, robots=k, options=pooled)
     search = "complete" if r.extra["complete"] else "bounded"
     line = (
