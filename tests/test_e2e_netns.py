@@ -69,7 +69,8 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
         try:
             inj = Injector(t, load_key(str(s.key_file), {}), s.swarm, K).start()
             s.wait_started()
-            heard = inj.wait_connected(timeout=10)
+            # with loss in the kernel, TCP retransmits the sessions' setup and the heartbeats: allow for it
+            heard = inj.wait_connected(timeout=30)
             assert heard == set(range(K)), f"the operator heard only robots {sorted(heard)} across the namespaces"
             if faults == "app":
                 assert inj.send(Fault("net-loss", "loss", p=LOSS)) == []
