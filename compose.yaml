@@ -107,6 +107,8 @@ services:
       - /runs/${SWARMRT_SWARM:-compose}
       - --window-ms
       - "5.0"
+      - --hold-ms
+      - "2000.0"
       - --stall-s
       - "60.0"
 
@@ -140,6 +142,8 @@ services:
       - ${SWARMRT_VARIANT:-correct}
       - --start-at
       - ${SWARMRT_START_AT:-0}
+      - --await-supervisor
+      - "30.0"
       - --world
 
   robot-1:
@@ -172,6 +176,8 @@ services:
       - ${SWARMRT_VARIANT:-correct}
       - --start-at
       - ${SWARMRT_START_AT:-0}
+      - --await-supervisor
+      - "30.0"
       - --world
 
   robot-2:
@@ -204,6 +210,8 @@ services:
       - ${SWARMRT_VARIANT:-correct}
       - --start-at
       - ${SWARMRT_START_AT:-0}
+      - --await-supervisor
+      - "30.0"
       - --world
 
   dashboard:

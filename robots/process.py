@@ -181,6 +181,19 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", default=".", help="where the log, the durable record and the stats go")
     p.add_argument("--start-at", type=int, default=0, help="wall time (ns since epoch) at which the FSM starts")
     p.add_argument("--variant", default="correct", choices=[v.value for v in Variant])
+    p.add_argument(
+        "--pulse-ms",
+        type=float,
+        default=20.0,
+        help="while no transition is published, send a CLOCK pulse (the supervisor's watermark) this often (0: none)",
+    )
+    p.add_argument(
+        "--await-supervisor",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="publish the boot and start the FSM only once the supervisor is seen, waiting at most S seconds",
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until signalled)")
     p.add_argument(
         "--fsync",
@@ -208,6 +221,9 @@ def run(args: argparse.Namespace) -> int:
     k = args.robots or spec.robots
     if not (0 <= args.id < k):
         raise UsageError(f"--id {args.id}: must be between 0 and {k - 1} for a swarm of {k}")
+    for flag, value in (("--pulse-ms", args.pulse_ms), ("--await-supervisor", args.await_supervisor)):
+        if not value >= 0:
+            raise UsageError(f"{flag} {value}: must be >= 0")
     profile = load_profile(args.substrate, spec, args.sub)
     env_model = parse_env_overrides(EnvModel(speed=profile.speed), args.env)
     key = load_key(args.key_file, os.environ)
@@ -256,7 +272,9 @@ def run(args: argparse.Namespace) -> int:
         post=clock.post,
         sink=lambda rec: recorder.write(TRANSITION_TOPIC, rec, rec["wall_ns"]),
         variant=Variant(args.variant),
-        config=NodeConfig(start_at_ns=args.start_at),
+        config=NodeConfig(
+            start_at_ns=args.start_at, pulse_s=args.pulse_ms / 1000, await_supervisor_s=args.await_supervisor
+        ),
         seed=args.seed,
     )
 

@@ -467,6 +467,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         zenoh_mode=args.zenoh_mode or "",
         zenoh_connect=args.zenoh_connect or [],
         window_ms=args.window_ms,
+        hold_ms=args.hold_ms,
         stall_s=args.stall_s,
         world=args.world,
         record_video=args.record_video or "",
@@ -517,6 +518,12 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--swarm", help="swarm id (default: derived from design, substrate, seed)")
     p.add_argument("--run-dir", help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)")
     p.add_argument("--window-ms", type=float, default=5.0, help="the supervisor's HLC reorder window")
+    p.add_argument(
+        "--hold-ms",
+        type=float,
+        default=2000.0,
+        help="the supervisor waits for every live robot's stream (its CLOCK pulses) this long at most (0: not)",
+    )
     p.add_argument("--stall-s", type=float, help="the supervisor's stall threshold (default 10 s; 60 s with --world)")
     p.add_argument("--world", action="store_true", help="run the pymunk world server: the whole mission")
     p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")

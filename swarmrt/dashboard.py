@@ -569,7 +569,7 @@ class Model:
 
     def on_message(self, env: Envelope, now: float) -> None:
         """A protocol message seen on ``msg/<n>`` or ``bcast``: out for its sender, in for its receivers."""
-        if env.kind in (MsgKind.TRANSITION, MsgKind.STATS, MsgKind.VERDICT, MsgKind.FAULT):
+        if env.kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS, MsgKind.VERDICT, MsgKind.FAULT):
             return
         self._seen(now)
         bucket = math.floor(now / self.bucket_s)

@@ -61,6 +61,8 @@ class UpOptions:
     zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
     start_delay: float | None = None  # seconds between launch and the FSMs' start
     window_ms: float = 5.0
+    hold_ms: float = 2000.0  # the supervisor holds a transition until every live robot's stream is past it
+    await_supervisor_s: float = 30.0  # a robot publishes its boot only once it sees the supervisor (at most this)
     stall_s: float | None = None  # default: 10 s, or 60 s in the world (episodes take longer)
     quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
     world: bool = False  # run the pymunk world server and put the robots in its arena
@@ -110,6 +112,9 @@ class Swarm:
             raise UsageError("--record-video needs --world (the video is the world seen from above)")
         if opts.duration < 0:
             raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
+        for flag, ms in (("--window-ms", opts.window_ms), ("--hold-ms", opts.hold_ms)):
+            if not ms >= 0:
+                raise UsageError(f"{flag} {ms:g}: must be >= 0 milliseconds")
         n = self.k + (2 if opts.world else 1)
         for what, v in (("hosts", opts.hosts), ("wrap", opts.wrap)):
             if v and len(v) != n:
@@ -152,7 +157,7 @@ class Swarm:
         cmd = [sys.executable, "-m", "swarmrt", "supervise", "--spec", self.spec_path, "--robots", str(self.k)]
         cmd += ["--swarm", self.swarm, "--key-file", str(self.key_file), "--run-dir", str(self.run_dir)]
         stall = o.stall_s if o.stall_s is not None else (60.0 if o.world else 10.0)
-        cmd += ["--window-ms", str(o.window_ms), "--stall-s", str(stall)]
+        cmd += ["--window-ms", str(o.window_ms), "--hold-ms", str(o.hold_ms), "--stall-s", str(stall)]
         if o.quiet:
             cmd.append("--quiet")
         return cmd + self._zenoh_args(0)
@@ -176,7 +181,7 @@ class Swarm:
         cmd = [sys.executable, "-m", "robots", "--id", str(robot), "--spec", self.spec_path, "--robots", str(self.k)]
         cmd += ["--substrate", o.substrate, "--seed", str(o.seed), "--swarm", self.swarm]
         cmd += ["--key-file", str(self.key_file), "--run-dir", str(self.run_dir), "--variant", o.variant]
-        cmd += ["--start-at", str(self.start_at_ns)]
+        cmd += ["--start-at", str(self.start_at_ns), "--await-supervisor", str(o.await_supervisor_s)]
         for s in o.sub:
             cmd += ["--sub", s]
         for e in o.env:

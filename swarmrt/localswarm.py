@@ -15,7 +15,7 @@ from typing import Any
 from swarmrt.clock import VirtualClock
 from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, Environment, EnvModel
-from swarmrt.messages import Opener, Sealer, generate_key
+from swarmrt.messages import MsgKind, Opener, Sealer, generate_key
 from swarmrt.monitor import Monitor, Verdict, event_of
 from swarmrt.node import MemoryStore, NodeConfig, RobotNode
 from swarmrt.spec import Spec
@@ -121,7 +121,11 @@ class LocalSwarm:
         self.verdicts.extend(self.monitor.tick(self.clock.wall_ns()))
 
     def _on_state(self, key: str, payload: bytes) -> None:
-        self.monitor.submit(event_of(self.opener.open(payload), self.clock.wall_ns()))
+        env = self.opener.open(payload)
+        if env.kind is MsgKind.CLOCK:
+            self.monitor.clock(env.sender, env.body["restarts"], (env.hlc.wall, env.hlc.logical))
+            return
+        self.monitor.submit(event_of(env, self.clock.wall_ns()))
 
     def _on_presence(self, key: str, alive: bool) -> None:
         robot = keys.robot_of(key)

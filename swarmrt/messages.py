@@ -24,7 +24,7 @@ body      a map whose schema depends on ``kind`` (below)
 Who may send what (anything else is ``bad-sender`` / ``bad-receiver``):
 
 * consensus kinds and ``PLAIN``: robot -> robot or ``BROADCAST``;
-* ``TRANSITION`` and ``STATS``: robot -> ``SUPERVISOR`` or ``BROADCAST``;
+* ``TRANSITION``, ``CLOCK`` and ``STATS``: robot -> ``SUPERVISOR`` or ``BROADCAST``;
 * ``VERDICT``: ``SUPERVISOR`` -> anyone;
 * ``FAULT``: ``OPERATOR`` or ``SUPERVISOR`` -> anyone.
 
@@ -40,6 +40,9 @@ below that name a robot, a round or a ballot part may use -1 for "none".
 * ``PLAIN``: ``channel: str (1..64)``, ``data: PATHVALUE``;
 * ``TRANSITION``: ``src, dst, label: str (1..64)``, ``master: int``, ``path: PATHVALUE``,
   ``restarts: int >= 0``, ``step: int >= 0``;
+* ``CLOCK`` (on the robot's state key, while it has no transition to publish): ``restarts: int >= 0``,
+  ``step: int >= 0``: the robot's incarnation and its transitions so far.  Its HLC is a watermark:
+  every transition stamped before it has been published, so the supervisor need wait no longer for them;
 * ``VERDICT``: ``verdict: str (1..64)``, ``text: str (<= 2048)``, ``robots: [int >= 0] (<= 256)``,
   ``round: int``, ``start: [wall, logical]``, ``end: [wall, logical] | nil``;
 * ``FAULT``: ``action: str (1..64)``, ``args: {str (1..64): nil|bool|int|float|str (<= 1024)}`` (<= 32);
@@ -174,6 +177,7 @@ class MsgKind(enum.IntEnum):
     STATUS = 9
     PLAIN = 20  # a message on a spec channel that no consensus block owns
     TRANSITION = 30  # a robot FSM transition, for the supervisor
+    CLOCK = 31  # a robot's watermark on its state key: no transition stamped before its HLC is still to come
     STATS = 35  # a robot's heartbeat: its counters, links and the faults in force
     VERDICT = 40  # from the supervisor
     FAULT = 50  # from an operator's fault-injection tool
@@ -408,6 +412,7 @@ _SCHEMAS: dict[MsgKind, dict[str, _Check]] = {
         "restarts": _count,
         "step": _count,
     },
+    MsgKind.CLOCK: {"restarts": _count, "step": _count},
     MsgKind.VERDICT: {
         "verdict": _name,
         "text": lambda v, w: _str(v, w, 0, TEXT_MAX),
@@ -448,7 +453,7 @@ def _check_body(kind: MsgKind, body: object) -> dict[str, Any]:
 
 
 def _robot_kind(kind: MsgKind) -> bool:
-    return kind in CONSENSUS_KINDS or kind in (MsgKind.PLAIN, MsgKind.TRANSITION, MsgKind.STATS)
+    return kind in CONSENSUS_KINDS or kind in (MsgKind.PLAIN, MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS)
 
 
 def _sender_may(kind: MsgKind, sender: int) -> bool:
@@ -460,7 +465,7 @@ def _sender_may(kind: MsgKind, sender: int) -> bool:
 
 
 def _receiver_may(kind: MsgKind, receiver: int) -> bool:
-    if kind in (MsgKind.TRANSITION, MsgKind.STATS):
+    if kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS):
         return receiver in (SUPERVISOR, BROADCAST)
     if _robot_kind(kind):
         return receiver >= 0 or receiver == BROADCAST

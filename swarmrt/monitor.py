@@ -18,6 +18,20 @@ ordered at ``(now_ns, 0)``.  Deferred checks are items of the same stream, at
 deadline, so the verdicts depend on the HLC order of the inputs only, not on how
 they were batched or when :meth:`Monitor.tick` ran.
 
+A window alone is not enough on a real network: a transition that TCP has to
+retransmit arrives hundreds of milliseconds late, after later transitions of
+other robots were applied, and the meta-state judged at those would be one that
+never existed (a master still "finding" after it sent its path).  So, with
+``hold_ns`` > 0, an item is also held until every robot that could still send
+something stamped before it has gone past it: each robot's stream arrives in
+order (one reliable publisher), so the highest key heard from a robot -- a
+transition, or a ``CLOCK`` pulse it sends while it has nothing to publish
+(:meth:`Monitor.clock`) -- is a watermark for all it has yet to send.  Robots
+whose liveliness is lost are not waited for, and no item waits longer than
+``hold_ns`` past its stamp (a silent robot delays the verdicts by that much at
+most, then the window rule applies).  ``hold_ns`` = 0 (the default, for the
+simulator's in-order bus) keeps the window rule alone.
+
 What is checked
 ---------------
 * the meta-state (each live robot's current state) against the spec's
@@ -254,10 +268,12 @@ class Monitor:
         window_ns: int = 5_000_000,
         stall_ns: int = 10_000_000_000,
         grace_ns: int = 2_000_000_000,
+        hold_ns: int = 0,
     ) -> None:
         self.spec = spec
         self.k = robots
         self.window_ns = window_ns
+        self.hold_ns = hold_ns
         self.stall_ns = stall_ns
         self.grace_ns = grace_ns
         self.cons = spec.consensus
@@ -270,6 +286,9 @@ class Monitor:
         self._inc_top: dict[int, tuple[int, HLC | None]] = {}  # robot -> (incarnation, highest key pushed in it)
         self._inc_floor: dict[int, tuple[int, HLC | None]] = {}  # robot -> (incarnation, highest key before it)
         self._seq = 0
+        self._stream: list[HLC | None] = [None] * robots  # per robot: the highest key heard (event or pulse)
+        self._heard: set[int] = set()  # robots heard from (an event, a pulse or liveliness)
+        self._gone: set[int] = set()  # robots whose liveliness is lost, as told (not yet applied)
         self._out: list[Verdict] = []
         self._counts: dict[str, int] = dict.fromkeys(KINDS, 0)
         self._last_hlc: HLC | None = None
@@ -327,7 +346,50 @@ class Monitor:
         if norm is None:
             return
         wall, logical = self._program_order(norm)
+        self._heard_to(norm.robot, (wall, logical))
         self._push(wall, logical, norm.robot, norm.step, norm)
+
+    def clock(self, robot: object, restarts: object, hlc: object) -> None:
+        """Robot ``robot`` (incarnation ``restarts``) has published every transition stamped before ``hlc``.
+
+        A watermark (a robot's ``CLOCK`` pulse): with ``hold_ns``, an item is applied only once every
+        robot heard from and not gone has a watermark at or past its key.  A pulse of an incarnation
+        already superseded says nothing of the current one and is ignored.
+        """
+        if not (
+            isinstance(robot, int)
+            and _is_int(robot)
+            and 0 <= robot < self.k
+            and isinstance(restarts, int)
+            and _is_int(restarts)
+            and restarts >= 0
+            and isinstance(hlc, tuple)
+            and len(hlc) == 2
+            and all(_is_int(x) for x in hlc)
+        ):
+            self._bad_input(f"clock pulse of robot {robot!r} (incarnation {restarts!r}) at {hlc!r}")
+            return
+        cur = self._inc_top.get(robot)
+        if cur is not None and restarts < cur[0]:
+            return
+        self._heard_to(robot, (hlc[0], hlc[1]))
+
+    def _heard_to(self, robot: int, key: HLC) -> None:
+        self._heard.add(robot)
+        top = self._stream[robot]
+        if top is None or key > top:
+            self._stream[robot] = key
+
+    def _streams_past(self, wall: int, logical: int, own: int) -> bool:
+        """Whether every robot that could still send something stamped before (wall, logical) has gone past it."""
+        key = (wall, logical)
+        for r in self._heard:
+            if r == own or r in self._gone:
+                continue
+            top = self._stream[r]
+            if top is None or top < key:
+                return False
+        return True
 
     def _program_order(self, e: Event) -> HLC:
         """The key ``e`` is ordered by: its HLC, but never before its robot's earlier incarnations' events.
@@ -356,10 +418,15 @@ class Monitor:
 
     def robot_up(self, robot: int, now_ns: int) -> None:
         """Robot ``robot``'s liveliness token appeared."""
+        if _is_int(robot) and 0 <= robot < self.k:
+            self._heard.add(robot)
+            self._gone.discard(robot)
         self._presence(robot, True, now_ns)
 
     def robot_down(self, robot: int, now_ns: int) -> None:
         """Robot ``robot``'s liveliness token disappeared."""
+        if _is_int(robot) and 0 <= robot < self.k:
+            self._gone.add(robot)
         self._presence(robot, False, now_ns)
 
     def tick(self, now_ns: int) -> list[Verdict]:
@@ -380,8 +447,17 @@ class Monitor:
     # ------------------------------------------------------------------ queries
 
     def next_release_ns(self) -> int | None:
-        """The wall time of the earliest buffered item (it is released at that + ``window_ns``), or None."""
-        return self._heap[0][0] if self._heap else None
+        """The wall time of the earliest buffered item (it is released at that + ``window_ns``), or None.
+
+        An item held for a robot's stream (see ``hold_ns``) counts as stamped ``hold_ns - window_ns``
+        later: new input may release it sooner, and that input says so itself.
+        """
+        if not self._heap:
+            return None
+        wall, logical, own = self._heap[0][0], self._heap[0][1], self._heap[0][2]
+        if self.hold_ns and not self._streams_past(wall, logical, own):
+            return wall + max(0, self.hold_ns - self.window_ns)
+        return wall
 
     def meta_state(self) -> tuple[str | None, ...]:
         return tuple(self._state)
@@ -441,7 +517,11 @@ class Monitor:
 
     def _release(self, now_ns: int, *, everything: bool) -> None:
         heap = self._heap
+        hold = self.hold_ns
         while heap and (everything or now_ns - heap[0][0] >= self.window_ns):
+            wall, logical, own = heap[0][0], heap[0][1], heap[0][2]
+            if not everything and hold and now_ns - wall < hold and not self._streams_past(wall, logical, own):
+                break
             *_, item = heapq.heappop(heap)
             if isinstance(item, Event):
                 self._apply_event(item, now_ns)

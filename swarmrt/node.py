@@ -27,6 +27,16 @@ the code the checker explored.  The node only supplies the world around it:
 * **observability** -- every transition is published on ``robot/<n>/state``
   (a sealed TRANSITION envelope) and handed to the local recorder, *before* the
   messages it causes are sent, so the supervisor's HLC order respects causality.
+  While a robot has no transition to publish it sends a ``CLOCK`` pulse on the
+  same key every ``pulse_s``: a watermark that tells the supervisor nothing
+  stamped earlier is still to come from it (:class:`swarmrt.monitor.Monitor`'s
+  ``hold_ns``), so a transition held up in the network is not judged out of order;
+* **waiting for the supervisor** -- with ``await_supervisor_s``, the robot joins
+  the bus (subscriptions and liveliness token) but publishes its boot and starts
+  its FSM only once it sees the supervisor's liveliness token (or the wait is
+  over): Zenoh keeps no history, so a transition published before the link to
+  the supervisor is up would be lost to it.  A robot that starts late is only a
+  slow robot to its peers, an interleaving the checker explored.
 
 Within one robot every input runs to completion on the clock's thread; the
 transport's handlers only post work to it.
@@ -104,6 +114,8 @@ class NodeConfig:
     start_at_ns: int = 0  # wall time at which the FSM starts (0: at once), so that a swarm starts together
     mailbox: int = 64  # plain-channel messages kept per channel while the robot cannot receive them
     stats_s: float = 1.0  # the heartbeat period (0: none)
+    pulse_s: float = 0.0  # the CLOCK pulse period while no transition is published (0: none)
+    await_supervisor_s: float = 0.0  # how long to wait for the supervisor before the boot (0: not at all)
 
     def timer_s(self, timer: Timer) -> float:
         return {Timer.RETRY: self.retry_s, Timer.WAIT: self.wait_s, Timer.RESYNC: self.resync_s}[timer]
@@ -169,6 +181,11 @@ class RobotNode:
         self.fault_log: list[dict[str, Any]] = []
         self._fault_timer: Handle | None = None
         self._stats_timer: Handle | None = None
+        self._pulse_timer: Handle | None = None
+        self._published_at = 0.0  # clock time of the last frame on the state key
+        self._booted = False
+        self._await_timer: Handle | None = None
+        self._boot_effects: tuple[Any, ...] = ()
 
     def _hlc_wall(self) -> int:
         return self.clock.wall_ns() + self.skew_ns
@@ -191,11 +208,53 @@ class RobotNode:
         self.transport.subscribe(keys.FAULT_NET, self._on_fault_sample)
         self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.transport.declare_presence(keys.alive(self.me))
+        self._boot_effects = effects
+        if self.config.await_supervisor_s > 0:
+            self.transport.watch_presence(keys.SUPERVISOR_ALIVE, self._on_supervisor)
+            self._await_timer = self.clock.call_later(self.config.await_supervisor_s, self._no_supervisor)
+        else:
+            self._boot()
+
+    def _on_supervisor(self, key: str, alive: bool) -> None:
+        if alive:
+            self.post(self._boot)
+
+    def _no_supervisor(self) -> None:
+        if not self._booted and not self.stopped:
+            log.warning(
+                "robot %d: no supervisor seen within %.1f s; starting without it (it may miss the first transitions)",
+                self.me,
+                self.config.await_supervisor_s,
+            )
+            self._boot()
+
+    def _boot(self) -> None:
+        if self._booted or self.stopped:
+            return
+        self._booted = True
+        if self._await_timer is not None:
+            self._await_timer.cancel()
         state = self.spec.states[self.robot.state]
         self._publish(Moved(state, state, "boot", self._round()))
+        effects, self._boot_effects = self._boot_effects, ()
         self._effects(effects)
+        for peer in sorted(self.alive):  # the peers seen while waiting
+            self._tell_presence(peer)
         delay = max(0.0, (self.config.start_at_ns - self.clock.wall_ns()) / 1e9) if self.config.start_at_ns else 0.0
         self.clock.call_later(delay, self._begin)
+        if self.config.pulse_s > 0:
+            self._pulse_timer = self.clock.call_later(self.config.pulse_s, self._pulse)
+
+    def _pulse(self) -> None:
+        if self.stopped:
+            return
+        if self.clock.now() - self._published_at >= self.config.pulse_s:
+            body = {"restarts": self.restarts, "step": self.step}
+            frame = self.sealer.seal(BROADCAST, MsgKind.CLOCK, self._round(), self.hlc.now(), body)
+            self.transport.publish(keys.state(self.me), frame)
+            self._published_at = self.clock.now()
+            self.stats["pulses"] += 1
+        self._pulse_timer = self.clock.call_later(self.config.pulse_s, self._pulse)
 
     def _begin(self) -> None:
         if self.stopped:
@@ -220,7 +279,7 @@ class RobotNode:
         for h in self.timers.values():
             h.cancel()
         self.timers.clear()
-        for extra in (self._fault_timer, self._stats_timer):
+        for extra in (self._fault_timer, self._stats_timer, self._pulse_timer, self._await_timer):
             if extra is not None:
                 extra.cancel()
         if close:
@@ -253,6 +312,9 @@ class RobotNode:
             return None
 
     def _on_frame(self, frame: bytes) -> None:
+        if not self._booted:  # still waiting for the supervisor: as if not on the bus yet (peers retransmit)
+            self.stats["before-boot"] += 1
+            return
         env = self._open(frame, "message")
         if env is None:
             return
@@ -311,7 +373,8 @@ class RobotNode:
         if self.stopped:
             return
         self.alive[peer] = alive
-        self._tell_presence(peer)
+        if self._booted:
+            self._tell_presence(peer)
 
     def _tell_presence(self, peer: int) -> None:
         """Tell the core whether ``peer`` is up: alive by liveliness and not across a partition."""
@@ -627,6 +690,7 @@ class RobotNode:
                 }
             )
         self.transport.publish(keys.state(self.me), frame)
+        self._published_at = self.clock.now()
         self.step += 1
         self.stats["transitions"] += 1
 

@@ -6,7 +6,9 @@ It subscribes to every robot's transitions (``robot/*/state``) and to their
 liveliness tokens (``robot/*/alive``), opens and checks each envelope (forged
 or replayed ones are rejected and counted), and feeds them to the pure
 :class:`swarmrt.monitor.Monitor`, which orders them by HLC within a reorder
-window and checks the spec's invariants, the consensus (one master per round,
+window -- holding each one, ``--hold-ms`` at most, until every live robot's
+stream has passed it (the robots' ``CLOCK`` pulses on the same keys are the
+watermarks) -- and checks the spec's invariants, the consensus (one master per round,
 every follower on its master's path, consistent queues), stalls, crashes and
 rejoins.  Each verdict is published on ``verdict`` (a sealed VERDICT envelope),
 logged, and recorded in ``supervisor.mcap``; at the end (SIGINT/SIGTERM or
@@ -30,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.clock import WallClock
-from swarmrt.errors import SwarmError
+from swarmrt.errors import SwarmError, UsageError
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
 from swarmrt.monitor import Monitor, Verdict, event_of
@@ -90,6 +92,13 @@ class Supervisor:
             self.counts["rejected"] += 1
             if self.log.warning(r.reason, "supervisor rejected a message (%s): %s", r.reason, r.detail):
                 self._event({"kind": "rejected", "reason": r.reason, "detail": r.detail[:200]})
+            return
+        if env.kind is MsgKind.CLOCK and 0 <= env.sender < self.k:
+            self.counts["pulses"] += 1
+            self.monitor.clock(env.sender, env.body["restarts"], (env.hlc.wall, env.hlc.logical))
+            pending = self.monitor.next_release_ns()
+            if pending is not None:  # an item held for this robot's stream may go now
+                self._schedule(pending)
             return
         if env.kind is not MsgKind.TRANSITION or not (0 <= env.sender < self.k):
             self.counts["rejected"] += 1
@@ -202,6 +211,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
     p.add_argument("--run-dir", default=".")
     p.add_argument("--window-ms", type=float, default=5.0, help="HLC reorder window")
+    p.add_argument(
+        "--hold-ms",
+        type=float,
+        default=2000.0,
+        help="hold a transition until every live robot's stream has passed it (their CLOCK pulses), "
+        "for at most this long (0: the window alone)",
+    )
     p.add_argument("--stall-s", type=float, default=10.0, help="no progress for this long while robots live: stall")
     p.add_argument("--grace-s", type=float, default=2.0, help="how long a deferred consensus check may wait")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until signalled)")
@@ -227,11 +243,15 @@ def run(args: argparse.Namespace) -> int:
     key = load_key(args.key_file, os.environ)
     run_dir = Path(args.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    for flag, value in (("--window-ms", args.window_ms), ("--hold-ms", args.hold_ms)):
+        if not value >= 0:
+            raise UsageError(f"{flag} {value}: must be a number of milliseconds >= 0")
     clock = WallClock()
     monitor = Monitor(
         spec,
         k,
         window_ns=int(args.window_ms * 1e6),
+        hold_ns=int(args.hold_ms * 1e6),
         stall_ns=int(args.stall_s * 1e9),
         grace_ns=int(args.grace_s * 1e9),
     )

@@ -9,7 +9,7 @@ Key-expression layout (relative to ``swarm/<id>/``)
 ==========================  ===========================================================
 ``msg/<n>``                 protocol messages to robot n (sealed envelopes, RELIABLE, BLOCK)
 ``bcast``                   protocol messages to every robot (sealed envelopes, RELIABLE, BLOCK)
-``robot/<n>/state``         robot n's FSM transitions (sealed envelopes), for the supervisor
+``robot/<n>/state``         robot n's FSM transitions and CLOCK pulses (sealed envelopes), for the supervisor
 ``robot/<n>/alive``         robot n's liveliness token (presence)
 ``robot/<n>/stats``         robot n's heartbeat, about once a second: counters, per-link delivery, faults in force
 ``supervisor/alive``        the supervisor's liveliness token

@@ -70,7 +70,7 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
             inj = Injector(t, load_key(str(s.key_file), {}), s.swarm, K).start()
             s.wait_started()
             # with loss in the kernel, TCP retransmits the sessions' setup and the heartbeats: allow for it
-            heard = inj.wait_connected(timeout=30)
+            heard = inj.wait_connected(timeout=30, expect=set(range(K)))
             assert heard == set(range(K)), f"the operator heard only robots {sorted(heard)} across the namespaces"
             if faults == "app":
                 assert inj.send(Fault("net-loss", "loss", p=LOSS)) == []
@@ -89,8 +89,9 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
             lab.clear(i)
     summary = s.summary()
     report = Path(summary["report"]).read_text()
-    verdicts = {v["verdict"] for v in json.loads(report)["verdicts"]}
-    summary["verdict_kinds"] = verdicts
+    verdicts = json.loads(report)["verdicts"]
+    summary["verdict_kinds"] = {v["verdict"] for v in verdicts}
+    summary["safety_verdicts"] = [f"{v['verdict']}: {v['text']}" for v in verdicts if v["verdict"] in SAFETY]
     summary["kernel_dropped"] = dropped
     return summary
 
@@ -98,7 +99,7 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
 def test_kernel_faults_and_emulated_faults_give_the_same_verdicts(lab: NetnsLab, tmp_path: Path) -> None:
     runs = {f: _run(lab, tmp_path / f, CORRECTED, "physical", 16, f, seed=21) for f in ("kernel", "app")}
     for f, s in runs.items():
-        assert not safety_violated(s), (f, s["illegal_intervals"])
+        assert not safety_violated(s), (f, s["safety_verdicts"])
         assert s["rounds_completed"] >= 2, (f, s["rounds_completed"])
         assert not (s["verdict_kinds"] & SAFETY), (f, s["verdict_kinds"])
     # the faults really happened: the kernel dropped packets, the robots dropped messages

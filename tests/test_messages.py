@@ -102,6 +102,7 @@ VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
         "restarts": 0,
         "step": 4,
     },
+    MsgKind.CLOCK: {"restarts": 2, "step": 9},
     MsgKind.VERDICT: {
         "verdict": "ok",
         "text": "all good",
@@ -128,6 +129,7 @@ ROUTE: dict[MsgKind, tuple[int, int]] = {
     **{k: (1, BROADCAST) for k in CONSENSUS_KINDS},
     MsgKind.PLAIN: (0, 2),
     MsgKind.TRANSITION: (3, SUPERVISOR),
+    MsgKind.CLOCK: (1, SUPERVISOR),
     MsgKind.VERDICT: (SUPERVISOR, BROADCAST),
     MsgKind.FAULT: (OPERATOR, 4),
     MsgKind.STATS: (2, BROADCAST),
@@ -206,6 +208,7 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             "step": COUNT,
         }
     ),
+    MsgKind.CLOCK: st.fixed_dictionaries({"restarts": COUNT, "step": COUNT}),
     MsgKind.VERDICT: st.fixed_dictionaries(
         {
             "verdict": NAMES,
@@ -254,7 +257,7 @@ def envelopes(draw: st.DrawFn) -> tuple[MsgKind, int, int, int, Hlc, dict[str, A
     if kind in CONSENSUS_KINDS or kind is MsgKind.PLAIN:
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.integers(-1, ROBOTS - 1))
-    elif kind in (MsgKind.TRANSITION, MsgKind.STATS):
+    elif kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS):
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.sampled_from([SUPERVISOR, BROADCAST]))
     elif kind is MsgKind.VERDICT:
@@ -502,6 +505,8 @@ def test_bad_sender_and_bad_receiver() -> None:
     for receiver in (ROBOTS, 1000, -4, 2**64 - 1):
         assert reason(o, raw_frame(fields(MsgKind.SYNC, receiver=receiver))) == "bad-receiver"
     assert reason(o, raw_frame(fields(MsgKind.TRANSITION, receiver=0))) == "bad-receiver"
+    assert reason(o, raw_frame(fields(MsgKind.CLOCK, receiver=0))) == "bad-receiver"
+    assert reason(o, raw_frame(fields(MsgKind.CLOCK, sender=SUPERVISOR))) == "bad-sender"
     assert reason(o, raw_frame(fields(MsgKind.SYNC, receiver=SUPERVISOR))) == "bad-receiver"
     assert o.accepted == 0
 
@@ -779,6 +784,7 @@ CHECK_OF: dict[MsgKind, dict[str, str]] = {
         "restarts": "count",
         "step": "count",
     },
+    MsgKind.CLOCK: {"restarts": "count", "step": "count"},
     MsgKind.VERDICT: {
         "verdict": "name",
         "text": "text",
@@ -806,7 +812,7 @@ BAD_FIELD: dict[int, list[Any]] = {
     1: ["other", "", SWARM + "x", SWARM.upper(), SWARM.encode(), 7, None, "x" * 100, [SWARM]],
     2: [ROBOTS, ROBOTS + 1, 1000, BROADCAST, -4, -(2**40), 2**64 - 1, INT64_MIN, True, False, 1.5, "0", None],
     3: [ROBOTS, ROBOTS + 7, -4, INT64_MIN, 2**64 - 1, True, "1", None, [1], 0.0],
-    4: [0, 10, 19, 21, 29, 31, 39, 41, 49, 51, 255, -1, 2**64 - 1, True, 1.0, "SYNC", None],
+    4: [0, 10, 19, 21, 29, 32, 39, 41, 49, 51, 255, -1, 2**64 - 1, True, 1.0, "SYNC", None],
     5: [-2, INT64_MIN, 2**63, 2**64 - 1, True, 0.5, "3", None],
     6: [-1, INT64_MIN, 1.0, True, None, "e", [EPOCH]],
     7: [0, -1, INT64_MIN, True, 1.0, None, "1"],
@@ -934,7 +940,7 @@ class Fuzzer:
                 f[10][rng.choice(["extra", "Ballot", "", "master ", "x" * 64])] = rng.choice([0, None, "v"])
             elif r < 0.94:  # a route that kind may not take
                 group = "robot" if kind not in (MsgKind.VERDICT, MsgKind.FAULT) else kind.name.lower()
-                to_supervisor = kind in (MsgKind.TRANSITION, MsgKind.STATS)
+                to_supervisor = kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS)
                 if to_supervisor or (group == "robot" and rng.random() < 0.5):
                     f[3] = rng.choice([0, 4, OPERATOR] if to_supervisor else [SUPERVISOR, OPERATOR])
                 else:

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from swarmrt.consensus import Decision, Msg, Role, Send, Variant
 from swarmrt.executor import Executor, Moved, Robot
-from swarmrt.monitor import DISAGREEMENTS, KINDS, Event, Monitor, Verdict
+from swarmrt.monitor import DISAGREEMENTS, HLC, KINDS, Event, Monitor, Verdict
 from swarmrt.spec import load_spec
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -778,3 +778,134 @@ def test_a_restarted_robots_events_never_sort_before_its_previous_incarnations()
     out += mon.finish(int(3000 * MS))
     assert [v for v in findings(out) if v.verdict in ("lost-event", *DISAGREEMENTS)] == [], findings(out)
     assert mon.summary()["rounds_completed"] == 1
+
+
+# --------------------------------------------------------------------------- watermarks: held-up transitions
+
+
+def _arrivals(
+    mon: Monitor, items: list[tuple[float, str, object]], until: float, step: float = 1.0
+) -> list[tuple[float, Verdict]]:
+    """Feed (arrival ms, "event" | "pulse" | "down", payload) in arrival order, ticking every ``step`` ms.
+
+    Returns each verdict with the time of the tick (or finish) that produced it.
+    """
+    out: list[tuple[float, Verdict]] = []
+    todo = sorted(items, key=lambda it: it[0])
+    t = 0.0
+    i = 0
+    while t <= until:
+        while i < len(todo) and todo[i][0] <= t:
+            _, what, x = todo[i]
+            if what == "event":
+                assert isinstance(x, Event)
+                mon.submit(x)
+            elif what == "pulse":
+                assert isinstance(x, tuple)
+                mon.clock(*x)
+            else:
+                assert isinstance(x, int)
+                mon.robot_down(x, int(t * MS))
+            i += 1
+        out += [(t, v) for v in mon.tick(int(t * MS))]
+        t += step
+    out += [(until, v) for v in mon.finish(int(until * MS))]
+    return out
+
+
+def _pulses(robots: tuple[int, ...], until: float, every: float = 25.0) -> list[tuple[float, int, HLC]]:
+    return [(n * every, r, (int(n * every * MS), 0)) for r in robots for n in range(1, int(until / every) + 1)]
+
+
+def test_a_master_path_held_up_in_the_network_is_not_judged_after_the_next_masters_start() -> None:
+    # What a run over a lossy kernel network showed: robot 2 leads round 0 and sends its path at 4 ms,
+    # but TCP retransmits that frame and it (with all robot 2 sent after it) reaches the supervisor at
+    # 300 ms.  Meanwhile robot 0 leads round 1 and enters path finding at 9 ms.  Judged at 9 ms with
+    # only the window, robot 2 is still "finding": an illegal meta-state that never existed.
+    tr = Trace()
+    for r in range(3):
+        tr.boot(r, 0)
+    tr.corrected_round(0, 2, 0.0)  # robot 2's path at 4 ms, everyone's "transported" at 6 ms
+    tr.move(0, "idle", "detection", "locate", 7, 1)
+    tr.move(0, "detection", "consensus", "detect", 8, 1)
+    tr.move(0, "consensus", "path_finding", "sync!", 9, 1)
+    tr.move(1, "idle", "awaiting_path", "sync?", 10, 1)
+    tr.move(0, "path_finding", "path_following", "path!", 40, 1, 0, ("p", 1))
+    tr.move(1, "awaiting_path", "path_following", "path?", 41, 1, 0, ("p", 1))
+
+    def late(robot: int, stamp: float) -> float:
+        return 300.0 if robot == 2 and 4 <= stamp < 290 else stamp + 1.0  # one stream, in order
+
+    items: list[tuple[float, str, object]] = [(late(e.robot, e.hlc[0] / MS), "event", e) for e in tr.events]
+    items += [(late(r, t), "pulse", (r, 0, h)) for t, r, h in _pulses((0, 1, 2), 500)]
+
+    def run(hold_ms: float) -> list[str]:
+        mon = Monitor(CORRECTED, 3, window_ns=WINDOW, hold_ns=int(hold_ms * MS))
+        for r in range(3):
+            mon.robot_up(r, 0)
+        out = [v.verdict for _, v in _arrivals(mon, items, 600)]
+        assert mon.summary()["rounds_completed"] == 2
+        return out
+
+    assert "illegal-meta-state" in run(0)  # the window alone: the false verdict
+    held = run(2000)
+    assert [k for k in held if k in ("illegal-meta-state", "lost-event", *DISAGREEMENTS)] == [], held
+
+
+def test_a_silent_robot_holds_the_verdicts_back_for_hold_ns_at_most_and_a_gone_one_not_at_all() -> None:
+    tr = flawed_race()  # two path finders from 25 ms (robots 0 and 1); robot 2 takes a path at 61 ms
+    events: list[tuple[float, str, object]] = [(e.hlc[0] / MS + 1, "event", e) for e in tr.events]
+    events_no2 = [it for it in events if not (isinstance(it[2], Event) and it[2].robot == 2 and it[2].step > 0)]
+    hold = 500.0
+
+    def first_illegal(extra: list[tuple[float, str, object]]) -> float:
+        mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
+        for r in range(3):
+            mon.robot_up(r, 0)
+        out = _arrivals(mon, events + extra, 1000)
+        return min(t for t, v in out if v.verdict == "illegal-meta-state")
+
+    pulses01 = [(t + 1, "pulse", (r, 0, h)) for t, r, h in _pulses((0, 1), 1000)]
+    pulses = [(t + 1, "pulse", (r, 0, h)) for t, r, h in _pulses((0, 1, 2), 1000)]
+    # robot 2's next transition (61 ms) tells that its stream has passed 25 ms
+    assert 61 + 1 <= first_illegal(pulses01) <= 61 + 2
+    # robot 2 silent after its boot, alive: the episode starting at 25 ms waits for it, hold_ns at most ...
+    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
+    for r in range(3):
+        mon.robot_up(r, 0)
+    out = _arrivals(mon, [*events_no2, *pulses01], 1000)
+    assert 25 + hold <= min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + hold + 2
+    # ... and not once its pulses show that it has passed 25 ms
+    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
+    for r in range(3):
+        mon.robot_up(r, 0)
+    out = _arrivals(mon, [*events_no2, *pulses], 1000)
+    assert min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + 25 + 2
+    # a robot whose liveliness is gone is not waited for: the window rule alone
+    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
+    for r in range(3):
+        mon.robot_up(r, 0)
+    out = _arrivals(mon, [*events_no2, (5.0, "down", 2), *pulses01], 1000)
+    assert min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + 1 + 5 + 1
+
+
+def test_clock_pulses_of_a_superseded_incarnation_say_nothing_and_bad_ones_are_counted() -> None:
+    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=500 * MS)
+    tr = Trace()
+    tr.boot(0, 0)
+    tr.boot(1, 0, restarts=1)
+    for e in tr.events:
+        mon.submit(e)
+    mon.tick(10 * MS)  # the boots are applied
+    mon.clock(1, 0, (100 * MS, 0))  # incarnation 0 of robot 1 is superseded: no watermark from it
+    mon.clock(0, 0, (100 * MS, 0))
+    tr2 = Trace()
+    e = tr2.move(0, "idle", "detection", "locate", 50)
+    mon.submit(replace(e, step=1))
+    assert mon.next_release_ns() == 50 * MS + 500 * MS - WINDOW  # held for robot 1's stream
+    mon.clock(1, 1, (60 * MS, 0))
+    assert mon.next_release_ns() == 50 * MS  # robot 1's stream is past it now
+    for bad in ((5, 0, (1, 0)), (0, -1, (1, 0)), ("0", 0, (1, 0)), (0, 0, (1,)), (True, 0, (1, 0)), (0, 0, [1, 0])):
+        mon.clock(*bad)
+    out = mon.finish(int(200 * MS))
+    assert sum(v.verdict == "bad-event" for v in out) == 6

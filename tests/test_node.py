@@ -6,6 +6,7 @@ behaviour exactly (same seed, same run) and reach corner cases at chosen instant
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -151,3 +152,57 @@ def test_environment_overrides_change_the_model_and_name_bad_values():
     for bad, says in [("locate", "KEY=VALUE"), ("speed=-1", "> 0"), ("transported=1,x", "MEAN,STD")]:
         with pytest.raises(UsageError, match=says):
             parse_env_overrides(EnvModel(), [bad])
+
+
+def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_it_has_nothing_to_publish(caplog):
+    from swarmrt.messages import Opener
+    from swarmrt.node import NodeConfig
+
+    config = NodeConfig(pulse_s=0.025, await_supervisor_s=5.0)
+    s = LocalSwarm(CORRECTED, load_profile("physical", CORRECTED), seed=4, config=config)
+    frames: list[tuple[float, int, MsgKind, tuple[int, int], dict]] = []
+    opener = Opener(s.key, s.swarm, s.k)
+
+    def seen(key, payload):
+        env = opener.open(payload)
+        frames.append((s.clock.now(), env.sender, env.kind, (env.hlc.wall, env.hlc.logical), dict(env.body)))
+
+    watch = MemoryTransport(s.bus, s.swarm)
+    watch.subscribe(keys.ALL_STATES, seen)
+    s.start()
+    s.run_for(1.0)
+    assert frames == []  # no supervisor yet: nothing published (it would be lost to it over Zenoh)
+    watch.declare_presence(keys.SUPERVISOR_ALIVE)
+    s.run_for(4.0)
+    for r in range(s.k):
+        mine = [f for f in frames if f[1] == r]
+        assert mine[0][2] is MsgKind.TRANSITION and mine[0][4]["label"] == "boot" and mine[0][0] >= 1.0
+        # one ordered stream: HLCs never go back, and a pulse's step counts the transitions before it
+        assert all(a[3] <= b[3] for a, b in itertools.pairwise(mine))
+        steps = 0
+        for _, _, kind, _, body in mine:
+            if kind is MsgKind.CLOCK:
+                assert body["step"] == steps
+            else:
+                steps += 1
+        # never two pulse periods without a frame, and pulses only where there was nothing else to send
+        times = [f[0] for f in mine]
+        assert max(b - a for a, b in itertools.pairwise(times)) <= 2 * 0.025 + 1e-9
+        assert sum(f[2] is MsgKind.CLOCK for f in mine) <= 4.0 / 0.025 + 1
+    summary = s.finish()
+    assert summary["rounds_completed"] >= 1 and summary["illegal_meta_states"] == 0
+    assert summary["bad_events"] == 0
+
+    # no supervisor at all: the robot boots when the wait is over, and says so
+    config = NodeConfig(await_supervisor_s=0.5)
+    s = LocalSwarm(CORRECTED, load_profile("physical", CORRECTED), robots=2, seed=4, config=config)
+    opener = Opener(s.key, s.swarm, s.k)
+    frames.clear()
+    watch = MemoryTransport(s.bus, s.swarm)
+    watch.subscribe(keys.ALL_STATES, seen)
+    with caplog.at_level("WARNING", logger="swarmrt.node"):  # other tests may quieten "swarmrt"
+        s.start()
+        s.run_for(1.0)
+    assert sorted(f[1] for f in frames if f[4].get("label") == "boot") == [0, 1]
+    assert min(f[0] for f in frames) >= 0.5
+    assert "no supervisor seen within 0.5 s" in caplog.text

@@ -30,9 +30,11 @@ Items (``--only`` takes their names; the baseline always runs):
 ``supervisor``  the supervisor's verdict delay (decoded -> applied) at 8 robots x 100 transitions/s: only
                 the supervisor process runs; this process publishes sealed TRANSITION envelopes walking
                 valid cycles of the flawed design, with liveliness tokens, staggered so that at most one
-                robot is in path_finding; with the default 5 ms reorder window and with 1 ms, each twice
-                (``--supervisor-repeats``), with the supervisor's queue before decoding (its recorded
-                arrival time minus the HLC wall) to tell a busy loop from the window.
+                robot is in path_finding; with the default 5 ms reorder window and hold (each
+                transition waits until every robot's stream is past it), with the window alone, and
+                with a 1 ms window, each twice (``--supervisor-repeats``), with the supervisor's queue
+                before decoding (its recorded arrival time minus the HLC wall) to tell a busy loop from
+                the window.
 ``detect``      how long the supervisor takes to see a killed robot (SIGKILL, 5 times: restarted from its durable
                 record and back in the swarm in between; the median) and a frozen one (SIGSTOP,
                 bounded by the Zenoh link lease): the ``crash`` verdict's start HLC in supervisor.mcap
@@ -563,10 +565,19 @@ def walk(robot: int, k: int) -> Iterator[tuple[str, str, str, int, Any]]:
 
 
 def bench_supervisor_once(
-    base: Path, window_ms: float, seconds: float, k: int = 8, rate: float = 100.0, run: int = 0
+    base: Path,
+    window_ms: float,
+    seconds: float,
+    k: int = 8,
+    rate: float = 100.0,
+    run: int = 0,
+    hold_ms: float = UpOptions.hold_ms,
 ) -> dict[str, Any]:
-    name = f"supervisor-w{window_ms:g}-{run + 1}"
-    s = Swarm(UpOptions(spec=FLAWED, robots=k, substrate="physical", run_dir=str(base / name), window_ms=window_ms))
+    name = f"supervisor-w{window_ms:g}-h{hold_ms:g}-{run + 1}"
+    opts = UpOptions(
+        spec=FLAWED, robots=k, substrate="physical", run_dir=str(base / name), window_ms=window_ms, hold_ms=hold_ms
+    )
+    s = Swarm(opts)
     s.ports = free_tcp_ports(k + 1)
     cmd = s.supervisor_cmd()
     logf = open(s.run_dir / "supervisor.log", "ab")  # noqa: SIM115 - closed in finally
@@ -641,6 +652,7 @@ def bench_supervisor_once(
     d = report.get("verdict_delay_ms", {})
     return {
         "window_ms": window_ms,
+        "hold_ms": hold_ms,
         "robots": k,
         "rate_per_robot": rate,
         "seconds": seconds,
@@ -654,7 +666,7 @@ def bench_supervisor_once(
         "rejected": report.get("rejected"),
         "crashes": report.get("crashes"),
         "stopped_by": s.stopped_by.get("supervisor"),
-        "target": "p99 < 10 ms",
+        "target": "p99 < 10 ms with the window alone; the hold adds up to one period of the slowest stream",
     }
 
 
@@ -669,13 +681,17 @@ def arrival_lag(run_dir: Path) -> dict[str, Any]:
 
 
 def bench_supervisor(base: Path, quick: bool, repeats: int) -> dict[str, Any]:
-    """Each window ``repeats`` times, alternating: the p99 depends on the disk's fsync latency of the moment."""
+    """Each setting ``repeats`` times, alternating: the p99 depends on the disk's fsync latency of the moment.
+
+    The settings: the default (5 ms window, each transition held until every robot's stream is past
+    it, 2 s at most), the window alone (no hold: the baseline), and a 1 ms window with the hold.
+    """
     seconds = 4.0 if quick else 10.0
     out: dict[str, Any] = {}
     for rep in range(repeats):
-        for w in (5.0, 1.0):
-            r = bench_supervisor_once(base, w, seconds, run=rep)
-            runs = out.setdefault(f"window_{w:g}ms", {"runs": []})
+        for w, h in ((5.0, UpOptions.hold_ms), (5.0, 0.0), (1.0, UpOptions.hold_ms)):
+            r = bench_supervisor_once(base, w, seconds, run=rep, hold_ms=h)
+            runs = out.setdefault(f"window_{w:g}ms_hold_{h:g}ms", {"runs": []})
             runs["runs"].append(r)
             p99s = [x["verdict_delay_ms"].get("p99") for x in runs["runs"]]
             runs["p99_ms_each"] = p99s
@@ -683,7 +699,7 @@ def bench_supervisor(base: Path, quick: bool, repeats: int) -> dict[str, Any]:
             d = r["verdict_delay_ms"]
             row(
                 "supervisor",
-                f"window {w:g} ms (run {rep + 1}): verdict delay p50 / p99",
+                f"window {w:g} ms, hold {h:g} ms (run {rep + 1}): verdict delay p50 / p99",
                 f"{fmt(d.get('p50'))} / {fmt(d.get('p99'))}",
                 f"max {fmt(d.get('max'))}, n={d.get('n')}; queue before decoding p99 "
                 f"{fmt(r['arrival_lag_ms']['p99'])}; illegal {r['illegal_meta_states']}, lost {r['lost_events']}, "

@@ -94,13 +94,19 @@ class Injector:
             (self.alive.add if alive else self.alive.discard)(robot)
             self.changed.notify_all()
 
-    def wait_connected(self, timeout: float = 10.0) -> set[int]:
-        """Until every live robot's heartbeat was heard (or the timeout); the robots heard of."""
+    def wait_connected(self, timeout: float = 10.0, expect: set[int] | None = None) -> set[int]:
+        """Until the heartbeat of every robot in ``expect`` was heard (default: every live one seen so far),
+        or the timeout; the robots heard of.
+
+        Pass ``expect`` when every robot should be there: a robot whose link to this process is not up
+        yet is not seen live either, so the default does not wait for it.
+        """
         deadline = time.monotonic() + timeout
         with self.changed:
             while time.monotonic() < deadline:
                 heard = {r for r, (at, _) in self.faults.items() if time.monotonic() - at < 3.0}
-                if self.alive and self.alive <= heard:
+                want = self.alive if expect is None else expect
+                if want and want <= heard:
                     return heard
                 self.changed.wait(min(0.1, max(0.0, deadline - time.monotonic())))
             return {r for r, (at, _) in self.faults.items() if time.monotonic() - at < 3.0}
