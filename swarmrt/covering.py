@@ -36,7 +36,9 @@ a run: its ``via`` is the step from its parent and the closure steps after it.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Iterable
+import gc
+from collections.abc import Hashable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -78,6 +80,23 @@ def covers(big: Pools, small: Pools) -> bool:
 Found = tuple[Any, Any, Hashable, Pools]  # a step, the state it reaches, and that state split
 
 
+@contextmanager
+def no_cyclic_gc() -> Iterator[None]:
+    """Python's cyclic collector off for the block (and back on after, if it was on).
+
+    A search holds millions of tuples that are never garbage, and each full collection
+    walks them all: at 200,000 stored states of the k=3 partition search, 15% of the time.
+    A cycle made meanwhile is collected once the collector is back on.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Graph, Covering]:
     """Depth-first search of the closures of ``system``'s states, skipping covered ones.
 
@@ -86,6 +105,11 @@ def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Gr
     lists the stored states that reach or cover each successor.  With ``max_states``
     the search stops once it has stored that many, and ``frontier`` is 0.
     """
+    with no_cyclic_gc():
+        return _explore(system, max_states)
+
+
+def _explore(system: MonotoneSystem, max_states: int) -> tuple[Graph, Covering]:
     stats = Covering()
     index: dict[Hashable, list[tuple[Pools, int]]] = {}
 

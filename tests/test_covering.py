@@ -122,3 +122,33 @@ def test_a_state_budget_stops_the_search_and_says_it_is_incomplete() -> None:
     graph, stats = explore_covering(Race(), max_states=2)
     assert len(graph.order) == 2 and graph.frontier == 0 and stats.stored == 2
     assert explore_covering(Race())[0].frontier == -1
+
+
+def test_the_search_runs_without_the_cyclic_collector_and_leaves_it_as_it_found_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import gc
+
+    monkeypatch.setattr(covering, "MAX_CLOSURE", 50)
+
+    seen: list[bool] = []
+
+    class Watched(Race):
+        def successors(self, s: S) -> Iterator[tuple[str, Any]]:
+            seen.append(gc.isenabled())
+            yield from super().successors(s)
+
+    was = gc.isenabled()
+    try:
+        for before in (True, False):
+            (gc.enable if before else gc.disable)()
+            seen.clear()
+            explore_covering(Watched())
+            assert seen and not any(seen)
+            assert gc.isenabled() is before
+        gc.enable()
+        with pytest.raises(RuntimeError):  # back on after an error too
+            explore_covering(Chatter())
+        assert gc.isenabled()
+    finally:
+        (gc.enable if was else gc.disable)()

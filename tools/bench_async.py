@@ -8,19 +8,25 @@ The ``pool`` rows model loss, duplication and reordering as message pools
 theirs, in fewer states, and only their safety verdicts are judged; they use
 the covering search (``swarmrt.covering``: closures and covered states skipped)
 except in the row "pool every state", the baseline that stores every state.
+The row "pool+partition 1 (gc on)" is "pool+partition 1" with Python's cyclic
+collector left on during the search (as before the search turned it off): the
+baseline for that saving, measured in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import resource
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarmrt.asynccheck import check_async  # noqa: E402 -- runnable as a script from a checkout
+from swarmrt import covering  # noqa: E402 -- runnable as a script from a checkout
+from swarmrt.asynccheck import check_async  # noqa: E402
 from swarmrt.asyncsem import AsyncOptions  # noqa: E402
 from swarmrt.spec import load_spec  # noqa: E402
 
@@ -37,8 +43,19 @@ FAULTS: dict[str, dict[str, object]] = {
     "pool every state": {"pool": True, "reduce": False},
     "pool+crash 1": {"pool": True, "crash": 1},
     "pool+partition 1": {"pool": True, "partition": 1},
+    "pool+partition 1 (gc on)": {"pool": True, "partition": 1},  # the collector left on: the baseline
     "pool+all": {"pool": True, "crash": 1, "partition": 1},
 }
+
+
+@contextlib.contextmanager
+def _collector_left_on() -> Iterator[None]:
+    saved = covering.no_cyclic_gc
+    covering.no_cyclic_gc = contextlib.nullcontext  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        covering.no_cyclic_gc = saved
 
 
 def main() -> int:
@@ -50,20 +67,24 @@ def main() -> int:
     args = parser.parse_args()
     spec = load_spec(ROOT / "robots" / "specs" / "paper_corrected.yaml")
     print(f"corrected design, rounds={args.rounds}, channel bound 2, max lag 2, budget {args.max_states} states")
-    head = f"{'k':>2} {'faults':<16} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
+    head = f"{'k':>2} {'faults':<24} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
     print(head + "  verdicts")
     for k in range(2, args.max_k + 1):
         for name, faults in FAULTS.items():
             if args.only and name not in args.only.split(","):
                 continue
             opts = AsyncOptions(rounds=args.rounds, max_states=args.max_states, **faults)  # type: ignore[arg-type]
-            r = check_async(spec, robots=k, options=opts)
+            if name.endswith("(gc on)"):
+                with _collector_left_on():
+                    r = check_async(spec, robots=k, options=opts)
+            else:
+                r = check_async(spec, robots=k, options=opts)
             verdict = ", ".join(n for n, bad in r.verdicts().items() if bad) or "clean"
             if r.extra.get("liveness_judged") is False:
                 verdict += " (safety)"
             search = "complete" if r.extra["complete"] else "bounded"
             rate = r.states / r.seconds if r.seconds else 0.0
-            row = f"{k:>2} {name:<16} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
+            row = f"{k:>2} {name:<24} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
             print(f"{row}  {verdict}", flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MB")
