@@ -16,7 +16,7 @@ from swarmrt.clock import VirtualClock
 from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, Environment, EnvModel
 from swarmrt.messages import MsgKind, Opener, Sealer, generate_key
-from swarmrt.monitor import Monitor, Verdict, event_of
+from swarmrt.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.node import MemoryStore, NodeConfig, RobotNode
 from swarmrt.spec import Spec
 from swarmrt.substrate import Profile, Substrate
@@ -123,7 +123,7 @@ class LocalSwarm:
     def _on_state(self, key: str, payload: bytes) -> None:
         env = self.opener.open(payload)
         if env.kind is MsgKind.CLOCK:
-            self.monitor.clock(env.sender, env.body["restarts"], (env.hlc.wall, env.hlc.logical))
+            self.monitor.clock(*pulse_of(env))
             return
         self.monitor.submit(event_of(env, self.clock.wall_ns()))
 

@@ -69,7 +69,7 @@ import heapq
 import math
 from collections.abc import Hashable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeGuard
 
 from swarmrt.messages import Envelope
 from swarmrt.spec import Invariant, Spec
@@ -82,6 +82,7 @@ __all__ = [
     "Monitor",
     "Verdict",
     "event_of",
+    "pulse_of",
 ]
 
 HLC = tuple[int, int]  # (wall ns, logical)
@@ -214,7 +215,7 @@ class _Stat:
         return math.sqrt(self.m2 / (self.n - 1)) if self.n > 1 else 0.0
 
 
-def _is_int(x: object) -> bool:
+def _is_int(x: object) -> TypeGuard[int]:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
@@ -357,10 +358,8 @@ class Monitor:
         already superseded says nothing of the current one and is ignored.
         """
         if not (
-            isinstance(robot, int)
-            and _is_int(robot)
+            _is_int(robot)
             and 0 <= robot < self.k
-            and isinstance(restarts, int)
             and _is_int(restarts)
             and restarts >= 0
             and isinstance(hlc, tuple)
@@ -380,16 +379,19 @@ class Monitor:
         if top is None or key > top:
             self._stream[robot] = key
 
-    def _streams_past(self, wall: int, logical: int, own: int) -> bool:
-        """Whether every robot that could still send something stamped before (wall, logical) has gone past it."""
-        key = (wall, logical)
+    def _held(self, entry: tuple[int, int, int, int, int, _Item]) -> bool:
+        """Whether the heap entry waits for a robot's stream: one that could still send something stamped
+        before it (heard from, not gone, not the entry's own robot) has not gone past it."""
+        if not self.hold_ns:
+            return False
+        key, own = (entry[0], entry[1]), entry[2]
         for r in self._heard:
             if r == own or r in self._gone:
                 continue
             top = self._stream[r]
             if top is None or top < key:
-                return False
-        return True
+                return True
+        return False
 
     def _program_order(self, e: Event) -> HLC:
         """The key ``e`` is ordered by: its HLC, but never before its robot's earlier incarnations' events.
@@ -454,10 +456,8 @@ class Monitor:
         """
         if not self._heap:
             return None
-        wall, logical, own = self._heap[0][0], self._heap[0][1], self._heap[0][2]
-        if self.hold_ns and not self._streams_past(wall, logical, own):
-            return wall + max(0, self.hold_ns - self.window_ns)
-        return wall
+        wall = self._heap[0][0]
+        return wall + max(0, self.hold_ns - self.window_ns) if self._held(self._heap[0]) else wall
 
     def meta_state(self) -> tuple[str | None, ...]:
         return tuple(self._state)
@@ -517,10 +517,8 @@ class Monitor:
 
     def _release(self, now_ns: int, *, everything: bool) -> None:
         heap = self._heap
-        hold = self.hold_ns
         while heap and (everything or now_ns - heap[0][0] >= self.window_ns):
-            wall, logical, own = heap[0][0], heap[0][1], heap[0][2]
-            if not everything and hold and now_ns - wall < hold and not self._streams_past(wall, logical, own):
+            if not everything and now_ns - heap[0][0] < self.hold_ns and self._held(heap[0]):
                 break
             *_, item = heapq.heappop(heap)
             if isinstance(item, Event):
@@ -977,6 +975,11 @@ class Monitor:
             self._swarm_round(),
             self._mark,
         )
+
+
+def pulse_of(env: Envelope) -> tuple[int, int, HLC]:
+    """The arguments of :meth:`Monitor.clock` for a robot's CLOCK envelope (already opened and checked)."""
+    return env.sender, int(env.body["restarts"]), (env.hlc.wall, env.hlc.logical)
 
 
 def event_of(env: Envelope, arrived_ns: int) -> Event:

@@ -35,7 +35,7 @@ from swarmrt.clock import WallClock
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
-from swarmrt.monitor import Monitor, Verdict, event_of
+from swarmrt.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.ratelog import RateLog
 from swarmrt.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
 from swarmrt.spec import load_spec
@@ -95,7 +95,7 @@ class Supervisor:
             return
         if env.kind is MsgKind.CLOCK and 0 <= env.sender < self.k:
             self.counts["pulses"] += 1
-            self.monitor.clock(env.sender, env.body["restarts"], (env.hlc.wall, env.hlc.logical))
+            self.monitor.clock(*pulse_of(env))
             pending = self.monitor.next_release_ns()
             if pending is not None:  # an item held for this robot's stream may go now
                 self._schedule(pending)

@@ -858,35 +858,23 @@ def test_a_silent_robot_holds_the_verdicts_back_for_hold_ns_at_most_and_a_gone_o
     events_no2 = [it for it in events if not (isinstance(it[2], Event) and it[2].robot == 2 and it[2].step > 0)]
     hold = 500.0
 
-    def first_illegal(extra: list[tuple[float, str, object]]) -> float:
+    def first_illegal(items: list[tuple[float, str, object]]) -> float:
         mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
         for r in range(3):
             mon.robot_up(r, 0)
-        out = _arrivals(mon, events + extra, 1000)
+        out = _arrivals(mon, items, 1000)
         return min(t for t, v in out if v.verdict == "illegal-meta-state")
 
     pulses01 = [(t + 1, "pulse", (r, 0, h)) for t, r, h in _pulses((0, 1), 1000)]
     pulses = [(t + 1, "pulse", (r, 0, h)) for t, r, h in _pulses((0, 1, 2), 1000)]
     # robot 2's next transition (61 ms) tells that its stream has passed 25 ms
-    assert 61 + 1 <= first_illegal(pulses01) <= 61 + 2
+    assert 61 + 1 <= first_illegal(events + pulses01) <= 61 + 2
     # robot 2 silent after its boot, alive: the episode starting at 25 ms waits for it, hold_ns at most ...
-    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
-    for r in range(3):
-        mon.robot_up(r, 0)
-    out = _arrivals(mon, [*events_no2, *pulses01], 1000)
-    assert 25 + hold <= min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + hold + 2
+    assert 25 + hold <= first_illegal(events_no2 + pulses01) <= 25 + hold + 2
     # ... and not once its pulses show that it has passed 25 ms
-    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
-    for r in range(3):
-        mon.robot_up(r, 0)
-    out = _arrivals(mon, [*events_no2, *pulses], 1000)
-    assert min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + 25 + 2
+    assert first_illegal(events_no2 + pulses) <= 25 + 25 + 2
     # a robot whose liveliness is gone is not waited for: the window rule alone
-    mon = Monitor(FLAWED, 3, window_ns=WINDOW, hold_ns=int(hold * MS))
-    for r in range(3):
-        mon.robot_up(r, 0)
-    out = _arrivals(mon, [*events_no2, (5.0, "down", 2), *pulses01], 1000)
-    assert min(t for t, v in out if v.verdict == "illegal-meta-state") <= 25 + 1 + 5 + 1
+    assert first_illegal([*events_no2, (5.0, "down", 2), *pulses01]) <= 25 + 1 + 5 + 1
 
 
 def test_clock_pulses_of_a_superseded_incarnation_say_nothing_and_bad_ones_are_counted() -> None:
