@@ -83,12 +83,13 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
         if covering is not None:  # each stored state's via is its step and the closure steps after it
             path, closure = run_to(graph, i)
         run = system.replay(path + (loop or []), closure)
+        cut = len(run) - len(loop or [])  # a loop exists only without pools: nothing skipped or put back
         return AsyncCounterexample(
             verdict=verdict,
             name=name,
             initial=order[0],
-            steps=tuple(run[: len(path)]),
-            loop=tuple(run[len(path) :]),
+            steps=tuple(run[:cut]),
+            loop=tuple(run[cut:]),
             states=spec.states,
             robots=k,
             note=note,
@@ -143,6 +144,7 @@ def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions 
             "variant": opts.variant.value,
             "liveness_judged": not opts.pool,
             **({"covering": covering.to_json()} if covering else {}),
+            **({"folded": system.cycles.describe(spec)} if system.cycles else {}),
         },
     )
 

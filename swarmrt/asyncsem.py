@@ -68,6 +68,14 @@ one covers (:meth:`AsyncSystem.split`).  The one bound that reads the pools,
 rounds a run may start are at most ``max_lag``; when it cuts, the output says so
 and the search is bounded by it.
 
+With pools and ``fold`` (the default), a robot anywhere on an invisible local
+cycle of its FSM (the paper's ``idle --locate--> detection --reject--> idle``:
+events that move nothing but the FSM, between states no invariant tells apart)
+is one state of the search, and takes the steps of every state of the cycle
+(:class:`LocalCycles`).  The global states it merges reach one another by steps
+no verdict sees, so they reach the same verdicts; a counterexample is replayed
+with the quiet events put back.
+
 Messages the receiver will ignore forever (:meth:`Core.ignores`) are dropped as
 soon as they become stale: delivering them later or losing them is the same.
 (With pools, not while the receiver may still crash: see :meth:`AsyncSystem._commit`.)
@@ -83,15 +91,16 @@ exact symmetry: the rotation of the ring.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any, NamedTuple
 
-from swarmrt.consensus import Core, Decision, Durable, Msg, Role, Send, Timer, Variant
+from swarmrt.consensus import Core, Decision, Durable, Effect, Msg, Phase, Role, Send, Timer, Variant
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
-from swarmrt.spec import Spec
+from swarmrt.spec import Action, Spec, Transition
 
-__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState"]
+__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState", "LocalCycles"]
 
 ONE_MASTER = "one-master-per-round"
 FOLLOWS_MASTER = "follower-follows-its-master"
@@ -113,6 +122,7 @@ class AsyncOptions:
     variant: Variant = Variant.CORRECT
     pool: bool = False  # links as sets of every usable message sent (loss + dup + reorder; safety only)
     reduce: bool = True  # with pools: closures and covering (swarmrt.covering) rather than every state
+    fold: bool = True  # with pools: one state for each robot's invisible local cycles (see LocalCycles)
 
     def __post_init__(self) -> None:
         if self.pool and self.max_in_flight:
@@ -131,6 +141,8 @@ class AsyncOptions:
                 faults.append(f"partition {self.partition}")
             if self.reduce:
                 faults.append("covering search")
+            if self.fold:
+                faults.append("local cycles folded")
             return ", ".join(faults)
         faults = [n for n in ("loss", "dup", "reorder") if getattr(self, n)]
         if self.crash:
@@ -168,6 +180,102 @@ class GState(NamedTuple):
     local: tuple[Budget, ...] = ()  # with pools: each robot's own fault budget (() at the root: not chosen yet)
 
 
+class LocalCycles:
+    """Each robot's invisible local cycles: the FSM states a robot goes round alone, unseen.
+
+    A *quiet* event is an internal event other than the consensus trigger: firing it
+    moves the robot's FSM and nothing else -- no message, no core input.  The FSM
+    states that quiet events join into a cycle (a strongly connected set: the paper's
+    ``idle --locate--> detection --reject--> idle``) form a *class* when no invariant
+    tells them apart (each invariant counts all of them or none) and the class holds
+    no candidate state (landing there stands the robot again).  A robot whose FSM is
+    in a class can then go from any of its states to any other at any time, alone,
+    whatever the other robots and the network do, and changes nothing else on the way:
+    unless its core waits in a round and the class holds a join state, where landing
+    would follow the round (:meth:`Executor._settle`).  Such a robot is *folded*.
+
+    So two global states that differ only in where folded robots are on their classes
+    reach each other by steps that change no verdict: they reach the same verdicts.
+    With ``fold`` the pooled search keeps one of them, every folded robot at its
+    class's representative (the spec's initial state if the class holds it), and gives
+    that robot the steps of every state of its class (:attr:`AsyncStep.start` names the
+    state each step leaves from).  Every run of the robots is then matched by a run of
+    representatives (a quiet step inside a class is no step; any other step of a robot
+    at state y of a class is the representative's step from y), and each run of
+    representatives is a run of the robots with the quiet steps put back
+    (:meth:`AsyncSystem.replay` does).  The folded system is monotone as the robots
+    are (each step of each state is), so the covering search applies to it.  Liveness
+    is not judged with pools, so that going round a class for ever is no concern.
+    """
+
+    def __init__(self, spec: Spec, ex: Executor) -> None:
+        cons = spec.consensus
+        idx = ex.idx
+        quiet = [t for t in spec.transitions if t.action is Action.EVENT and not (cons and t.label == cons.trigger)]
+        nxt: dict[int, list[Transition]] = {}
+        for t in quiet:
+            nxt.setdefault(idx[t.src], []).append(t)
+
+        def paths_from(a: int) -> dict[int, tuple[Transition, ...]]:
+            out: dict[int, tuple[Transition, ...]] = {a: ()}
+            todo = [a]
+            while todo:  # breadth first: the shortest quiet path to each state
+                here, todo = todo, []
+                for s in here:
+                    for t in nxt.get(s, ()):
+                        if idx[t.dst] not in out:
+                            out[idx[t.dst]] = (*out[s], t)
+                            todo.append(idx[t.dst])
+            return out
+
+        reach = {a: paths_from(a) for a in range(len(spec.states))}
+        self.members: dict[int, tuple[int, ...]] = {}  # state -> its class, the representative first
+        self.paths: dict[tuple[int, int], tuple[Transition, ...]] = {}  # (a, b) in one class -> quiet events a to b
+        self.waits: dict[int, bool] = {}  # state -> whether its class holds a join state
+        invariants = [frozenset(idx[s] for s in inv.of) for inv in spec.invariants]
+        candidate = idx[cons.state] if cons else -1
+        joins = frozenset(idx[s] for s in cons.join_states(spec)) if cons else frozenset()
+        inside: set[Transition] = set()  # the quiet events inside a class
+        for a in range(len(spec.states)):
+            if a in self.members:
+                continue
+            cls = sorted(b for b in reach[a] if a in reach[b])
+            if len(cls) < 2 or candidate in cls or any(0 < len(inv & set(cls)) < len(cls) for inv in invariants):
+                continue
+            initial = idx[spec.initial]
+            rep = initial if initial in cls else cls[0]
+            ordered = (rep, *(b for b in cls if b != rep))
+            for b in cls:
+                self.members[b] = ordered
+                self.waits[b] = bool(joins & set(cls))
+                for c in cls:
+                    self.paths[(b, c)] = reach[b][c]
+            inside.update(t for t in quiet if idx[t.src] in cls and idx[t.dst] in cls)
+        self.quiet = frozenset(inside)
+
+    def describe(self, spec: Spec) -> list[str]:
+        """Each class, as its states and the quiet events that join them."""
+        out = []
+        for cls in dict.fromkeys(self.members.values()):
+            events = sorted({t.label for t in self.quiet if spec.states.index(t.src) in cls})
+            out.append(f"{{{', '.join(spec.states[s] for s in cls)}}} ({', '.join(events)})")
+        return out
+
+    def folded(self, slot: Robot) -> bool:
+        """The robot is on a class, and may go round it unseen now."""
+        if slot.state not in self.members:
+            return False
+        return not (self.waits[slot.state] and slot.core is not None and slot.core.phase is Phase.WAITING)
+
+    def fold(self, slot: Robot) -> Robot:
+        """The robot at its class's representative, if it is folded."""
+        if self.folded(slot):
+            rep = self.members[slot.state][0]
+            if rep != slot.state:
+                return slot._replace(state=rep)
+        return slot
+
+
 MOVES_CACHED = 20_000  # robot contexts whose moves are kept (the cache starts again when full)
 LINKS_CACHED = 1_000_000  # links whose messages' bits are kept (likewise)
 
@@ -178,6 +286,7 @@ class AsyncStep(NamedTuple):
     other: int = -1  # the sender of a delivered message, the receiver of a unicast send
     detail: Hashable = None  # the transition, the message, the timer, the partition mask
     moved: tuple[tuple[int, Moved], ...] = ()  # FSM transitions this step caused
+    start: int = -1  # with folded local cycles: the FSM state on the cycle the robot took the step from
 
 
 Move = tuple[
@@ -216,6 +325,8 @@ class AsyncSystem:
         self.trigger = next(
             (t for t in self.spec.transitions if cons and t.label == cons.trigger and t.dst == cons.state), None
         )
+        cycles = LocalCycles(self.spec, self.ex) if self.options.pool and self.options.fold else None
+        self.cycles = cycles if cycles is not None and cycles.members else None
 
     # ------------------------------------------------------------------ the System protocol
 
@@ -276,6 +387,56 @@ class AsyncSystem:
                 (rename_step(step, -shift, -(shift % self.k), self.k), _renamed(raw, -shift, -(shift % self.k), self.k))
             )
             state, shift = canon, shift + more
+        return out if self.cycles is None else self._unfolded(out)
+
+    def folded(self, g: GState) -> GState:
+        """``g`` with every folded robot at its class's representative (:class:`LocalCycles`)."""
+        cycles = self.cycles
+        if cycles is None:
+            return g
+        return g._replace(robots=tuple(cycles.fold(r) if isinstance(r, Robot) else r for r in g.robots))
+
+    def _unfolded(self, run: list[tuple[AsyncStep, GState]]) -> list[tuple[AsyncStep, GState]]:
+        """A run of representatives as a run of the robots: each where it really is, its quiet events put back."""
+        cycles = self.cycles
+        assert cycles is not None
+        idx = self.idx
+        prev = self.initial_state()
+        shown = [r.state if isinstance(r, Robot) else -1 for r in prev.robots]  # where each robot really is
+        out: list[tuple[AsyncStep, GState]] = []
+        for step, g in run:
+            moves: dict[int, list[Moved]] = {}
+            for r, m in step.moved:
+                moves.setdefault(r, []).append(m)
+            for r in range(self.k):
+                start = step.start if step.robot == r and step.start >= 0 else None
+                if start is None and r in moves:
+                    start = idx[moves[r][0].src]
+                if start is None or shown[r] < 0 or start == shown[r]:
+                    continue
+                for t in cycles.paths[(shown[r], start)]:  # the robot goes round its class to where it acts from
+                    slot = prev.robots[r]
+                    assert isinstance(slot, Robot)
+                    moved = Moved(t.src, t.dst, t.label, slot.core.round if slot.core else -1)
+                    prev = prev._replace(robots=_put(prev.robots, r, slot._replace(state=idx[t.dst])))
+                    out.append((AsyncStep("event", r, detail=t, moved=((r, moved),)), prev))
+                shown[r] = start
+            robots = list(g.robots)
+            for r, slot in enumerate(g.robots):
+                if not isinstance(slot, Robot):
+                    shown[r] = -1
+                    continue
+                if r in moves:
+                    real = idx[moves[r][-1].dst]
+                elif step.robot == r and step.start >= 0:
+                    real = step.start
+                else:
+                    real = shown[r] if shown[r] >= 0 else slot.state
+                if real != slot.state and (real, slot.state) in cycles.paths:
+                    robots[r] = slot._replace(state=real)  # folded in the search, not in the run
+                shown[r] = robots[r].state  # type: ignore[union-attr]
+            prev = g._replace(robots=tuple(robots))
+            out.append((step, prev))
         return out
 
     def successors(self, g: GState) -> Iterator[tuple[AsyncStep, GState]]:
@@ -419,6 +580,18 @@ class AsyncSystem:
     def _own_steps(self, g: GState, i: int, slot: Robot) -> Iterator[tuple[AsyncStep, GState | None]]:
         """What a robot that is up does by itself: events, plain sends, its path, timers."""
         k, ex, opt = self.k, self.ex, self.options
+        yield from self._fsm_steps(g, i, slot)
+        if slot.core is not None and (opt.pool or not any(g.links[j * k + i] for j in range(k))):
+            # timers are slower than the network: one expires only when nothing is on its way here
+            # (with pools, any time: what is on its way may never come)
+            for timer in Timer:
+                robot, eff = ex.timeout(slot, timer)
+                if any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff):
+                    yield self._commit(g, AsyncStep("timeout", i, detail=timer), i, robot, eff)
+
+    def _fsm_steps(self, g: GState, i: int, slot: Robot) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """A robot's events, plain sends and path."""
+        k, ex = self.k, self.ex
         for t in ex.local_events(slot):
             if g.limit >= 0 and slot.core is not None and t is self.trigger and slot.core.round >= g.limit:
                 continue  # the bounded run starts no more rounds
@@ -434,13 +607,6 @@ class AsyncSystem:
             for j in targets:
                 robot, eff = ex.send_plain(slot, t, i, j)
                 yield self._commit(g, AsyncStep("send", i, -1 if j is None else j, t), i, robot, eff)
-        if slot.core is not None and (opt.pool or not any(g.links[j * k + i] for j in range(k))):
-            # timers are slower than the network: one expires only when nothing is on its way here
-            # (with pools, any time: what is on its way may never come)
-            for timer in Timer:
-                robot, eff = ex.timeout(slot, timer)
-                if any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff):
-                    yield self._commit(g, AsyncStep("timeout", i, detail=timer), i, robot, eff)
 
     # ------------------------------------------------------------------ pools: every step is one robot's own
 
@@ -534,20 +700,44 @@ class AsyncSystem:
         partition cuts it off from: the heal tells it).  Messages stay in the pools when
         their receiver crashes, and are sent to robots that are down or suspected: a pool
         may lose any of them anyway, so every run of crashes and partitions is one of
-        these runs.
+        these runs.  A folded robot (:class:`LocalCycles`) does what it would do from each
+        state of its class, but the quiet events inside it.
         """
-        k = self.k
+        k, ex = self.k, self.ex
         slot = g.robots[i]
         budget = g.local[i]
         if isinstance(slot, Down):
             yield self._restart_local(g, i, slot)
             return
         assert isinstance(slot, Robot)
-        yield from self._own_steps(g, i, slot)
+        cycles = self.cycles
+        slots: tuple[tuple[Robot, int], ...] = ((slot, -1),)
+        if cycles is not None and cycles.folded(slot):
+            slots = tuple((slot._replace(state=s), s) for s in cycles.members[slot.state])
+        for member, start in slots:
+            for step, nxt in self._fsm_steps(g, i, member):
+                if start < 0:
+                    yield step, nxt
+                elif not (step.kind == "event" and step.detail in cycles.quiet):  # type: ignore[union-attr]
+                    yield step._replace(start=start), nxt  # (going round the class is no step)
+        if slot.core is not None:
+            for timer in Timer:
+                yield from self._each(
+                    g, i, slots, AsyncStep("timeout", i, detail=timer), partial(Core.timeout, timer=timer), True
+                )
         for src in range(k):
             link = g.links[src * k + i]
             if link and not self._cut(g, src, i):  # across a partition nothing arrives until the heal
-                yield from self._deliver_pooled(g, src, i, slot, link)
+                for msg in link:
+                    if isinstance(msg, ChanMsg):
+                        for member, start in slots:
+                            for t in ex.plain_receives(member, msg.channel):
+                                robot, eff = ex.receive_plain(member, t)
+                                step = AsyncStep("dup", i, src, (msg, t), start=start)
+                                yield self._commit(g, step, i, robot, eff)
+                    else:  # any message of the pool arrives (and stays)
+                        step = AsyncStep("dup", i, src, msg)
+                        yield from self._each(g, i, slots, step, partial(Core.receive, msg=msg), False)
         if budget.crashes:
             yield self._crash_local(g, i, slot)
         if slot.core is None:
@@ -557,16 +747,56 @@ class AsyncSystem:
                 continue
             if peer in slot.core.down:
                 if not self._cut(g, i, peer):  # across a partition, the heal tells it
-                    robot, eff = self.ex.peer_up(slot, peer)
-                    yield self._commit(g, AsyncStep("trust", i, peer), i, robot, eff)
+                    trust = AsyncStep("trust", i, peer)
+                    yield from self._each(g, i, slots, trust, partial(Core.peer_up, peer=peer), None)
                 continue
             if g.local[peer].crashed > budget.noticed[peer]:
-                robot, eff = self.ex.peer_down(slot, peer)
-                step, nxt = self._commit(g, AsyncStep("suspect", i, peer, "crashed"), i, robot, eff)
-                if nxt is not None:
-                    spent = budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
-                    nxt = nxt._replace(local=_put(nxt.local, i, spent))
-                yield step, nxt
+                spent = budget._replace(noticed=_put(budget.noticed, peer, g.local[peer].crashed))
+                suspect = AsyncStep("suspect", i, peer, "crashed")
+                for step, nxt in self._each(g, i, slots, suspect, partial(Core.peer_down, peer=peer), None):
+                    yield step, None if nxt is None else nxt._replace(local=_put(nxt.local, i, spent))
+
+    def _each(
+        self,
+        g: GState,
+        i: int,
+        slots: tuple[tuple[Robot, int], ...],
+        step: AsyncStep,
+        take: Callable[[Core], tuple[Core, tuple[Effect, ...]]],
+        sends: bool | None,
+    ) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """One input of robot i's core (``take``), from each of ``slots`` (its slot, or the states of its class).
+
+        ``sends``: the step counts only if it sends something not yet in the pools (True:
+        a timer), or if it does that or changes the robot (False: a delivery; a copy
+        already answered is the same state again), or always (None).  The core takes the
+        input once; the states of a class end alike (once folded) unless the core decides
+        something or waits in a round, and then two that end alike give one step.
+        """
+        core = slots[0][0].core
+        assert core is not None
+        new, out = take(core)
+        cycles = self.cycles
+        done: list[tuple[Robot, tuple[Any, ...]]] = []
+        for n, (member, start) in enumerate(slots):
+            if n:
+                assert cycles is not None
+                if not (new.phase is Phase.WAITING and cycles.waits[member.state]) and not any(
+                    isinstance(e, Decision) for e in out
+                ):
+                    return  # nothing tells the states of the class apart: the first one's step is the step
+            robot, eff = self.ex.land(member, new, out)
+            if sends is not None:
+                fresh = any(isinstance(e, Send) and not self._in_flight(g, i, e.msg) for e in eff)
+                if not fresh and (sends or robot == member):
+                    continue
+            if start >= 0:
+                assert cycles is not None
+                end = (cycles.fold(robot), tuple(e for e in eff if not isinstance(e, Moved)))
+                if end in done:
+                    continue
+                done.append(end)
+            yield self._commit(g, step if start < 0 else step._replace(start=start), i, robot, eff)
 
     def _crash_local(self, g: GState, i: int, slot: Robot) -> tuple[AsyncStep, GState | None]:
         durable = slot.core.durable if slot.core else Durable()
@@ -597,21 +827,6 @@ class AsyncSystem:
             else:
                 robot, eff = self.ex.deliver(target, msg)
                 yield self._commit(base, AsyncStep(kind, dst, src, msg), dst, robot, eff)
-
-    def _deliver_pooled(
-        self, g: GState, src: int, dst: int, target: Robot, link: tuple[Message, ...]
-    ) -> Iterator[tuple[AsyncStep, GState | None]]:
-        """Any message of the pool arrives (and stays); one that changes nothing is not a step."""
-        for msg in link:
-            if isinstance(msg, ChanMsg):
-                for t in self.ex.plain_receives(target, msg.channel):
-                    robot, eff = self.ex.receive_plain(target, t)
-                    yield self._commit(g, AsyncStep("dup", dst, src, (msg, t)), dst, robot, eff)
-                continue
-            robot, eff = self.ex.deliver(target, msg)
-            if robot == target and not any(isinstance(e, Send) and not self._in_flight(g, dst, e.msg) for e in eff):
-                continue  # a copy already answered: the same state again
-            yield self._commit(g, AsyncStep("dup", dst, src, msg), dst, robot, eff)
 
     def _crash(self, g: GState, i: int, slot: Robot) -> tuple[AsyncStep, GState | None]:
         assert slot.core is not None or not self.spec.consensus
@@ -687,7 +902,7 @@ class AsyncSystem:
     ) -> tuple[AsyncStep, GState | None]:
         k = self.k
         robots = list(g.robots)
-        robots[i] = robot
+        robots[i] = robot if self.cycles is None else self.cycles.fold(robot)
         links = list(g.links)
         ghost = set(g.ghost)
         bad = set(g.bad)

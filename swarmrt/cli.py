@@ -99,6 +99,7 @@ ASYNC_FLAGS = (
     "reorder",
     "pool",
     "no_covering",
+    "no_fold",
     "crash",
     "partition",
     "channel_bound",
@@ -115,6 +116,8 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
 
     if args.no_covering and not args.pool:
         raise UsageError("--no-covering needs --pool: the covering search applies to message pools only")
+    if args.no_fold and not args.pool:
+        raise UsageError("--no-fold needs --pool: local cycles are folded with message pools only")
     if args.pool and args.channel_bound:
         raise UsageError(f"--channel-bound {args.channel_bound} means nothing with --pool: pooled links are unbounded")
     defaults = AsyncOptions()
@@ -132,6 +135,7 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
         variant=Variant(args.variant),
         pool=args.pool,
         reduce=not args.no_covering,
+        fold=not args.no_fold,
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
@@ -560,6 +564,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-covering",
         action="store_true",
         help="with --pool: store every state (no closures, no covering: see swarmrt.covering)",
+    )
+    net.add_argument(
+        "--no-fold",
+        action="store_true",
+        help="with --pool: keep each robot's place on its invisible local cycles (see swarmrt.asyncsem.LocalCycles)",
     )
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
     net.add_argument(

@@ -170,6 +170,10 @@ class Executor:
     def peer_up(self, robot: Robot, peer: int) -> Out:
         return self._core_input(robot, lambda core: core.peer_up(peer))
 
+    def land(self, robot: Robot, core: Core, out: tuple[Effect, ...]) -> Out:
+        """The robot once its core took an input: ``core`` and ``out`` are what the core returned."""
+        return self._apply(robot._replace(core=core), out)
+
     def _core_input(self, robot: Robot, step: Callable[[Core], tuple[Core, tuple[Effect, ...]]]) -> Out:
         if robot.core is None:
             return robot, ()

@@ -97,6 +97,8 @@ def render_result(result: CheckResult) -> str:
             f"  covering search: {cov['closure_steps']} step(s) that only added messages taken into closures; "
             f"{cov['covered_states']} state(s) found covered by one stored"
         )
+    for cls in result.extra.get("folded", ()):
+        lines.append(f"  folded: a robot anywhere on the invisible local cycle {cls} is one state of the search")
     for why, n in result.extra.get("pruned", {}).items():
         lines.append(f"  bound {why} cut {n} step(s): runs beyond it are not explored")
     if result.extra.get("cutoff"):

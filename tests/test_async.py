@@ -190,7 +190,7 @@ def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_po
     links: dict[str, bool], faults: dict[str, int]
 ) -> None:
     explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, **links, **faults))  # type: ignore[arg-type]
-    pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, **faults))
+    pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False, **faults))
     for victim in range(2) if faults.get("crash") else [0]:
         walked, across = _simulate(explicit, pooled, victim)
         assert walked > 1000 and (across > 100 or not faults.get("partition"))
@@ -199,7 +199,7 @@ def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_po
 def test_every_run_of_three_robots_with_a_partition_is_a_run_with_pools() -> None:
     """At k=3 a partition has three cuts: the pooled run takes the explicit run's."""
     explicit = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, loss=True, partition=1))
-    pooled = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1))
+    pooled = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, fold=False))
     walked, across = _simulate(explicit, pooled, 0, pairs=15_000)
     assert walked >= 15_000 and across > 2000
 
@@ -241,12 +241,12 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
             cached = list(system._robot_steps(g, i))
             assert cached == _uncached_steps(system, g, i), (g, i)
             checked += len(cached)
-    assert checked > 4000 and (len(graph.order) == 3000 or graph.frontier < 0)
+    assert checked > 1500 and (len(graph.order) == 3000 or graph.frontier < 0)
 
 
 def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_once() -> None:
     """A partition is a step of the network, as on the explicit links; a crash notice is each robot's own."""
-    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1))
+    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1, fold=False))
     g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (1, 0, 0))  # 0 may crash
     for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robots 1 and 2
         g = _pooled_step(system, g, 0, "event")
@@ -313,7 +313,7 @@ def test_every_state_the_covering_search_stores_is_reached_by_its_run() -> None:
     for i in range(0, len(graph.order), 7):
         run = system.replay(*run_to(graph, i))
         last = run[-1][1] if run else system.initial_state()
-        assert system.canonical(last)[0] == graph.order[i]
+        assert system.canonical(system.folded(last))[0] == graph.order[i]
 
 
 def _fewer(big: GState, messages: bool) -> Iterator[GState]:

@@ -156,3 +156,11 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     assert full.returncode == 0 and json.loads(full.stdout)["states"] > j["states"], full.stdout + full.stderr
     alone = swarmrt("check", corrected, "--semantics", "async", "--no-covering")
     assert alone.returncode == 2 and "--no-covering needs --pool" in alone.stderr
+    assert j["folded"] == ["{idle, detection} (locate, reject)"] and "local cycles folded" in j["network"]
+    unfolded = swarmrt(
+        "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--no-fold", "--json"
+    )
+    u = json.loads(unfolded.stdout)
+    assert u["states"] > j["states"] and "folded" not in u and u["clean"] is True, unfolded.stdout + unfolded.stderr
+    lone = swarmrt("check", corrected, "--semantics", "async", "--no-fold")
+    assert lone.returncode == 2 and "--no-fold needs --pool" in lone.stderr
