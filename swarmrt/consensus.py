@@ -58,7 +58,10 @@ partition, loss, duplication and reordering.  The acceptor record (round,
 promised, accepted, and the last round this robot led with that round's path) is
 *durable*: the effect ``Persist`` precedes every send that depends on it, and a
 restart keeps it.  A master that sent its path restarts after that round and
-never leads it twice, so a round has one path even if its master crashes.  A
+never leads it twice, so a round has one path even if its master crashes.  Once
+a round is over here (followed, or led to its path), the record is the next
+round's, fresh: a robot still in the old round gets its outcome as a ``STATUS``,
+so that round's promises are no longer needed.  A
 robot that forgot its promises could promise twice and elect two masters; the
 ``amnesia`` variant below does exactly that and the checker finds it.
 Followers take the path only from the master's ``PATH`` (or from a peer's
@@ -235,7 +238,14 @@ def queue(round_: int, k: int) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class Core:
-    """One robot's consensus state.  Immutable and hashable, so the checker can store it."""
+    """One robot's consensus state.  Immutable and hashable, so the checker can store it.
+
+    A field that means nothing in the current phase is at its default there:
+    ``ballot`` and ``votes`` outside PREPARING and PROPOSING, ``best`` outside
+    PREPARING, ``proposal`` outside PROPOSING, ``candidate`` and ``waiting_on`` in
+    MASTER.  So two robots in the same situation have equal cores (the checker
+    stores one state for them), and a stale value can never be read by mistake.
+    """
 
     me: int
     k: int
@@ -331,7 +341,8 @@ class Core:
         """The master computed its path: send it, and the round is complete here."""
         if self.phase is not Phase.MASTER:
             return self, ()
-        durable = replace(self.durable, led=self.round, path=path)
+        # the next round's record, fresh, as a follower's (:meth:`_followed`): this round is over
+        durable = Durable(round=self.round + 1, led=self.round, path=path)
         done = self._complete(self.me, path, durable)
         return done, (Persist(durable), Send(Msg(Kind.PATH, self.me, -1, self.round, master=self.me, path=path)))
 
@@ -364,11 +375,23 @@ class Core:
         if msg.kind is Kind.PATH:
             return msg.src != msg.master or self.phase is Phase.MASTER
         # ACK, ACCEPTED, NACK answer one of our ballots
+        if self.phase is Phase.MASTER:
+            return True  # the round is ours: no ballot of it matters again
+        if self.phase is Phase.WAITING:
+            # Every ballot we had in this round is at most our promise (it was promised when
+            # prepared), and every one we may take is above it -- or equal, if we may still
+            # stand again: prepare(0) may reuse our own promised ballot.
+            promised = self.durable.promised if self.durable.round == self.round else None
+            if promised is None or msg.ballot > promised:
+                return False
+            return msg.ballot < promised or self.candidate
         if self.ballot is None or msg.ballot > self.ballot:
             return False
         if msg.ballot < self.ballot:
             return True
-        wanted = {Kind.ACK: (Phase.PREPARING,), Kind.ACCEPTED: (Phase.PROPOSING,)}
+        # (an ACCEPTED of our ballot may come before its ACCEPT: sent to our last life, which
+        # proposed the same ballot; it counts once we propose again)
+        wanted = {Kind.ACK: (Phase.PREPARING,), Kind.ACCEPTED: (Phase.PREPARING, Phase.PROPOSING)}
         return self.phase not in wanted.get(msg.kind, (Phase.PREPARING, Phase.PROPOSING))
 
     @property
@@ -439,7 +462,8 @@ class Core:
 
     def _take_over(self, seen: Ballot) -> tuple[Core, tuple[Effect, ...]]:
         """The robot whose ballot we wait on (``seen``, if known) is down and nothing is decided: take over."""
-        promised = self.durable.promised[0] if self.durable.promised else 0
+        record = self._durable_round().promised  # (a record of an earlier round promises nothing here)
+        promised = record[0] if record else 0
         attempt = max(promised, self.ballot[0] if self.ballot else 0, seen[0])
         return replace(self, candidate=True)._prepare(attempt + 1)
 
@@ -449,7 +473,9 @@ class Core:
             if self.ballot is not None and ballot > self.ballot:
                 if owner in self.down:
                     return self._take_over(ballot)
-                core = replace(self, phase=Phase.WAITING, waiting_on=owner, votes=frozenset())
+                core = replace(
+                    self, phase=Phase.WAITING, waiting_on=owner, ballot=None, votes=frozenset(), best=None, proposal=-1
+                )
                 return core, (SetTimer(Timer.RETRY, on=False), SetTimer(Timer.WAIT), Decision(Role.LOST, self.round))
             return self, ()
         effects: tuple[Effect, ...] = ()
@@ -482,7 +508,9 @@ class Core:
         if durable.promised is not None and durable.promised > self.ballot:
             return self, ()
         durable = replace(durable, promised=self.ballot, accepted=(self.ballot, value))
-        core = replace(self, durable=durable, phase=Phase.PROPOSING, votes=frozenset({self.me}), proposal=value)
+        core = replace(
+            self, durable=durable, phase=Phase.PROPOSING, votes=frozenset({self.me}), best=None, proposal=value
+        )
         effects: list[Effect] = [
             Persist(durable),
             Send(Msg(Kind.ACCEPT, self.me, -1, self.round, self.ballot, value)),
@@ -528,7 +556,18 @@ class Core:
         if master == self.me:
             if self.durable.led >= self.round:  # sent this round's path before a crash
                 return self, ()
-            return replace(self, phase=Phase.MASTER, master=master, votes=frozenset()), (
+            master_core = replace(
+                self,
+                phase=Phase.MASTER,
+                master=master,
+                candidate=False,
+                ballot=None,
+                votes=frozenset(),
+                best=None,
+                proposal=-1,
+                waiting_on=-1,
+            )
+            return master_core, (
                 off,
                 SetTimer(Timer.WAIT, on=False),
                 Decision(Role.MASTER, self.round, master),
@@ -537,7 +576,16 @@ class Core:
         if announce:
             effects.append(Send(Msg(Kind.DECIDE, self.me, -1, self.round, self.ballot or (0, 0), master)))
         was = self.phase
-        core = replace(self, phase=Phase.WAITING, master=master, waiting_on=master, votes=frozenset())
+        core = replace(
+            self,
+            phase=Phase.WAITING,
+            master=master,
+            waiting_on=master,
+            ballot=None,
+            votes=frozenset(),
+            best=None,
+            proposal=-1,
+        )
         effects.append(SetTimer(Timer.WAIT))
         if was in (Phase.PREPARING, Phase.PROPOSING):
             effects.append(Decision(Role.LOST, self.round, master))

@@ -528,3 +528,21 @@ def test_a_follower_keeps_the_round_it_completed_across_a_restart() -> None:
     lagging = Msg(Kind.STATUS, 2, 1, 0, master=-1, last_round=-1, last_master=-1)
     r, _ = r.receive(lagging)
     assert r.round == 1 and r.phase is Phase.IDLE
+
+
+def test_an_accepted_sent_to_a_robots_last_life_counts_once_it_proposes_that_ballot_again() -> None:
+    """A restarted candidate stands again with its promised ballot: an ACCEPTED of it is not stale."""
+    c, _ = Core(me=2, k=3).trigger()
+    ballot = c.ballot
+    assert ballot is not None
+    c, _ = c.receive(Msg(Kind.ACK, 0, 2, 0, ballot))  # a majority of promises: it proposes itself, then crashes
+    assert c.phase is Phase.PROPOSING and c.proposal == 2
+    accepted = Msg(Kind.ACCEPTED, 0, 2, 0, ballot, 2)  # robot 0 accepts; its answer reaches the next life
+    c, _ = Core.restart(2, 3, c.durable)
+    c, _ = c.receive(Msg(Kind.STATUS, 0, 2, 0))  # resynchronised: it stands again, with the same ballot
+    assert c.phase is Phase.PREPARING and c.ballot == ballot
+    assert not c.ignores(accepted)  # the checker must keep it: it counts later
+    c, _ = c.receive(Msg(Kind.ACK, 1, 2, 0, ballot))
+    assert c.phase is Phase.PROPOSING and c.proposal == 2
+    c, out = c.receive(accepted)
+    assert c.phase is Phase.MASTER and Decision(Role.MASTER, 0, 2) in out

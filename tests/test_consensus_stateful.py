@@ -37,7 +37,12 @@ Checked after EVERY input of every core (``Swarm._check``, plus the machine's
   moves it forward.  What must never decrease, even across crashes, is the
   durable record itself: its round, its ``led``, and within one round its promise
   and the ballot of its accepted value (Paxos' acceptor invariant).  The
-  restarted core is checked to start no lower than its durable round.
+  restarted core is checked to start no lower than its durable round;
+* what a core says it ignores (``Core.ignores``: the checker drops such messages
+  at once) changes nothing when it arrives, and stays ignored for the rest of
+  that life: every message sent to the robot is looked at after each of its inputs;
+* tidiness: a field that means nothing in the core's phase is at its default
+  there (``Core``'s docstring), so equal situations give equal cores.
 
 Liveness (the machine's ``teardown``): after the random schedule the network is
 made fair -- heal, restart every crashed robot, then deliver every message in
@@ -133,6 +138,8 @@ class Swarm:
         self.log: list[str] = []
         self.cursor = 0  # round-robin position over (robot, timer) for the fair schedules
         self.keep_down = False  # fair_run(restart_all=False): down robots stay down
+        self.sent_to: list[set[Msg]] = [set() for _ in range(k)]  # every message sent to each robot in its life
+        self.ignored: list[set[Msg]] = [set() for _ in range(k)]  # those its core said it ignores
 
     # ------------------------------------------------------------------ topology
 
@@ -180,6 +187,7 @@ class Swarm:
         self.log.append(f"crash {i}")
         self.cores[i] = None
         self.timers[i] = set()
+        self.sent_to[i], self.ignored[i] = set(), set()  # a crash loses what is on its way (and ignores resets)
         self.inflight = [(d, m) for d, m in self.inflight if d != i]
         for j in range(self.k):
             if j != i and self.up(j) and self.linked(i, j):
@@ -262,6 +270,7 @@ class Swarm:
         for j in targets:
             if self.reachable(i, j):
                 self.inflight.append((j, msg))
+                self.sent_to[j].add(msg)
 
     def _decision(self, i: int, d: Decision) -> None:
         self.decisions.append((i, d))
@@ -299,6 +308,8 @@ class Swarm:
             raise Violation(f"robot {i} is in round {core.round} but round {core.round - 1} has no path")
         if not self.strict:
             return
+        self._check_ignores(i, core)
+        self._check_tidy(i, core)
         old, new = self.durable_seen[i], core.durable
         if new.round < old.round:
             raise Violation(f"robot {i}'s durable round went back from {old.round} to {new.round}")
@@ -310,6 +321,34 @@ class Swarm:
         if new.led < old.led:
             raise Violation(f"robot {i} forgot it led round {old.led}")
         self.durable_seen[i] = new
+
+    def _check_tidy(self, i: int, core: Core) -> None:
+        """A field that means nothing in the core's phase is at its default there (so equal situations are equal)."""
+        running = core.phase in (Phase.PREPARING, Phase.PROPOSING)
+        stale = {
+            "ballot": core.ballot is not None and not running,
+            "votes": bool(core.votes) and not running,
+            "best": core.best is not None and core.phase is not Phase.PREPARING,
+            "proposal": core.proposal != -1 and core.phase is not Phase.PROPOSING,
+            "candidate": core.candidate and core.phase is Phase.MASTER,
+            "waiting_on": core.waiting_on != -1 and core.phase is Phase.MASTER,
+        }
+        if any(stale.values()):
+            raise Violation(f"robot {i} keeps {[f for f, bad in stale.items() if bad]} in {core.phase.name}: {core}")
+
+    def _check_ignores(self, i: int, core: Core) -> None:
+        """What a core ignores (the checker drops it at once) changes nothing now, and stays ignored in this life."""
+        for msg in self.sent_to[i]:
+            if msg in self.ignored[i]:
+                if not core.ignores(msg):
+                    raise Violation(f"robot {i} ignored {_fmt(msg)} before, and does not now")
+            elif core.ignores(msg):
+                self.ignored[i].add(msg)
+            else:
+                continue
+            after, out = core.receive(msg)
+            if after != core or out:
+                raise Violation(f"robot {i} ignores {_fmt(msg)}, but receiving it gives {out} and {after}")
 
     def armed(self) -> list[tuple[int, Timer]]:
         return [(i, t) for i in range(self.k) if self.up(i) for t in sorted(self.timers[i])]
