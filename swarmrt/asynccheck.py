@@ -21,6 +21,7 @@ from swarmrt.checker import CheckResult, Witness, cannot_progress, explore, lass
 from swarmrt.consensus import Kind, Msg
 from swarmrt.covering import Covering, explore_covering, run_to
 from swarmrt.executor import ChanMsg, Robot
+from swarmrt.progress import Progress
 from swarmrt.spec import Spec, Transition
 
 __all__ = ["AsyncCounterexample", "check_async", "render_async"]
@@ -64,16 +65,18 @@ class AsyncCounterexample:
         return out
 
 
-def check_async(spec: Spec, *, robots: int | None = None, options: AsyncOptions | None = None) -> CheckResult:
+def check_async(
+    spec: Spec, *, robots: int | None = None, options: AsyncOptions | None = None, progress: Progress | None = None
+) -> CheckResult:
     k = spec.robots if robots is None else robots
     opts = options or AsyncOptions()
     start = time.perf_counter()
     system = AsyncSystem(spec, k, opts)
     covering: Covering | None = None
     if opts.pool and opts.reduce:
-        graph, covering = explore_covering(system, max_states=opts.max_states)
+        graph, covering = explore_covering(system, max_states=opts.max_states, progress=progress)
     else:
-        graph = explore(system, max_states=opts.max_states)
+        graph = explore(system, max_states=opts.max_states, progress=progress)
     order: list[GState] = graph.order
     succ = graph.succ
 

@@ -24,6 +24,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from swarmrt.progress import EVERY, Progress
 from swarmrt.semantics import ConcreteSystem, CountingSystem, Meta, Step
 from swarmrt.spec import Invariant, Spec
 
@@ -171,11 +172,12 @@ class System(Protocol):
     def is_progress(self, step: Any) -> bool: ...
 
 
-def explore(system: System, *, max_states: int = 0) -> Graph:
+def explore(system: System, *, max_states: int = 0, progress: Progress | None = None) -> Graph:
     """Breadth-first search of every meta-state reachable in ``system``.
 
     With ``max_states`` the search stops expanding once it has found that many
-    states; the states found but not expanded are the frontier.
+    states; the states found but not expanded are the frontier.  ``progress`` is
+    called every :data:`~swarmrt.progress.EVERY` transitions (states, transitions).
     """
     is_progress = system.is_progress
     init = system.initial_state()
@@ -201,6 +203,8 @@ def explore(system: System, *, max_states: int = 0) -> Graph:
         prog = False
         for step, nxt in system.successors(meta):
             transitions += 1
+            if progress is not None and not transitions & (EVERY - 1):
+                progress(len(order), transitions)
             if not prog and is_progress(step):
                 prog = True
             j = ids.get(nxt)
@@ -216,12 +220,14 @@ def explore(system: System, *, max_states: int = 0) -> Graph:
     return Graph(order, parent, via, succ, can_progress, transitions, frontier)
 
 
-def check(spec: Spec, *, robots: int | None = None, symmetry: bool = True) -> CheckResult:
+def check(
+    spec: Spec, *, robots: int | None = None, symmetry: bool = True, progress: Progress | None = None
+) -> CheckResult:
     """Explore every reachable meta-state of ``robots`` copies of ``spec``."""
     k = spec.robots if robots is None else robots
     start = time.perf_counter()
     system: ConcreteSystem | CountingSystem = CountingSystem(spec, k) if symmetry else ConcreteSystem(spec, k)
-    graph = explore(system)
+    graph = explore(system, progress=progress)
     order, succ = graph.order, graph.succ
     transitions = graph.transitions
     can_progress = graph.can_progress

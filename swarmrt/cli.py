@@ -9,12 +9,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from swarmrt.errors import SwarmError, UsageError
+from swarmrt.progress import Reporter
 from swarmrt.spec import Spec, SpecWarning, load_spec
 
 PAPER_FLAWED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_flawed.yaml"
@@ -40,6 +42,9 @@ PROCESSES = {
 }
 
 
+PROGRESS_S = 10.0  # seconds between two progress lines of a search on a terminal
+
+
 def _count(value: str) -> int:
     try:
         n = int(value)
@@ -48,6 +53,16 @@ def _count(value: str) -> int:
     if n < 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, found {n}")
     return n
+
+
+def _seconds(value: str) -> float:
+    try:
+        s = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {value!r}") from None
+    if not s >= 0 or s == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, found {value}")
+    return s
 
 
 def _positive(value: str) -> int:
@@ -77,13 +92,20 @@ def cmd_check(args: argparse.Namespace) -> int:
     from swarmrt.timeline import render_result
 
     spec = _load(args)
-    if args.semantics == "async":
-        result = _check_async(spec, args)
-    else:
-        faults = [f"--{n.replace('_', '-')}" for n in ASYNC_FLAGS if getattr(args, n) not in (None, False, 0)]
-        if faults:
-            raise UsageError(f"{', '.join(faults)} {'needs' if len(faults) == 1 else 'need'} --semantics async")
-        result = check(spec, symmetry=args.symmetry == "on")
+    every = args.progress if args.progress is not None else (PROGRESS_S if sys.stderr.isatty() else 0.0)
+    reporter = Reporter(sys.stderr, every, time.monotonic) if every > 0 else None
+    try:
+        if args.semantics == "async":
+            result = _check_async(spec, args, reporter)
+        else:
+            faults = [f"--{n.replace('_', '-')}" for n in ASYNC_FLAGS if getattr(args, n) not in (None, False, 0)]
+            if faults:
+                raise UsageError(f"{', '.join(faults)} {'needs' if len(faults) == 1 else 'need'} --semantics async")
+            result = check(spec, symmetry=args.symmetry == "on", progress=reporter)
+    except KeyboardInterrupt:
+        where = f" after {reporter.line()}" if reporter is not None else ""
+        print(f"interrupted: the search stopped{where}; no verdict", file=sys.stderr)
+        return 130
     if args.cutoff and args.semantics == "csp":
         result.extra["cutoff"] = cutoff(spec).to_json()
     if args.json:
@@ -109,7 +131,7 @@ ASYNC_FLAGS = (
 )
 
 
-def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
+def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None = None) -> Any:
     from swarmrt.asynccheck import check_async
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
@@ -139,7 +161,7 @@ def _check_async(spec: Spec, args: argparse.Namespace) -> Any:
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
-    return check_async(spec, options=options)
+    return check_async(spec, options=options, progress=progress)
 
 
 def cmd_repair(args: argparse.Namespace) -> int:
@@ -551,6 +573,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--cutoff", action="store_true", help="csp: also settle the verdicts for every k where possible")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--progress",
+        type=_seconds,
+        metavar="S",
+        help=f"a progress line on stderr every S seconds while the search runs (default: every {PROGRESS_S:g} s "
+        "on a terminal, else none; 0: none)",
+    )
     net = p.add_argument_group("async semantics")
     net.add_argument("--loss", action="store_true", help="any message may be lost")
     net.add_argument("--dup", action="store_true", help="any message may be delivered twice")

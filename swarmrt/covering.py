@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from swarmrt.checker import Graph, path_to
+from swarmrt.progress import EVERY, Progress
 
 __all__ = ["Covering", "MonotoneSystem", "Pools", "covers", "explore_covering", "run_to"]
 
@@ -97,19 +98,22 @@ def no_cyclic_gc() -> Iterator[None]:
             gc.enable()
 
 
-def explore_covering(system: MonotoneSystem, *, max_states: int = 0) -> tuple[Graph, Covering]:
+def explore_covering(
+    system: MonotoneSystem, *, max_states: int = 0, progress: Progress | None = None
+) -> tuple[Graph, Covering]:
     """Depth-first search of the closures of ``system``'s states, skipping covered ones.
 
     The same graph shape as :func:`~swarmrt.checker.explore`: ``parent``/``via`` give
     a run to each state, where ``via[i]`` is ``(step, closure_steps)``; ``succ[i]``
     lists the stored states that reach or cover each successor.  With ``max_states``
     the search stops once it has stored that many, and ``frontier`` is 0.
+    ``progress`` is called every :data:`~swarmrt.progress.EVERY` transitions.
     """
     with no_cyclic_gc():
-        return _explore(system, max_states)
+        return _explore(system, max_states, progress)
 
 
-def _explore(system: MonotoneSystem, max_states: int) -> tuple[Graph, Covering]:
+def _explore(system: MonotoneSystem, max_states: int, progress: Progress | None) -> tuple[Graph, Covering]:
     stats = Covering()
     index: dict[Hashable, list[tuple[Pools, int]]] = {}
 
@@ -160,6 +164,8 @@ def _explore(system: MonotoneSystem, max_states: int) -> tuple[Graph, Covering]:
         stack[-1] = (here, todo, at + 1)
         step, nxt, key, pools = todo[at]
         transitions += 1
+        if progress is not None and not transitions & (EVERY - 1):
+            progress(len(order), transitions)
         j = covered(key, pools)
         if j is None:
             nxt, pools, added, out = close(nxt, key, pools)

@@ -164,3 +164,41 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     assert u["states"] > j["states"] and "folded" not in u and u["clean"] is True, unfolded.stdout + unfolded.stderr
     lone = swarmrt("check", corrected, "--semantics", "async", "--no-fold")
     assert lone.returncode == 2 and "--no-fold needs --pool" in lone.stderr
+
+
+def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
+    """--progress S tells how far a long search got; Ctrl-C stops it with the figures, not a traceback."""
+    import select
+    import signal
+    import time
+
+    corrected = ROOT / "robots" / "specs" / "paper_corrected.yaml"
+    small = ("check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--partition", "1")
+    told = swarmrt(*small, "--no-covering", "--progress", "0.01")
+    assert told.returncode == 0, told.stderr
+    lines = told.stderr.splitlines()
+    assert lines and all(line.startswith("searching: ") and " states, " in line for line in lines), told.stderr
+    quiet = swarmrt(*small, "--no-covering")  # stderr is no terminal here: no progress unless asked
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    bad = swarmrt(*small, "--progress", "-1")
+    assert bad.returncode == 2 and "--progress: expected a number of seconds >= 0, found -1" in bad.stderr
+    # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress
+    cmd = [sys.executable, "-m", "swarmrt", "check", str(corrected), "--semantics", "async", "-k", "3"]
+    cmd += ["--rounds", "1", "--pool", "--crash", "1", "--progress", "0.2"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        first, deadline = "", time.monotonic() + 60
+        while not first.startswith("searching: ") and time.monotonic() < deadline:
+            if select.select([proc.stderr], [], [], 1)[0]:
+                first = proc.stderr.readline()
+        assert first.startswith("searching: "), first
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 130, err
+    assert "interrupted: the search stopped after " in err and "states" in err and "Traceback" not in err, err
+    assert out == ""  # no verdict for a search cut short

@@ -1,0 +1,43 @@
+"""Progress of a long search, told while it runs (``swarmrt check --progress``).
+
+A search calls its ``progress`` hook every :data:`EVERY` transitions with the
+states it has stored and the transitions it has taken; :class:`Reporter` turns
+those calls into a line at most every ``every`` seconds of its injected clock,
+and remembers the last figures, so that an interrupted search can say how far
+it got.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TextIO
+
+__all__ = ["EVERY", "Progress", "Reporter"]
+
+EVERY = 1 << 12  # transitions between two calls of a search's progress hook (a power of two)
+
+Progress = Callable[[int, int], None]  # (states stored, transitions taken)
+
+
+class Reporter:
+    """A search's progress hook that writes ``searching: ... states ...`` lines to ``out``."""
+
+    def __init__(self, out: TextIO, every: float, clock: Callable[[], float]) -> None:
+        if every <= 0:
+            raise ValueError(f"a progress line every {every} s: expected a positive number of seconds")
+        self.out, self.every, self.clock = out, every, clock
+        self.start = self.last = clock()
+        self.states = self.transitions = 0
+
+    def __call__(self, states: int, transitions: int) -> None:
+        self.states, self.transitions = states, transitions
+        now = self.clock()
+        if now - self.last >= self.every:
+            self.last = now
+            print(f"searching: {self.line(now)}", file=self.out, flush=True)
+
+    def line(self, now: float | None = None) -> str:
+        """The figures so far: states, transitions, seconds and states a second."""
+        spent = (self.clock() if now is None else now) - self.start
+        rate = self.states / spent if spent > 0 else 0.0
+        return f"{self.states:,} states, {self.transitions:,} transitions, {spent:.0f} s ({rate:,.0f} states/s)"

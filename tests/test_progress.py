@@ -1,0 +1,50 @@
+"""Progress lines of a long search, on an injected clock."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+
+from swarmrt.checker import check
+from swarmrt.progress import EVERY, Reporter
+from swarmrt.spec import load_spec
+
+CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_a_line_at_most_every_period_with_the_last_figures() -> None:
+    out, clock = io.StringIO(), Clock()
+    reporter = Reporter(out, 10.0, clock)
+    reporter(10, 4096)
+    clock.now += 9.9
+    reporter(20, 8192)
+    assert out.getvalue() == ""  # not yet
+    clock.now += 0.1
+    reporter(30, 12288)
+    clock.now += 5
+    reporter(40, 16384)
+    assert out.getvalue() == "searching: 30 states, 12,288 transitions, 10 s (3 states/s)\n"
+    clock.now += 5
+    assert reporter.line() == "40 states, 16,384 transitions, 20 s (2 states/s)"  # for an interrupted search
+
+
+def test_a_period_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="a progress line every 0 s"):
+        Reporter(io.StringIO(), 0, Clock())
+
+
+def test_a_search_calls_its_hook_every_so_many_transitions() -> None:
+    calls: list[tuple[int, int]] = []
+    r = check(load_spec(CORRECTED), robots=6, symmetry=False, progress=lambda s, t: calls.append((s, t)))
+    assert [t for _, t in calls] == [EVERY * n for n in range(1, r.transitions // EVERY + 1)]
+    assert all(0 < s <= r.states for s, _ in calls) and calls == sorted(calls)
