@@ -100,7 +100,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Hashable
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 __all__ = [
     "Ballot",
@@ -460,6 +460,10 @@ class Core:
         core, more = core._yield_to(msg.src, msg.ballot)
         return core, (*effects, *more)
 
+    def _standing_down(self, **fields: Any) -> Core:
+        """Out of the running in this round (``fields`` say where to): the candidate's fields at their defaults."""
+        return replace(self, ballot=None, votes=frozenset(), best=None, proposal=-1, **fields)
+
     def _take_over(self, seen: Ballot) -> tuple[Core, tuple[Effect, ...]]:
         """The robot whose ballot we wait on (``seen``, if known) is down and nothing is decided: take over."""
         record = self._durable_round().promised  # (a record of an earlier round promises nothing here)
@@ -473,9 +477,7 @@ class Core:
             if self.ballot is not None and ballot > self.ballot:
                 if owner in self.down:
                     return self._take_over(ballot)
-                core = replace(
-                    self, phase=Phase.WAITING, waiting_on=owner, ballot=None, votes=frozenset(), best=None, proposal=-1
-                )
+                core = self._standing_down(phase=Phase.WAITING, waiting_on=owner)
                 return core, (SetTimer(Timer.RETRY, on=False), SetTimer(Timer.WAIT), Decision(Role.LOST, self.round))
             return self, ()
         effects: tuple[Effect, ...] = ()
@@ -556,18 +558,8 @@ class Core:
         if master == self.me:
             if self.durable.led >= self.round:  # sent this round's path before a crash
                 return self, ()
-            master_core = replace(
-                self,
-                phase=Phase.MASTER,
-                master=master,
-                candidate=False,
-                ballot=None,
-                votes=frozenset(),
-                best=None,
-                proposal=-1,
-                waiting_on=-1,
-            )
-            return master_core, (
+            ours = self._standing_down(phase=Phase.MASTER, master=master, candidate=False, waiting_on=-1)
+            return ours, (
                 off,
                 SetTimer(Timer.WAIT, on=False),
                 Decision(Role.MASTER, self.round, master),
@@ -576,16 +568,7 @@ class Core:
         if announce:
             effects.append(Send(Msg(Kind.DECIDE, self.me, -1, self.round, self.ballot or (0, 0), master)))
         was = self.phase
-        core = replace(
-            self,
-            phase=Phase.WAITING,
-            master=master,
-            waiting_on=master,
-            ballot=None,
-            votes=frozenset(),
-            best=None,
-            proposal=-1,
-        )
+        core = self._standing_down(phase=Phase.WAITING, master=master, waiting_on=master)
         effects.append(SetTimer(Timer.WAIT))
         if was in (Phase.PREPARING, Phase.PROPOSING):
             effects.append(Decision(Role.LOST, self.round, master))
