@@ -644,7 +644,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
     p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
     p.add_argument(
-        "--world-duration", type=float, default=60.0, help="seconds per mission in the world (default 60; 0: skip)"
+        "--world-duration",
+        type=float,
+        default=90.0,
+        help="seconds per mission in the world (default 90: an episode takes 30-50 s on 2 busy cores; 0: skip)",
     )
     p.set_defaults(handler=cmd_paper)
 
