@@ -17,8 +17,9 @@ Nondeterministic choices, one step each:
   the ones that mean nothing in its phase);
 * with ``crash=N``, up to N times a robot crashes (its volatile state and the
   messages to it are lost) and later restarts from its durable record; the
-  others see it go down and come back (a perfect failure detector, as Zenoh's
-  liveliness tokens are for a killed process);
+  others see it go down and come back at once (a perfect failure detector, as
+  Zenoh's liveliness tokens are for a killed process, give or take the time
+  each session takes to notice: see ``detector`` below);
 * with ``partition=N``, up to N times the robots split into two groups that
   cannot talk (each side sees the other go down) until the partition heals.
 
@@ -30,33 +31,42 @@ expire at any time.  Liveness is not judged: a message that may be delivered at
 any later time stands for a sender that retransmits for ever, which would hide
 a missing retransmission.
 
-With pools every step but a partition and its heal is one robot's own, so that a
-robot's moves depend only on its context and are computed once per context
-(:meth:`AsyncSystem._robot_steps`):
+With pools every other step is one robot's own, so that a robot's moves depend
+only on its context and are computed once per context
+(:meth:`AsyncSystem._robot_steps`): a robot's events, sends, path and timers, and
+the delivery of a message of a pool to it.  The ``crash`` crashes are shared out
+among the robots at the root of the graph, every way (step ``faults``); a robot
+is down from its crash until its restart, and the pools keep the messages to it
+and take the ones sent to it while it is down.  Who sees a crash, and when, is
+the failure detector's (``detector``):
 
-* a robot's events, sends, path and timers, and the delivery of a message of a
-  pool to it;
-* a crash: the robot is down until its restart, which is its own step too.  The
-  ``crash`` crashes are shared out among the robots at the root of the graph,
-  every way (step ``faults``).  The pools keep the messages to a crashed robot
-  and take the ones sent to it while it is down;
-* a suspicion: the robot sees a peer that crashed since it last noticed go down
-  (``peer_down``), and it may trust a suspected peer again at any time
-  (``peer_up``: the restart), unless a partition cuts it off.
+* ``perfect`` (the default, and the explicit links' detector): a crash, and a
+  restart, is one step in which every robot that can see the victim sees it go
+  down (``peer_down``), or come back (``peer_up``); one cut off from it by a
+  partition sees it at the heal;
+* ``late``: a crash and a restart are the victim's own steps, and each peer
+  notices the crash when it likes (a step ``suspect``: once per crash) and may
+  trust a suspected peer again at any time (``trust``), unless a partition cuts
+  it off.  Its runs include the perfect detector's, and ones where robots act
+  on a crash at different times (Zenoh's liveliness tokens are dropped for each
+  peer when its session notices), at a price: at k=2 with a crash, 34,613
+  states against 7,717.
 
 A partition is what it is on the explicit links, a step of the network: the
 robots split into two groups, each robot sees the other side go down at once,
-nothing crosses until the heal, and at the heal each sees the other side come
-back.  (The messages sent across stay in the pools: they may arrive after the
-heal, or never.)  It is not left to each robot's own pace, as a crash notice is:
+nothing crosses until the heal, and at the heal each sees every robot of the
+other side that is up come back.  (The messages sent across stay in the pools:
+they may arrive after the heal, or never.)  It is not left to each robot's own
+pace, as the late detector's crash notice is:
 two robots that each suspected the other while still hearing of each other's
 ballots through a third would outbid each other for ever -- safe, not live, and
 no run of the explicit links -- and the pools would be infinite.
 
-Every run of the explicit links is one of these runs (a test walks them side by
-side): a lost message is one never delivered; a crash is the victim's crash
-and each peer's suspicion; a partition is the same partition, and the messages
-it cut are ones never delivered.  So an invariant that holds here holds there.
+Every run of the explicit links is one of these runs, with either detector (a
+test walks them side by side): a lost message is one never delivered; a crash
+is the same crash (with the late detector, the victim's crash and each peer's
+suspicion); a partition is the same partition, and the messages it cut are ones
+never delivered.  So an invariant that holds here holds there.
 
 The pooled semantics is *monotone* (:mod:`swarmrt.covering`): a state whose
 pools hold more messages, with the same robots, has every run of one with fewer
@@ -103,6 +113,7 @@ from swarmrt.spec import Action, Spec, Transition
 __all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState", "LocalCycles"]
 
 ONE_MASTER = "one-master-per-round"
+DETECTORS = ("perfect", "late")
 FOLLOWS_MASTER = "follower-follows-its-master"
 
 
@@ -123,8 +134,15 @@ class AsyncOptions:
     pool: bool = False  # links as sets of every usable message sent (loss + dup + reorder; safety only)
     reduce: bool = True  # with pools: closures and covering (swarmrt.covering) rather than every state
     fold: bool = True  # with pools: one state for each robot's invisible local cycles (see LocalCycles)
+    detector: str = "perfect"  # with pools: "perfect" (a crash or restart is seen at once) or "late" (see below)
 
     def __post_init__(self) -> None:
+        if self.detector not in DETECTORS:
+            raise ValueError(f"detector {self.detector!r}: expected one of {', '.join(DETECTORS)}")
+        if self.detector == "late" and not self.pool:
+            raise ValueError(
+                "the late failure detector needs pools: on the explicit links every robot sees a crash at once"
+            )
         if self.pool and self.max_in_flight:
             raise ValueError("max_in_flight cuts the bigger pools: with pools a search must keep every message")
         if self.pool and not (self.loss and self.dup and self.reorder):
@@ -136,7 +154,7 @@ class AsyncOptions:
         if self.pool:
             faults = ["loss, dup and reorder as message pools (unbounded links; safety only)"]
             if self.crash:
-                faults.append(f"crash+restart {self.crash} (messages kept)")
+                faults.append(f"crash+restart {self.crash} (messages kept, {self.detector} failure detector)")
             if self.partition:
                 faults.append(f"partition {self.partition}")
             if self.reduce:
@@ -165,7 +183,7 @@ class Budget(NamedTuple):
 
     crashes: int  # crashes left
     crashed: int  # how often it crashed (its peers may notice each)
-    noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed
+    noticed: tuple[int, ...]  # per peer: how many of its crashes this robot noticed (late detector; else 0s)
 
 
 class GState(NamedTuple):
@@ -542,6 +560,8 @@ class AsyncSystem:
                 return
             for i in range(self.k):
                 yield from self._robot_steps(g, i)
+            if self.options.detector == "perfect":
+                yield from self._seen_faults(g)
             yield from self._network_steps(g)
             return
         k, opt = self.k, self.options
@@ -614,6 +634,28 @@ class AsyncSystem:
         """At the root: which robots may crash (``crash`` crashes shared out among them, every way)."""
         for share in _compositions(self.options.crash, self.k):
             yield AsyncStep("faults", -1, detail=share), g._replace(local=self._budgets(share))
+
+    def _seen_faults(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
+        """With the perfect failure detector: a crash, or a restart, and every robot that can see it sees it at once.
+
+        A robot cut off from the victim by a partition sees it at the heal (it saw the
+        victim go down when the partition began).
+        """
+        for i, slot in enumerate(g.robots):
+            if isinstance(slot, Down):
+                step, nxt = self._restart_local(g, i, slot)
+                up = True
+            elif g.local[i].crashes:
+                assert isinstance(slot, Robot)
+                step, nxt = self._crash_local(g, i, slot)
+                up = False
+            else:
+                continue
+            if nxt is None:
+                yield step, None
+                continue
+            seen = [(j, i, up) for j in range(self.k) if j != i and not self._cut(nxt, i, j)]
+            yield self._notify(nxt, step, seen)
 
     def _robot_steps(self, g: GState, i: int) -> Iterator[tuple[AsyncStep, GState | None]]:
         """Everything robot i does with pools (see :meth:`_local_steps`), from a cache.
@@ -695,9 +737,10 @@ class AsyncSystem:
         """Everything robot i does with pools; none of it touches another robot's state.
 
         Besides its own steps: a message of a pool to it arrives (unless a partition cuts
-        it off from the sender); it crashes (its budget) or restarts; it suspects a peer
-        that crashed since it last noticed, or trusts a suspected peer again (not one a
-        partition cuts it off from: the heal tells it).  Messages stay in the pools when
+        it off from the sender).  With the late detector, too: it crashes (its budget) or
+        restarts; it suspects a peer that crashed since it last noticed, or trusts a
+        suspected peer again (not one a partition cuts it off from: the heal tells it).
+        (With the perfect one those are :meth:`_seen_faults`.)  Messages stay in the pools when
         their receiver crashes, and are sent to robots that are down or suspected: a pool
         may lose any of them anyway, so every run of crashes and partitions is one of
         these runs.  A folded robot (:class:`LocalCycles`) does what it would do from each
@@ -706,8 +749,10 @@ class AsyncSystem:
         k, ex = self.k, self.ex
         slot = g.robots[i]
         budget = g.local[i]
+        late = self.options.detector == "late"  # else crashes and restarts are steps that every robot sees
         if isinstance(slot, Down):
-            yield self._restart_local(g, i, slot)
+            if late:
+                yield self._restart_local(g, i, slot)
             return
         assert isinstance(slot, Robot)
         cycles = self.cycles
@@ -738,9 +783,9 @@ class AsyncSystem:
                     else:  # any message of the pool arrives (and stays)
                         step = AsyncStep("dup", i, src, msg)
                         yield from self._each(g, i, slots, step, partial(Core.receive, msg=msg), False)
-        if budget.crashes:
+        if budget.crashes and late:
             yield self._crash_local(g, i, slot)
-        if slot.core is None:
+        if slot.core is None or not late:
             return
         for peer in range(k):
             if peer == i:
@@ -861,8 +906,14 @@ class AsyncSystem:
         return self._notify(g2, AsyncStep("partition", -1, detail=mask), pairs)
 
     def _heal(self, g: GState) -> tuple[AsyncStep, GState | None]:
+        """The partition heals: each robot sees every robot of the other side that is up come back."""
         k, mask = self.k, g.cut
-        pairs = [(a, b, True) for a in range(k) for b in range(k) if a != b and ((mask >> a) & 1) != ((mask >> b) & 1)]
+        pairs = [
+            (a, b, True)
+            for a in range(k)
+            for b in range(k)
+            if a != b and ((mask >> a) & 1) != ((mask >> b) & 1) and isinstance(g.robots[b], Robot)
+        ]
         return self._notify(g._replace(cut=0), AsyncStep("heal", -1, detail=mask), pairs)
 
     def _notify(

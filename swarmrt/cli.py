@@ -122,6 +122,7 @@ ASYNC_FLAGS = (
     "pool",
     "no_covering",
     "no_fold",
+    "detector",
     "crash",
     "partition",
     "channel_bound",
@@ -140,6 +141,10 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
         raise UsageError("--no-covering needs --pool: the covering search applies to message pools only")
     if args.no_fold and not args.pool:
         raise UsageError("--no-fold needs --pool: local cycles are folded with message pools only")
+    if args.detector and not args.pool:
+        raise UsageError(
+            f"--detector {args.detector} needs --pool: on the explicit links every robot sees a crash at once"
+        )
     if args.pool and args.channel_bound:
         raise UsageError(f"--channel-bound {args.channel_bound} means nothing with --pool: pooled links are unbounded")
     defaults = AsyncOptions()
@@ -158,6 +163,7 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
         pool=args.pool,
         reduce=not args.no_covering,
         fold=not args.no_fold,
+        detector=args.detector or defaults.detector,
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
@@ -600,6 +606,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --pool: keep each robot's place on its invisible local cycles (see swarmrt.asyncsem.LocalCycles)",
     )
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
+    net.add_argument(
+        "--detector",
+        choices=("perfect", "late"),
+        help="with --pool: every robot sees a crash or restart at once (perfect, the default), "
+        "or each notices it when it likes (late: more runs, more states)",
+    )
     net.add_argument(
         "--partition",
         type=_count,

@@ -92,7 +92,9 @@ news of their ballots through a third robot, still arrive start higher ballots
 at once, and can outbid each other for ever (safe, not live).  In the runtime a
 robot is seen down when its Zenoh liveliness token goes, with its session; in
 the checker a partition is seen by every robot at once and cuts every message
-across it until the heal.
+across it until the heal, and a crash or a restart is seen by every robot at
+once (the perfect detector) or, with pools and ``--detector late``, by each robot
+when it likes.
 """
 
 from __future__ import annotations

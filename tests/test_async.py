@@ -5,11 +5,12 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from swarmrt.asynccheck import AsyncCounterexample, check_async
-from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, GState
+from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, Down, GState
 from swarmrt.consensus import Msg, Variant
 from swarmrt.executor import Robot
 from swarmrt.spec import Spec, load_spec
@@ -123,16 +124,17 @@ def _pooled_step(
     raise AssertionError(f"robot {robot} has no pooled step {kind} {other} {detail} in {g}")
 
 
-def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: int = 400_000) -> tuple[int, int]:
+def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: int = 400_000) -> tuple[int, int, int]:
     """Walk every run of ``explicit`` (raw states, no normal form) beside a run of ``pooled`` that covers it.
 
     The pooled run starts with ``victim`` the robot that may crash; the explicit runs where
     another crashes are left out.  Each explicit step is matched by the pooled steps that do
-    the same: a delivery by a delivery from the pool, a loss by nothing, a crash by the
-    victim's crash and each robot that was told suspecting it, a restart by the victim's
-    restart and the trust restored, a partition or a heal by the same.  Returns the number
+    the same: a delivery by a delivery from the pool, a loss by nothing, a crash or a restart
+    by the same (with the late detector: by the victim's crash and each robot that was told
+    suspecting it, by the victim's restart and the trust restored), a partition or a heal by
+    the same.  Returns the number
     of state pairs walked (breadth first; with ``pairs`` the walk stops there, else it must
-    end before), and how many of them are across a partition.
+    end before), how many of them are across a partition, and how many of those with a robot down.
     """
     k = explicit.k
     e0, p0 = explicit.initial_state(), pooled.initial_state()
@@ -150,7 +152,11 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: in
                 continue
             q = p
             told = [j for j in range(k) if j != step.robot and isinstance(e2.robots[j], Robot)]
-            if step.kind == "crash":
+            if step.kind in ("crash", "restart") and pooled.options.detector == "perfect":
+                same = [nxt for s2, nxt in pooled._seen_faults(q) if (s2.kind, s2.robot) == (step.kind, step.robot)]
+                assert len(same) == 1 and same[0] is not None, (step, q)
+                q = same[0]
+            elif step.kind == "crash":
                 q = _pooled_step(pooled, q, step.robot, "crash")
                 for j in told:
                     if step.robot not in q.robots[j].core.down:  # type: ignore[union-attr]
@@ -174,7 +180,7 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: in
             if (e2, q) not in seen:
                 seen.add((e2, q))
                 todo.append((e2, q))
-    return len(seen), sum(1 for e, _ in seen if e.cut)
+    return len(seen), sum(1 for e, _ in seen if e.cut), sum(1 for e, _ in seen if e.cut and Down in map(type, e.robots))
 
 
 @pytest.mark.parametrize(
@@ -183,24 +189,38 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: in
         ({"loss": True, "dup": True, "reorder": True}, {}),
         ({"loss": True}, {"partition": 1}),
         ({}, {"crash": 1}),
+        ({}, {"crash": 1, "detector": "late"}),
     ],
-    ids=["lossy-links", "partition", "crash"],
+    ids=["lossy-links", "partition", "crash", "crash-late-detector"],
 )
 def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_pools(
-    links: dict[str, bool], faults: dict[str, int]
+    links: dict[str, bool], faults: dict[str, Any]
 ) -> None:
-    explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, **links, **faults))  # type: ignore[arg-type]
+    explicit = AsyncSystem(
+        CORRECTED,
+        2,
+        AsyncOptions(rounds=1, **links, crash=faults.get("crash", 0), partition=faults.get("partition", 0)),
+    )
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False, **faults))
     for victim in range(2) if faults.get("crash") else [0]:
-        walked, across = _simulate(explicit, pooled, victim)
+        walked, across, _ = _simulate(explicit, pooled, victim)
         assert walked > 1000 and (across > 100 or not faults.get("partition"))
+
+
+def test_every_run_with_a_crash_and_a_partition_is_a_run_with_pools() -> None:
+    """A robot crashes or restarts behind a partition: the other side sees it at the heal (the first 60,000 pairs)."""
+    explicit = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, crash=1, partition=1))
+    pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False, crash=1, partition=1))
+    for victim in range(2):
+        walked, across, down = _simulate(explicit, pooled, victim, pairs=25_000)
+        assert walked >= 25_000 and across > 3000 and down > 300, (across, down)
 
 
 def test_every_run_of_three_robots_with_a_partition_is_a_run_with_pools() -> None:
     """At k=3 a partition has three cuts: the pooled run takes the explicit run's."""
     explicit = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, loss=True, partition=1))
     pooled = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, fold=False))
-    walked, across = _simulate(explicit, pooled, 0, pairs=15_000)
+    walked, across, _ = _simulate(explicit, pooled, 0, pairs=15_000)
     assert walked >= 15_000 and across > 2000
 
 
@@ -221,10 +241,14 @@ def _uncached_steps(system: AsyncSystem, g: GState, i: int) -> list[tuple[object
 
 @pytest.mark.parametrize(
     ("spec", "k", "faults"),
-    [(CORRECTED, 2, {"crash": 1, "partition": 1}), (CORRECTED, 3, {"partition": 1}), (FLAWED, 3, {"crash": 1})],
+    [
+        (CORRECTED, 2, {"crash": 1, "partition": 1}),
+        (CORRECTED, 3, {"partition": 1}),
+        (FLAWED, 3, {"crash": 1, "detector": "late"}),
+    ],
 )
 def test_cached_robot_moves_are_the_moves_computed_afresh(
-    spec: Spec, k: int, faults: dict[str, int], monkeypatch: pytest.MonkeyPatch
+    spec: Spec, k: int, faults: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The cache of each robot's moves by context is a pure cache, and pruning only what a send added is enough."""
     from swarmrt import asyncsem
@@ -245,8 +269,13 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
 
 
 def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_once() -> None:
-    """A partition is a step of the network, as on the explicit links; a crash notice is each robot's own."""
-    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1, fold=False))
+    """A partition is a step of the network, as on the explicit links.
+
+    With the late detector a crash notice is each robot's own step.
+    """
+    system = AsyncSystem(
+        CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1, fold=False, detector="late")
+    )
     g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (1, 0, 0))  # 0 may crash
     for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robots 1 and 2
         g = _pooled_step(system, g, 0, "event")
@@ -277,6 +306,48 @@ def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_on
     assert steps(crashed, 1, "suspect") == {0} == steps(crashed, 2, "suspect")  # each notices when it likes
     noticed = _pooled_step(system, crashed, 1, "suspect", 0, "crashed")
     assert hears(noticed, 1, 0) and steps(noticed, 1, "trust") == {0}  # a crashed peer's late messages may arrive
+
+
+def test_with_the_perfect_detector_every_robot_that_can_see_a_crash_or_restart_sees_it_at_once() -> None:
+    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1, fold=False))
+    assert system.options.detector == "perfect"
+    g = next(nxt for step, nxt in system.successors(system.initial_state()) if step.detail == (0, 0, 1))  # 2 may crash
+    for _ in range(5):  # robot 0 detects the object and stands: a SYNC to robots 1 and 2
+        g = _pooled_step(system, g, 0, "event")
+        if g.links[1]:
+            break
+
+    def kinds(state: GState) -> set[tuple[str, int]]:
+        return {(s.kind, s.robot) for s, nxt in system.successors(state)}
+
+    def downs(state: GState) -> list[set[int] | None]:
+        return [set(r.core.down) if isinstance(r, Robot) and r.core else None for r in state.robots]
+
+    assert ("crash", 2) in kinds(g) and ("crash", 0) not in kinds(g)  # robot 2's budget
+    assert not any(kind in ("suspect", "trust") for kind, _ in kinds(g))
+    crash = [nxt for s, nxt in system._seen_faults(g) if s.kind == "crash"]
+    assert len(crash) == 1 and crash[0] is not None
+    crashed = crash[0]
+    assert downs(crashed) == [{2}, {2}, None]  # seen by both at once
+    assert crashed.links[2] == g.links[2]  # the pool keeps what was on its way to robot 2
+    assert ("crash", 2) not in kinds(crashed) and ("restart", 2) in kinds(crashed)
+    restarted = next(nxt for s, nxt in system._seen_faults(crashed) if s.kind == "restart")
+    assert restarted is not None and downs(restarted) == [set(), set(), set()]
+    # behind a partition: robot 0 is cut off from robot 2, sees its crash at the cut and, after the heal, its restart
+    cut = next(nxt for s, nxt in system._network_steps(g) if s.detail == 0b011)  # {0, 1} | {2}
+    assert cut is not None and downs(cut) == [{2}, {2}, {0, 1}]
+    down = next(nxt for s, nxt in system._seen_faults(cut) if s.kind == "crash")
+    healed = next(nxt for s, nxt in system._network_steps(down) if s.kind == "heal")  # type: ignore[arg-type]
+    assert healed is not None and downs(healed) == [{2}, {2}, None]  # the heal brings no crashed robot back
+    back = next(nxt for s, nxt in system._seen_faults(healed) if s.kind == "restart")
+    assert back is not None and downs(back) == [set(), set(), set()]
+
+
+def test_a_late_failure_detector_needs_pools() -> None:
+    with pytest.raises(ValueError, match="late failure detector needs pools"):
+        AsyncOptions(crash=1, detector="late")
+    with pytest.raises(ValueError, match="detector 'eventual'"):
+        AsyncOptions(pool=True, detector="eventual")
 
 
 def _views(order: list[GState]) -> set[object]:

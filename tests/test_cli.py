@@ -166,6 +166,23 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     assert lone.returncode == 2 and "--no-fold needs --pool" in lone.stderr
 
 
+def test_check_pooled_crash_with_each_failure_detector() -> None:
+    """--detector picks who sees a crash when; the late one has more runs, so more states, and the same verdicts."""
+    corrected = ROOT / "robots" / "specs" / "paper_corrected.yaml"
+    base = ("check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--crash", "1", "--json")
+    runs = {d: swarmrt(*base, "--detector", d) for d in ("perfect", "late")}
+    for d, run in runs.items():
+        assert run.returncode == 0, run.stdout + run.stderr
+        assert f"crash+restart 1 (messages kept, {d} failure detector)" in json.loads(run.stdout)["network"]
+    perfect, late = (json.loads(runs[d].stdout) for d in ("perfect", "late"))
+    assert perfect["clean"] and late["clean"] and perfect["complete"] and late["complete"]
+    assert perfect["states"] < late["states"]
+    assert json.loads(swarmrt(*base).stdout)["states"] == perfect["states"]  # the default
+    lone = swarmrt("check", corrected, "--semantics", "async", "--crash", "1", "--detector", "late")
+    assert lone.returncode == 2 and "--detector late needs --pool" in lone.stderr, lone.stderr
+    assert "--detector need" in swarmrt("check", corrected, "--detector", "perfect").stderr
+
+
 def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     """--progress S tells how far a long search got; Ctrl-C stops it with the figures, not a traceback."""
     import select

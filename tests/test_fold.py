@@ -177,10 +177,16 @@ def test_folding_random_designs_keeps_every_meta_state_up_to_the_fold_and_every_
             _moves_hold_together(cx, spec)
 
 
-def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class() -> None:
-    """The steps the fold gives a robot are exactly those of the states of its class (after folding)."""
-    system = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1))
-    plain = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, crash=1, fold=False))
+@pytest.mark.parametrize("detector", ["perfect", "late"])
+def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class(detector: str) -> None:
+    """The steps the fold gives a robot are exactly those of the states of its class (after folding).
+
+    With the perfect detector a crash and a restart are steps that every robot sees: from
+    wherever on its class a robot sees one, the folded state after it is the same.
+    """
+    faults: dict[str, Any] = {"rounds": 1, "pool": True, "partition": 1, "crash": 1, "detector": detector}
+    system = AsyncSystem(CORRECTED, 3, AsyncOptions(**faults))
+    plain = AsyncSystem(CORRECTED, 3, AsyncOptions(**faults, fold=False))
     cycles = system.cycles
     assert cycles is not None
     from swarmrt.covering import explore_covering
@@ -199,5 +205,13 @@ def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class() -> N
                 h = g._replace(robots=(*g.robots[:i], slot._replace(state=state), *g.robots[i + 1 :]))
                 theirs |= {system.folded(n) for _, n in plain._local_steps(h, i) if n is not None}
             assert mine == theirs - {g}, (g, i)
+            seen = {(s, system.folded(n)) for s, n in system._seen_faults(g) if n is not None}
+            kinds |= {s.kind for s, _ in seen}
+            for state in cycles.members[slot.state]:
+                h = g._replace(robots=(*g.robots[:i], slot._replace(state=state), *g.robots[i + 1 :]))
+                mapped = {(s, system.folded(n)) for s, n in plain._seen_faults(h) if n is not None}
+                assert {(s._replace(moved=()), n) for s, n in mapped} == {(s._replace(moved=()), n) for s, n in seen}
             checked += 1
-    assert checked > 300 and {"event", "dup", "crash", "suspect", "trust"} <= kinds, kinds
+    local = {"suspect", "trust"} if detector == "late" else set()
+    assert checked > 300 and {"event", "dup", "crash", *local} <= kinds, kinds
+    assert detector == "late" or not {"suspect", "trust"} & kinds

@@ -13,7 +13,9 @@ The rows "(no fold)" keep each robot's place on its invisible local cycles
 for folding them, measured in the same run.  The row "pool+partition 1 (gc on)"
 is "pool+partition 1" with Python's cyclic collector left on during the search
 (as before the search turned it off): the baseline for that saving, measured in
-the same run.
+the same run.  The rows "(late detector)" let each robot notice a crash when it
+likes (``swarmrt check --detector late``) instead of at once: the baseline for the
+perfect failure detector, measured in the same run.
 """
 
 from __future__ import annotations
@@ -47,11 +49,13 @@ FAULTS: dict[str, dict[str, object]] = {
     "pool every state": {"pool": True, "reduce": False},
     "pool+crash 1": {"pool": True, "crash": 1},
     "pool+crash 1 (no fold)": {"pool": True, "crash": 1, "fold": False},
+    "pool+crash 1 (late detector)": {"pool": True, "crash": 1, "detector": "late"},
     "pool+partition 1": {"pool": True, "partition": 1},
     "pool+partition 1 (no fold)": {"pool": True, "partition": 1, "fold": False},
     "pool+partition 1 (gc on)": {"pool": True, "partition": 1},  # the collector left on: the baseline
     "pool+all": {"pool": True, "crash": 1, "partition": 1},
     "pool+all (no fold)": {"pool": True, "crash": 1, "partition": 1, "fold": False},
+    "pool+all (late detector)": {"pool": True, "crash": 1, "partition": 1, "detector": "late"},
 }
 
 
@@ -74,7 +78,7 @@ def main() -> int:
     args = parser.parse_args()
     spec = load_spec(ROOT / "robots" / "specs" / "paper_corrected.yaml")
     print(f"corrected design, rounds={args.rounds}, channel bound 2, max lag 2, budget {args.max_states} states")
-    head = f"{'k':>2} {'faults':<28} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
+    head = f"{'k':>2} {'faults':<30} {'states':>8} {'transitions':>11} {'seconds':>8} {'states/s':>9} {'search':>9}"
     print(head + "  verdicts")
     for k in range(2, args.max_k + 1):
         for name, faults in FAULTS.items():
@@ -91,7 +95,7 @@ def main() -> int:
                 verdict += " (safety)"
             search = "complete" if r.extra["complete"] else "bounded"
             rate = r.states / r.seconds if r.seconds else 0.0
-            row = f"{k:>2} {name:<28} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
+            row = f"{k:>2} {name:<30} {r.states:>8} {r.transitions:>11} {r.seconds:>8.2f} {rate:>9.0f} {search:>9}"
             print(f"{row}  {verdict}", flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory of this process: {peak:.0f} MB")

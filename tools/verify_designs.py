@@ -15,6 +15,7 @@ from __future__ import annotations
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from swarmrt.asynccheck import check_async
 from swarmrt.asyncsem import AsyncOptions
@@ -24,15 +25,16 @@ from swarmrt.spec import load_spec
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 
 
-POOLED: list[tuple[int, dict[str, int]]] = [
+POOLED: list[tuple[int, dict[str, Any]]] = [
     (2, {"partition": 1}),
     (2, {"crash": 1}),
+    (2, {"crash": 1, "detector": "late"}),  # each robot notices the crash when it likes
     (2, {"crash": 1, "partition": 1}),
     (3, {}),
 ]
 
 
-def _pooled(job: tuple[int, dict[str, int]]) -> tuple[str, bool]:
+def _pooled(job: tuple[int, dict[str, Any]]) -> tuple[str, bool]:
     k, extra = job
     corrected = load_spec(SPECS / "paper_corrected.yaml")
     pooled = AsyncOptions(rounds=1, pool=True, **extra)
