@@ -960,8 +960,11 @@ class AsyncSystem:
         pool = self.options.pool
         moved = list(step.moved)
         # Every state's links hold nothing their receiver ignores; here only robot i changed and only
-        # links out of i gained messages, so those links are the ones to look at again.
-        touched = {a * k + i for a in range(k)}
+        # links out of i gained messages, so those links are the ones to look at again (the links into
+        # i only if its core changed: what a core ignores is the core's).
+        before = g.robots[i]
+        same = isinstance(before, Robot) and before.core is robot.core
+        touched = set() if same else {a * k + i for a in range(k)}
         for e in effects:
             if isinstance(e, Moved):
                 moved.append((i, e))
