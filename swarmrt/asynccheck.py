@@ -205,12 +205,24 @@ def describe_step(step: AsyncStep) -> str:
     return step.kind
 
 
+def _seen(before: Any, after: Any, peer: int) -> str:
+    """What a robot saw of ``peer`` in a step: it went down, or came back (its core's suspicions)."""
+    if not (isinstance(before, Robot) and isinstance(after, Robot) and before.core and after.core):
+        return ""
+    if peer in after.core.down and peer not in before.core.down:
+        return f"sees {peer} go down"
+    if peer in before.core.down and peer not in after.core.down:
+        return f"sees {peer} come back"
+    return ""
+
+
 def render_async(cx: AsyncCounterexample, *, headline: str = "") -> str:
     """One column per robot and one for the network; each row is one step and the messages then in flight."""
     k = cx.robots
     cols = [f"robot {i}" for i in range(k)] + ["in flight after the step"]
     rows: list[tuple[str, list[str]]] = [("0", [*meta_state(cx.initial, cx.states), ""])]
     everything = list(cx.steps) + list(cx.loop)
+    prev = cx.initial
     for n, (step, g) in enumerate(everything, start=1):
         cells = [""] * k
         if 0 <= step.robot < k:
@@ -223,6 +235,11 @@ def render_async(cx: AsyncCounterexample, *, headline: str = "") -> str:
         for i, s in enumerate(g.robots):
             if isinstance(s, Down) and step.kind == "crash" and i == step.robot:
                 cells[i] = "crashes"
+            elif step.kind in ("crash", "restart") and i != step.robot:  # the perfect detector: seen at once
+                seen = _seen(prev.robots[i], s, step.robot)
+                if seen:
+                    cells[i] = f"{seen}; {cells[i]}" if cells[i] else seen
+        prev = g
         flight = ", ".join(describe_msg(m) for m in in_flight(g)) or "-"
         first = f"↻{n}" if n > len(cx.steps) else str(n)
         rows.append((first, [*cells, flight]))

@@ -71,6 +71,9 @@ def test_symmetry_on_and_off_agree_and_rotation_merges_rounds() -> None:
         # forgetting its promises on restart breaks safety only with three robots and more
         # (the stateful tests show that); with two, the amnesic robot stalls the round
         (Variant.AMNESIA, 2, AsyncOptions(rounds=1, crash=1), "livelock"),
+        # with three, the pooled search finds the two masters (its first at the 7,857th state stored),
+        # with the perfect failure detector: every robot sees the crash and the restart at once
+        (Variant.AMNESIA, 3, AsyncOptions(rounds=1, pool=True, crash=1, max_states=9000), ONE_MASTER),
     ],
 )
 def test_broken_protocols_are_caught_with_a_timeline(
@@ -91,6 +94,9 @@ def test_broken_protocols_are_caught_with_a_timeline(
         assert verdict in cx.final().bad
     else:
         assert "FAIL  livelock" in text
+    if variant is Variant.AMNESIA and verdict != "livelock":
+        assert {"crash", "restart"} <= {step.kind for step, _ in cx.steps}  # it forgot across the restart
+        assert "go down" in text and "come back" in text  # each peer's view of it, in the same rows
 
 
 def test_counterexample_replays_in_robot_ids() -> None:
