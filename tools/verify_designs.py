@@ -5,7 +5,8 @@
 * corrected: clean under async semantics with loss, duplication, reordering, one crash
   and restart and one partition for k=2..4 (a bounded search: see the state counts);
 * corrected: safe with message pools (loss, duplication and reordering as unbounded sets),
-  by the covering search: exhaustive safety verdicts for the searches in ``POOLED``.
+  by the covering search: exhaustive safety verdicts for the searches in ``POOLED``, with the
+  perfect failure detector and with the late one (each robot notices a crash when it likes).
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -30,6 +31,7 @@ POOLED: list[tuple[int, dict[str, Any]]] = [
     (2, {"crash": 1}),
     (2, {"crash": 1, "detector": "late"}),  # each robot notices the crash when it likes
     (2, {"crash": 1, "partition": 1}),
+    (2, {"crash": 1, "partition": 1, "detector": "late"}),
     (3, {}),
 ]
 
