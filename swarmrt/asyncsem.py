@@ -49,8 +49,8 @@ the failure detector's (``detector``):
   trust a suspected peer again at any time (``trust``), unless a partition cuts
   it off.  Its runs include the perfect detector's, and ones where robots act
   on a crash at different times (Zenoh's liveliness tokens are dropped for each
-  peer when its session notices), at a price: at k=2 with a crash, 34,613
-  states against 7,717.
+  peer when its session notices), at a price in states (the README's figures
+  give both).
 
 A partition is what it is on the explicit links, a step of the network: the
 robots split into two groups, each robot sees the other side go down at once,

@@ -564,6 +564,8 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from swarmrt.asyncsem import DETECTORS
+
     parser = argparse.ArgumentParser(prog="swarmrt", description="Correct-by-design robot swarms.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
@@ -608,7 +610,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--crash", type=_count, metavar="N", help="up to N crashes, each followed by a restart")
     net.add_argument(
         "--detector",
-        choices=("perfect", "late"),
+        choices=DETECTORS,
         help="with --pool: every robot sees a crash or restart at once (perfect, the default), "
         "or each notices it when it likes (late: more runs, more states)",
     )
