@@ -200,17 +200,15 @@ def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class(detect
             steps = [(s, n) for s, n in system._local_steps(g, i) if n is not None and n != g]
             kinds |= {s.kind for s, _ in steps}
             mine = {system.folded(n) for _, n in steps}
+            seen = {(s._replace(moved=()), system.folded(n)) for s, n in system._seen_faults(g) if n is not None}
+            kinds |= {s.kind for s, _ in seen}
             theirs: set[GState] = set()
             for state in cycles.members[slot.state]:
                 h = g._replace(robots=(*g.robots[:i], slot._replace(state=state), *g.robots[i + 1 :]))
                 theirs |= {system.folded(n) for _, n in plain._local_steps(h, i) if n is not None}
+                mapped = {(s._replace(moved=()), system.folded(n)) for s, n in plain._seen_faults(h) if n is not None}
+                assert mapped == seen, (g, i, state)  # a crash or restart seen from anywhere on the class
             assert mine == theirs - {g}, (g, i)
-            seen = {(s, system.folded(n)) for s, n in system._seen_faults(g) if n is not None}
-            kinds |= {s.kind for s, _ in seen}
-            for state in cycles.members[slot.state]:
-                h = g._replace(robots=(*g.robots[:i], slot._replace(state=state), *g.robots[i + 1 :]))
-                mapped = {(s, system.folded(n)) for s, n in plain._seen_faults(h) if n is not None}
-                assert {(s._replace(moved=()), n) for s, n in mapped} == {(s._replace(moved=()), n) for s, n in seen}
             checked += 1
     local = {"suspect", "trust"} if detector == "late" else set()
     assert checked > 300 and {"event", "dup", "crash", *local} <= kinds, kinds
