@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from swarmrt.asyncsem import AsyncOptions, AsyncStep, AsyncSystem, Down, GState, Message
+from swarmrt.asyncsem import AsyncOptions, AsyncStep, AsyncSystem, Down, GState, Message, describe_share
 from swarmrt.checker import CheckResult, Witness, cannot_progress, explore, lasso, path_to
 from swarmrt.consensus import Kind, Msg
 from swarmrt.covering import Covering, explore_covering, run_to
@@ -197,8 +197,7 @@ def describe_step(step: AsyncStep) -> str:
     if step.kind == "trust":
         return f"trusts {step.other} again"
     if step.kind == "faults" and isinstance(d, tuple):
-        who = ", ".join(f"robot {i} {n}x" for i, n in enumerate(d) if n)
-        return f"may crash: {who or 'nobody'}"
+        return f"may crash: {describe_share(d)}"
     if step.kind in ("partition", "heal"):
         side = [str(i) for i in range(64) if isinstance(d, int) and (d >> i) & 1]
         return f"{'partition' if step.kind == 'partition' else 'heal'}: {{{','.join(side)}}} | rest"

@@ -110,7 +110,7 @@ from swarmrt.consensus import Core, Decision, Durable, Effect, Msg, Phase, Role,
 from swarmrt.executor import ChanMsg, Executor, Moved, Robot
 from swarmrt.spec import Action, Spec, Transition
 
-__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState", "LocalCycles"]
+__all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState", "LocalCycles", "describe_share"]
 
 ONE_MASTER = "one-master-per-round"
 DETECTORS = ("perfect", "late")
@@ -135,6 +135,7 @@ class AsyncOptions:
     reduce: bool = True  # with pools: closures and covering (swarmrt.covering) rather than every state
     fold: bool = True  # with pools: one state for each robot's invisible local cycles (see LocalCycles)
     detector: str = "perfect"  # with pools: "perfect" (a crash or restart is seen at once) or "late" (see below)
+    share: tuple[int, ...] = ()  # with pools: only this way of sharing out the crashes at the root (() = every way)
 
     def __post_init__(self) -> None:
         if self.detector not in DETECTORS:
@@ -143,6 +144,10 @@ class AsyncOptions:
             raise ValueError(
                 "the late failure detector needs pools: on the explicit links every robot sees a crash at once"
             )
+        if self.share and not (self.pool and self.crash):
+            raise ValueError(f"share {self.share}: a sharing-out of the crashes needs pools and crash > 0")
+        if self.share and (min(self.share) < 0 or sum(self.share) != self.crash):
+            raise ValueError(f"share {self.share}: expected crashes per robot, >= 0, that add up to crash={self.crash}")
         if self.pool and self.max_in_flight:
             raise ValueError("max_in_flight cuts the bigger pools: with pools a search must keep every message")
         if self.pool and not (self.loss and self.dup and self.reorder):
@@ -155,6 +160,8 @@ class AsyncOptions:
             faults = ["loss, dup and reorder as message pools (unbounded links; safety only)"]
             if self.crash:
                 faults.append(f"crash+restart {self.crash} (messages kept, {self.detector} failure detector)")
+            if self.share:
+                faults.append(f"only {describe_share(self.share)} may crash")
             if self.partition:
                 faults.append(f"partition {self.partition}")
             if self.reduce:
@@ -345,6 +352,18 @@ class AsyncSystem:
         )
         cycles = LocalCycles(self.spec, self.ex) if self.options.pool and self.options.fold else None
         self.cycles = cycles if cycles is not None and cycles.members else None
+        if self.options.share and len(self.options.share) != self.k:
+            raise ValueError(f"share {self.options.share}: expected one number of crashes per robot, {self.k} robots")
+
+    def shares(self) -> list[tuple[int, ...]]:
+        """The ways the root shares the crashes out among the robots (with pools): robot i may crash share[i] times.
+
+        Each is a graph of its own below the root: its states carry its budgets, so no
+        other state is in two of them, and every run is a run of one of them.
+        """
+        if not (self.options.pool and self.options.crash):
+            return [(0,) * self.k]
+        return [self.options.share] if self.options.share else _compositions(self.options.crash, self.k)
 
     # ------------------------------------------------------------------ the System protocol
 
@@ -631,8 +650,8 @@ class AsyncSystem:
     # ------------------------------------------------------------------ pools: every step is one robot's own
 
     def _choose_faults(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
-        """At the root: which robots may crash (``crash`` crashes shared out among them, every way)."""
-        for share in _compositions(self.options.crash, self.k):
+        """At the root: which robots may crash (``crash`` crashes shared out among them, every way: :meth:`shares`)."""
+        for share in self.shares():
             yield AsyncStep("faults", -1, detail=share), g._replace(local=self._budgets(share))
 
     def _seen_faults(self, g: GState) -> Iterator[tuple[AsyncStep, GState | None]]:
@@ -1073,6 +1092,11 @@ def _msg_key(m: Message) -> tuple[Any, ...]:
         return (0, m.channel, m.src, m.dst)
     return (1, m.kind, m.src, m.dst, m.round, m.ballot, m.master, m.extra_ballot, m.last_round, m.last_master,
             -2 if m.path is None else m.path, m.restarted)  # fmt: skip
+
+
+def describe_share(share: Sequence[int]) -> str:
+    """Who may crash how often, as in "robot 0 1x, robot 2 1x" ("nobody" when none)."""
+    return ", ".join(f"robot {i} {n}x" for i, n in enumerate(share) if n) or "nobody"
 
 
 def _put(items: tuple[Any, ...], at: int, value: Any) -> tuple[Any, ...]:

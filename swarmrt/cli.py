@@ -96,14 +96,14 @@ def cmd_check(args: argparse.Namespace) -> int:
     reporter = Reporter(sys.stderr, every, time.monotonic) if every > 0 else None
     try:
         if args.semantics == "async":
-            result = _check_async(spec, args, reporter)
+            result = _check_async(spec, args, reporter, every)
         else:
             faults = [f"--{n.replace('_', '-')}" for n in ASYNC_FLAGS if getattr(args, n) not in (None, False, 0)]
             if faults:
                 raise UsageError(f"{', '.join(faults)} {'needs' if len(faults) == 1 else 'need'} --semantics async")
             result = check(spec, symmetry=args.symmetry == "on", progress=reporter)
     except KeyboardInterrupt:
-        where = f" after {reporter.line()}" if reporter is not None else ""
+        where = f" after {reporter.line()}" if reporter is not None and reporter.transitions else ""
         print(f"interrupted: the search stopped{where}; no verdict", file=sys.stderr)
         return 130
     if args.cutoff and args.semantics == "csp":
@@ -129,10 +129,11 @@ ASYNC_FLAGS = (
     "rounds",
     "max_lag",
     "max_states",
+    "jobs",
 )
 
 
-def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None = None) -> Any:
+def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None = None, every: float = 0.0) -> Any:
     from swarmrt.asynccheck import check_async
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
@@ -167,6 +168,14 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
+    if args.jobs is not None:
+        if not (args.pool and args.crash):
+            raise UsageError(
+                f"--jobs {args.jobs} needs --pool and --crash: it runs one search per way of sharing out the crashes"
+            )
+        from swarmrt.shares import check_shares
+
+        return check_shares(spec, options=options, jobs=args.jobs, every=every)
     return check_async(spec, options=options, progress=progress)
 
 
@@ -627,6 +636,14 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument("--max-lag", type=_positive, metavar="L", help="rounds live robots may be apart (default 2)")
     net.add_argument(
         "--max-states", type=_positive, metavar="N", help="stop expanding after N states (a bounded search)"
+    )
+    net.add_argument(
+        "--jobs",
+        "-j",
+        type=_positive,
+        metavar="N",
+        help="with --pool and --crash: one search per way of sharing out the crashes among the robots, "
+        "N at a time in separate processes (see swarmrt.shares; --max-states then bounds each)",
     )
     net.add_argument(
         "--variant",

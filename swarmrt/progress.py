@@ -22,10 +22,11 @@ Progress = Callable[[int, int], None]  # (states stored, transitions taken)
 class Reporter:
     """A search's progress hook that writes ``searching: ... states ...`` lines to ``out``."""
 
-    def __init__(self, out: TextIO, every: float, clock: Callable[[], float]) -> None:
+    def __init__(self, out: TextIO, every: float, clock: Callable[[], float], label: str = "") -> None:
         if every <= 0:
             raise ValueError(f"a progress line every {every} s: expected a positive number of seconds")
         self.out, self.every, self.clock = out, every, clock
+        self.prefix = f"{label}: " if label else ""  # which search, when several run at once
         self.start = self.last = clock()
         self.states = self.transitions = 0
 
@@ -34,7 +35,7 @@ class Reporter:
         now = self.clock()
         if now - self.last >= self.every:
             self.last = now
-            print(f"searching: {self.line(now)}", file=self.out, flush=True)
+            print(f"{self.prefix}searching: {self.line(now)}", file=self.out, flush=True)
 
     def line(self, now: float | None = None) -> str:
         """The figures so far: states, transitions, seconds and states a second."""

@@ -76,6 +76,7 @@ def _ranges(ids: Sequence[int]) -> str:
 def render_result(result: CheckResult) -> str:
     """The verdicts of one check, each failing one with its timeline."""
     from swarmrt.asynccheck import AsyncCounterexample, render_async
+    from swarmrt.asyncsem import describe_share
 
     spec = result.spec
     if result.semantics == "csp":
@@ -86,6 +87,18 @@ def render_result(result: CheckResult) -> str:
     if result.extra.get("network"):
         lines.append(f"  network: {result.extra['network']}")
     lines.append(f"  {result.states} meta-states, {result.transitions} transitions, {result.seconds:.3f} s")
+    if shares := result.extra.get("shares"):
+        jobs = result.extra.get("jobs", 1)
+        lines.append(
+            f"  one search per way of sharing out the crashes, {jobs} at a time"
+            f"{' (in this process)' if jobs == 1 else ' in separate processes'}:"
+        )
+        for sh in shares:
+            bounded = "" if sh["complete"] else ", bounded"
+            lines.append(
+                f"    only {describe_share(sh['crashes'])} may crash: {sh['states']:,} states, "
+                f"{sh['transitions']:,} transitions, {sh['seconds']:.1f} s{bounded}"
+            )
     if result.extra.get("complete") is False:
         lines.append(
             f"  bounded search: stopped expanding at {result.states} states; the verdicts cover what was explored"

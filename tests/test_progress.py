@@ -48,3 +48,12 @@ def test_a_search_calls_its_hook_every_so_many_transitions() -> None:
     r = check(load_spec(CORRECTED), robots=6, symmetry=False, progress=lambda s, t: calls.append((s, t)))
     assert [t for _, t in calls] == [EVERY * n for n in range(1, r.transitions // EVERY + 1)]
     assert all(0 < s <= r.states for s, _ in calls) and calls == sorted(calls)
+
+
+def test_a_labelled_reporter_names_its_search() -> None:
+    """Several searches at once (swarmrt check --jobs) each print lines that say which one they are."""
+    out, clock = io.StringIO(), Clock()
+    reporter = Reporter(out, 1.0, clock, "only robot 2 1x may crash")
+    clock.now += 1
+    reporter(5, 4096)
+    assert out.getvalue() == "only robot 2 1x may crash: searching: 5 states, 4,096 transitions, 1 s (5 states/s)\n"

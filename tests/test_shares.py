@@ -1,0 +1,169 @@
+"""A pooled search with crashes split by who may crash: one search per share, in parallel (swarmrt.shares)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarmrt.asynccheck import check_async
+from swarmrt.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem
+from swarmrt.checker import CheckResult
+from swarmrt.consensus import Variant
+from swarmrt.covering import explore_covering
+from swarmrt.shares import check_shares
+from swarmrt.spec import load_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+CORRECTED = ROOT / "robots" / "specs" / "paper_corrected.yaml"
+POOLED_CRASH = AsyncOptions(pool=True, crash=1, rounds=1)
+
+
+def test_below_the_root_each_share_is_a_graph_of_its_own() -> None:
+    """Every stored state but the root belongs to one share's search, and together they are the one search's."""
+    spec = load_spec(CORRECTED)
+    one = AsyncSystem(spec, 2, POOLED_CRASH)
+    assert one.shares() == [(1, 0), (0, 1)]
+    whole, _ = explore_covering(one)
+    parts = []
+    for share in one.shares():
+        system = AsyncSystem(spec, 2, AsyncOptions(pool=True, crash=1, rounds=1, share=share))
+        root = system.initial_state()
+        assert [step.detail for step, _ in system.successors(root)] == [share]  # the root's one choice
+        graph, _ = explore_covering(system)
+        assert graph.order[0] == root
+        assert all(tuple(b.crashes + b.crashed for b in g.local) == share for g in graph.order[1:])
+        parts.append(set(graph.order))
+    assert parts[0] & parts[1] == {whole.order[0]}
+    assert parts[0] | parts[1] == set(whole.order)
+
+
+def test_the_shares_add_up_to_the_one_search_in_this_process_and_in_workers() -> None:
+    spec = load_spec(CORRECTED)
+    one = check_async(spec, robots=2, options=POOLED_CRASH)
+    here = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=1)
+    apart = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=2)
+    for r in (here, apart):
+        assert r.clean and r.extra["complete"] and r.verdicts() == one.verdicts()
+        assert (r.states, r.transitions) == (one.states, one.transitions)
+        assert [s["crashes"] for s in r.extra["shares"]] == [[1, 0], [0, 1]]
+        assert sum(s["states"] for s in r.extra["shares"]) == r.states + 1  # the root, in both
+        assert r.extra["network"] == one.extra["network"]
+    assert here.extra["jobs"] == 1 and apart.extra["jobs"] == 2
+
+    def counts(r: CheckResult) -> list[dict[str, object]]:
+        return [{key: v for key, v in s.items() if key != "seconds"} for s in r.extra["shares"]]
+
+    assert counts(here) == counts(apart)
+
+
+def test_a_counterexample_comes_back_from_the_worker_that_found_it() -> None:
+    """A broken variant is caught with the run of the first share whose search found it, starting with its share."""
+    spec = load_spec(CORRECTED)
+    broken = AsyncOptions(pool=True, crash=1, rounds=1, variant=Variant.ACK_TWICE, max_states=500)
+    apart = check_shares(spec, robots=2, options=broken, jobs=2)
+    assert not apart.clean and not apart.extra["complete"]  # each share's search stopped at 500 states
+    assert apart.violations[ONE_MASTER] is not None
+    found = [tuple(s["crashes"]) for s in apart.extra["shares"] if not s["clean"]]
+    for name, cx in apart.violations.items():
+        if cx is not None:
+            first, _ = cx.steps[0]
+            assert (first.kind, first.detail) == ("faults", found[0]), name
+            assert name in AsyncSystem(spec, 2, broken).violated(cx.final())
+    assert check_shares(spec, robots=2, options=broken, jobs=1).verdicts() == apart.verdicts()
+
+
+def test_shares_are_checked() -> None:
+    spec = load_spec(CORRECTED)
+    with pytest.raises(ValueError, match=r"share \(1, 0\): a sharing-out of the crashes needs pools and crash > 0"):
+        AsyncOptions(pool=True, share=(1, 0))
+    with pytest.raises(ValueError, match=r"share \(1, 1\): expected crashes per robot, >= 0, that add up to crash=1"):
+        AsyncOptions(pool=True, crash=1, share=(1, 1))
+    with pytest.raises(ValueError, match=r"share \(1, 0\): expected one number of crashes per robot, 3 robots"):
+        AsyncSystem(spec, 3, AsyncOptions(pool=True, crash=1, share=(1, 0)))
+    with pytest.raises(ValueError, match="needs pools, crash > 0"):
+        check_shares(spec, robots=2, options=AsyncOptions(pool=True))
+    with pytest.raises(ValueError, match="jobs 0: expected at least 1"):
+        check_shares(spec, robots=2, options=POOLED_CRASH, jobs=0)
+    described = AsyncOptions(pool=True, crash=2, share=(0, 2, 0)).describe()
+    assert "only robot 1 2x may crash" in described
+
+
+def swarmrt(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmrt", *map(str, args)], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+
+
+def test_check_jobs_on_the_command_line() -> None:
+    base = ("check", CORRECTED, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--crash", "1")
+    split = swarmrt(*base, "--jobs", "2", "--progress", "0.01")
+    assert split.returncode == 0, split.stdout + split.stderr
+    assert "one search per way of sharing out the crashes, 2 at a time in separate processes:" in split.stdout
+    assert "    only robot 0 1x may crash: " in split.stdout and "    only robot 1 1x may crash: " in split.stdout
+    labels = {line.split(": searching: ")[0] for line in split.stderr.splitlines()}
+    assert labels == {"only robot 0 1x may crash", "only robot 1 1x may crash"}, split.stderr
+    as_json = json.loads(swarmrt(*base, "--jobs", "2", "--json").stdout)
+    alone = json.loads(swarmrt(*base, "--json").stdout)
+    assert (as_json["states"], as_json["transitions"]) == (alone["states"], alone["transitions"])
+    assert as_json["clean"] and alone["clean"]
+    assert [s["crashes"] for s in as_json["shares"]] == [[1, 0], [0, 1]] and "shares" not in alone
+    for flags, needs in (
+        (("--pool",), "--jobs 2 needs --pool and --crash"),
+        (("--crash", "1"), "--jobs 2 needs --pool and --crash"),
+    ):
+        bad = swarmrt("check", CORRECTED, "--semantics", "async", "-k", "2", *flags, "--jobs", "2")
+        assert bad.returncode == 2 and needs in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+    assert "--jobs needs --semantics async" in swarmrt("check", CORRECTED, "--jobs", "2").stderr
+    assert swarmrt(*base, "--jobs", "0").returncode == 2
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def test_ctrl_c_stops_every_worker() -> None:
+    """An interrupted split search leaves no worker behind, and says it stopped, without a traceback."""
+    cmd = [sys.executable, "-m", "swarmrt", "check", str(CORRECTED), "--semantics", "async", "-k", "3"]
+    cmd += ["--rounds", "1", "--pool", "--crash", "1", "--jobs", "2", "--progress", "0.2"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    workers: list[int] = []
+    try:
+        assert proc.stderr is not None
+        told: set[str] = set()
+        deadline = time.monotonic() + 120
+        while len(told) < 2 and time.monotonic() < deadline:  # both workers search
+            if select.select([proc.stderr], [], [], 1)[0]:
+                line = proc.stderr.readline()
+                if ": searching: " in line:
+                    told.add(line.split(": searching: ")[0])
+        assert len(told) == 2, told
+        workers = _children(proc.pid)  # the two workers (and multiprocessing's resource tracker)
+        assert len(workers) >= 2, workers
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        for pid in workers:  # if the test failed: stop what it started
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "interrupted: the search stopped" in err and "Traceback" not in err, err
+    assert out == ""
+    gone = time.monotonic() + 10
+    while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < gone:
+        time.sleep(0.1)
+    assert not any(Path(f"/proc/{pid}").exists() for pid in workers), workers
