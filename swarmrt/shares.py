@@ -17,19 +17,25 @@ two shares.  With ``max_states``, each share's search stops at that many.
 from __future__ import annotations
 
 import multiprocessing
+import queue
 import signal
 import sys
 import time
 from dataclasses import replace
+from multiprocessing.process import BaseProcess
 from typing import Any
 
 from swarmrt.asynccheck import check_async
 from swarmrt.asyncsem import AsyncOptions, AsyncSystem, describe_share
 from swarmrt.checker import CheckResult, Witness
+from swarmrt.errors import SwarmError
 from swarmrt.progress import Reporter
 from swarmrt.spec import Spec
 
-__all__ = ["check_shares"]
+__all__ = ["SearchFailed", "check_shares"]
+
+WAIT_S = 0.5  # how often the caller looks at its workers while it waits
+STOP_S = 10.0  # how long a worker told to stop may take before it is killed
 
 
 def check_shares(
@@ -50,21 +56,67 @@ def check_shares(
     shares = AsyncSystem(spec, k, opts).shares()
     tasks = [(spec, k, replace(opts, share=s), every) for s in shares]
     start = time.perf_counter()
-    if jobs == 1:
-        results = [_search(*task) for task in tasks]
-    else:
-        # spawn, not fork: a fresh interpreter per worker, whatever threads the caller runs; one share
-        # per worker process, so each search starts with its memory to itself.  Leaving the block stops
-        # the workers (Pool.terminate), so an interrupted caller leaves none behind.
-        spawn = multiprocessing.get_context("spawn")
-        with spawn.Pool(min(jobs, len(tasks)), initializer=_ignore_interrupts, maxtasksperchild=1) as pool:
-            results = pool.starmap(_search, tasks, chunksize=1)
+    results = [_search(*task) for task in tasks] if jobs == 1 else _apart(tasks, jobs)
     return _together(spec, k, opts, jobs, shares, results, time.perf_counter() - start)
 
 
-def _ignore_interrupts() -> None:
-    """In a worker: Ctrl-C is the caller's to handle (it stops the workers)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+class SearchFailed(SwarmError):
+    """A worker's search ended without a result (killed, or out of memory)."""
+
+
+def _apart(tasks: list[tuple[Spec, int, AsyncOptions, float]], jobs: int) -> list[CheckResult]:
+    """Each task's search in a process of its own, at most ``jobs`` at once; results in task order.
+
+    Spawned, not forked: a fresh interpreter per worker, whatever threads the caller
+    runs, and each search has its memory to itself.  Whatever ends this call (the
+    results, an error, Ctrl-C), every worker still running is stopped by its pid.
+    """
+    spawn = multiprocessing.get_context("spawn")
+    done = spawn.Queue()  # (task number, its result or the exception it raised)
+    running: dict[int, BaseProcess] = {}
+    results: dict[int, CheckResult] = {}
+    todo = list(range(len(tasks)))
+    try:
+        while todo or running:
+            while todo and len(running) < jobs:
+                n = todo.pop(0)
+                worker: BaseProcess = spawn.Process(target=_work, args=(n, tasks[n], done), daemon=True)
+                worker.start()
+                running[n] = worker
+            try:
+                n, out = done.get(timeout=WAIT_S)
+            except queue.Empty:
+                for n, worker in running.items():
+                    if worker.exitcode not in (None, 0):  # (one that ended well has its result on the way)
+                        who = describe_share(tasks[n][2].share)
+                        raise SearchFailed(
+                            f"the search where only {who} may crash ended without a result "
+                            f"(exit code {worker.exitcode}; -9 is a kill, as for want of memory)"
+                        ) from None
+                continue
+            running.pop(n).join()
+            if isinstance(out, BaseException):
+                raise out
+            results[n] = out
+    finally:
+        for worker in running.values():
+            worker.terminate()
+        for worker in running.values():
+            worker.join(STOP_S)
+            if worker.exitcode is None:
+                worker.kill()
+                worker.join()
+    return [results[n] for n in range(len(tasks))]
+
+
+def _work(n: int, task: tuple[Spec, int, AsyncOptions, float], done: Any) -> None:
+    """A worker: one share's search, its result (or its error) back to the caller."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the caller's: it stops the workers
+    try:
+        out: CheckResult | BaseException = _search(*task)
+    except Exception as exc:  # the caller raises it
+        out = exc
+    done.put((n, out))
 
 
 def _search(spec: Spec, k: int, options: AsyncOptions, every: float) -> CheckResult:

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -127,31 +128,36 @@ def test_check_jobs_on_the_command_line() -> None:
 
 
 def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc/*/stat: its 4th field, after the name in brackets)."""
     out: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(stat.parent.name))
+    return sorted(out)
 
 
-def test_ctrl_c_stops_every_worker() -> None:
-    """An interrupted split search leaves no worker behind, and says it stopped, without a traceback."""
+def _split_search_started() -> tuple[subprocess.Popen[str], list[int]]:
+    """A split search far too long to end here (k=3 with a crash), once both its workers told their progress."""
     cmd = [sys.executable, "-m", "swarmrt", "check", str(CORRECTED), "--semantics", "async", "-k", "3"]
     cmd += ["--rounds", "1", "--pool", "--crash", "1", "--jobs", "2", "--progress", "0.2"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    workers: list[int] = []
+    assert proc.stderr is not None
+    told: set[str] = set()
+    deadline = time.monotonic() + 120
+    while len(told) < 2 and time.monotonic() < deadline:
+        if select.select([proc.stderr], [], [], 1)[0]:
+            line = proc.stderr.readline()
+            if ": searching: " in line:
+                told.add(line.split(": searching: ")[0])
+    return proc, _children(proc.pid) if len(told) == 2 else []
+
+
+def _stopped(proc: subprocess.Popen[str], workers: list[int], how: Callable[[], None]) -> tuple[str, str]:
+    """``how`` done to the running search; its output once it ended; every process it started gone."""
     try:
-        assert proc.stderr is not None
-        told: set[str] = set()
-        deadline = time.monotonic() + 120
-        while len(told) < 2 and time.monotonic() < deadline:  # both workers search
-            if select.select([proc.stderr], [], [], 1)[0]:
-                line = proc.stderr.readline()
-                if ": searching: " in line:
-                    told.add(line.split(": searching: ")[0])
-        assert len(told) == 2, told
-        workers = _children(proc.pid)  # the two workers (and multiprocessing's resource tracker)
-        assert len(workers) >= 2, workers
-        proc.send_signal(signal.SIGINT)
+        assert len(workers) >= 2, workers  # the two workers (and multiprocessing's resource tracker)
+        how()
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -160,10 +166,28 @@ def test_ctrl_c_stops_every_worker() -> None:
         for pid in workers:  # if the test failed: stop what it started
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
-    assert proc.returncode == 130, err
-    assert "interrupted: the search stopped" in err and "Traceback" not in err, err
-    assert out == ""
     gone = time.monotonic() + 10
     while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < gone:
         time.sleep(0.1)
     assert not any(Path(f"/proc/{pid}").exists() for pid in workers), workers
+    return out, err
+
+
+def test_ctrl_c_stops_every_worker() -> None:
+    """An interrupted split search leaves no worker behind, and says it stopped, without a traceback."""
+    proc, workers = _split_search_started()
+    out, err = _stopped(proc, workers, lambda: proc.send_signal(signal.SIGINT))
+    assert proc.returncode == 130, err
+    assert "interrupted: the search stopped" in err and "Traceback" not in err, err
+    assert out == ""
+
+
+def test_a_worker_killed_is_an_error_and_the_others_stop() -> None:
+    """A worker that dies (the kernel kills it for want of memory, say) ends the search with an error that names it."""
+    proc, workers = _split_search_started()
+    searching = [pid for pid in workers if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert len(searching) == 2, workers  # not multiprocessing's resource tracker
+    out, err = _stopped(proc, workers, lambda: os.kill(searching[0], signal.SIGKILL))
+    assert proc.returncode == 2, err
+    assert "swarmrt: error: the search where only robot " in err and "(exit code -9" in err, err
+    assert "Traceback" not in err and out == "", err
