@@ -15,7 +15,10 @@ is "pool+partition 1" with Python's cyclic collector left on during the search
 (as before the search turned it off): the baseline for that saving, measured in
 the same run.  The rows "(late detector)" let each robot notice a crash when it
 likes (``swarmrt check --detector late``) instead of at once: the baseline for the
-perfect failure detector, measured in the same run.
+perfect failure detector, measured in the same run.  The row "pool+crash 1 (jobs 2)" is
+"pool+crash 1" as one search per way of sharing out the crash, in two worker processes
+(``swarmrt check --jobs 2``, see ``swarmrt.shares``): "pool+crash 1" is its baseline; its
+peak memory is the workers', not counted in this process's.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from swarmrt import covering  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.asynccheck import check_async  # noqa: E402
 from swarmrt.asyncsem import AsyncOptions  # noqa: E402
+from swarmrt.shares import check_shares  # noqa: E402
 from swarmrt.spec import load_spec  # noqa: E402
 
 FAULTS: dict[str, dict[str, object]] = {
@@ -50,6 +54,7 @@ FAULTS: dict[str, dict[str, object]] = {
     "pool+crash 1": {"pool": True, "crash": 1},
     "pool+crash 1 (no fold)": {"pool": True, "crash": 1, "fold": False},
     "pool+crash 1 (late detector)": {"pool": True, "crash": 1, "detector": "late"},
+    "pool+crash 1 (jobs 2)": {"pool": True, "crash": 1},  # one search per share, two worker processes
     "pool+partition 1": {"pool": True, "partition": 1},
     "pool+partition 1 (no fold)": {"pool": True, "partition": 1, "fold": False},
     "pool+partition 1 (gc on)": {"pool": True, "partition": 1},  # the collector left on: the baseline
@@ -88,6 +93,8 @@ def main() -> int:
             if name.endswith("(gc on)"):
                 with _collector_left_on():
                     r = check_async(spec, robots=k, options=opts)
+            elif name.endswith("(jobs 2)"):
+                r = check_shares(spec, robots=k, options=opts, jobs=2)
             else:
                 r = check_async(spec, robots=k, options=opts)
             verdict = ", ".join(n for n, bad in r.verdicts().items() if bad) or "clean"
