@@ -9,9 +9,11 @@ are those of the searches of its shares together, and a counterexample of one
 share is a run of the whole; :func:`check_shares` runs those searches, ``jobs`` at
 a time in separate processes, and adds them up into one result.
 
-The counts are the sum of the shares' (the root once): the same as one search's
-but for the few states before any crash where the one search's covering merges
-two shares.  With ``max_states``, each share's search stops at that many.
+The counts are the sum of the shares' (the root once), and the same as one
+search's: that search, depth first, searches each share's graph in turn, and no
+state of one share covers one of another (before its crash, a state holds its own
+robots' crashes left; after, its own robots' crashes done).  With ``max_states``,
+each share's search stops at that many.
 """
 
 from __future__ import annotations
