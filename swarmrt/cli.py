@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.errors import SwarmError, UsageError
-from swarmrt.progress import Reporter
+from swarmrt.progress import Reporter, peak_memory
 from swarmrt.spec import Spec, SpecWarning, load_spec
 
 PAPER_FLAWED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_flawed.yaml"
@@ -93,7 +93,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     spec = _load(args)
     every = args.progress if args.progress is not None else (PROGRESS_S if sys.stderr.isatty() else 0.0)
-    reporter = Reporter(sys.stderr, every, time.monotonic) if every > 0 else None
+    reporter = Reporter(sys.stderr, every, time.monotonic, memory=peak_memory) if every > 0 else None
     try:
         if args.semantics == "async":
             result = _check_async(spec, args, reporter, every)

@@ -31,7 +31,7 @@ from swarmrt.asynccheck import check_async
 from swarmrt.asyncsem import AsyncOptions, AsyncSystem, describe_share
 from swarmrt.checker import CheckResult, Witness
 from swarmrt.errors import SwarmError
-from swarmrt.progress import Reporter
+from swarmrt.progress import Reporter, peak_memory
 from swarmrt.spec import Spec
 
 __all__ = ["SearchFailed", "check_shares"]
@@ -124,7 +124,7 @@ def _work(n: int, task: tuple[Spec, int, AsyncOptions, float], done: Any) -> Non
 def _search(spec: Spec, k: int, options: AsyncOptions, every: float) -> CheckResult:
     """The search of one share (in a worker process, or here)."""
     label = f"only {describe_share(options.share)} may crash"
-    reporter = Reporter(sys.stderr, every, time.monotonic, label) if every > 0 else None
+    reporter = Reporter(sys.stderr, every, time.monotonic, label, peak_memory) if every > 0 else None
     return check_async(spec, robots=k, options=options, progress=reporter)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from swarmrt.checker import check
-from swarmrt.progress import EVERY, Reporter
+from swarmrt.progress import EVERY, Reporter, peak_memory
 from swarmrt.spec import load_spec
 
 CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
@@ -57,3 +57,13 @@ def test_a_labelled_reporter_names_its_search() -> None:
     clock.now += 1
     reporter(5, 4096)
     assert out.getvalue() == "only robot 2 1x may crash: searching: 5 states, 4,096 transitions, 1 s (5 states/s)\n"
+
+
+def test_a_reporter_told_the_memory_held_prints_it() -> None:
+    """A search that runs for hours says how much memory it holds, so that one can tell whether it will fit."""
+    out, clock = io.StringIO(), Clock()
+    reporter = Reporter(out, 1.0, clock, memory=lambda: 3 * 2**30 + 2**29)
+    clock.now += 2
+    reporter(10, 4096)
+    assert out.getvalue() == "searching: 10 states, 4,096 transitions, 2 s (5 states/s), 3.5 GB\n"
+    assert peak_memory() > 2**20  # this process holds more than a MiB
