@@ -101,7 +101,7 @@ exact symmetry: the rotation of the ring.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Hashable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any, NamedTuple
@@ -303,6 +303,7 @@ class LocalCycles:
 
 MOVES_CACHED = 20_000  # robot contexts whose moves are kept (the cache starts again when full)
 LINKS_CACHED = 1_000_000  # links whose messages' bits are kept (likewise)
+INPUTS_CACHED = 200_000  # (core, input) pairs whose outcome is kept (likewise)
 
 
 class AsyncStep(NamedTuple):
@@ -334,6 +335,7 @@ class AsyncSystem:
     def __post_init__(self) -> None:
         self._expanding: GState | None = None
         self._moves: dict[Hashable, list[tuple[AsyncStep, Move | None]]] = {}
+        self._inputs: dict[Hashable, tuple[Core | None, tuple[Effect, ...]]] = {}  # (core, input) -> what it does
         # with pools: each (link, message) met, numbered, and each crash a robot may have left (link -1)
         self._bit: dict[tuple[int, Message | tuple[int, int]], int] = {}
         self._messages: list[tuple[int, Message | tuple[int, int]]] = []  # and by number
@@ -826,10 +828,12 @@ class AsyncSystem:
         i: int,
         slots: tuple[tuple[Robot, int], ...],
         step: AsyncStep,
-        take: Callable[[Core], tuple[Core, tuple[Effect, ...]]],
+        take: partial[tuple[Core, tuple[Effect, ...]]],
         sends: bool | None,
     ) -> Iterator[tuple[AsyncStep, GState | None]]:
-        """One input of robot i's core (``take``), from each of ``slots`` (its slot, or the states of its class).
+        """One input of robot i's core (``take``: a method of Core and its arguments), from each of ``slots``.
+
+        ``slots``: the robot's slot, or the states of its class.
 
         ``sends``: the step counts only if it sends something not yet in the pools (True:
         a timer), or if it does that or changes the robot (False: a delivery; a copy
@@ -839,7 +843,17 @@ class AsyncSystem:
         """
         core = slots[0][0].core
         assert core is not None
-        new, out = take(core)
+        # A core is an immutable value and its inputs are pure: the same core takes the same input
+        # alike in every context, so what it does is kept (the input: its method and arguments).
+        key = (core, take.func, *take.keywords.items())
+        taken = self._inputs.get(key)
+        if taken is None:
+            if len(self._inputs) >= INPUTS_CACHED:
+                self._inputs.clear()
+            new, out = take(core)
+            taken = self._inputs[key] = (None if new is core else new, out)
+        new = core if taken[0] is None else taken[0]  # (a core left as it was stays this very object)
+        out = taken[1]
         cycles = self.cycles
         done: list[tuple[Robot, tuple[Any, ...]]] = []
         for n, (member, start) in enumerate(slots):
