@@ -988,8 +988,9 @@ class AsyncSystem:
         robots = list(g.robots)
         robots[i] = robot if self.cycles is None else self.cycles.fold(robot)
         links = list(g.links)
-        ghost = set(g.ghost)
-        bad = set(g.bad)
+        decided = any(isinstance(e, Decision) for e in effects)
+        ghost = set(g.ghost) if decided else g.ghost  # (the ghost and the violations change only with a decision)
+        bad = set(g.bad) if decided else g.bad
         pool = self.options.pool
         moved = list(step.moved)
         # Every state's links hold nothing their receiver ignores; here only robot i changed and only
@@ -1020,6 +1021,7 @@ class AsyncSystem:
                     if not pool:  # with pools, _apply prunes what robot j ignores
                         touched.add(i * k + j)
             elif isinstance(e, Decision):  # the ghost is a set, so decisions of different robots commute
+                assert isinstance(ghost, set) and isinstance(bad, set)
                 if e.role is Role.MASTER:
                     if any(r == e.round and m != i for r, m in ghost):
                         bad.add(ONE_MASTER)
@@ -1043,12 +1045,12 @@ class AsyncSystem:
             g.cut,
             g.crashes,
             g.partitions,
-            tuple(sorted(ghost)),
-            tuple(sorted(bad)),
+            tuple(sorted(ghost)) if decided else g.ghost,
+            tuple(sorted(bad)) if decided else g.bad,
             g.limit,
             g.local,
         )
-        return step._replace(moved=tuple(moved)), nxt
+        return step._replace(moved=tuple(moved)) if len(moved) != len(step.moved) else step, nxt
 
     def _prune(self, why: str) -> None:
         self.pruned[why] = self.pruned.get(why, 0) + 1
