@@ -6,7 +6,10 @@
   and restart and one partition for k=2..4 (a bounded search: see the state counts);
 * corrected: safe with message pools (loss, duplication and reordering as unbounded sets),
   by the covering search: exhaustive safety verdicts for the searches in ``POOLED``, with the
-  perfect failure detector and with the late one (each robot notices a crash when it likes).
+  perfect failure detector and with the late one (each robot notices a crash when it likes);
+* k=4 with message pools, bounded at ``K4_BOUND`` states (``K4_VARIANTS``): the corrected
+  protocol safe as far as the search goes, and each deliberately broken one caught within the
+  same bound (one master per round violated), so that bound is not vacuous.
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -19,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.asynccheck import check_async
-from swarmrt.asyncsem import AsyncOptions
+from swarmrt.asyncsem import ONE_MASTER, AsyncOptions
 from swarmrt.checker import check
+from swarmrt.consensus import Variant
 from swarmrt.spec import load_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
@@ -49,6 +53,25 @@ def _pooled(job: tuple[int, dict[str, Any]]) -> tuple[str, bool]:
     return line, r.clean and r.extra["complete"]
 
 
+# k=4 with pools, bounded: the corrected protocol is safe as far as the search goes, and each
+# deliberately broken one is caught within the same bound, so that bound is not vacuous
+K4_VARIANTS = ("correct", "ack-twice", "minority", "ignore-accepted")
+K4_BOUND = 20_000
+
+
+def _pooled_k4(variant: str) -> tuple[str, bool]:
+    corrected = load_spec(SPECS / "paper_corrected.yaml")
+    options = AsyncOptions(rounds=1, pool=True, max_states=K4_BOUND, variant=Variant(variant))
+    r = check_async(corrected, robots=4, options=options)
+    failed = sorted(name for name, cx in r.violations.items() if cx is not None)
+    named = ", ".join(failed)
+    if variant == "correct":
+        who, verdict, good = "corrected", f"NOT SAFE: {named}" if failed else "safe", not failed
+    else:
+        who, verdict, good = "broken   ", f"caught: {named}" if failed else "NOT CAUGHT", ONE_MASTER in failed
+    return f"{who} pooled k=4: {r.states:>7} states (bounded, {r.seconds:.1f} s, variant {variant})  {verdict}", good
+
+
 def main() -> int:
     flawed = load_spec(SPECS / "paper_flawed.yaml")
     corrected = load_spec(SPECS / "paper_corrected.yaml")
@@ -75,6 +98,9 @@ def main() -> int:
     # the searches run side by side (one per core), and print in order
     with ProcessPoolExecutor(max_workers=2) as workers:
         for line, good in workers.map(_pooled, POOLED):
+            print(line)
+            ok &= good
+        for line, good in workers.map(_pooled_k4, K4_VARIANTS):
             print(line)
             ok &= good
     print("verdicts as expected" if ok else "UNEXPECTED VERDICTS")
