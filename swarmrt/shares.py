@@ -19,6 +19,7 @@ each share's search stops at that many.
 from __future__ import annotations
 
 import multiprocessing
+import pickle
 import queue
 import signal
 import sys
@@ -86,7 +87,7 @@ def _apart(tasks: list[tuple[Spec, int, AsyncOptions, float]], jobs: int) -> lis
                 worker.start()
                 running[n] = worker
             try:
-                n, out = done.get(timeout=WAIT_S)
+                n, payload = done.get(timeout=WAIT_S)
             except queue.Empty:
                 for n, worker in running.items():
                     if worker.exitcode not in (None, 0):  # (one that ended well has its result on the way)
@@ -97,6 +98,7 @@ def _apart(tasks: list[tuple[Spec, int, AsyncOptions, float]], jobs: int) -> lis
                         ) from None
                 continue
             running.pop(n).join()
+            out = pickle.loads(payload)
             if isinstance(out, BaseException):
                 raise out
             results[n] = out
@@ -112,13 +114,23 @@ def _apart(tasks: list[tuple[Spec, int, AsyncOptions, float]], jobs: int) -> lis
 
 
 def _work(n: int, task: tuple[Spec, int, AsyncOptions, float], done: Any) -> None:
-    """A worker: one share's search, its result (or its error) back to the caller."""
+    """A worker: one share's search, its result (or its error) back to the caller, pickled here.
+
+    (Pickled here, not by the queue's feeder thread, which would drop what it cannot pickle
+    and leave the caller waiting for it.)
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the caller's: it stops the workers
     try:
         out: CheckResult | BaseException = _search(*task)
     except Exception as exc:  # the caller raises it
         out = exc
-    done.put((n, out))
+    try:
+        payload = pickle.dumps(out)
+    except Exception as exc:
+        who = describe_share(task[2].share)
+        failed = SearchFailed(f"the search where only {who} may crash could not send back {type(out).__name__}: {exc}")
+        payload = pickle.dumps(failed)
+    done.put((n, payload))
 
 
 def _search(spec: Spec, k: int, options: AsyncOptions, every: float) -> CheckResult:
