@@ -120,14 +120,16 @@ def _work(n: int, task: tuple[Spec, int, AsyncOptions, float], done: Any) -> Non
     and leave the caller waiting for it.)
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the caller's: it stops the workers
+    who = describe_share(task[2].share)
     try:
         out: CheckResult | BaseException = _search(*task)
+    except MemoryError:
+        out = SearchFailed(f"the search where only {who} may crash ran out of memory")
     except Exception as exc:  # the caller raises it
         out = exc
     try:
         payload = pickle.dumps(out)
     except Exception as exc:
-        who = describe_share(task[2].share)
         failed = SearchFailed(f"the search where only {who} may crash could not send back {type(out).__name__}: {exc}")
         payload = pickle.dumps(failed)
     done.put((n, payload))
