@@ -96,7 +96,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     reporter = Reporter(sys.stderr, every, time.monotonic, memory=peak_memory) if every > 0 else None
     try:
         if args.semantics == "async":
-            result = _check_async(spec, args, reporter, every)
+            result = _check_async(spec, args, reporter)
         else:
             faults = [f"--{n.replace('_', '-')}" for n in ASYNC_FLAGS if getattr(args, n) not in (None, False, 0)]
             if faults:
@@ -133,7 +133,7 @@ ASYNC_FLAGS = (
 )
 
 
-def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None = None, every: float = 0.0) -> Any:
+def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None = None) -> Any:
     from swarmrt.asynccheck import check_async
     from swarmrt.asyncsem import AsyncOptions
     from swarmrt.consensus import Variant
@@ -175,7 +175,8 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
             )
         from swarmrt.shares import check_shares
 
-        return check_shares(spec, options=options, jobs=args.jobs, every=every)
+        # each worker prints its own progress lines, as often as this search's reporter would
+        return check_shares(spec, options=options, jobs=args.jobs, every=progress.every if progress else 0.0)
     return check_async(spec, options=options, progress=progress)
 
 
