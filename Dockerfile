@@ -8,12 +8,11 @@ ENV PYTHONUNBUFFERED=1 \
 
 WORKDIR /app
 
-# the project: its metadata first, then the packages (robots/ brings the specs and substrate profiles)
+# the project: its metadata first, then the packages (robots/ brings the specs; swarmrt/ the substrate profiles and fault scenarios)
 COPY pyproject.toml README.md ./
 COPY swarmrt ./swarmrt
 COPY robots ./robots
 COPY world ./world
-COPY tools ./tools
 RUN pip install . && swarmrt --help > /dev/null
 
 # the compose file's runs volume; relative spec paths (robots/specs/...) resolve against /app

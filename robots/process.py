@@ -3,7 +3,7 @@
     python -m robots --id N --spec SPEC --substrate simulation|physical|PROFILE.yaml \\
         --swarm ID --key-file KEY [--robots K] [--seed S] [--run-dir DIR] [--start-at NS] ...
 
-It wires the adapters around :class:`swarmrt.node.RobotNode`: the Zenoh
+It wires the adapters around :class:`swarmrt.runtime.node.RobotNode`: the Zenoh
 transport, the monotonic wall clock, a durable file for the consensus core's
 record (an append-only log of CRC-checked records, :class:`FileStore`, written
 before the sends that rely on it), and an MCAP log of every transition, written
@@ -40,16 +40,16 @@ from typing import Any
 
 import msgpack
 
-from swarmrt.clock import WallClock
-from swarmrt.consensus import Variant
-from swarmrt.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
-from swarmrt.errors import SwarmError, UsageError
-from swarmrt.messages import Opener, Sealer, load_key
-from swarmrt.node import NodeConfig, RobotNode, Saved, saved_from_obj, saved_to_obj
-from swarmrt.recording import TRANSITION_TOPIC, open_transition_log
-from swarmrt.spec import load_spec
-from swarmrt.substrate import Substrate, load_profile
-from swarmrt.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
+from swarmrt.core.clock import WallClock
+from swarmrt.core.consensus import Variant
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.spec import load_spec
+from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
+from swarmrt.runtime.node import NodeConfig, RobotNode, Saved, saved_from_obj, saved_to_obj
+from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
+from swarmrt.runtime.substrate import Substrate, load_profile
+from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
+from swarmrt.wire.messages import Opener, Sealer, load_key
 
 log = logging.getLogger("robots")
 

@@ -32,12 +32,12 @@ from typing import Any, Protocol
 from robots.control import WalkState, pure_pursuit, push, random_walk
 from robots.perception import classify, detect
 from robots.planning import approach_points, approach_standoff, path_from_wire, path_to_wire, plan_paths
-from swarmrt.clock import Clock
-from swarmrt.environment import AbstractEnvironment, EnvModel
-from swarmrt.ratelog import RateLog
-from swarmrt.spec import Action, Spec, Transition
-from swarmrt.substrate import Geometry
-from swarmrt.transport import Transport
+from swarmrt.core.clock import Clock
+from swarmrt.core.ratelog import RateLog
+from swarmrt.core.spec import Action, Spec, Transition
+from swarmrt.core.transport import Transport
+from swarmrt.runtime.environment import AbstractEnvironment, EnvModel
+from swarmrt.runtime.substrate import Geometry
 from world.protocol import WorldOpener, WorldRejected, WorldSealer
 from world.render import decode_frame
 from world.scene import DECOY_RGBS, ROBOT_RGB, TARGET_RGB, Command, Pose, Scene, Thing, WorldConfig

@@ -4,7 +4,7 @@
 1..8 distinct transitions mixing event/send/receive, 0..2 invariants, 0..2
 progress labels, 1..4 robots; the bounds are parameters, and ``min_channels``
 / ``min_transitions`` steer towards richer specs), dumps it to YAML and loads
-it through the real :func:`swarmrt.spec.parse_spec`, so every example is a
+it through the real :func:`swarmrt.core.spec.parse_spec`, so every example is a
 spec the loader accepts.
 Unreachable states are legal (the loader warns); the warning is silenced here.
 
@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 from hypothesis import strategies as st
 
-from swarmrt.spec import Spec, SpecWarning, parse_spec
+from swarmrt.core.spec import Spec, SpecWarning, parse_spec
 
 __all__ = ["dump_spec", "spec_documents", "specs"]
 

@@ -9,12 +9,12 @@ from typing import Any
 
 import pytest
 
-from swarmrt.asynccheck import AsyncCounterexample, check_async
-from swarmrt.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, Down, GState
-from swarmrt.consensus import Msg, Variant
-from swarmrt.executor import Robot
-from swarmrt.spec import Spec, load_spec
-from swarmrt.timeline import render_result
+from swarmrt.core.consensus import Msg, Variant
+from swarmrt.core.executor import Robot
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.verify.asynccheck import AsyncCounterexample, check_async
+from swarmrt.verify.asyncsem import FOLLOWS_MASTER, ONE_MASTER, AsyncOptions, AsyncSystem, Down, GState
+from swarmrt.verify.timeline import render_result
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")
@@ -257,8 +257,8 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
     spec: Spec, k: int, faults: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The cache of each robot's moves by context is a pure cache, and pruning only what a send added is enough."""
-    from swarmrt import asyncsem
-    from swarmrt.covering import explore_covering
+    from swarmrt.verify import asyncsem
+    from swarmrt.verify.covering import explore_covering
 
     monkeypatch.setattr(asyncsem, "MOVES_CACHED", 500)  # the cache fills and starts again many times
     system = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
@@ -368,8 +368,8 @@ def _views(order: list[GState]) -> set[object]:
 def test_the_covering_search_reaches_every_meta_state_of_the_full_graph_in_fewer_states(
     spec: Spec, k: int, faults: dict[str, int]
 ) -> None:
-    from swarmrt.checker import explore
-    from swarmrt.covering import explore_covering
+    from swarmrt.verify.checker import explore
+    from swarmrt.verify.covering import explore_covering
 
     covering = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
     full = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, reduce=False, **faults))  # type: ignore[arg-type]
@@ -383,7 +383,7 @@ def test_the_covering_search_reaches_every_meta_state_of_the_full_graph_in_fewer
 
 def test_every_state_the_covering_search_stores_is_reached_by_its_run() -> None:
     """A stored state is a closure: its step and closure steps, replayed, reach it (so counterexamples are real)."""
-    from swarmrt.covering import explore_covering, run_to
+    from swarmrt.verify.covering import explore_covering, run_to
 
     system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1))
     graph, _ = explore_covering(system, max_states=400)
@@ -406,9 +406,9 @@ def _fewer(big: GState, messages: bool) -> Iterator[GState]:
 
 
 def test_more_messages_in_the_pools_and_more_crashes_left_allow_every_step_of_fewer() -> None:
-    """M1 of swarmrt.covering on the real semantics: take a message or a crash away, and each step is matched or
+    """M1 of swarmrt.verify.covering on the real semantics: take a message or a crash away, and each step is matched or
     covered."""
-    from swarmrt.covering import covers, explore_covering
+    from swarmrt.verify.covering import covers, explore_covering
 
     system = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, crash=1, partition=1))
     graph, _ = explore_covering(system, max_states=600)

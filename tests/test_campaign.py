@@ -10,7 +10,10 @@ from typing import Any
 
 import pytest
 
-from swarmrt.campaign import (
+from swarmrt.cli.main import main as swarmrt_main
+from swarmrt.core.errors import UsageError
+from swarmrt.core.spec import load_spec
+from swarmrt.lab.campaign import (
     SWEEP_GRID,
     design_path,
     plan,
@@ -19,12 +22,9 @@ from swarmrt.campaign import (
     scaled_profile,
     transition_samples,
 )
-from swarmrt.cli import main as swarmrt_main
-from swarmrt.errors import UsageError
-from swarmrt.spec import load_spec
-from swarmrt.stats import IncidenceRow, Running, TimingRow, TrialResult, read_csv, read_json, write_csv
-from swarmrt.substrate import IrLink, WifiLink, load_profile
-from tools.campaign import run_all, verdict
+from swarmrt.lab.campaign_runner import run_all, verdict
+from swarmrt.lab.stats import IncidenceRow, Running, TimingRow, TrialResult, read_csv, read_json, write_csv
+from swarmrt.runtime.substrate import IrLink, WifiLink, load_profile
 
 TRIALS = 8
 SEED = 10  # seeds 10..17: seed 15 shows the flawed race on the physical substrate

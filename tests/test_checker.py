@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.checker import CheckResult, Counterexample, check
-from swarmrt.cutoff import cutoff
-from swarmrt.semantics import ConcreteSystem
-from swarmrt.spec import Spec, load_spec, parse_spec
-from swarmrt.timeline import render_counterexample, render_result
+from swarmrt.core.spec import Spec, load_spec, parse_spec
+from swarmrt.verify.checker import CheckResult, Counterexample, check
+from swarmrt.verify.cutoff import cutoff
+from swarmrt.verify.semantics import ConcreteSystem
+from swarmrt.verify.timeline import render_counterexample, render_result
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")

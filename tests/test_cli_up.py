@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.cli import main
+from swarmrt.cli.main import main
 
 FLAWED = str(Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_flawed.yaml")
 

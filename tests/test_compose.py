@@ -14,12 +14,12 @@ import pytest
 import yaml
 import zenoh
 
-from swarmrt.certs import CertSet, generate
-from swarmrt.cli import build_parser
-from swarmrt.launch import Swarm, UpOptions
-from swarmrt.spec import load_spec
-from swarmrt.substrate import load_profile
-from swarmrt.zenoh_transport import options_from_args
+from swarmrt.cli.main import build_parser
+from swarmrt.core.spec import load_spec
+from swarmrt.runtime.certs import CertSet, generate
+from swarmrt.runtime.launch import Swarm, UpOptions
+from swarmrt.runtime.substrate import load_profile
+from swarmrt.runtime.zenoh_transport import options_from_args
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
@@ -57,11 +57,11 @@ def _parse(cmd: list[str]) -> tuple[str, argparse.Namespace]:
 
             return "world", world_parser().parse_args(cmd[3:])
         if cmd[:2] == ["swarmrt", "supervise"]:
-            from swarmrt.supervisor import parser as supervisor_parser
+            from swarmrt.runtime.supervisor import parser as supervisor_parser
 
             return "supervisor", supervisor_parser().parse_args(cmd[2:])
         if cmd[:2] == ["swarmrt", "dash"]:
-            dash = pytest.importorskip("tools.dash", reason="the dashboard (tools/dash.py) is not there yet")
+            from swarmrt.ops import dash
             return "dash", dash.parser().parse_args(cmd[2:])
         if cmd[:1] == ["swarmrt"]:
             return cmd[1], build_parser().parse_args(cmd[1:])

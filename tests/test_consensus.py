@@ -1,4 +1,4 @@
-"""Unit tests of :mod:`swarmrt.consensus`: the pure core, one input at a time.
+"""Unit tests of :mod:`swarmrt.core.consensus`: the pure core, one input at a time.
 
 The multi-robot scenarios run on the :class:`~test_consensus_stateful.Swarm`
 harness (real cores, a scheduled network and the safety checks of the stateful
@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_consensus_stateful import Swarm
 
-from swarmrt.consensus import (
+from swarmrt.core.consensus import (
     NO_BALLOT,
     Core,
     Decision,

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.csp import csp_equations, to_cspm
-from swarmrt.promela import to_promela
-from swarmrt.semantics import ConcreteSystem
-from swarmrt.spec import load_spec
+from swarmrt.core.spec import load_spec
+from swarmrt.verify.csp import csp_equations, to_cspm
+from swarmrt.verify.promela import to_promela
+from swarmrt.verify.semantics import ConcreteSystem
 
 CORRECTED = load_spec(Path(__file__).resolve().parents[1] / "robots" / "specs" / "paper_corrected.yaml")
 

@@ -1,6 +1,6 @@
-"""Stateful property tests of :mod:`swarmrt.consensus`: k real cores under an adversarial network.
+"""Stateful property tests of :mod:`swarmrt.core.consensus`: k real cores under an adversarial network.
 
-A :class:`Swarm` runs k REAL :class:`~swarmrt.consensus.Core` values and plays the
+A :class:`Swarm` runs k REAL :class:`~swarmrt.core.consensus.Core` values and plays the
 network, the failure detector and the robots' path finders: every message a core
 sends is put in flight per receiver, and any in-flight message can be delivered
 (in any order), duplicated or lost; robots crash (only the persisted durable
@@ -64,7 +64,7 @@ claim for robots that stay down: the crashed robots stay crashed (as long as a
 majority is up; else just enough restart), and the swarm must still settle,
 except that a robot may wait for the path of a decided master that is down.
 
-The broken :class:`~swarmrt.consensus.Variant` s are run through the same machine
+The broken :class:`~swarmrt.core.consensus.Variant` s are run through the same machine
 (safety checks only) and must be caught with two masters; each also has a
 directed, minimal schedule.  The regression tests at the end are the schedules on
 which the protocol as first written failed; each names its fix.
@@ -89,7 +89,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
-from swarmrt.consensus import (
+from swarmrt.core.consensus import (
     Core,
     Decision,
     Durable,

@@ -7,9 +7,9 @@ from typing import Any, NamedTuple
 
 import pytest
 
-from swarmrt import covering
-from swarmrt.checker import explore
-from swarmrt.covering import explore_covering
+from swarmrt.verify import covering
+from swarmrt.verify.checker import explore
+from swarmrt.verify.covering import explore_covering
 
 
 class S(NamedTuple):

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.checker import check
-from swarmrt.csp import csp_equations, inlined_states, to_cspm
-from swarmrt.errors import SpecError, UsageError
-from swarmrt.spec import Action, ChannelKind, Spec, load_spec, parse_spec
+from swarmrt.core.errors import SpecError, UsageError
+from swarmrt.core.spec import Action, ChannelKind, Spec, load_spec, parse_spec
+from swarmrt.verify.checker import check
+from swarmrt.verify.csp import csp_equations, inlined_states, to_cspm
 
 FLAWED = Path(__file__).resolve().parents[1] / "robots" / "specs" / "paper_flawed.yaml"
 PAPER_PROCESSES = {"idle": "R", "path_finding": "P", "path_following": "F"}

@@ -16,12 +16,12 @@ from typing import Any
 import pytest
 from rich.console import Console
 
-from swarmrt.dashboard import LinkCell, Model, Snapshot, WorldView, arena_map, render, sparkline
-from swarmrt.hlc import Hlc
-from swarmrt.launch import Swarm, UpOptions
-from swarmrt.messages import BROADCAST, OPERATOR, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
-from swarmrt.spec import Spec, load_spec
-from tools import dash
+from swarmrt.core.hlc import Hlc
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.ops import dash
+from swarmrt.ops.dashboard import LinkCell, Model, Snapshot, WorldView, arena_map, render, sparkline
+from swarmrt.runtime.launch import Swarm, UpOptions
+from swarmrt.wire.messages import BROADCAST, OPERATOR, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "robots" / "specs"
@@ -657,7 +657,7 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
     try:
         swarm.start()
         cmd = (
-            f"unset COLUMNS LINES; cd {shlex.quote(str(ROOT))} && {shlex.quote(sys.executable)} -m tools.dash "
+            f"unset COLUMNS LINES; cd {shlex.quote(str(ROOT))} && {shlex.quote(sys.executable)} -m swarmrt.ops.dash "
             f"--run-dir {shlex.quote(str(swarm.run_dir))} 2>{shlex.quote(str(tmp_path / 'dash.err'))}; "
             f"echo $? > {shlex.quote(str(rc_file))}"
         )

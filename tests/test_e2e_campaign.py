@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.campaign import design_path, live_trial, scaled_profile, sim_trial
-from swarmrt.cli import main as swarmrt_main
-from swarmrt.spec import load_spec
-from swarmrt.stats import Running, TrialResult, agree, incidence, timing_table
-from swarmrt.substrate import load_profile
+from swarmrt.cli.main import main as swarmrt_main
+from swarmrt.core.spec import load_spec
+from swarmrt.lab.campaign import design_path, live_trial, scaled_profile, sim_trial
+from swarmrt.lab.stats import Running, TrialResult, agree, incidence, timing_table
+from swarmrt.runtime.substrate import load_profile
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 

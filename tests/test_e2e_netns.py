@@ -22,12 +22,12 @@ from typing import Any
 import pytest
 from netns import NetnsLab, available
 
-from swarmrt.faults import Fault
-from swarmrt.launch import Swarm, UpOptions, safety_violated
-from swarmrt.messages import load_key
-from swarmrt.monitor import DISAGREEMENTS
-from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport
-from tools.inject import Injector
+from swarmrt.core.faults import Fault
+from swarmrt.ops.inject import Injector
+from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
+from swarmrt.runtime.monitor import DISAGREEMENTS
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
+from swarmrt.wire.messages import load_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 

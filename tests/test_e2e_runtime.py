@@ -1,6 +1,6 @@
 """End to end: real robot and supervisor processes over real Zenoh on loopback (peer mode, no router).
 
-Each test starts a whole swarm with :class:`swarmrt.launch.Swarm` (the code behind ``swarmrt up``),
+Each test starts a whole swarm with :class:`swarmrt.runtime.launch.Swarm` (the code behind ``swarmrt up``),
 bounded in time; every process is stopped by pid when the test ends, pass or fail.
 """
 
@@ -12,12 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.hlc import Hlc
-from swarmrt.launch import Swarm, UpOptions
-from swarmrt.messages import BROADCAST, MsgKind, Sealer, generate_key
-from swarmrt.recording import read_records
-from swarmrt.transport import keys
-from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport
+from swarmrt.core.hlc import Hlc
+from swarmrt.core.transport import keys
+from swarmrt.runtime.launch import Swarm, UpOptions
+from swarmrt.runtime.recording import read_records
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
+from swarmrt.wire.messages import BROADCAST, MsgKind, Sealer, generate_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 

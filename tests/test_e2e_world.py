@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from swarmrt.launch import Swarm, UpOptions
+from swarmrt.runtime.launch import Swarm, UpOptions
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -39,7 +39,7 @@ def test_corrected_swarm_completes_an_episode_in_the_world(tmp_path):
     assert all(d > 0 for d in world["episode_s"])
     # every robot's log shows it followed a path and saw the object home
     logs = [p for p in summary["recordings"] if Path(p).name.startswith("robot-")]
-    from swarmrt.recording import read_records
+    from swarmrt.runtime.recording import read_records
 
     for log in logs:
         labels = [r["label"] for _, r, _ in read_records(log)]

@@ -1,7 +1,7 @@
 """Injected faults: the parsers, the wire form, FaultSet's semantics, and the node on the in-memory bus.
 
-The pure part (:mod:`swarmrt.faults`) is pinned exactly; the node tests run a 3-robot swarm of the
-corrected design on the virtual clock (:class:`swarmrt.localswarm.LocalSwarm`) and send it sealed
+The pure part (:mod:`swarmrt.core.faults`) is pinned exactly; the node tests run a 3-robot swarm of the
+corrected design on the virtual clock (:class:`swarmrt.sim.localswarm.LocalSwarm`) and send it sealed
 ``FAULT`` envelopes on ``fault/net`` as an operator would.  Everything is seeded; every loop is bounded.
 """
 
@@ -16,8 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmrt.errors import UsageError
-from swarmrt.faults import (
+from swarmrt.core.errors import UsageError
+from swarmrt.core.faults import (
     DUP_SPREAD_S,
     ID_RE,
     KINDS,
@@ -35,13 +35,13 @@ from swarmrt.faults import (
     parse_prob,
     parse_robots,
 )
-from swarmrt.hlc import Hlc
-from swarmrt.localswarm import LocalSwarm
-from swarmrt.messages import BROADCAST, OPERATOR, Envelope, MsgKind, Opener, Sealer, generate_key
-from swarmrt.monitor import DISAGREEMENTS
-from swarmrt.spec import load_spec
-from swarmrt.substrate import load_profile
-from swarmrt.transport import MemoryTransport, keys
+from swarmrt.core.hlc import Hlc
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import MemoryTransport, keys
+from swarmrt.runtime.monitor import DISAGREEMENTS
+from swarmrt.runtime.substrate import load_profile
+from swarmrt.sim.localswarm import LocalSwarm
+from swarmrt.wire.messages import BROADCAST, OPERATOR, Envelope, MsgKind, Opener, Sealer, generate_key
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 CORRECTED = load_spec(SPECS / "paper_corrected.yaml")

@@ -11,12 +11,12 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from strategies import specs
 
-from swarmrt.asynccheck import AsyncCounterexample, check_async
-from swarmrt.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem, GState, LocalCycles
-from swarmrt.checker import explore
-from swarmrt.consensus import Kind, Msg, Send, Variant
-from swarmrt.executor import Executor, Robot
-from swarmrt.spec import Spec, load_spec, parse_spec
+from swarmrt.core.consensus import Kind, Msg, Send, Variant
+from swarmrt.core.executor import Executor, Robot
+from swarmrt.core.spec import Spec, load_spec, parse_spec
+from swarmrt.verify.asynccheck import AsyncCounterexample, check_async
+from swarmrt.verify.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem, GState, LocalCycles
+from swarmrt.verify.checker import explore
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")
@@ -189,7 +189,7 @@ def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class(detect
     plain = AsyncSystem(CORRECTED, 3, AsyncOptions(**faults, fold=False))
     cycles = system.cycles
     assert cycles is not None
-    from swarmrt.covering import explore_covering
+    from swarmrt.verify.covering import explore_covering
 
     graph, _ = explore_covering(system, max_states=1500)
     checked, kinds = 0, set()

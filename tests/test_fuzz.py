@@ -1,4 +1,4 @@
-"""Nemesis fuzzing (:mod:`swarmrt.fuzz`, ``swarmrt fuzz``): schedules, judging, the broken variants, shrinking.
+"""Nemesis fuzzing (:mod:`swarmrt.sim.fuzz`, ``swarmrt fuzz``): schedules, judging, the broken variants, shrinking.
 
 Every seed runs in the deterministic simulator (about 14 seeds a second); the CLI tests run
 ``python -m swarmrt fuzz`` in a subprocess as a user does.
@@ -23,13 +23,13 @@ from typing import Any
 import pytest
 import yaml
 
-from swarmrt.consensus import Variant
-from swarmrt.errors import UsageError
-from swarmrt.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, schedule, seeds_of, shrink, to_yaml
-from swarmrt.scenario import Scenario, load_scenario, parse_scenario
-from swarmrt.sim import SAFETY_VERDICTS
-from swarmrt.spec import Spec, load_spec
-from swarmrt.substrate import Profile, load_profile
+from swarmrt.core.consensus import Variant
+from swarmrt.core.errors import UsageError
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.substrate import Profile, load_profile
+from swarmrt.sim.engine import SAFETY_VERDICTS
+from swarmrt.sim.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, schedule, seeds_of, shrink, to_yaml
+from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarmrt.hlc import Hlc, HlcClock
+from swarmrt.core.hlc import Hlc, HlcClock
 
 
 class FakeWall:

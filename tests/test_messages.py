@@ -17,10 +17,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarmrt.consensus import Kind, Msg
-from swarmrt.errors import UsageError
-from swarmrt.hlc import Hlc
-from swarmrt.messages import (
+from swarmrt.core.consensus import Kind, Msg
+from swarmrt.core.errors import UsageError
+from swarmrt.core.hlc import Hlc
+from swarmrt.wire.messages import (
     BROADCAST,
     CONSENSUS_KINDS,
     KEY_BYTES,
@@ -606,7 +606,7 @@ def test_future_timestamp_and_that_a_rejected_frame_is_not_recorded() -> None:
 
 
 def test_every_reason_is_documented_and_a_bad_reason_is_a_bug() -> None:
-    import swarmrt.messages as m
+    import swarmrt.wire.messages as m
 
     assert m.__doc__ is not None
     for r in REASONS:

@@ -1,11 +1,11 @@
-"""Tests of :mod:`swarmrt.monitor`: the supervisor's pure core, fed hand-built and executed traces.
+"""Tests of :mod:`swarmrt.runtime.monitor`: the supervisor's pure core, fed hand-built and executed traces.
 
 Hand-built traces pin each verdict down (the flawed design's illegal episode, two
 masters, foreign and unconfirmed paths, queue regression, rounds without master,
 stalls, crashes, lost events, bad input, timing and delay statistics).  The
-property tests run the real :class:`~swarmrt.executor.Executor` for 3 robots of
+property tests run the real :class:`~swarmrt.core.executor.Executor` for 3 robots of
 the corrected design under a random in-test scheduler, turn its ``Moved`` effects
-into :class:`~swarmrt.monitor.Event` s, deliver them to the monitor out of order
+into :class:`~swarmrt.runtime.monitor.Event` s, deliver them to the monitor out of order
 within the reorder window, and require that it finds nothing wrong -- and that
 it does find a tampered path in the same traces.
 """
@@ -22,10 +22,10 @@ from pathlib import Path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmrt.consensus import Decision, Msg, Role, Send, Variant
-from swarmrt.executor import Executor, Moved, Robot
-from swarmrt.monitor import DISAGREEMENTS, HLC, KINDS, Event, Monitor, Verdict
-from swarmrt.spec import load_spec
+from swarmrt.core.consensus import Decision, Msg, Role, Send, Variant
+from swarmrt.core.executor import Executor, Moved, Robot
+from swarmrt.core.spec import load_spec
+from swarmrt.runtime.monitor import DISAGREEMENTS, HLC, KINDS, Event, Monitor, Verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")

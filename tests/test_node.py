@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.localswarm import LocalSwarm
-from swarmrt.messages import BROADCAST, MsgKind, Sealer, generate_key
-from swarmrt.spec import load_spec
-from swarmrt.substrate import load_profile
-from swarmrt.transport import MemoryTransport, keys
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import MemoryTransport, keys
+from swarmrt.runtime.substrate import load_profile
+from swarmrt.sim.localswarm import LocalSwarm
+from swarmrt.wire.messages import BROADCAST, MsgKind, Sealer, generate_key
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 FLAWED = load_spec(SPECS / "paper_flawed.yaml")
@@ -108,7 +108,7 @@ def test_forged_and_replayed_messages_are_rejected_and_counted():
         "last_master": -1,
         "restarted": False,
     }
-    from swarmrt.hlc import Hlc
+    from swarmrt.core.hlc import Hlc
 
     def attack() -> None:
         genuine = list(captured[:5])
@@ -143,8 +143,8 @@ def test_own_broadcasts_are_not_counted_as_rejected():
 
 
 def test_environment_overrides_change_the_model_and_name_bad_values():
-    from swarmrt.environment import EnvModel, parse_env_overrides
-    from swarmrt.errors import UsageError
+    from swarmrt.core.errors import UsageError
+    from swarmrt.runtime.environment import EnvModel, parse_env_overrides
 
     m = parse_env_overrides(EnvModel(), ["locate=100,50", "weight.reject=0.5", "object_gap_ms=4000,1000", "speed=2"])
     assert m.events["locate"] == (100.0, 50.0) and m.weights["reject"] == 0.5
@@ -155,8 +155,8 @@ def test_environment_overrides_change_the_model_and_name_bad_values():
 
 
 def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_it_has_nothing_to_publish(caplog):
-    from swarmrt.messages import Opener
-    from swarmrt.node import NodeConfig
+    from swarmrt.runtime.node import NodeConfig
+    from swarmrt.wire.messages import Opener
 
     config = NodeConfig(pulse_s=0.025, await_supervisor_s=5.0)
     s = LocalSwarm(CORRECTED, load_profile("physical", CORRECTED), seed=4, config=config)
@@ -200,7 +200,7 @@ def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_
     frames.clear()
     watch = MemoryTransport(s.bus, s.swarm)
     watch.subscribe(keys.ALL_STATES, seen)
-    with caplog.at_level("WARNING", logger="swarmrt.node"):  # other tests may quieten "swarmrt"
+    with caplog.at_level("WARNING", logger="swarmrt.runtime.node"):  # other tests may quieten "swarmrt"
         s.start()
         s.run_for(1.0)
     assert sorted(f[1] for f in frames if f[4].get("label") == "boot") == [0, 1]

@@ -19,9 +19,9 @@ import msgpack
 import pytest
 
 from robots.process import DURABLE_MAGIC, FileStore
-from swarmrt.consensus import Durable
-from swarmrt.errors import UsageError
-from swarmrt.node import Saved, saved_to_obj
+from swarmrt.core.consensus import Durable
+from swarmrt.core.errors import UsageError
+from swarmrt.runtime.node import Saved, saved_to_obj
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -107,8 +107,8 @@ import sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[3])
 from robots.process import FileStore
-from swarmrt.consensus import Durable
-from swarmrt.node import Saved
+from swarmrt.core.consensus import Durable
+from swarmrt.runtime.node import Saved
 store = FileStore(Path(sys.argv[1]), fsync=sys.argv[2] == "1")
 i = 0
 while True:

@@ -1,6 +1,6 @@
 """The envelope's fast checks against its reference checks: same frames, same envelopes, same refusals.
 
-:class:`swarmrt.messages.Sealer` and :class:`swarmrt.messages.Opener` take a fast path for the kinds on
+:class:`swarmrt.wire.messages.Sealer` and :class:`swarmrt.wire.messages.Opener` take a fast path for the kinds on
 a consensus round's path and fall back to the reference checks for anything the fast path is not sure
 of.  These tests drive both with near-valid input (boundary values, wrong types that look right, int and
 str subclasses, lists for tuples, non-ASCII text, reordered, missing and extra keys, deep and long paths)
@@ -20,8 +20,8 @@ from typing import Any
 import msgpack
 import pytest
 
-from swarmrt.hlc import Hlc
-from swarmrt.messages import (
+from swarmrt.core.hlc import Hlc
+from swarmrt.wire.messages import (
     BROADCAST,
     CONSENSUS_KINDS,
     OPERATOR,

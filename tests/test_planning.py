@@ -26,8 +26,8 @@ from robots.planning import (
     scene_approach,
     smooth,
 )
-from swarmrt.hlc import Hlc
-from swarmrt.messages import PATH_LEAVES_MAX, MsgKind, Opener, Sealer, generate_key
+from swarmrt.core.hlc import Hlc
+from swarmrt.wire.messages import PATH_LEAVES_MAX, MsgKind, Opener, Sealer, generate_key
 from world.scene import DECOY_RGBS, ROBOT_RGB, TARGET_RGB, Pose, Scene, Thing, wrap_angle
 
 R = 0.12  # robot radius

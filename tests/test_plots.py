@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from swarmrt.plots import BAR_SIZE, DPI, HIST_PANEL, SWEEP_SIZE, histogram_grid, incidence_bars, sweep_plot
-from swarmrt.plots import timing_histograms as histograms
-from swarmrt.stats import IncidenceRow, TrialResult, incidence, summarize
+from swarmrt.lab.plots import BAR_SIZE, DPI, HIST_PANEL, SWEEP_SIZE, histogram_grid, incidence_bars, sweep_plot
+from swarmrt.lab.plots import timing_histograms as histograms
+from swarmrt.lab.stats import IncidenceRow, TrialResult, incidence, summarize
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = {"simulation": {"a->b": (31.16, 1.66)}, "physical": {"a->b": (116.1, 56.5)}}

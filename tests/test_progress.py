@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.checker import check
-from swarmrt.progress import EVERY, Reporter, peak_memory
-from swarmrt.spec import load_spec
+from swarmrt.core.spec import load_spec
+from swarmrt.verify.checker import check
+from swarmrt.verify.progress import EVERY, Reporter, peak_memory
 
 CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
 

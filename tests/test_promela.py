@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.checker import check, explore
-from swarmrt.promela import SpinError, SpinResult, run_spin, to_promela
-from swarmrt.semantics import ConcreteSystem
-from swarmrt.spec import Spec, Transition, load_spec, parse_spec
+from swarmrt.core.spec import Spec, Transition, load_spec, parse_spec
+from swarmrt.verify.checker import check, explore
+from swarmrt.verify.promela import SpinError, SpinResult, run_spin, to_promela
+from swarmrt.verify.semantics import ConcreteSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")

@@ -1,4 +1,4 @@
-"""Tests of swarmrt.recording: MCAP round trips, footer-less and truncated files, and a real SIGKILL."""
+"""Tests of swarmrt.runtime.recording: MCAP round trips, footer-less and truncated files, and a real SIGKILL."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
-from swarmrt.errors import UsageError
-from swarmrt.recording import (
+from swarmrt.core.errors import UsageError
+from swarmrt.runtime.recording import (
     EVENT_SCHEMA,
     EVENT_TOPIC,
     TRANSITION_SCHEMA,
@@ -259,7 +259,7 @@ def test_errors_name_the_file(tmp_path: Path) -> None:
 
 CHILD = """
 import sys
-from swarmrt.recording import TRANSITION_TOPIC, open_transition_log
+from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
 rec = open_transition_log(sys.argv[1], fsync=sys.argv[2] == "1")
 for i in range(1_000_000):
     rec.write(TRANSITION_TOPIC, {"seq": i, "pad": "x" * (i % 300)}, log_time_ns=i + 1)

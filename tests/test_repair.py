@@ -11,10 +11,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import dump_spec, specs
 
-from swarmrt.checker import Counterexample, check
-from swarmrt.errors import SwarmError, UsageError
-from swarmrt.repair import RepairError, Row, corrected_equations, find_trigger, repair, to_yaml
-from swarmrt.spec import Action, ChannelKind, ConsensusBlock, Spec, SpecWarning, load_spec, parse_spec
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.spec import Action, ChannelKind, ConsensusBlock, Spec, SpecWarning, load_spec, parse_spec
+from swarmrt.verify.checker import Counterexample, check
+from swarmrt.verify.repair import RepairError, Row, corrected_equations, find_trigger, repair, to_yaml
 
 SPECS = Path(__file__).resolve().parents[1] / "robots" / "specs"
 FLAWED = SPECS / "paper_flawed.yaml"

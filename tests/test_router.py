@@ -20,11 +20,11 @@ from typing import Any
 import pytest
 import zenoh
 
-from swarmrt.certs import CertSet, generate
-from swarmrt.errors import UsageError
-from swarmrt.launch import Swarm, UpOptions, safety_violated, stop_process
-from swarmrt.router import insert_entries, main, router_config, tls_config_entries
-from swarmrt.zenoh_transport import (
+from swarmrt.core.errors import UsageError
+from swarmrt.runtime.certs import CertSet, generate
+from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated, stop_process
+from swarmrt.runtime.router import insert_entries, main, router_config, tls_config_entries
+from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
     ZenohTransport,
     add_cli_flags,
@@ -41,7 +41,7 @@ SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"
 def router(*args: str, timeout: float = 20.0) -> Iterator[subprocess.Popen[str]]:
     """A ``swarmrt router`` process, once it says it listens; stopped by pid (SIGINT first) afterwards."""
     p = subprocess.Popen(
-        [sys.executable, "-m", "swarmrt.router", *args],
+        [sys.executable, "-m", "swarmrt.runtime.router", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -338,7 +338,7 @@ def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3
 def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     if shutil.which("openssl") is None:
         pytest.skip("swarmrt certs needs the openssl command line")
-    from swarmrt.certs import main as certs_main
+    from swarmrt.runtime.certs import main as certs_main
 
     out = tmp_path / "certs"
     assert certs_main(["--out", str(out), "--hosts", "router,robot-0"]) == 0

@@ -1,4 +1,4 @@
-"""Fault scenarios (:mod:`swarmrt.scenario`): the parser, the seeded nemesis and the timeline."""
+"""Fault scenarios (:mod:`swarmrt.sim.scenario`): the parser, the seeded nemesis and the timeline."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 
-from swarmrt.errors import SpecError
-from swarmrt.faults import Fault, Heal
-from swarmrt.scenario import (
+from swarmrt.core.errors import SpecError
+from swarmrt.core.faults import Fault, Heal
+from swarmrt.sim.scenario import (
     ACTIONS,
     NEMESIS_FAULTS,
     Action,

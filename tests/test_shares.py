@@ -1,4 +1,4 @@
-"""A pooled search with crashes split by who may crash: one search per share, in parallel (swarmrt.shares)."""
+"""A pooled search with crashes split by who may crash: one search per share, in parallel (swarmrt.verify.shares)."""
 
 from __future__ import annotations
 
@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.asynccheck import check_async
-from swarmrt.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem
-from swarmrt.checker import CheckResult
-from swarmrt.consensus import Variant
-from swarmrt.covering import explore_covering
-from swarmrt.shares import check_shares
-from swarmrt.spec import load_spec
+from swarmrt.core.consensus import Variant
+from swarmrt.core.spec import load_spec
+from swarmrt.verify.asynccheck import check_async
+from swarmrt.verify.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem
+from swarmrt.verify.checker import CheckResult
+from swarmrt.verify.covering import explore_covering
+from swarmrt.verify.shares import check_shares
 
 ROOT = Path(__file__).resolve().parent.parent
 CORRECTED = ROOT / "robots" / "specs" / "paper_corrected.yaml"

@@ -1,4 +1,5 @@
-"""The deterministic simulator (:mod:`swarmrt.sim`): one seed is one run, faults as in the live system, the event log.
+"""The deterministic simulator (:mod:`swarmrt.sim.engine`): one seed is one run, faults as in the live system,
+the event log.
 
 Everything here runs on virtual time in this process (plus two short subprocesses for the
 cross-process determinism check); the whole module takes a few seconds.
@@ -17,11 +18,11 @@ from typing import Any
 
 import pytest
 
-from swarmrt.errors import UsageError
-from swarmrt.scenario import Scenario, load_scenario, parse_scenario
-from swarmrt.sim import SAFETY_VERDICTS, Sim, SimResult
-from swarmrt.spec import Spec, load_spec
-from swarmrt.substrate import Profile, load_profile
+from swarmrt.core.errors import UsageError
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.substrate import Profile, load_profile
+from swarmrt.sim.engine import SAFETY_VERDICTS, Sim, SimResult
+from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -107,10 +108,10 @@ CROSS_PROCESS = r"""
 import logging, sys
 for name in ("swarmrt", "world", "robots"):
     logging.getLogger(name).setLevel(logging.ERROR)
-from swarmrt.scenario import load_scenario, parse_scenario
-from swarmrt.sim import Sim
-from swarmrt.spec import load_spec
-from swarmrt.substrate import load_profile
+from swarmrt.sim.scenario import load_scenario, parse_scenario
+from swarmrt.sim.engine import Sim
+from swarmrt.core.spec import load_spec
+from swarmrt.runtime.substrate import load_profile
 
 spec = load_spec(sys.argv[1])
 physical = load_profile("physical", spec)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.errors import SpecError
-from swarmrt.spec import Action, ChannelKind, SpecWarning, load_spec, parse_spec
+from swarmrt.core.errors import SpecError
+from swarmrt.core.spec import Action, ChannelKind, SpecWarning, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = ROOT / "robots" / "specs" / "paper_flawed.yaml"

@@ -2,7 +2,7 @@
 
 For a few hundred random valid specs at k = 2..4 robots, three independent
 implementations of the semantics must agree: SPIN (on :func:`to_promela`), the
-checker (:func:`swarmrt.checker.check`, symmetry off and on) and a brute-force
+checker (:func:`swarmrt.verify.checker.check`, symmetry off and on) and a brute-force
 breadth-first search written here from the semantics in a dozen lines.
 They agree on the reachable meta-states, the steps, deadlock and violation;
 with symmetry on, the checker's states are the orbits (multisets) of the
@@ -22,9 +22,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import dump_spec, specs
 
-from swarmrt.checker import check
-from swarmrt.promela import run_spin, to_promela
-from swarmrt.spec import Action, ChannelKind, Spec, load_spec
+from swarmrt.core.spec import Action, ChannelKind, Spec, load_spec
+from swarmrt.verify.checker import check
+from swarmrt.verify.promela import run_spin, to_promela
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")

@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarmrt.spec import load_spec
-from swarmrt.stats import (
+from swarmrt.core.spec import load_spec
+from swarmrt.lab.stats import (
     ANY,
     IncidenceRow,
     Running,

@@ -25,9 +25,9 @@ from statistics import NormalDist
 import numpy as np
 import pytest
 
-from swarmrt.errors import SpecError, UsageError
-from swarmrt.spec import Spec, load_spec
-from swarmrt.substrate import (
+from swarmrt.core.errors import SpecError, UsageError
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.substrate import (
     BUILTIN_PROFILES,
     Geometry,
     IrLink,

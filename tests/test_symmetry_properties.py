@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 from strategies import specs
 from test_checker import assert_valid_run
 
-from swarmrt.checker import check
-from swarmrt.spec import Spec
+from swarmrt.core.spec import Spec
+from swarmrt.verify.checker import check
 
 SETTINGS = settings(
     max_examples=300,

@@ -19,10 +19,10 @@ import cv2
 import msgpack
 import pytest
 
-from swarmrt.clock import VirtualClock
-from swarmrt.errors import UsageError
-from swarmrt.messages import generate_key, write_key
-from swarmrt.transport import MemoryBus, MemoryTransport
+from swarmrt.core.clock import VirtualClock
+from swarmrt.core.errors import UsageError
+from swarmrt.core.transport import MemoryBus, MemoryTransport
+from swarmrt.wire.messages import generate_key, write_key
 from world.protocol import (
     DOMAIN,
     MAX_JPEG,
@@ -640,7 +640,7 @@ def test_snapshot_writes_a_png_and_refuses_an_unwritable_path(tmp_path):
 @pytest.mark.e2e
 @pytest.mark.timeout(60)
 def test_world_process_over_zenoh_moves_robot_0_and_streams_frames(tmp_path):
-    from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports
+    from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports
 
     key = generate_key(random.Random(7))
     key_file = tmp_path / "swarm.key"
@@ -729,9 +729,9 @@ def test_world_process_over_zenoh_moves_robot_0_and_streams_frames(tmp_path):
 
 
 def test_pause_world_hangs_physics_and_publications_then_resumes_without_catching_up():
-    from swarmrt.hlc import Hlc
-    from swarmrt.messages import BROADCAST, OPERATOR, MsgKind, Opener, Sealer
-    from swarmrt.transport import keys
+    from swarmrt.core.hlc import Hlc
+    from swarmrt.core.transport import keys
+    from swarmrt.wire.messages import BROADCAST, OPERATOR, MsgKind, Opener, Sealer
 
     h = Harness()
     h.server.fault_opener = Opener(KEY, SWARM, 2, now_ns=lambda: 10**18)

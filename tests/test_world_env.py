@@ -6,10 +6,10 @@ from pathlib import Path
 
 from robots.planning import path_to_wire
 from robots.world_env import IR_BEAM_HEIGHT, WorldEnvironment
-from swarmrt.clock import VirtualClock
-from swarmrt.messages import generate_key
-from swarmrt.spec import load_spec
-from swarmrt.transport import MemoryBus, MemoryTransport
+from swarmrt.core.clock import VirtualClock
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import MemoryBus, MemoryTransport
+from swarmrt.wire.messages import generate_key
 from world.render import encode_frame
 from world.scene import WorldConfig
 

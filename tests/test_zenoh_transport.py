@@ -28,8 +28,8 @@ from typing import Any
 import pytest
 import zenoh
 
-from swarmrt.errors import UsageError
-from swarmrt.zenoh_transport import (
+from swarmrt.core.errors import UsageError
+from swarmrt.runtime.zenoh_transport import (
     CONNECT_RETRY,
     ZenohOptions,
     ZenohTransport,
@@ -49,7 +49,7 @@ pytestmark = pytest.mark.timeout(60)
 NODE = r"""
 import json, queue, sys, time
 import zenoh
-from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport, zenoh_config
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, zenoh_config
 
 cfg = json.loads(sys.argv[1])
 deadline = time.monotonic() + cfg.get("lifetime", 20)
@@ -402,7 +402,7 @@ def test_handler_errors_are_counted_and_logged(open_transport: Any, caplog: pyte
     tb.watch_presence("robot/*/alive", bad_watch)
     frames = Inbox()
     tb.subscribe("camera/*", frames)
-    caplog.set_level(logging.ERROR, logger="swarmrt.zenoh_transport")
+    caplog.set_level(logging.ERROR, logger="swarmrt.runtime.zenoh_transport")
     ta.declare_presence("robot/1/alive")
     for i in range(200):  # until the subscriptions have reached ta and samples got through the flaky handler
         ta.publish("robot/1/state", b"%d" % i)

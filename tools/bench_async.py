@@ -6,10 +6,10 @@ Each row is one search; "complete" means exhaustive within the bounds printed
 The ``pool`` rows model loss, duplication and reordering as message pools
 (``swarmrt check --pool``): every run of the bounded lossy links is one of
 theirs, in fewer states, and only their safety verdicts are judged; they use
-the covering search (``swarmrt.covering``: closures and covered states skipped)
+the covering search (``swarmrt.verify.covering``: closures and covered states skipped)
 except in the row "pool every state", the baseline that stores every state.
 The rows "(no fold)" keep each robot's place on its invisible local cycles
-(``swarmrt check --no-fold``, see ``swarmrt.asyncsem.LocalCycles``): the baseline
+(``swarmrt check --no-fold``, see ``swarmrt.verify.asyncsem.LocalCycles``): the baseline
 for folding them, measured in the same run.  The row "pool+partition 1 (gc on)"
 is "pool+partition 1" with Python's cyclic collector left on during the search
 (as before the search turned it off): the baseline for that saving, measured in
@@ -17,7 +17,7 @@ the same run.  The rows "(late detector)" let each robot notice a crash when it
 likes (``swarmrt check --detector late``) instead of at once: the baseline for the
 perfect failure detector, measured in the same run.  The row "pool+crash 1 (jobs 2)" is
 "pool+crash 1" as one search per way of sharing out the crash, in two worker processes
-(``swarmrt check --jobs 2``, see ``swarmrt.shares``): "pool+crash 1" is its baseline; its
+(``swarmrt check --jobs 2``, see ``swarmrt.verify.shares``): "pool+crash 1" is its baseline; its
 peak memory is the workers', not counted in this process's.
 """
 
@@ -34,10 +34,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from swarmrt import covering  # noqa: E402 -- runnable as a script from a checkout
-from swarmrt.asynccheck import check_async  # noqa: E402
-from swarmrt.asyncsem import AsyncOptions  # noqa: E402
-from swarmrt.shares import check_shares  # noqa: E402
-from swarmrt.spec import load_spec  # noqa: E402
+from swarmrt.core.spec import load_spec  # noqa: E402
+from swarmrt.verify.asynccheck import check_async  # noqa: E402
+from swarmrt.verify.asyncsem import AsyncOptions  # noqa: E402
+from swarmrt.verify.shares import check_shares  # noqa: E402
 
 FAULTS: dict[str, dict[str, object]] = {
     "none": {},

@@ -34,8 +34,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarmrt.promela import SpinError, run_spin, to_promela  # noqa: E402
-from swarmrt.spec import load_spec  # noqa: E402
+from swarmrt.core.spec import load_spec  # noqa: E402
+from swarmrt.verify.promela import SpinError, run_spin, to_promela  # noqa: E402
 
 DEFAULT_SPEC = ROOT / "robots" / "specs" / "paper_flawed.yaml"
 
@@ -52,7 +52,7 @@ def _peak_mb() -> float:
 
 def worker(spec_path: str, k: int, symmetry: bool) -> None:
     """Child process: one check, its numbers as JSON on stdout."""
-    from swarmrt.checker import check
+    from swarmrt.verify.checker import check
 
     spec = load_spec(spec_path)
     try:

@@ -71,12 +71,12 @@ from typing import IO, Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarmrt.hlc import HlcClock  # noqa: E402 -- runnable as a script from a checkout
-from swarmrt.launch import Swarm, UpOptions, stop_process  # noqa: E402
-from swarmrt.messages import BROADCAST, MsgKind, Opener, Rejected, Sealer, load_key  # noqa: E402
-from swarmrt.recording import TRANSITION_TOPIC, VERDICT_TOPIC, read_records  # noqa: E402
-from swarmrt.transport import keys  # noqa: E402
-from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
+from swarmrt.core.hlc import HlcClock  # noqa: E402 -- runnable as a script from a checkout
+from swarmrt.core.transport import keys  # noqa: E402
+from swarmrt.runtime.launch import Swarm, UpOptions, stop_process  # noqa: E402
+from swarmrt.runtime.recording import TRANSITION_TOPIC, VERDICT_TOPIC, read_records  # noqa: E402
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
+from swarmrt.wire.messages import BROADCAST, MsgKind, Opener, Rejected, Sealer, load_key  # noqa: E402
 from tools.bench_zenoh import measure_round, measure_rtt, measure_sealed_rtt  # noqa: E402
 
 SPECS = ROOT / "robots" / "specs"

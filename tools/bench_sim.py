@@ -3,7 +3,7 @@
 Run by hand: ``python tools/bench_sim.py [--only ITEM[,ITEM]] [--fuzz-seeds N] [--json]``.
 
 Every figure is a ratio against real time measured in this run (``time.perf_counter``
-around building the :class:`swarmrt.sim.Sim` and playing it); the CPU time of this
+around building the :class:`swarmrt.sim.engine.Sim` and playing it); the CPU time of this
 process is given too, since a busy machine slows the wall clock figures down.
 Items (``--only`` takes their names):
 
@@ -16,7 +16,7 @@ Items (``--only`` takes their names):
               and 2.  The world's modules (pymunk, OpenCV) are imported before the clock
               starts: a one-off cost of the process, not of simulating.  Target: at least
               10x real time.
-``fuzz``      :func:`swarmrt.fuzz.run_seed` on seeds 1..100 (the default fault schedule,
+``fuzz``      :func:`swarmrt.sim.fuzz.run_seed` on seeds 1..100 (the default fault schedule,
               30 s each), corrected design, physical substrate: seeds per second.  Target:
               the abstract target, 100x real time (3.3 seeds/s at 30 s a seed).
 
@@ -39,10 +39,10 @@ from typing import IO, Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # runnable as a script; the imports below need it (E402)
 
-from swarmrt.fuzz import FuzzConfig, run_seed  # noqa: E402
-from swarmrt.sim import Sim  # noqa: E402
-from swarmrt.spec import load_spec  # noqa: E402
-from swarmrt.substrate import load_profile  # noqa: E402
+from swarmrt.core.spec import load_spec  # noqa: E402
+from swarmrt.runtime.substrate import load_profile  # noqa: E402
+from swarmrt.sim.engine import Sim  # noqa: E402
+from swarmrt.sim.fuzz import FuzzConfig, run_seed  # noqa: E402
 
 CORRECTED = ROOT / "robots" / "specs" / "paper_corrected.yaml"
 ITEMS = ("abstract", "world", "fuzz")

@@ -36,12 +36,12 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # runnable as a script; the imports below need it (E402)
 
-from swarmrt.clock import VirtualClock  # noqa: E402
-from swarmrt.errors import UsageError  # noqa: E402
-from swarmrt.launch import stop_process  # noqa: E402
-from swarmrt.messages import generate_key, write_key  # noqa: E402
-from swarmrt.transport import MemoryBus, MemoryTransport  # noqa: E402
-from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
+from swarmrt.core.clock import VirtualClock  # noqa: E402
+from swarmrt.core.errors import UsageError  # noqa: E402
+from swarmrt.core.transport import MemoryBus, MemoryTransport  # noqa: E402
+from swarmrt.runtime.launch import stop_process  # noqa: E402
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
+from swarmrt.wire.messages import generate_key, write_key  # noqa: E402
 from world.protocol import WORLD, WorldOpener, WorldSealer, command_body, wkeys  # noqa: E402
 from world.render import encode_frame, render_camera, render_topdown  # noqa: E402
 from world.scene import Command, WorldConfig  # noqa: E402

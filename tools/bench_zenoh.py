@@ -2,7 +2,7 @@
 
 Run by hand: ``python tools/bench_zenoh.py [--rtt 2000] [--flood 20000] [--size 100] [--json]``.
 
-Two OS processes, each a :class:`swarmrt.zenoh_transport.ZenohTransport` peer
+Two OS processes, each a :class:`swarmrt.runtime.zenoh_transport.ZenohTransport` peer
 (a two-process mesh on 127.0.0.1, RELIABLE + BLOCK publishers, as the runtime
 uses them).  Handlers hand every sample to the main thread through a queue,
 as the runtime's handlers post to its event loop, so the figures include that
@@ -14,9 +14,9 @@ hand-off and nothing else: no envelope, no protocol.
   then an end marker; the child replies with how many it received;
 * sealed round trip (``--sealed N``): the round trip again, but as two robots
   exchange protocol messages: this process seals a SYNC envelope
-  (:class:`swarmrt.messages.Sealer`), the child runs a robot's event loop
-  (:class:`swarmrt.clock.WallClock`, the handler posts to it), opens and checks
-  the frame (:class:`swarmrt.messages.Opener`) and answers with a sealed ACK,
+  (:class:`swarmrt.wire.messages.Sealer`), the child runs a robot's event loop
+  (:class:`swarmrt.core.clock.WallClock`, the handler posts to it), opens and checks
+  the frame (:class:`swarmrt.wire.messages.Opener`) and answers with a sealed ACK,
   which this process opens.  Its excess over the raw round trip is what two
   message hops cost in the runtime's own code and hand-offs, without a protocol
   step, a durable write or a transition: the floor under a consensus round,
@@ -51,10 +51,10 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarmrt.clock import WallClock  # noqa: E402 -- runnable as a script
-from swarmrt.hlc import HlcClock  # noqa: E402
-from swarmrt.messages import KEY_ENV, MsgKind, Opener, Rejected, Sealer, generate_key, load_key  # noqa: E402
-from swarmrt.zenoh_transport import ZenohTransport, free_tcp_ports, mesh  # noqa: E402
+from swarmrt.core.clock import WallClock  # noqa: E402 -- runnable as a script
+from swarmrt.core.hlc import HlcClock  # noqa: E402
+from swarmrt.runtime.zenoh_transport import ZenohTransport, free_tcp_ports, mesh  # noqa: E402
+from swarmrt.wire.messages import KEY_ENV, MsgKind, Opener, Rejected, Sealer, generate_key, load_key  # noqa: E402
 
 PING, PONG, FLOOD, DONE, QUIT, ECHO_ALIVE = (
     "bench/ping",

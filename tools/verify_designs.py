@@ -21,11 +21,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from swarmrt.asynccheck import check_async
-from swarmrt.asyncsem import ONE_MASTER, AsyncOptions
-from swarmrt.checker import check
-from swarmrt.consensus import Variant
-from swarmrt.spec import load_spec
+from swarmrt.core.consensus import Variant
+from swarmrt.core.spec import load_spec
+from swarmrt.verify.asynccheck import check_async
+from swarmrt.verify.asyncsem import ONE_MASTER, AsyncOptions
+from swarmrt.verify.checker import check
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 

@@ -1,6 +1,6 @@
 """The world server's messages over Zenoh: sealed with HMAC-SHA256 like swarmrt's, strictly decoded.
 
-Keys, relative to ``swarm/<id>/`` (see :mod:`swarmrt.transport`):
+Keys, relative to ``swarm/<id>/`` (see :mod:`swarmrt.core.transport`):
 
 =======================  =====================================================================
 ``world/state``          every pose, the target, the episode and the sim time (RELIABLE), at camera_hz
@@ -45,7 +45,7 @@ first reason that applies (:data:`REASONS`): ``oversize``, ``short``, ``bad-mac`
 ``stale`` (``t_ns`` more than ``max_skew_ns`` old: a replay a fresh opener, e.g.
 a restarted server, would otherwise take) and ``future-timestamp`` (that far ahead).  A rejected frame changes
 nothing that is accepted later.  :class:`WorldSealer` checks its input with the same
-rules and raises :class:`~swarmrt.errors.UsageError` (a ``ValueError``) naming the field.
+rules and raises :class:`~swarmrt.core.errors.UsageError` (a ``ValueError``) naming the field.
 """
 
 from __future__ import annotations
@@ -62,8 +62,8 @@ from typing import Any
 
 import msgpack
 
-from swarmrt.errors import UsageError
-from swarmrt.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
+from swarmrt.core.errors import UsageError
+from swarmrt.wire.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
 from world.scene import Command, Pose
 
 __all__ = [

@@ -3,7 +3,7 @@
     python -m world --robots K --substrate simulation|physical --seed S --swarm ID --key-file KEY
                     --run-dir DIR [--duration S] [--record-video FILE] [--zenoh-... flags]
 
-:class:`WorldServer` runs on a :class:`swarmrt.clock.WallClock` loop (one
+:class:`WorldServer` runs on a :class:`swarmrt.core.clock.WallClock` loop (one
 thread).  Every tick it steps :class:`world.sim.World` with the fixed
 ``dt = 1 / physics_hz`` as many times as real time asks -- catching up when a
 tick came late, but never more than :data:`MAX_CATCHUP` steps in one tick (a
@@ -43,10 +43,10 @@ from typing import Any
 
 import cv2
 
-from swarmrt.clock import Clock, WallClock
-from swarmrt.errors import SwarmError, UsageError
-from swarmrt.messages import MsgKind, Opener, Rejected, load_key
-from swarmrt.transport import Transport, keys
+from swarmrt.core.clock import Clock, WallClock
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.transport import Transport, keys
+from swarmrt.wire.messages import MsgKind, Opener, Rejected, load_key
 from world.protocol import (
     MAX_JPEG,
     WORLD,
@@ -392,7 +392,7 @@ class WorldServer:
 
 
 def parser() -> argparse.ArgumentParser:
-    from swarmrt.zenoh_transport import add_cli_flags
+    from swarmrt.runtime.zenoh_transport import add_cli_flags
 
     p = argparse.ArgumentParser(prog="python -m world", description="Run the arena's physics server over Zenoh.")
     p.add_argument("--robots", type=int, required=True, help="how many robots (K)")
@@ -415,7 +415,7 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from swarmrt.zenoh_transport import ZenohTransport, options_from_args
+    from swarmrt.runtime.zenoh_transport import ZenohTransport, options_from_args
 
     if not 1 <= args.robots <= MAX_ROBOTS:
         raise UsageError(f"--robots {args.robots}: expected 1..{MAX_ROBOTS}")

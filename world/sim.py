@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import pymunk
 
-from swarmrt.errors import UsageError
+from swarmrt.core.errors import UsageError
 from world.scene import (
     DECOY_RGBS,
     ROBOT_RGB,

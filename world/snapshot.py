@@ -7,7 +7,7 @@ from pathlib import Path
 
 import cv2
 
-from swarmrt.errors import UsageError
+from swarmrt.core.errors import UsageError
 from world.render import render_topdown
 from world.scene import WorldConfig
 from world.sim import World

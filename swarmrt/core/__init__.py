@@ -1,0 +1,14 @@
+"""The pure core: what a robot is and does, with no I/O.
+
+* ``errors``    -- the exception root ``SwarmError`` and its subclasses.
+* ``spec``      -- the spec contract: one robot FSM in YAML, loaded into frozen values (``load_spec``, ``Spec``).
+* ``consensus`` -- consensus on the circular priority queue: the sans-IO protocol core (``Core``, ``Msg``, ``Durable``).
+* ``executor``  -- one robot as a value: its FSM state plus its consensus core; what every engine runs.
+* ``clock``     -- the clock port (``now``, ``call_later``) and its wall-clock and virtual adapters.
+* ``hlc``       -- hybrid logical clocks.
+* ``transport`` -- the transport port, the key layout, and the in-memory adapter.
+* ``faults``    -- injected network and clock faults as pure values.
+* ``ratelog``   -- logging that a flood cannot drown.
+
+Nothing here imports another subpackage of swarmrt.
+"""

@@ -1,0 +1,551 @@
+"""The spec contract: one robot FSM, written once in YAML, loaded into frozen values.
+
+A document names the robot's states, its initial state, its channels and its
+transitions.  Each transition carries exactly one action:
+
+* ``event: NAME``   -- internal to the robot, hidden in the CSP view;
+* ``send: CHANNEL`` -- ``c!x`` in CSP; on a broadcast channel every other robot
+  must take a ``receive`` at the same time, on a unicast channel exactly one;
+* ``receive: CHANNEL`` -- ``c?x``; never fires alone.
+
+``invariants`` say which meta-states are illegal (``at_most: N, of: [states]``),
+``progress`` names the labels whose occurrence means the swarm got something done,
+and ``timing`` holds substrate profiles (Table I of the paper): for each profile a
+map ``"from->to": [mean_ms, delta_ms]``.
+
+Loading validates everything and raises :class:`SpecError` naming the file, the
+line, the key path and the bad value.  Nothing here does I/O except
+:func:`load_spec`, which reads the file it is given.
+"""
+
+from __future__ import annotations
+
+import enum
+import re
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from swarmrt.core.errors import SpecError
+
+__all__ = [
+    "Action",
+    "ChannelKind",
+    "ConsensusBlock",
+    "Invariant",
+    "Spec",
+    "SpecWarning",
+    "Transition",
+    "load_spec",
+    "parse_spec",
+]
+
+
+class ChannelKind(enum.Enum):
+    BROADCAST = "broadcast"
+    UNICAST = "unicast"
+
+
+class Action(enum.Enum):
+    EVENT = "event"
+    SEND = "send"
+    RECEIVE = "receive"
+
+
+class SpecWarning(UserWarning):
+    """Something legal but probably unintended, such as an unreachable state."""
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One row of the robot's transition table."""
+
+    src: str
+    action: Action
+    label: str  # the event name, or the channel name for send/receive
+    dst: str
+    index: int  # position in the document's ``transitions`` list
+
+    def describe(self) -> str:
+        if self.action is Action.EVENT:
+            return self.label
+        mark = "!" if self.action is Action.SEND else "?"
+        return f"{self.label}{mark}"
+
+
+@dataclass(frozen=True)
+class Invariant:
+    """Illegal when more than ``at_most`` robots are in the states ``of``."""
+
+    name: str
+    at_most: int
+    of: tuple[str, ...]
+
+    def describe(self) -> str:
+        return f"at most {self.at_most} robot(s) in {{{', '.join(self.of)}}}"
+
+
+@dataclass(frozen=True)
+class ConsensusBlock:
+    """Consensus on the circular priority queue, inserted where robots raced (Alg. 2).
+
+    A robot that fires ``trigger`` becomes a candidate in ``state``.  Under csp
+    semantics the highest-priority candidate of the queue sends on ``sync`` and
+    goes to ``winner``; every other robot receives ``sync`` (from ``state`` or a
+    join state such as idle) and waits in ``follower`` for the winner's message on
+    ``path``; the queue's head moves on when the path is sent.  Under async
+    semantics (and at run time) :mod:`swarmrt.core.consensus` decides instead, and its
+    decisions assign the roles: master -> ``winner``, everyone else ->
+    ``follower``, then along ``follower``'s receive of ``path``.
+    """
+
+    trigger: str
+    state: str
+    sync: str
+    winner: str
+    follower: str
+    path: str
+
+    def is_queued_sync(self, t: Transition) -> bool:
+        """A send of the sync from the candidate state: only the queue's top candidate may (csp)."""
+        return t.action is Action.SEND and t.label == self.sync and t.src == self.state
+
+    def rotates(self, t: Transition) -> bool:
+        """The winner's send on the path channel: the queue's head moves on (csp)."""
+        return t.action is Action.SEND and t.label == self.path and t.src == self.winner
+
+    def join_states(self, spec: Spec) -> tuple[str, ...]:
+        """States from which a robot joins a round as a follower when the sync arrives."""
+        return tuple(
+            t.src
+            for t in spec.transitions
+            if t.action is Action.RECEIVE and t.label == self.sync and t.dst == self.follower and t.src != self.state
+        )
+
+    def follows_to(self, spec: Spec) -> str:
+        """Where a follower goes when the path arrives."""
+        return next(
+            t.dst
+            for t in spec.transitions
+            if t.src == self.follower and t.action is Action.RECEIVE and t.label == self.path
+        )
+
+    def leads_to(self, spec: Spec) -> str:
+        """Where the master goes when it sends its path."""
+        return next(
+            t.dst for t in spec.transitions if t.src == self.winner and t.action is Action.SEND and t.label == self.path
+        )
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    robots: int
+    initial: str
+    states: tuple[str, ...]
+    channels: Mapping[str, ChannelKind]
+    transitions: tuple[Transition, ...]
+    invariants: tuple[Invariant, ...] = ()
+    progress: tuple[str, ...] = ()
+    timing: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
+    description: str = ""
+    source: str = "<spec>"
+    consensus: ConsensusBlock | None = None
+
+    def state_index(self, name: str) -> int:
+        return self.states.index(name)
+
+    @property
+    def events(self) -> tuple[str, ...]:
+        seen: dict[str, None] = {}
+        for t in self.transitions:
+            if t.action is Action.EVENT:
+                seen.setdefault(t.label, None)
+        return tuple(seen)
+
+    def outgoing(self, state: str) -> tuple[Transition, ...]:
+        return tuple(t for t in self.transitions if t.src == state)
+
+    def is_progress(self, t: Transition) -> bool:
+        return t.label in self.progress and t.action is not Action.RECEIVE
+
+    def with_robots(self, robots: int) -> Spec:
+        if robots < 1:
+            raise SpecError(f"expected a robot count >= 1, found {robots!r}", file=self.source, path="robots")
+        return _replace(self, robots=robots)
+
+
+def _replace(spec: Spec, **changes: Any) -> Spec:
+    import dataclasses
+
+    return dataclasses.replace(spec, **changes)
+
+
+# --------------------------------------------------------------------------- loading
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_TOP_KEYS = {
+    "name",
+    "robots",
+    "initial",
+    "states",
+    "channels",
+    "transitions",
+    "invariants",
+    "progress",
+    "timing",
+    "description",
+    "consensus",
+}
+_REQUIRED = ("name", "robots", "initial", "states", "transitions")
+
+
+class _Doc:
+    """A YAML document as plain values, remembering the line of every key path."""
+
+    def __init__(self, text: str, file: str) -> None:
+        self.file = file
+        self.lines: dict[str, int] = {}
+        try:
+            node = yaml.compose(text, Loader=yaml.SafeLoader)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            line = mark.line + 1 if mark is not None else None
+            problem = getattr(exc, "problem", None) or str(exc)
+            raise SpecError(f"not valid YAML: {problem}", file=file, line=line) from None
+        if node is None:
+            raise SpecError("the document is empty; expected a mapping with keys " + ", ".join(_REQUIRED), file=file)
+        self.value = self._build(node, "")
+
+    def _build(self, node: yaml.Node, path: str) -> Any:
+        self.lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            out: dict[Any, Any] = {}
+            for knode, vnode in node.value:
+                key = self._build(knode, path)
+                sub = f"{path}.{key}" if path else str(key)
+                if key in out:
+                    raise self.error(sub, f"duplicate key {key!r}")
+                self.lines[sub] = knode.start_mark.line + 1
+                out[key] = self._build(vnode, sub)
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            return [self._build(v, f"{path}[{i}]") for i, v in enumerate(node.value)]
+        constructor = yaml.SafeLoader("")
+        return constructor.construct_object(node, deep=True)
+
+    def error(self, path: str, message: str) -> SpecError:
+        line = self.lines.get(path)
+        probe = path
+        while line is None and probe:
+            probe = re.sub(r"(\.[^.\[\]]*|\[\d+\])$", "", probe)
+            line = self.lines.get(probe)
+        return SpecError(message, file=self.file, path=path, line=line)
+
+
+def _type_name(value: object) -> str:
+    return {
+        dict: "a mapping",
+        list: "a list",
+        str: "a string",
+        int: "an integer",
+        bool: "a boolean",
+        float: "a number",
+        type(None): "nothing",
+    }.get(type(value), type(value).__name__)
+
+
+def _expect(doc: _Doc, path: str, value: object, kind: type | tuple[type, ...], what: str) -> None:
+    ok = isinstance(value, kind) and not (
+        isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,))
+    )
+    if not ok:
+        raise doc.error(path, f"expected {what}, found {_type_name(value)} {value!r}")
+
+
+def _name(doc: _Doc, path: str, value: object, what: str) -> str:
+    _expect(doc, path, value, str, what)
+    assert isinstance(value, str)
+    if not _NAME.match(value):
+        raise doc.error(path, f"expected {what} made of letters, digits and '_', found {value!r}")
+    return value
+
+
+def _known(doc: _Doc, path: str, value: str, known: Sequence[str], what: str) -> None:
+    if value not in known:
+        raise doc.error(path, f"unknown {what} {value!r} (declared: {', '.join(known) or 'none'})")
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and validate the spec at ``path``."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read: {exc}", file=str(path)) from None
+    return parse_spec(text, file=str(path))
+
+
+def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
+    """Validate a spec document given as text."""
+    doc = _Doc(text, file)
+    raw = doc.value
+    if not isinstance(raw, dict):
+        raise doc.error("", f"expected a mapping at the top level, found {_type_name(raw)}")
+    for key in raw:
+        if key not in _TOP_KEYS:
+            raise doc.error(str(key), f"unknown key {key!r} (known: {', '.join(sorted(_TOP_KEYS))})")
+    for key in _REQUIRED:
+        if key not in raw:
+            raise doc.error("", f"missing key {key!r}")
+
+    _expect(doc, "name", raw["name"], str, "a string")
+    name: str = raw["name"]
+    _expect(doc, "robots", raw["robots"], int, "an integer")
+    robots: int = raw["robots"]
+    if robots < 1:
+        raise doc.error("robots", f"expected at least 1 robot, found {robots!r}")
+    description = raw.get("description", "")
+    _expect(doc, "description", description, str, "a string")
+
+    _expect(doc, "states", raw["states"], list, "a list of state names")
+    states: list[str] = []
+    for i, s in enumerate(raw["states"]):
+        sname = _name(doc, f"states[{i}]", s, "a state name")
+        if sname in states:
+            raise doc.error(f"states[{i}]", f"duplicate state {sname!r}")
+        states.append(sname)
+    if not states:
+        raise doc.error("states", "expected at least one state, found an empty list")
+
+    initial = _name(doc, "initial", raw["initial"], "a state name")
+    _known(doc, "initial", initial, states, "state")
+
+    channels: dict[str, ChannelKind] = {}
+    raw_channels = raw.get("channels", {})
+    _expect(doc, "channels", raw_channels, dict, "a mapping of channel name to broadcast|unicast")
+    for cname, kind in raw_channels.items():
+        cpath = f"channels.{cname}"
+        _name(doc, cpath, cname, "a channel name")
+        kinds = [k.value for k in ChannelKind]
+        if kind not in kinds:
+            raise doc.error(cpath, f"expected channel kind {' or '.join(kinds)}, found {kind!r}")
+        channels[cname] = ChannelKind(kind)
+
+    transitions = _transitions(doc, raw["transitions"], states, channels)
+    labels = {t.label for t in transitions if t.action is not Action.RECEIVE}
+    invariants = _invariants(doc, raw.get("invariants", []), states)
+
+    raw_progress = raw.get("progress", [])
+    _expect(doc, "progress", raw_progress, list, "a list of event or channel names")
+    progress: list[str] = []
+    for i, label in enumerate(raw_progress):
+        lpath = f"progress[{i}]"
+        _expect(doc, lpath, label, str, "an event or channel name")
+        if label not in labels:
+            known = sorted(labels)
+            raise doc.error(lpath, f"unknown event or channel {label!r} (the transitions use: {', '.join(known)})")
+        progress.append(label)
+
+    timing = _timing(doc, raw.get("timing", {}), states, transitions)
+    consensus = _consensus(doc, raw["consensus"], states, channels, transitions) if "consensus" in raw else None
+
+    spec = Spec(
+        name=name,
+        robots=robots,
+        initial=initial,
+        states=tuple(states),
+        channels=channels,
+        transitions=tuple(transitions),
+        invariants=tuple(invariants),
+        progress=tuple(progress),
+        timing=timing,
+        description=description,
+        source=file,
+        consensus=consensus,
+    )
+    for state in unreachable_states(spec):
+        warnings.warn(f"{file}: state {state!r} is unreachable from {initial!r}", SpecWarning, stacklevel=2)
+    return spec
+
+
+def _transitions(doc: _Doc, raw: object, states: list[str], channels: dict[str, ChannelKind]) -> list[Transition]:
+    _expect(doc, "transitions", raw, list, "a list of transitions")
+    assert isinstance(raw, list)
+    out: list[Transition] = []
+    for i, row in enumerate(raw):
+        base = f"transitions[{i}]"
+        _expect(doc, base, row, dict, "a mapping with from, to and one of event/send/receive")
+        for key in row:
+            if key not in ("from", "to", "event", "send", "receive", "label"):
+                raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: from, to, event, send, receive, label)")
+        for key in ("from", "to"):
+            if key not in row:
+                raise doc.error(base, f"missing key {key!r}")
+            _name(doc, f"{base}.{key}", row[key], "a state name")
+            _known(doc, f"{base}.{key}", row[key], states, "state")
+        actions = [a for a in Action if a.value in row]
+        if len(actions) != 1:
+            found = ", ".join(a.value for a in actions) or "none"
+            raise doc.error(base, f"expected exactly one of event, send, receive; found {found}")
+        action = actions[0]
+        apath = f"{base}.{action.value}"
+        label = _name(doc, apath, row[action.value], "an event name" if action is Action.EVENT else "a channel name")
+        if action is not Action.EVENT:
+            _known(doc, apath, label, list(channels), "channel")
+        elif label in channels:
+            raise doc.error(apath, f"event {label!r} has the name of a channel; give it another name")
+        t = Transition(src=row["from"], action=action, label=label, dst=row["to"], index=i)
+        for other in out:
+            if (other.src, other.action, other.label, other.dst) == (t.src, t.action, t.label, t.dst):
+                raise doc.error(base, f"duplicate of transitions[{other.index}] ({t.src} --{t.describe()}--> {t.dst})")
+        out.append(t)
+    return out
+
+
+def _invariants(doc: _Doc, raw: object, states: list[str]) -> list[Invariant]:
+    _expect(doc, "invariants", raw, list, "a list of invariants")
+    assert isinstance(raw, list)
+    out: list[Invariant] = []
+    for i, row in enumerate(raw):
+        base = f"invariants[{i}]"
+        _expect(doc, base, row, dict, "a mapping with name, at_most and of")
+        for key in row:
+            if key not in ("name", "at_most", "of"):
+                raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: name, at_most, of)")
+        for key in ("name", "at_most", "of"):
+            if key not in row:
+                raise doc.error(base, f"missing key {key!r}")
+        _expect(doc, f"{base}.name", row["name"], str, "a string")
+        if any(inv.name == row["name"] for inv in out):
+            raise doc.error(f"{base}.name", f"duplicate invariant name {row['name']!r}")
+        _expect(doc, f"{base}.at_most", row["at_most"], int, "an integer")
+        if row["at_most"] < 0:
+            raise doc.error(f"{base}.at_most", f"expected a count >= 0, found {row['at_most']!r}")
+        _expect(doc, f"{base}.of", row["of"], list, "a list of state names")
+        of: list[str] = []
+        for j, s in enumerate(row["of"]):
+            spath = f"{base}.of[{j}]"
+            _name(doc, spath, s, "a state name")
+            _known(doc, spath, s, states, "state")
+            if s not in of:
+                of.append(s)
+        if not of:
+            raise doc.error(f"{base}.of", "expected at least one state, found an empty list")
+        out.append(Invariant(name=row["name"], at_most=row["at_most"], of=tuple(of)))
+    return out
+
+
+def _timing(
+    doc: _Doc, raw: object, states: list[str], transitions: list[Transition]
+) -> dict[str, dict[str, tuple[float, float]]]:
+    _expect(doc, "timing", raw, dict, "a mapping of profile name to transition timings")
+    assert isinstance(raw, dict)
+    pairs = {(t.src, t.dst) for t in transitions}
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    for profile, table in raw.items():
+        ppath = f"timing.{profile}"
+        _name(doc, ppath, profile, "a profile name")
+        _expect(doc, ppath, table, dict, 'a mapping of "from->to" to [mean_ms, delta_ms]')
+        entries: dict[str, tuple[float, float]] = {}
+        for key, value in table.items():
+            kpath = f"{ppath}.{key}"
+            _expect(doc, kpath, key, str, 'a key "from->to"')
+            parts = key.split("->")
+            if len(parts) != 2:
+                raise doc.error(kpath, f'expected a key "from->to", found {key!r}')
+            src, dst = (p.strip() for p in parts)
+            _known(doc, kpath, src, states, "state")
+            _known(doc, kpath, dst, states, "state")
+            if (src, dst) not in pairs:
+                raise doc.error(kpath, f"no transition from {src!r} to {dst!r} in this spec")
+            if not (isinstance(value, list) and len(value) == 2):
+                raise doc.error(kpath, f"expected [mean_ms, delta_ms], found {value!r}")
+            nums = []
+            for j, v in enumerate(value):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or v != v or v == float("inf"):
+                    raise doc.error(f"{kpath}[{j}]", f"expected a finite number >= 0, found {v!r}")
+                nums.append(float(v))
+            entries[f"{src}->{dst}"] = (nums[0], nums[1])
+        out[profile] = entries
+    return out
+
+
+_CONSENSUS_KEYS = ("trigger", "state", "sync", "winner", "follower", "path")
+
+
+def _consensus(
+    doc: _Doc, raw: object, states: list[str], channels: dict[str, ChannelKind], transitions: list[Transition]
+) -> ConsensusBlock:
+    base = "consensus"
+    _expect(doc, base, raw, dict, "a mapping with " + ", ".join(_CONSENSUS_KEYS))
+    assert isinstance(raw, dict)
+    for key in raw:
+        if key not in _CONSENSUS_KEYS:
+            raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: {', '.join(_CONSENSUS_KEYS)})")
+    for key in _CONSENSUS_KEYS:
+        if key not in raw:
+            raise doc.error(base, f"missing key {key!r}")
+        _name(doc, f"{base}.{key}", raw[key], "a name")
+    for key in ("state", "winner", "follower"):
+        _known(doc, f"{base}.{key}", raw[key], states, "state")
+    for key in ("sync", "path"):
+        _known(doc, f"{base}.{key}", raw[key], list(channels), "channel")
+        if channels[raw[key]] is not ChannelKind.BROADCAST:
+            raise doc.error(f"{base}.{key}", f"the consensus channel {raw[key]!r} must be broadcast")
+    block = ConsensusBlock(**{key: raw[key] for key in _CONSENSUS_KEYS})
+
+    def need(action: Action, src: str, label: str, dst: str | None, key: str, what: str) -> None:
+        if not any(
+            t.src == src and t.action is action and t.label == label and (dst is None or t.dst == dst)
+            for t in transitions
+        ):
+            raise doc.error(f"{base}.{key}", f"expected a transition {what}, found none")
+
+    if not any(t.action is Action.EVENT and t.label == block.trigger and t.dst == block.state for t in transitions):
+        raise doc.error(f"{base}.trigger", f"expected an event {block.trigger!r} into {block.state!r}, found none")
+    need(
+        Action.SEND,
+        block.state,
+        block.sync,
+        block.winner,
+        "winner",
+        f"{{from: {block.state}, send: {block.sync}, to: {block.winner}}}",
+    )
+    need(
+        Action.RECEIVE,
+        block.state,
+        block.sync,
+        block.follower,
+        "follower",
+        f"{{from: {block.state}, receive: {block.sync}, to: {block.follower}}}",
+    )
+    need(Action.SEND, block.winner, block.path, None, "path", f"{{from: {block.winner}, send: {block.path}, ...}}")
+    need(
+        Action.RECEIVE,
+        block.follower,
+        block.path,
+        None,
+        "path",
+        f"{{from: {block.follower}, receive: {block.path}, ...}}",
+    )
+    return block
+
+
+def unreachable_states(spec: Spec) -> list[str]:
+    """States no local path of the robot reaches from the initial state."""
+    seen = {spec.initial}
+    frontier = [spec.initial]
+    while frontier:
+        s = frontier.pop()
+        for t in spec.outgoing(s):
+            if t.dst not in seen:
+                seen.add(t.dst)
+                frontier.append(t.dst)
+    return [s for s in spec.states if s not in seen]

@@ -1,0 +1,200 @@
+"""The transport port, its key-expression layout, and the in-memory adapter.
+
+Every process of a swarm talks through a :class:`Transport`.  Keys are relative
+to the swarm's prefix ``swarm/<id>/``; the adapter adds the prefix, so two
+swarms on one bus never see each other's traffic.
+
+Key-expression layout (relative to ``swarm/<id>/``)
+
+==========================  ===========================================================
+``msg/<n>``                 protocol messages to robot n (sealed envelopes, RELIABLE, BLOCK)
+``bcast``                   protocol messages to every robot (sealed envelopes, RELIABLE, BLOCK)
+``robot/<n>/state``         robot n's FSM transitions and CLOCK pulses (sealed envelopes), for the supervisor
+``robot/<n>/alive``         robot n's liveliness token (presence)
+``robot/<n>/stats``         robot n's heartbeat, about once a second: counters, per-link delivery, faults in force
+``supervisor/alive``        the supervisor's liveliness token
+``verdict``                 the supervisor's verdicts (sealed envelopes)
+``fault/net``               network and clock faults for the robots' substrate layer (sealed FAULT envelopes)
+``fault/world``             faults for the world server (``pause``)
+``world/...``               the world server (issue: the world)
+==========================  ===========================================================
+
+Handlers may be called on any thread (Zenoh calls them on its own); they must
+not block and must not call back into the transport -- hand the payload to an
+event loop (:meth:`swarmrt.core.clock.WallClock.post`) and return.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Protocol
+
+__all__ = [
+    "MemoryBus",
+    "MemoryTransport",
+    "PresenceHandler",
+    "SampleHandler",
+    "Transport",
+    "keyexpr_matches",
+    "keys",
+]
+
+SampleHandler = Callable[[str, bytes], None]  # (relative key, payload)
+PresenceHandler = Callable[[str, bool], None]  # (relative key of the token, alive?)
+
+
+class keys:  # a namespace of key builders
+    """The layout above, as functions (relative keys)."""
+
+    BCAST = "bcast"
+    VERDICT = "verdict"
+    SUPERVISOR_ALIVE = "supervisor/alive"
+    ALL_STATES = "robot/*/state"
+    ALL_ALIVE = "robot/*/alive"
+    ALL_MSG = "msg/*"
+    ALL_STATS = "robot/*/stats"
+    FAULT_NET = "fault/net"
+    FAULT_WORLD = "fault/world"
+
+    @staticmethod
+    def msg(robot: int) -> str:
+        return f"msg/{robot}"
+
+    @staticmethod
+    def state(robot: int) -> str:
+        return f"robot/{robot}/state"
+
+    @staticmethod
+    def alive(robot: int) -> str:
+        return f"robot/{robot}/alive"
+
+    @staticmethod
+    def stats(robot: int) -> str:
+        return f"robot/{robot}/stats"
+
+    @staticmethod
+    def robot_of(key: str) -> int | None:
+        """The robot number in ``robot/<n>/...`` or ``msg/<n>``, else None."""
+        parts = key.split("/")
+        if len(parts) >= 2 and parts[0] in ("robot", "msg") and parts[1].isdigit():
+            return int(parts[1])
+        return None
+
+
+class Transport(Protocol):
+    """Publish/subscribe plus presence, on keys relative to the swarm's prefix."""
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Send ``payload`` on ``key``.  Reliable and in order per publisher (it may block under congestion)."""
+        ...
+
+    def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
+        """Call ``handler(key, payload)`` for every sample on keys matching ``keyexpr`` (``*``, ``**``).
+
+        ``remote_only``: not for what this endpoint publishes itself (a robot need not open its own broadcasts).
+        """
+        ...
+
+    def declare_presence(self, key: str) -> None:
+        """Announce this process alive at ``key`` until :meth:`close` (or its death)."""
+        ...
+
+    def watch_presence(self, keyexpr: str, handler: PresenceHandler) -> None:
+        """Call ``handler(key, alive)`` for presence tokens matching ``keyexpr``, those already alive included."""
+        ...
+
+    def close(self) -> None:
+        """Withdraw presence and release the session.  Idempotent."""
+        ...
+
+
+@functools.lru_cache(maxsize=4096)
+def keyexpr_matches(expr: str, key: str) -> bool:
+    """Zenoh's matching for the wildcards we use: ``*`` one chunk, ``**`` zero or more chunks (memoised)."""
+    return _match(expr.split("/"), key.split("/"))
+
+
+def _match(e: list[str], k: list[str]) -> bool:
+    if not e:
+        return not k
+    head = e[0]
+    if head == "**":
+        return any(_match(e[1:], k[i:]) for i in range(len(k) + 1))
+    if not k:
+        return False
+    if head == "*" or head == k[0]:
+        return _match(e[1:], k[1:])
+    return False
+
+
+class MemoryBus:
+    """One in-process bus shared by :class:`MemoryTransport` endpoints (tests and the simulator).
+
+    Delivery is synchronous and in publish order; with handlers that post to a
+    :class:`swarmrt.core.clock.VirtualClock` loop a run is fully deterministic.
+    """
+
+    def __init__(self) -> None:
+        self._subs: list[tuple[MemoryTransport, str, SampleHandler, bool]] = []
+        self._watchers: list[tuple[MemoryTransport, str, PresenceHandler]] = []
+        self._tokens: dict[str, int] = {}  # key -> how many endpoints hold it
+        self.published = 0
+
+    def _publish(self, origin: MemoryTransport, full_key: str, payload: bytes) -> None:
+        self.published += 1
+        for t, expr, handler, remote_only in list(self._subs):
+            if t.closed or (remote_only and t is origin):
+                continue
+            if keyexpr_matches(expr, full_key):
+                handler(t.relative(full_key), payload)
+
+    def _presence(self, full_key: str, alive: bool) -> None:
+        n = self._tokens.get(full_key, 0) + (1 if alive else -1)
+        if n > 0:
+            self._tokens[full_key] = n
+        else:
+            self._tokens.pop(full_key, None)
+        if (alive and n == 1) or (not alive and n <= 0):
+            for t, expr, handler in list(self._watchers):
+                if not t.closed and keyexpr_matches(expr, full_key):
+                    handler(t.relative(full_key), alive)
+
+
+class MemoryTransport:
+    """The in-memory adapter of :class:`Transport`."""
+
+    def __init__(self, bus: MemoryBus, swarm: str) -> None:
+        self.bus = bus
+        self.prefix = f"swarm/{swarm}/"
+        self.closed = False
+        self._tokens: list[str] = []
+
+    def relative(self, full_key: str) -> str:
+        return full_key[len(self.prefix) :] if full_key.startswith(self.prefix) else full_key
+
+    def publish(self, key: str, payload: bytes) -> None:
+        if not self.closed:
+            self.bus._publish(self, self.prefix + key, payload)
+
+    def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
+        self.bus._subs.append((self, self.prefix + keyexpr, handler, remote_only))
+
+    def declare_presence(self, key: str) -> None:
+        self._tokens.append(self.prefix + key)
+        self.bus._presence(self.prefix + key, True)
+
+    def watch_presence(self, keyexpr: str, handler: PresenceHandler) -> None:
+        full = self.prefix + keyexpr
+        self.bus._watchers.append((self, full, handler))
+        for key in sorted(self.bus._tokens):
+            if keyexpr_matches(full, key):
+                handler(self.relative(key), True)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        for key in self._tokens:
+            self.bus._presence(key, False)
+        self._tokens.clear()
+        self.closed = True

@@ -1,0 +1,9 @@
+"""The laboratory: the paper's experiment and trial campaigns, with their statistics and figures.
+
+* ``designs``         -- where the paper's two designs ship.
+* ``campaign``        -- many seeded trials per design x substrate; ``campaign_runner`` is ``swarmrt campaign``.
+* ``stats``           -- Table I analogue, incidence with Wilson intervals.
+* ``plots``           -- the campaign's figures.
+
+Depends on every subpackage below it (core, wire, verify, runtime, sim).
+"""

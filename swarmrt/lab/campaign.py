@@ -1,0 +1,394 @@
+"""A trial campaign: many seeded runs of each design on each substrate, as :class:`TrialResult` rows.
+
+The paper's claim is statistical (the flawed swarm reaches illegal meta-states on both
+substrates, more often on the physical one; the corrected one never does), so a campaign
+runs ``trials`` seeds per (design, substrate) cell and hands the rows to
+:mod:`swarmrt.lab.stats` and :mod:`swarmrt.lab.plots`.  Two engines run a trial:
+
+* ``sim`` -- :func:`sim_trial`: the deterministic simulator (:class:`swarmrt.sim.engine.Sim`),
+  the real robot, consensus and supervisor code on a virtual clock;
+* ``live`` -- :func:`live_trial`: a real swarm (:class:`swarmrt.runtime.launch.Swarm`), one OS
+  process per robot and the supervisor, over Zenoh on loopback.
+
+Both take the timing (``n``, mean, sample std per ``"from->to"``) from the supervisor's
+summary and the raw per-transition samples from the robots' own transition records
+(:func:`transition_samples`), so the two always describe the same transitions.
+
+Trial seeds are ``seed .. seed + trials - 1`` in every cell (paired designs and
+substrates).  A sweep (:data:`SWEEP_GRID`) scales the paper's timing deltas
+(``dt_scale``) or sets the one-way link latency (``latency_ms``: the WiFi median delay,
+or the IR base latency); sweeps use the sim engine.
+
+This module prints nothing; the command line is :mod:`swarmrt.lab.campaign_runner`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import tempfile
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from swarmrt.core.errors import UsageError
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.lab.designs import SPECS_DIR
+from swarmrt.lab.stats import TrialResult
+from swarmrt.runtime.substrate import BUILTIN_PROFILES, IrLink, Profile, WifiLink, load_profile
+
+__all__ = [
+    "DESIGNS",
+    "ENGINES",
+    "PSEUDO_LABELS",
+    "SUBSTRATES",
+    "SWEEP_GRID",
+    "SWEEP_NAMES",
+    "Task",
+    "design_label",
+    "design_path",
+    "live_trial",
+    "plan",
+    "run_task",
+    "scale_overrides",
+    "scaled_profile",
+    "sim_trial",
+    "timing_from_summary",
+    "transition_samples",
+    "trial_seeds",
+]
+
+DESIGNS = ("flawed", "corrected")
+SUBSTRATES = BUILTIN_PROFILES
+ENGINES = ("sim", "live")
+PSEUDO_LABELS = frozenset({"boot", "resync", "stop"})
+
+SWEEP_GRID: Mapping[str, tuple[float, ...]] = MappingProxyType(
+    {
+        "dt_scale": (0.1, 0.3, 1.0, 3.0, 10.0),
+        "latency_ms": (0.5, 2.0, 8.0, 32.0, 128.0),
+    }
+)
+"""The swept parameters and their values (the same grid on both substrates)."""
+
+SWEEP_NAMES: Mapping[str, str] = MappingProxyType({"dt": "dt_scale", "latency": "latency_ms"})
+"""The ``--sweep`` names and the parameters they sweep."""
+
+
+# --------------------------------------------------------------------------- designs
+
+
+def design_path(name: str) -> Path:
+    """``robots/specs/paper_<name>.yaml`` for a design name, or ``name`` itself if it is a spec file."""
+    if name in DESIGNS:
+        return SPECS_DIR / f"paper_{name}.yaml"
+    candidate = SPECS_DIR / f"paper_{name}.yaml"
+    if candidate.is_file():
+        return candidate
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml") and path.is_file():
+        return path
+    raise UsageError(f"unknown design {name!r}: expected {' or '.join(DESIGNS)}, or a spec YAML file")
+
+
+def design_label(name: str) -> str:
+    """The design's name in the tables: the name itself, or a spec file's stem."""
+    path = Path(name)
+    return path.stem if path.suffix in (".yaml", ".yml") else name
+
+
+def check_substrate(name: str) -> str:
+    if name not in SUBSTRATES:
+        raise UsageError(f"unknown substrate {name!r}: expected {' or '.join(SUBSTRATES)}")
+    return name
+
+
+def trial_seeds(seed: int, trials: int) -> list[int]:
+    """The seeds of every cell: ``seed .. seed + trials - 1``."""
+    if trials < 1:
+        raise UsageError(f"--trials {trials}: expected at least 1")
+    return list(range(seed, seed + trials))
+
+
+# --------------------------------------------------------------------------- profiles
+
+
+def _check_positive(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise UsageError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def scaled_profile(profile: Profile, dt_scale: float | None = None, latency_ms: float | None = None) -> Profile:
+    """``profile`` with every timing row's delta times ``dt_scale`` and/or the link latency set.
+
+    ``latency_ms`` sets :attr:`WifiLink.latency_s` (the median one-way delay; ``jitter_s``
+    scales with it, so the lognormal keeps its shape) or :attr:`IrLink.base_latency_s`.
+    """
+    timing = dict(profile.timing)
+    if dt_scale is not None:
+        k = _check_positive("dt_scale", dt_scale)
+        timing = {key: (mean, delta * k) for key, (mean, delta) in timing.items()}
+    link: IrLink | WifiLink = profile.link
+    if latency_ms is not None:
+        s = _check_positive("latency_ms", latency_ms) / 1000.0
+        if isinstance(link, WifiLink):
+            cv = link.jitter_s / link.latency_s if link.latency_s > 0 else 0.0
+            link = dataclasses.replace(link, latency_s=s, jitter_s=cv * s)
+        else:
+            link = dataclasses.replace(link, base_latency_s=s)
+    return Profile(name=profile.name, link=link, timing=MappingProxyType(timing), speed=profile.speed)
+
+
+def scale_overrides(profile: Profile, dt_scale: float | None = None, latency_ms: float | None = None) -> list[str]:
+    """The ``--sub`` override strings that turn ``profile`` into :func:`scaled_profile`'s result.
+
+    For the live engine: ``load_profile(name, spec, scale_overrides(...))`` in every robot
+    process equals ``scaled_profile(load_profile(name, spec), ...)``.
+    """
+    target = scaled_profile(profile, dt_scale, latency_ms)
+    out: list[str] = []
+    if dt_scale is not None:
+        out.extend(f"timing.{key}={mean!r},{delta!r}" for key, (mean, delta) in sorted(target.timing.items()))
+    if latency_ms is not None:
+        if isinstance(target.link, WifiLink):
+            out.append(f"latency_s={target.link.latency_s!r}")
+            out.append(f"jitter_s={target.link.jitter_s!r}")
+        else:
+            out.append(f"base_latency_s={target.link.base_latency_s!r}")
+    return out
+
+
+def _param_args(params: Mapping[str, float]) -> dict[str, float | None]:
+    unknown = sorted(set(params) - set(SWEEP_GRID))
+    if unknown:
+        raise UsageError(f"unknown sweep parameter {unknown[0]!r} (known: {', '.join(SWEEP_GRID)})")
+    return {"dt_scale": params.get("dt_scale"), "latency_ms": params.get("latency_ms")}
+
+
+# --------------------------------------------------------------------------- measurements
+
+
+def timing_from_summary(summary: Mapping[str, Any]) -> dict[str, tuple[int, float, float]]:
+    """The supervisor summary's ``timing`` as ``"from->to" -> (n, mean_ms, std_ms)``."""
+    raw = summary.get("timing") or {}
+    return {str(key): (int(row["n"]), float(row["mean_ms"]), float(row["std_ms"])) for key, row in sorted(raw.items())}
+
+
+def transition_samples(records: Iterable[Mapping[str, Any]]) -> dict[str, list[float]]:
+    """Raw ms samples per ``"from->to"``: per robot, the time from entering ``src`` to leaving it.
+
+    ``records`` are transition records (``robot``, ``src``, ``dst``, ``label``, ``hlc``,
+    ``step``, ``restarts``) in each robot's order.  Times are HLC wall times, as the
+    supervisor measures them; ``boot`` starts the clock of the first state, the pseudo
+    labels (boot, resync, stop) are never samples, and a sample is taken only when the
+    robot's previous record was the entry into ``src`` of the same incarnation with no
+    step missing in between (so it equals the supervisor's sample set when no record is lost).
+    """
+    entered: dict[int, tuple[int, int, str, int]] = {}  # robot -> (restarts, step, state, hlc ns)
+    out: dict[str, list[float]] = {}
+    for r in records:
+        robot = int(r["robot"])
+        label = str(r["label"])
+        restarts = int(r.get("restarts", 0))
+        step = int(r.get("step", -1))
+        wall = int(r["hlc"][0])
+        src, dst = str(r["src"]), str(r["dst"])
+        if label == "boot":
+            entered[robot] = (restarts, step, dst, wall)
+            continue
+        if label in PSEUDO_LABELS:
+            continue
+        prev = entered.get(robot)
+        if prev is not None and prev[0] == restarts and prev[2] == src and (step < 0 or step == prev[1] + 1):
+            out.setdefault(f"{src}->{dst}", []).append((wall - prev[3]) / 1e6)
+        entered[robot] = (restarts, step, dst, wall)
+    return {key: out[key] for key in sorted(out)}
+
+
+# --------------------------------------------------------------------------- trials
+
+
+def sim_trial(
+    spec: Spec,
+    profile: Profile,
+    seed: int,
+    duration: float,
+    params: Mapping[str, float] | None = None,
+    world: bool = False,
+    *,
+    design: str | None = None,
+) -> TrialResult:
+    """One trial in the deterministic simulator; ``profile`` is used as given (already scaled)."""
+    from swarmrt.sim.engine import Sim
+
+    t0 = time.perf_counter()
+    result = Sim(spec, profile, seed=seed, world=world).play(None, duration)
+    wall = time.perf_counter() - t0
+    s = result.summary
+    records = [e for e in result.events if e["kind"] == "transition"]
+    return TrialResult(
+        design=design or spec.name,
+        substrate=profile.substrate,
+        seed=seed,
+        illegal=int(s.get("illegal_meta_states", 0)),
+        disagreements=int(s.get("consensus_disagreements", 0)),
+        rounds=int(s.get("rounds_completed", 0)),
+        timing=timing_from_summary(s),
+        samples=transition_samples(records),
+        params={k: float(v) for k, v in sorted((params or {}).items())},
+        engine="sim",
+        wall_s=wall,
+    )
+
+
+def live_trial(
+    spec_path: str | Path,
+    substrate: str,
+    seed: int,
+    duration: float,
+    params: Mapping[str, float] | None = None,
+    world: bool = False,
+    *,
+    design: str | None = None,
+    run_dir: str | Path | None = None,
+) -> TrialResult:
+    """One trial as real processes over Zenoh on loopback (costs ``duration`` + a few seconds).
+
+    ``params`` reach every robot process as substrate overrides (:func:`scale_overrides`).
+    Without ``run_dir`` the run's files go to a temporary directory that is removed after.
+    """
+    from swarmrt.runtime.launch import Swarm, UpOptions
+    from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
+
+    check_substrate(substrate)
+    spec = load_spec(spec_path)
+    args = _param_args(params or {})
+    overrides = (
+        scale_overrides(load_profile(substrate, spec), **args) if any(v is not None for v in args.values()) else []
+    )
+    with tempfile.TemporaryDirectory(prefix="swarmrt-campaign-") as tmp:
+        where = Path(run_dir) if run_dir is not None else Path(tmp) / "run"
+        opts = UpOptions(
+            spec=str(spec_path),
+            substrate=substrate,
+            seed=seed,
+            duration=duration,
+            run_dir=str(where),
+            sub=overrides,
+            world=world,
+        )
+        t0 = time.perf_counter()
+        summary = Swarm(opts).run()
+        wall = time.perf_counter() - t0
+        records: list[dict[str, Any]] = []
+        for path in summary.get("recordings", []):
+            if not Path(path).name.startswith("robot-"):
+                continue  # the supervisor's file repeats the robots' records as it received them
+            records.extend(rec for topic, rec, _ in read_records(path) if topic == TRANSITION_TOPIC)
+    records.sort(key=lambda r: (int(r["robot"]), int(r.get("restarts", 0)), int(r.get("step", 0))))
+    return TrialResult(
+        design=design or spec.name,
+        substrate=substrate,
+        seed=seed,
+        illegal=int(summary.get("illegal_meta_states", 0)),
+        disagreements=int(summary.get("consensus_disagreements", 0)),
+        rounds=int(summary.get("rounds_completed", 0)),
+        timing=timing_from_summary(summary),
+        samples=transition_samples(records),
+        params={k: float(v) for k, v in sorted((params or {}).items())},
+        engine="live",
+        wall_s=wall,
+    )
+
+
+# --------------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True)
+class Task:
+    """One trial to run: a design on a substrate with one seed (and sweep parameters)."""
+
+    design: str  # the label in the tables
+    spec_path: str
+    substrate: str
+    seed: int
+    duration: float
+    engine: str = "sim"
+    params: dict[str, float] = field(default_factory=dict)
+    world: bool = False
+
+    @property
+    def cell(self) -> tuple[str, str, tuple[tuple[str, float], ...]]:
+        """The (design, substrate, params) cell the trial belongs to."""
+        return (self.design, self.substrate, tuple(sorted(self.params.items())))
+
+
+def plan(
+    designs: Sequence[str],
+    substrates: Sequence[str],
+    trials: int,
+    *,
+    seed: int = 1,
+    duration: float = 30.0,
+    engine: str = "sim",
+    sweep: Sequence[str] = (),
+    world: bool = False,
+) -> list[Task]:
+    """Every trial of a campaign, cell by cell: the baseline cells, then each sweep value's cells.
+
+    Names are checked here (``UsageError`` naming the bad one): designs (:func:`design_path`),
+    substrates, the engine and the sweep names (``dt``, ``latency``).  Sweeps run with the
+    sim engine whatever ``engine`` is.
+    """
+    if engine not in ENGINES:
+        raise UsageError(f"unknown engine {engine!r}: expected {' or '.join(ENGINES)}")
+    if not designs:
+        raise UsageError("no design given")
+    if not substrates:
+        raise UsageError("no substrate given")
+    if not (math.isfinite(duration) and duration > 0):
+        raise UsageError(f"--duration {duration!r}: expected a number of seconds > 0")
+    paths = {d: str(design_path(d)) for d in designs}
+    for s in substrates:
+        check_substrate(s)
+    params_list: list[tuple[str, dict[str, float]]] = [(engine, {})]
+    for name in sweep:
+        if name not in SWEEP_NAMES:
+            raise UsageError(f"unknown sweep {name!r}: expected {' or '.join(SWEEP_NAMES)}")
+        param = SWEEP_NAMES[name]
+        params_list.extend(("sim", {param: v}) for v in SWEEP_GRID[param])
+    seeds = trial_seeds(seed, trials)
+    return [
+        Task(design_label(d), paths[d], s, k, duration, eng, dict(p), world)
+        for eng, p in params_list
+        for d in designs
+        for s in substrates
+        for k in seeds
+    ]
+
+
+_SPECS: dict[str, Spec] = {}
+_PROFILES: dict[tuple[str, str, tuple[tuple[str, float], ...]], Profile] = {}
+
+
+def run_task(task: Task) -> TrialResult:
+    """Run one planned trial with its engine (specs and profiles are loaded once per process)."""
+    if task.engine == "live":
+        return live_trial(
+            task.spec_path, task.substrate, task.seed, task.duration, task.params, task.world, design=task.design
+        )
+    spec = _SPECS.get(task.spec_path)
+    if spec is None:
+        spec = _SPECS[task.spec_path] = load_spec(task.spec_path)
+    key = (task.spec_path, task.substrate, tuple(sorted(task.params.items())))
+    profile = _PROFILES.get(key)
+    if profile is None:
+        base = load_profile(task.substrate, spec)
+        profile = _PROFILES[key] = scaled_profile(base, **_param_args(task.params))
+    logging.getLogger("swarmrt").setLevel(logging.ERROR)
+    return sim_trial(spec, profile, task.seed, task.duration, task.params, task.world, design=task.design)

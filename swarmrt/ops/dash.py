@@ -1,0 +1,365 @@
+"""``swarmrt dash``: a live terminal dashboard of a running swarm (the adapter around :mod:`swarmrt.ops.dashboard`).
+
+    swarmrt dash --run-dir DIR                       # a run of ``swarmrt up``: its run.json and swarm.key
+    swarmrt dash --swarm ID --key-file KEY --spec SPEC [--robots K] [--zenoh-...]
+    swarmrt dash --run-dir DIR --once [--wait S]     # one frame to stdout after S seconds, then exit
+
+It joins the swarm's Zenoh network as one more peer (by default it connects to
+every endpoint the run's processes listen on; ``--zenoh-*`` flags or
+``SWARMRT_ZENOH_*`` choose otherwise), subscribes to ``robot/*/state``,
+``robot/*/alive``, the robots' heartbeats ``robot/*/stats`` (counters, the link
+matrix, the faults in force), ``verdict``, the operator's fault commands on
+``fault/net``, ``world/state`` and the protocol messages (``bcast``, ``msg/*``),
+opens and checks every frame with the swarm key (a frame that fails is counted
+as rejected), and redraws about four times a second, fitted to the terminal's
+height.  Keys: ``q`` quits, ``p`` pauses the picture (the model keeps up
+underneath), a digit selects a robot, whose detail then takes the arena's place
+(the same digit again deselects it).  Ctrl-C exits cleanly; errors are one line
+on stderr, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import queue
+import select
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from rich.console import Console
+from rich.live import Live
+
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import keys
+from swarmrt.ops.dashboard import Model, render
+from swarmrt.runtime.zenoh_transport import (
+    ZenohOptions,
+    ZenohTransport,
+    add_cli_flags,
+    options_from_args,
+)
+from swarmrt.wire.messages import MsgKind, Opener, Rejected, load_key
+from world.protocol import WorldOpener, WorldRejected, wkeys
+from world.scene import WorldConfig
+
+__all__ = ["Target", "main", "parser", "resolve"]
+
+REFRESH_HZ = 4.0
+
+Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
+    p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
+    p.add_argument("--swarm", metavar="ID", help="the swarm id (default: the run's)")
+    p.add_argument("--key-file", metavar="KEY", help="the swarm key (hex); default: the run's, else $SWARMRT_KEY")
+    p.add_argument("--spec", metavar="SPEC", help="the design (default: the run's)")
+    p.add_argument("--robots", type=int, metavar="K", help="swarm size (default: the run's, else the spec's)")
+    p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
+    p.add_argument("--wait", type=float, default=2.0, metavar="S", help="with --once: listen this long first")
+    p.add_argument("--width", type=int, metavar="N", help="with --once: the frame's width (default: the terminal's)")
+    add_cli_flags(p)
+    return p
+
+
+@dataclass(frozen=True)
+class Target:
+    """What to watch and how to reach it."""
+
+    swarm: str
+    key: bytes
+    spec_path: str
+    robots: int | None
+    zenoh: ZenohOptions
+
+
+def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
+    return [cmd[i + 1] for i, a in enumerate(cmd[:-1]) if a == flag]
+
+
+def _run_endpoints(run: dict[str, Any]) -> ZenohOptions | None:
+    """How the run's processes meet: a router they are clients of, else every endpoint they listen on."""
+    ports = run.get("ports")
+    if isinstance(ports, list) and ports and all(isinstance(p, int) for p in ports):
+        return ZenohOptions(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports))
+    commands = run.get("commands")
+    if not isinstance(commands, dict):
+        return None
+    listen: list[str] = []
+    for cmd in commands.values():
+        if not isinstance(cmd, list) or not all(isinstance(a, str) for a in cmd):
+            continue
+        if "client" in _flag_values(cmd, "--zenoh-mode"):
+            routers = [ep for v in _flag_values(cmd, "--zenoh-connect") for ep in v.split(",") if ep]
+            if routers:
+                return ZenohOptions(mode="client", connect=tuple(routers))
+        for v in _flag_values(cmd, "--zenoh-listen"):
+            listen += [ep for ep in v.split(",") if ep and ep not in listen]
+    return ZenohOptions(connect=tuple(listen)) if listen else None
+
+
+def resolve(args: argparse.Namespace, env: dict[str, str]) -> Target:
+    """The swarm, key, spec and Zenoh options from the flags and the run directory."""
+    run: dict[str, Any] = {}
+    key_file = args.key_file
+    if args.run_dir:
+        run_dir = Path(args.run_dir)
+        path = run_dir / "run.json"
+        try:
+            run = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise UsageError(f"--run-dir {args.run_dir!r}: no run.json there (is it a run of `swarmrt up`?)") from None
+        except (OSError, ValueError) as e:
+            raise UsageError(f"{path}: cannot read it ({e})") from None
+        if not isinstance(run, dict):
+            raise UsageError(f"{path}: expected a JSON object")
+        if key_file is None:
+            key_file = str(run_dir / "swarm.key")
+    swarm = args.swarm or run.get("swarm")
+    if not isinstance(swarm, str) or not swarm:
+        raise UsageError("no swarm id: give --run-dir DIR or --swarm ID")
+    spec_path = args.spec or run.get("spec")
+    if not isinstance(spec_path, str) or not spec_path:
+        raise UsageError("no design: give --spec SPEC (or --run-dir of a run that names it)")
+    robots = args.robots if args.robots is not None else run.get("robots")
+    if robots is not None and (not isinstance(robots, int) or isinstance(robots, bool) or robots < 1):
+        raise UsageError(f"--robots {robots!r}: expected an integer >= 1")
+    key = load_key(key_file, env)
+    names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls")
+    flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
+    from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
+    found = _run_endpoints(run) if run else None
+    opts = options_from_args(args, env) if flags or from_env or found is None else found
+    return Target(swarm, key, spec_path, robots, opts)
+
+
+class KeyReader:
+    """Single key presses from stdin on a thread (cbreak mode when stdin is a terminal), into ``sink``."""
+
+    def __init__(self, sink: Callable[[str], None]) -> None:
+        self.sink = sink
+        self.stop = threading.Event()
+        self.fd: int | None = None
+        self._saved: Any = None
+        self._thread = threading.Thread(target=self._run, name="dash-keys", daemon=True)
+
+    def start(self) -> None:
+        try:
+            fd = sys.stdin.fileno()
+        except (OSError, ValueError, AttributeError):
+            return  # no stdin: no keys
+        self.fd = fd
+        if os.isatty(fd):
+            import termios
+            import tty
+
+            with contextlib.suppress(termios.error):
+                self._saved = termios.tcgetattr(fd)
+                tty.setcbreak(fd)
+        self._thread.start()
+
+    def _run(self) -> None:
+        assert self.fd is not None
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self.fd], [], [], 0.1)
+                if not ready:
+                    continue
+                data = os.read(self.fd, 32)
+            except (OSError, ValueError):
+                return
+            if not data:
+                return  # end of input: keep running without keys
+            for ch in data.decode(errors="ignore"):
+                self.sink(ch)
+
+    def close(self) -> None:
+        self.stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+        if self._saved is not None and self.fd is not None:
+            import termios
+
+            with contextlib.suppress(termios.error):
+                termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            self._saved = None
+
+
+class Dash:
+    """Zenoh in, a :class:`Model` in the middle, frames out; every input goes through one queue to one thread."""
+
+    def __init__(self, target: Target) -> None:
+        spec = load_spec(target.spec_path)
+        self.k = target.robots or spec.robots
+        self.target = target
+        cfg = WorldConfig()
+        self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal)
+        self.opener = Opener(target.key, target.swarm, self.k, now_ns=time.time_ns)
+        self.world_opener = WorldOpener(target.key, target.swarm, self.k, now_ns=time.time_ns)
+        self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
+        self.transport: ZenohTransport | None = None
+        self.selected: int | None = None
+        self.paused = False
+        self.dirty = False  # redraw now (a key was pressed)
+        self.quit = threading.Event()
+
+    def put(self, what: str, payload: Any) -> None:
+        self.inbox.put((what, payload, time.time()))
+
+    def connect(self) -> None:
+        t = ZenohTransport(self.target.swarm, self.target.zenoh)
+        self.transport = t
+        t.subscribe(keys.ALL_STATES, lambda key, payload: self.put("state", payload))
+        t.subscribe(keys.ALL_STATS, lambda key, payload: self.put("stats", payload))
+        t.subscribe(keys.VERDICT, lambda key, payload: self.put("verdict", payload))
+        t.subscribe(keys.FAULT_NET, lambda key, payload: self.put("fault", payload))
+        t.subscribe(keys.BCAST, lambda key, payload: self.put("msg", payload))
+        t.subscribe(keys.ALL_MSG, lambda key, payload: self.put("msg", payload))
+        t.subscribe(wkeys.STATE, lambda key, payload: self.put("world", payload))
+        t.watch_presence(keys.ALL_ALIVE, lambda key, alive: self.put("alive", (key, alive)))
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+    def drain(self) -> None:
+        """Apply every queued input to the model (on the caller's thread)."""
+        while True:
+            try:
+                what, payload, now = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            self.apply(what, payload, now)
+
+    def apply(self, what: str, payload: Any, now: float) -> None:
+        m = self.model
+        if what == "key":
+            self.on_key(str(payload))
+        elif what == "alive":
+            key, alive = payload
+            robot = keys.robot_of(key)
+            if robot is not None:
+                m.on_presence(robot, bool(alive), now)
+        elif what == "world":
+            try:
+                msg = self.world_opener.open(payload, wkeys.STATE)
+            except WorldRejected:
+                m.rejected += 1
+                return
+            m.on_world_state(msg.body, now)
+        else:
+            try:
+                env = self.opener.open(payload)
+            except Rejected:
+                m.rejected += 1
+                return
+            if what == "state" and env.kind is MsgKind.TRANSITION:
+                m.on_transition(env, now)
+            elif what == "stats" and env.kind is MsgKind.STATS:
+                m.on_stats(env, now)
+            elif what == "fault" and env.kind is MsgKind.FAULT:
+                m.on_fault_command(env, now)
+            elif what == "verdict" and env.kind is MsgKind.VERDICT:
+                m.on_verdict(env.body, now)
+            elif what == "msg":
+                m.on_message(env, now)
+
+    def on_key(self, ch: str) -> None:
+        self.dirty = True
+        if ch in ("q", "Q"):
+            self.quit.set()
+        elif ch in ("p", "P", " "):
+            self.paused = not self.paused
+        elif ch.isdigit():
+            n = int(ch)
+            if n < self.k:
+                self.selected = None if self.selected == n else n
+
+    def frame(self) -> Any:
+        return render(self.model.snapshot(time.time()), selected=self.selected, paused=self.paused)
+
+    def once(self, wait: float, width: int | None) -> None:
+        deadline = time.monotonic() + max(0.0, wait)
+        while time.monotonic() < deadline and not self.quit.is_set():
+            self.drain()
+            time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+        self.drain()
+        Console(width=width).print(self.frame())
+
+    def live(self) -> None:
+        reader = KeyReader(lambda ch: self.put("key", ch))
+        reader.start()
+        console = Console()
+        try:
+            snap = self.model.snapshot(time.time())
+            first = render(snap, height=console.size.height)
+            with Live(first, console=console, auto_refresh=False, screen=True, redirect_stderr=False) as live:
+                period = 1.0 / REFRESH_HZ
+                next_at = 0.0
+                while not self.quit.is_set():
+                    self.drain()
+                    now = time.monotonic()
+                    if now >= next_at or self.dirty:
+                        next_at = now + period
+                        self.dirty = False
+                        if not self.paused:  # paused: the same picture, the model keeps up underneath
+                            snap = self.model.snapshot(time.time())
+                        frame = render(snap, selected=self.selected, paused=self.paused, height=console.size.height)
+                        live.update(frame, refresh=True)
+                    self.quit.wait(0.02)
+        finally:
+            reader.close()
+
+
+@contextlib.contextmanager
+def _sigint_sets(event: threading.Event) -> Iterator[None]:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        event.set()
+
+    try:
+        old = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(list(argv) if argv is not None else None)
+    dash: Dash | None = None
+    try:
+        dash = Dash(resolve(args, dict(os.environ)))
+        with _sigint_sets(dash.quit):
+            dash.connect()
+            if args.once:
+                dash.once(args.wait, args.width)
+            else:
+                dash.live()
+    except SwarmError as e:
+        print(f"dash: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if dash is not None:
+            dash.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,319 @@
+"""``swarmrt scenario FILE``: run a swarm, play a fault scenario against it, and judge the run.
+
+    swarmrt scenario swarmrt/ops/scenarios/partition-isolates-master.yaml
+    swarmrt scenario swarmrt/ops/scenarios/nemesis.yaml --seed 4 --spec robots/specs/paper_flawed.yaml
+
+It starts the swarm as ``swarmrt up`` does (the scenario's ``swarm:`` block,
+overridden by the flags), joins its Zenoh network as the operator, and plays
+the timeline (:class:`swarmrt.sim.scenario.Timeline`): process faults by signals on
+the launcher's own pids, network and clock faults as sealed commands that each
+robot confirms in its heartbeat.  The supervisor's verdicts are printed as they
+come; at the end the run is judged:
+
+* exit 1 -- a safety violation: an illegal meta-state or a consensus disagreement;
+* exit 3 -- safe, but a check failed: no progress within ``live_within_s`` of the
+  last fault's end, fewer rounds than ``min_rounds``, or a ``when`` step whose
+  transition never came (the scenario did not test what it says);
+* exit 0 -- safe and every check passed; exit 2 -- a usage error.
+
+Everything (the timeline as played, the confirmations, the checks, the summary of
+``swarmrt up``) goes to ``scenario.json`` in the run directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.faults import Fault, Heal
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import keys
+from swarmrt.ops.inject import RESEND_S, Injector
+from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
+from swarmrt.runtime.monitor import DISAGREEMENTS
+from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
+from swarmrt.sim.scenario import Action, Scenario, Timeline, load_scenario
+from swarmrt.wire.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, load_key
+
+__all__ = ["main", "parser", "play"]
+
+CONFIRM_S = 5.0
+SAFETY = ("illegal-meta-state", *DISAGREEMENTS)
+
+
+@dataclass
+class _Pending:
+    item: Fault | Heal
+    first: float
+    last: float
+    since: float
+
+
+@dataclass
+class Played:
+    """What happened: the actions as carried out, the confirmations, the progress times."""
+
+    actions: list[dict[str, Any]] = field(default_factory=list)
+    progress_t: list[float] = field(default_factory=list)
+    verdicts: list[str] = field(default_factory=list)
+    rejected: int = 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
+    p.add_argument("file", help="the scenario (YAML), e.g. swarmrt/ops/scenarios/partition-isolates-master.yaml")
+    p.add_argument("--spec", help="the robot FSM (default: the scenario's)")
+    p.add_argument("--robots", type=int)
+    p.add_argument("--substrate", help="simulation, physical or a profile file (default: the scenario's)")
+    p.add_argument("--duration", type=float, help="seconds the swarm runs (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="the swarm's seed (default: the scenario's)")
+    p.add_argument("--variant", help="the consensus variant (default: correct)")
+    p.add_argument("--world", action="store_true", default=None, help="run in the pymunk world")
+    p.add_argument("--run-dir", help="where the run goes (default: runs/<stamp>-<swarm>)")
+    p.add_argument("--quiet", action="store_true", help="print only the final judgement")
+    return p
+
+
+def options(sc: Scenario, ns: argparse.Namespace) -> UpOptions:
+    sw = dict(sc.swarm)
+    spec = ns.spec or sw.get("spec")
+    if not isinstance(spec, str):
+        raise UsageError(f"{sc.path}: no design: give --spec or swarm.spec in the scenario")
+
+    def pick(name: str, default: Any) -> Any:
+        v = getattr(ns, name, None)
+        return v if v is not None else sw.get(name, default)
+
+    env = sw.get("env", [])
+    sub = sw.get("sub", [])
+    if not isinstance(env, list) or not isinstance(sub, list):
+        raise UsageError(f"{sc.path}: swarm.env and swarm.sub are lists of KEY=VALUE")
+    return UpOptions(
+        spec=spec,
+        robots=pick("robots", None),
+        substrate=str(pick("substrate", "physical")),
+        duration=float(pick("duration", 30.0)),
+        seed=int(pick("seed", 1)),
+        variant=str(pick("variant", "correct")),
+        world=bool(pick("world", False)),
+        env=[str(e) for e in env],
+        sub=[str(s) for s in sub],
+        run_dir=ns.run_dir or "",
+        quiet=True,
+    )
+
+
+def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str, Any], int]:
+    """Run the swarm under ``sc``; returns (the scenario report, the exit code)."""
+    spec = load_spec(opts.spec)
+    swarm = Swarm(opts)
+    timeline = Timeline(sc, swarm.k)
+    if any(s.do == "pause-world" for s in sc.steps) and not opts.world:
+        raise UsageError(f"{sc.path}: pause-world needs the world (swarm.world: true or --world)")
+    played = Played()
+    lock = threading.Lock()
+    seen: list[tuple[int, str, str]] = []
+    pending: list[_Pending] = []
+    say = print if echo else (lambda *a, **k: None)
+    progress = set(spec.progress)
+
+    def rel() -> float:
+        return (time.time_ns() - swarm.start_at_ns) / 1e9
+
+    say(f"== scenario {sc.name}: {sc.about.strip()}" if sc.about else f"== scenario {sc.name}")
+    for s in sc.steps:
+        say(f"   {s.describe()}")
+    swarm.start()
+    transport: ZenohTransport | None = None
+    cancelled = threading.Event()
+    old = signal.signal(signal.SIGINT, lambda *_: cancelled.set())
+    try:
+        assert swarm.ports is not None or opts.zenoh_connect
+        zopts = (
+            ZenohOptions(mode="client", connect=tuple(opts.zenoh_connect))
+            if opts.zenoh_connect
+            else ZenohOptions(connect=tuple(f"tcp/127.0.0.1:{p}" for p in swarm.ports or []))
+        )
+        key = load_key(str(swarm.key_file), {})
+        transport = ZenohTransport(swarm.swarm, zopts)
+        inj = Injector(transport, key, swarm.swarm, swarm.k).start()
+        opener = Opener(key, swarm.swarm, swarm.k, now_ns=time.time_ns)
+
+        def opened(payload: bytes, kind: MsgKind) -> Envelope | None:
+            try:
+                env = opener.open(payload)
+            except Rejected:
+                with lock:
+                    played.rejected += 1
+                return None
+            return env if env.kind is kind else None
+
+        def on_state(key_: str, payload: bytes) -> None:
+            env = opened(payload, MsgKind.TRANSITION)
+            if env is not None and keys.robot_of(key_) == env.sender:
+                with lock:
+                    seen.append((env.sender, str(env.body["dst"]), str(env.body["label"])))
+
+        def on_verdict(key_: str, payload: bytes) -> None:
+            env = opened(payload, MsgKind.VERDICT)
+            if env is not None:
+                line = f"[{rel():7.2f} s] {env.body['verdict']}: {env.body['text']}"
+                with lock:
+                    played.verdicts.append(line)
+                say(("!! " if env.body["verdict"] in SAFETY else "   ") + line)
+
+        transport.subscribe(keys.ALL_STATES, on_state)
+        transport.subscribe(keys.VERDICT, on_verdict)
+        swarm.wait_started()
+        end = time.monotonic() + opts.duration
+        while time.monotonic() < end and not cancelled.is_set():
+            t = rel()
+            with lock:
+                batch, seen[:] = list(seen), []
+            for robot, dst, label in batch:
+                timeline.saw(t, robot, dst)
+                if label in progress:
+                    played.progress_t.append(t)
+            for action in timeline.due(t):
+                _carry_out(action, t, swarm, inj, pending, played, say)
+            _confirm(inj, pending, played, say, t)
+            swarm.note_exits()
+            swarm.serve_control()
+            time.sleep(0.02)
+    except KeyboardInterrupt:
+        cancelled.set()
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if transport is not None:
+            transport.close()
+        swarm.stop()
+    swarm.interrupted |= cancelled.is_set()
+    summary = swarm.summary()
+    return _judge(sc, timeline, played, summary, opts, say)
+
+
+def _carry_out(
+    a: Action, t: float, swarm: Swarm, inj: Injector, pending: list[_Pending], played: Played, say: Any
+) -> None:
+    rec: dict[str, Any] = {"t_s": round(t, 3), "step": a.step.id, "do": a.do, "what": a.describe()}
+    if a.bound_robot is not None:
+        rec["matched_robot"] = a.bound_robot
+    try:
+        if a.item is not None:
+            receiver = BROADCAST
+            inj.publish(a.item, receiver)
+            now = time.monotonic()
+            pending.append(_Pending(a.item, now, now, now))
+            rec["outcome"] = "sent"
+        elif a.do == "pause-world":
+            inj.pause_world(float(a.for_s or 0.0))
+            rec["outcome"] = "sent"
+        else:
+            assert a.robot is not None
+            rec["outcome"] = swarm.process_fault(a.do, a.robot)
+    except (UsageError, OSError) as e:
+        rec["outcome"] = f"failed: {e}"
+    played.actions.append(rec)
+    say(f">> [{t:7.2f} s] {a.step.id}: {rec['what']} -- {rec['outcome']}")
+
+
+def _confirm(inj: Injector, pending: list[_Pending], played: Played, say: Any, t: float) -> None:
+    now = time.monotonic()
+    for p in list(pending):
+        with inj.lock:
+            missing = inj._unconfirmed(p.item, p.since, _targets(p.item))
+        name = p.item.id if isinstance(p.item, Fault) else p.item.text()
+        if not missing:
+            pending.remove(p)
+            played.actions.append({"t_s": round(t, 3), "confirmed": name, "after_s": round(now - p.first, 3)})
+        elif now - p.first > CONFIRM_S:
+            pending.remove(p)
+            played.actions.append({"t_s": round(t, 3), "unconfirmed": name, "robots": missing})
+            say(f"!! [{t:7.2f} s] {name}: not confirmed by robot(s) {', '.join(map(str, missing))}")
+        elif now - p.last > RESEND_S:
+            inj.publish(p.item)
+            p.last = now
+
+
+def _targets(item: Fault | Heal) -> set[int] | None:
+    return set(item.robots or ()) if isinstance(item, Fault) and item.kind == "skew" else None
+
+
+def _judge(
+    sc: Scenario, tl: Timeline, played: Played, summary: dict[str, Any], opts: UpOptions, say: Any
+) -> tuple[dict[str, Any], int]:
+    failures: list[str] = []
+    unfired = tl.waiting()
+    for s in unfired:
+        failures.append(f"step {s.id} never fired ({s.describe()})")
+    heal = tl.last_fault_end
+    live: dict[str, Any] = {"last_fault_end_s": round(heal, 3)}
+    if sc.checks.live_within_s is not None:
+        after = [p for p in played.progress_t if p >= heal]
+        first = min(after) if after else None
+        live.update({"within_s": sc.checks.live_within_s, "first_progress_after_s": first})
+        if first is None:
+            failures.append(f"no progress after the last fault ended at {heal:.1f} s (run of {opts.duration:g} s)")
+        elif first - heal > sc.checks.live_within_s:
+            failures.append(
+                f"progress came {first - heal:.1f} s after the last fault, more than {sc.checks.live_within_s:g} s"
+            )
+    rounds = int(summary.get("rounds_completed", 0))
+    if rounds < sc.checks.min_rounds:
+        failures.append(f"{rounds} rounds completed, fewer than {sc.checks.min_rounds}")
+    unsafe = safety_violated(summary)
+    code = 1 if unsafe else (3 if failures else 0)
+    report = {
+        "scenario": sc.name,
+        "file": sc.path,
+        "design": summary.get("design"),
+        "seed": opts.seed,
+        "substrate": opts.substrate,
+        "exit_code": code,
+        "safety_violated": unsafe,
+        "illegal_meta_states": summary.get("illegal_meta_states", 0),
+        "consensus_disagreements": summary.get("consensus_disagreements", 0),
+        "rounds_completed": rounds,
+        "failures": failures,
+        "liveness": live,
+        "played": played.actions,
+        "exits": summary.get("exits", []),
+        "verdicts": played.verdicts,
+        "rejected_by_operator": played.rejected,
+        "summary": {k: v for k, v in summary.items() if k not in ("robot_stats", "timing")},
+    }
+    run_dir = Path(summary["run_dir"])
+    (run_dir / "scenario.json").write_text(json.dumps(report, indent=2, default=str))
+    say("")
+    say(
+        f"== {sc.name} on {summary.get('design')} ({opts.substrate}, seed {opts.seed}): "
+        f"{rounds} rounds, {summary.get('illegal_meta_states', 0)} illegal meta-state(s), "
+        f"{summary.get('consensus_disagreements', 0)} consensus disagreement(s), "
+        f"{summary.get('crashes', 0)} crash(es), {summary.get('rejoins', 0)} rejoin(s)"
+    )
+    for f in failures:
+        say(f"   check failed: {f}")
+    verdict = "SAFETY VIOLATED" if unsafe else ("checks failed" if failures else "safe, live, every check passed")
+    say(f"== {verdict} (exit {code}); report: {run_dir / 'scenario.json'}")
+    return report, code
+
+
+def main(argv: list[str]) -> int:
+    ns = parser().parse_args(argv)
+    try:
+        sc = load_scenario(ns.file)
+        _report, code = play(sc, options(sc, ns), echo=not ns.quiet)
+        if ns.quiet:
+            print(f"{sc.name}: exit {code}")
+        return code
+    except SwarmError as e:
+        print(f"swarmrt scenario: error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,14 @@
+"""The runtime: robots, supervisor and their adapters, as real processes.
+
+* ``substrate``       -- the paper's two testbeds as seeded link and timing models (profiles in ``profiles/``).
+* ``environment``     -- the abstract environment: a seeded stochastic world for runs without physics.
+* ``node``            -- one robot at run time: FSM and consensus driven by a clock and a transport.
+* ``monitor``         -- the supervisor's pure core: judging a running swarm's transitions.
+* ``supervisor``      -- the supervisor process over Zenoh.
+* ``recording``       -- durable MCAP recordings.
+* ``zenoh_transport`` -- the Zenoh adapter of the transport port.
+* ``router``, ``certs`` -- a Zenoh router in one process; a private CA and TLS certificates.
+* ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
+
+Depends on :mod:`swarmrt.core` and :mod:`swarmrt.wire`.
+"""

@@ -1,0 +1,483 @@
+"""``swarmrt up``: start a supervisor and K robot processes on this machine, run, stop, report.
+
+Every process is a separate OS process (``python -m robots`` and ``python -m
+swarmrt supervise``) on the embedded default transport -- Zenoh peer mode on
+loopback, a full mesh of explicit ``tcp/127.0.0.1`` endpoints, scouting off, no
+router -- or, with ``--zenoh-connect``, clients of a zenohd router (multi-host).
+A fresh swarm key is generated for the run and handed to the processes in a
+0600 key file.  The robots start their FSMs together at an agreed wall time, so
+a run replays from its seed up to the machine's scheduling jitter.
+
+Stopping escalates by pid: SIGINT, then SIGTERM, then SIGKILL.  The supervisor
+is stopped last so that it sees every robot's last transition; its report,
+together with the robots' counters, makes the summary.
+
+Process faults (``swarmrt inject kill|stop|cont|restart``) are carried out by
+the launcher on its own pids: the tool drops a request file in the run's
+``control/`` directory, the launcher's loop (every 0.2 s) performs it, writes
+the outcome next to it and keeps ``run.json``'s pids current.  A robot that dies
+once the swarm runs is reported, not fatal: breaking robots is allowed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from swarmrt.core.consensus import Variant
+from swarmrt.core.errors import UsageError
+from swarmrt.core.spec import load_spec
+from swarmrt.runtime.environment import EnvModel, parse_env_overrides
+from swarmrt.runtime.substrate import load_profile
+from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh
+from swarmrt.wire.messages import generate_key, write_key
+
+__all__ = ["Swarm", "UpOptions", "stop_process"]
+
+
+@dataclass
+class UpOptions:
+    spec: str
+    robots: int | None = None
+    substrate: str = "physical"
+    duration: float = 20.0
+    seed: int = 1
+    swarm: str = ""
+    run_dir: str = ""
+    sub: list[str] = field(default_factory=list)  # substrate overrides KEY=VALUE
+    env: list[str] = field(default_factory=list)  # environment overrides KEY=VALUE
+    variant: str = "correct"
+    zenoh_mode: str = ""  # multi-host: client|peer
+    zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
+    start_delay: float | None = None  # seconds between launch and the FSMs' start
+    window_ms: float = 5.0
+    hold_ms: float = 2000.0  # the supervisor holds a transition until every live robot's stream is past it
+    await_supervisor_s: float = 30.0  # a robot publishes its boot only once it sees the supervisor (at most this)
+    stall_s: float | None = None  # default: 10 s, or 60 s in the world (episodes take longer)
+    quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
+    world: bool = False  # run the pymunk world server and put the robots in its arena
+    record_video: str = ""  # with world: an MP4 of the arena seen from above
+    # other hosts (e.g. network namespaces): one listen address and one command prefix per process, in mesh
+    # order (supervisor, world if any, robots); empty: every process on loopback, started as is
+    hosts: list[str] = field(default_factory=list)
+    wrap: list[list[str]] = field(default_factory=list)
+
+
+def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
+    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it."""
+    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")):
+        if p.poll() is not None:
+            return "exited"
+        try:
+            os.kill(p.pid, sig)
+        except ProcessLookupError:
+            return "exited"
+        try:
+            p.wait(timeout=grace)
+            return name
+        except subprocess.TimeoutExpired:
+            continue
+    p.wait(timeout=grace)
+    return "SIGKILL"
+
+
+class Swarm:
+    """One local swarm: its processes, its run directory, its report."""
+
+    def __init__(self, opts: UpOptions, ports: list[int] | None = None) -> None:
+        self.opts = opts
+        self.spec_path = str(Path(opts.spec).resolve())
+        spec = load_spec(opts.spec)
+        self.design = spec.name
+        self.k = opts.robots or spec.robots
+        if self.k < 2:
+            raise UsageError(f"--robots {self.k}: a swarm needs at least 2 robots")
+        # check what the processes would check, before starting any of them
+        profile = load_profile(opts.substrate, spec, opts.sub)
+        parse_env_overrides(EnvModel(speed=profile.speed), opts.env)
+        if opts.variant not in {v.value for v in Variant}:
+            known = ", ".join(v.value for v in Variant)
+            raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")
+        if opts.record_video and not opts.world:
+            raise UsageError("--record-video needs --world (the video is the world seen from above)")
+        if opts.duration < 0:
+            raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
+        for flag, ms in (("--window-ms", opts.window_ms), ("--hold-ms", opts.hold_ms)):
+            if not ms >= 0:
+                raise UsageError(f"{flag} {ms:g}: must be >= 0 milliseconds")
+        n = self.k + (2 if opts.world else 1)
+        for what, v in (("hosts", opts.hosts), ("wrap", opts.wrap)):
+            if v and len(v) != n:
+                raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
+        self.profile = profile
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
+        self.swarm = opts.swarm or derived
+        self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.key_file = self.run_dir / "swarm.key"
+        write_key(self.key_file, generate_key())
+        self.ports = ports
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: list[IO[bytes]] = []
+        self.start_at_ns = 0
+        self.stopped_by: dict[str, str] = {}
+        self.cancelled = threading.Event()  # set by cancel() (e.g. on Ctrl-C): run() stops early
+        self.interrupted = False
+        self.frozen: set[str] = set()  # SIGSTOPped, not yet continued
+        self.exits: list[dict[str, Any]] = []  # robots that ended while the swarm ran, not by our hand
+        self.process_faults: list[dict[str, Any]] = []
+        self.control_dir = self.run_dir / "control"
+
+    # ------------------------------------------------------------------ commands
+
+    def _zenoh_args(self, index: int) -> list[str]:
+        o = self.opts
+        if o.zenoh_connect:
+            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect)]
+        assert self.ports is not None
+        opts = mesh(self.ports, self.opts.hosts)[index]  # one link per pair of processes
+        args = ["--zenoh-mode", "peer", "--zenoh-listen", opts.listen[0]]
+        if opts.connect:
+            args += ["--zenoh-connect", ",".join(opts.connect)]
+        return args
+
+    def supervisor_cmd(self) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "swarmrt", "supervise", "--spec", self.spec_path, "--robots", str(self.k)]
+        cmd += ["--swarm", self.swarm, "--key-file", str(self.key_file), "--run-dir", str(self.run_dir)]
+        stall = o.stall_s if o.stall_s is not None else (60.0 if o.world else 10.0)
+        cmd += ["--window-ms", str(o.window_ms), "--hold-ms", str(o.hold_ms), "--stall-s", str(stall)]
+        if o.quiet:
+            cmd.append("--quiet")
+        return cmd + self._zenoh_args(0)
+
+    @property
+    def first_robot(self) -> int:
+        """The robots' first index in the mesh: after the supervisor (and the world server)."""
+        return 2 if self.opts.world else 1
+
+    def world_cmd(self) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "world", "--robots", str(self.k), "--substrate", self.profile.substrate]
+        cmd += ["--seed", str(o.seed), "--swarm", self.swarm, "--key-file", str(self.key_file)]
+        cmd += ["--run-dir", str(self.run_dir)]
+        if o.record_video:
+            cmd += ["--record-video", str(Path(o.record_video).resolve())]
+        return cmd + self._zenoh_args(1)
+
+    def robot_cmd(self, robot: int) -> list[str]:
+        o = self.opts
+        cmd = [sys.executable, "-m", "robots", "--id", str(robot), "--spec", self.spec_path, "--robots", str(self.k)]
+        cmd += ["--substrate", o.substrate, "--seed", str(o.seed), "--swarm", self.swarm]
+        cmd += ["--key-file", str(self.key_file), "--run-dir", str(self.run_dir), "--variant", o.variant]
+        cmd += ["--start-at", str(self.start_at_ns), "--await-supervisor", str(o.await_supervisor_s)]
+        for s in o.sub:
+            cmd += ["--sub", s]
+        for e in o.env:
+            cmd += ["--env", e]
+        if o.world:
+            cmd.append("--world")
+        return cmd + self._zenoh_args(robot + self.first_robot)
+
+    def _index(self, name: str) -> int:
+        if name == "supervisor":
+            return 0
+        if name == "world":
+            return 1
+        return int(name.split("-")[1]) + self.first_robot
+
+    def _spawn(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
+        if self.opts.wrap:
+            cmd = [*self.opts.wrap[self._index(name)], *cmd]  # e.g. ip netns exec NS: it execs, the pid stays
+        logf = open(self.run_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
+        self.logs.append(logf)
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.procs[name] = p
+        return p
+
+    # ------------------------------------------------------------------ life cycle
+
+    def start(self) -> None:
+        if self.ports is None and not self.opts.zenoh_connect:
+            self.ports = free_tcp_ports(self.k + self.first_robot)
+        # a process takes about 0.35 CPU-s to start (interpreter, imports, Zenoh session): on 2 cores, ~0.2 s each
+        delay = self.opts.start_delay if self.opts.start_delay is not None else 1.5 + 0.3 * self.k
+        self.start_at_ns = time.time_ns() + int(delay * 1e9)
+        self._spawn("supervisor", self.supervisor_cmd())
+        if self.opts.world:
+            self._spawn("world", self.world_cmd())
+        for i in range(self.k):
+            self._spawn(f"robot-{i}", self.robot_cmd(i))
+        self.control_dir.mkdir(exist_ok=True)
+        self._write_run_json()
+
+    def _write_run_json(self) -> None:
+        tmp = self.run_dir / "run.json.tmp"
+        tmp.write_text(
+            json.dumps(
+                {
+                    "design": self.design,
+                    "spec": self.spec_path,
+                    "substrate": self.opts.substrate,
+                    "robots": self.k,
+                    "seed": self.opts.seed,
+                    "swarm": self.swarm,
+                    "start_at_ns": self.start_at_ns,
+                    "ports": self.ports,
+                    "commands": {n: p.args for n, p in self.procs.items()},
+                    "pids": {n: p.pid for n, p in self.procs.items()},
+                    "launcher_pid": os.getpid(),
+                    "control": str(self.control_dir),
+                },
+                indent=2,
+            )
+        )
+        os.replace(tmp, self.run_dir / "run.json")
+
+    def wait_started(self, timeout: float = 30.0) -> None:
+        """Until the FSMs' start time has passed (and no process died on the way)."""
+        deadline = time.monotonic() + timeout
+        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline:
+            self.check_alive()
+            time.sleep(0.05)
+
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is not None and name not in self.stopped_by:
+                tail = self.log_tail(name)
+                raise UsageError(f"{name} exited with code {code} at start; its log says: {tail}")
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        try:
+            text = (self.run_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return "(no log)"
+        return " | ".join(text[-lines:]) or "(empty log)"
+
+    def _robot_proc(self, robot: int) -> subprocess.Popen[bytes]:
+        if not isinstance(robot, int) or isinstance(robot, bool) or not 0 <= robot < self.k:
+            raise UsageError(f"robot {robot!r}: not a robot of this swarm (ids 0..{self.k - 1})")
+        return self.procs[f"robot-{robot}"]
+
+    def _note(self, action: str, robot: int, outcome: str) -> str:
+        self.process_faults.append(
+            {
+                "t_s": round((time.time_ns() - self.start_at_ns) / 1e9, 3),
+                "action": action,
+                "robot": robot,
+                "outcome": outcome,
+            }
+        )
+        return outcome
+
+    def kill(self, robot: int, sig: int = signal.SIGKILL) -> str:
+        """Kill robot ``robot`` (SIGKILL: a crash) and reap it."""
+        name = f"robot-{robot}"
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note("kill", robot, f"{name} was not running (exit code {p.returncode})")
+        os.kill(p.pid, sig)
+        if name in self.frozen and sig not in (signal.SIGKILL, signal.SIGCONT):
+            os.kill(p.pid, signal.SIGCONT)  # a stopped process handles no other signal
+        self.frozen.discard(name)
+        p.wait(timeout=10)
+        self.stopped_by[name] = signal.Signals(sig).name
+        return self._note("kill", robot, f"{name} (pid {p.pid}) killed with {signal.Signals(sig).name}")
+
+    def _signal(self, robot: int, action: str, sig: signal.Signals, done: str) -> str:
+        name = f"robot-{robot}"
+        p = self._robot_proc(robot)
+        if p.poll() is not None:
+            return self._note(action, robot, f"{name} is not running")
+        os.kill(p.pid, sig)
+        (self.frozen.add if sig is signal.SIGSTOP else self.frozen.discard)(name)
+        return self._note(action, robot, f"{name} (pid {p.pid}) {done} ({sig.name})")
+
+    def freeze(self, robot: int) -> str:
+        """SIGSTOP: the robot hangs (its links stay open until their lease ends)."""
+        return self._signal(robot, "stop", signal.SIGSTOP, "stopped")
+
+    def thaw(self, robot: int) -> str:
+        return self._signal(robot, "cont", signal.SIGCONT, "continued")
+
+    def restart(self, robot: int, *, force: bool = False) -> str:
+        """Start robot ``robot`` again from its durable record; ``force`` kills a running one first."""
+        name = f"robot-{robot}"
+        old = self._robot_proc(robot)
+        if old.poll() is None:
+            if not force:
+                raise UsageError(f"{name} (pid {old.pid}) is still running")
+            self.kill(robot)
+        self.stopped_by.pop(name, None)
+        p = self._spawn(name, self.robot_cmd(robot))
+        self._write_run_json()
+        return self._note("restart", robot, f"{name} restarted (pid {p.pid})")
+
+    def process_fault(self, action: str, robot: int) -> str:
+        """One of kill, stop, cont, restart on robot ``robot``; returns what was done."""
+        if action == "kill":
+            return self.kill(robot)
+        if action == "stop":
+            return self.freeze(robot)
+        if action == "cont":
+            return self.thaw(robot)
+        if action == "restart":
+            return self.restart(robot, force=True)
+        raise UsageError(f"unknown process fault {action!r} (known: kill, stop, cont, restart)")
+
+    def serve_control(self) -> None:
+        """Carry out the process-fault requests in ``control/`` (see the module docstring)."""
+        if not self.control_dir.is_dir():
+            return
+        for req in sorted(self.control_dir.glob("*.request.json"))[:16]:
+            done = req.with_name(req.name.replace(".request.json", ".done.json"))
+            try:
+                obj = json.loads(req.read_text())
+                action, robot = obj["action"], obj["robot"]
+                outcome: dict[str, Any] = {"ok": True, "text": self.process_fault(str(action), robot)}
+            except (ValueError, KeyError, TypeError) as e:
+                outcome = {"ok": False, "text": f"{req.name}: not a process-fault request ({e})"}
+            except (UsageError, OSError, subprocess.SubprocessError) as e:
+                outcome = {"ok": False, "text": str(e)}
+            tmp = done.with_suffix(".tmp")
+            tmp.write_text(json.dumps(outcome))
+            os.replace(tmp, done)
+            req.unlink(missing_ok=True)
+
+    def note_exits(self) -> None:
+        """Record robots that ended on their own (or by someone else's signal) while the swarm runs."""
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code is None or name in self.stopped_by:
+                continue
+            if name in ("supervisor", "world"):
+                raise UsageError(f"{name} exited with code {code}; its log says: {self.log_tail(name)}")
+            how = signal.Signals(-code).name if code < 0 and -code in signal.valid_signals() else f"exit code {code}"
+            self.stopped_by[name] = how
+            self.exits.append({"t_s": round((time.time_ns() - self.start_at_ns) / 1e9, 3), "name": name, "how": how})
+
+    def stop(self) -> None:
+        """Robots first (all at once, escalating), then the supervisor."""
+        robots = [(n, p) for n, p in self.procs.items() if n not in ("supervisor", "world")]
+        for n in sorted(self.frozen):  # a stopped process would sit out SIGINT and SIGTERM
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.procs[n].pid, signal.SIGCONT)
+        self.frozen.clear()
+        for _n, p in robots:
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p.pid, signal.SIGINT)
+        for n, p in robots:
+            if n not in self.stopped_by:
+                self.stopped_by[n] = stop_process(p)
+        world = self.procs.get("world")
+        if world is not None and "world" not in self.stopped_by:
+            self.stopped_by["world"] = stop_process(world, grace=5.0)
+        sup = self.procs.get("supervisor")
+        if sup is not None and "supervisor" not in self.stopped_by:
+            time.sleep(self.opts.window_ms / 1000 + 0.2)  # let the last transitions reach it
+            self.stopped_by["supervisor"] = stop_process(sup, grace=10.0)
+        for f in self.logs:
+            f.close()
+        self.logs.clear()
+
+    def cancel(self) -> None:
+        """Make :meth:`run` stop the swarm now (thread-safe)."""
+        self.cancelled.set()
+
+    def run(self) -> dict[str, Any]:
+        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise."""
+        try:
+            self.start()
+            self.wait_started()
+            deadline = time.monotonic() + self.opts.duration
+            while time.monotonic() < deadline and not self.cancelled.is_set():
+                self.note_exits()
+                self.serve_control()
+                self.cancelled.wait(min(0.2, max(0.0, deadline - time.monotonic())))
+        except KeyboardInterrupt:
+            self.interrupted = True
+        finally:
+            self.stop()
+        self.interrupted |= self.cancelled.is_set()
+        return self.summary()
+
+    # ------------------------------------------------------------------ the report
+
+    def summary(self) -> dict[str, Any]:
+        report_path = self.run_dir / "report.json"
+        try:
+            report: dict[str, Any] = json.loads(report_path.read_text())
+        except (OSError, ValueError):
+            raise UsageError(
+                f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
+            ) from None
+        sent = rejected = 0
+        robot_stats = []
+        for path in sorted(self.run_dir.glob("robot-*.json")):
+            try:
+                s = json.loads(path.read_text())
+            except ValueError:
+                continue
+            robot_stats.append(s)
+            sent += int(s.get("stats", {}).get("sent", 0))
+            rejected += sum(int(v) for v in s.get("rejected", {}).values())
+        rejected += sum(int(v) for v in report.get("rejected", {}).values())
+        recordings = sorted(str(p) for p in self.run_dir.glob("*.mcap"))
+        world: dict[str, Any] = {}
+        if self.opts.world:
+            try:
+                world = json.loads((self.run_dir / "world.json").read_text())
+            except (OSError, ValueError):
+                world = {"error": f"no world report; its log says: {self.log_tail('world')}"}
+            else:  # each episode's duration, the first counted from the swarm's start
+                offset = (int(world.get("started_wall_ns", 0)) - self.start_at_ns) / 1e9
+                ends = [offset + float(t) for t in world.get("episode_end_wall_s", [])]
+                world["episode_s"] = [round(b - a, 3) for a, b in zip([0.0, *ends], ends, strict=False)]
+        return {
+            "design": self.design,
+            "substrate": self.opts.substrate,
+            "robots": self.k,
+            "seed": self.opts.seed,
+            "duration_s": self.opts.duration,
+            "rounds_completed": report.get("rounds_completed", 0),
+            "illegal_meta_states": report.get("illegal_meta_states", 0),
+            "consensus_disagreements": report.get("consensus_disagreements", 0),
+            "stalls": report.get("stalls", 0),
+            "crashes": report.get("crashes", 0),
+            "rejoins": report.get("rejoins", 0),
+            "resyncs": report.get("resyncs", 0),
+            "messages_sent": sent,
+            "messages_rejected": rejected,
+            "illegal_intervals": report.get("illegal_intervals", []),
+            "verdict_delay_ms": report.get("verdict_delay_ms", {}),
+            "timing": report.get("timing", {}),
+            "robot_stats": robot_stats,
+            "run_dir": str(self.run_dir),
+            "report": str(report_path),
+            "recordings": recordings,
+            "stopped_by": dict(self.stopped_by),
+            "exits": list(self.exits),
+            "process_faults": list(self.process_faults),
+            "interrupted": self.interrupted,
+            "world": world,
+            "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
+        }
+
+
+def safety_violated(summary: dict[str, Any]) -> bool:
+    return bool(summary["illegal_meta_states"] or summary["consensus_disagreements"])

@@ -1,0 +1,286 @@
+"""The supervisor process: checks live that the swarm stays legal, over Zenoh.
+
+    swarmrt supervise --spec SPEC --swarm ID --key-file KEY [--robots K] [--run-dir DIR] ...
+
+It subscribes to every robot's transitions (``robot/*/state``) and to their
+liveliness tokens (``robot/*/alive``), opens and checks each envelope (forged
+or replayed ones are rejected and counted), and feeds them to the pure
+:class:`swarmrt.runtime.monitor.Monitor`, which orders them by HLC within a reorder
+window -- holding each one, ``--hold-ms`` at most, until every live robot's
+stream has passed it (the robots' ``CLOCK`` pulses on the same keys are the
+watermarks) -- and checks the spec's invariants, the consensus (one master per round,
+every follower on its master's path, consistent queues), stalls, crashes and
+rejoins.  Each verdict is published on ``verdict`` (a sealed VERDICT envelope),
+logged, and recorded in ``supervisor.mcap``; at the end (SIGINT/SIGTERM or
+``--duration``) the run report goes to ``report.json``.
+
+A tick is scheduled exactly when the oldest buffered event leaves the reorder
+window, so the verdict delay is the window plus the time to apply the event.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from swarmrt.core.clock import WallClock
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.hlc import HlcClock
+from swarmrt.core.ratelog import RateLog
+from swarmrt.core.spec import load_spec
+from swarmrt.core.transport import Transport, keys
+from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
+from swarmrt.runtime.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
+from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
+from swarmrt.wire.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
+
+__all__ = ["Supervisor", "main", "parser"]
+
+log = logging.getLogger("swarmrt.runtime.supervisor")
+
+
+class Supervisor:
+    """The adapter around :class:`Monitor`: transport in, verdicts out (runs on a :class:`WallClock`)."""
+
+    def __init__(
+        self,
+        monitor: Monitor,
+        transport: Transport,
+        clock: WallClock,
+        opener: Opener,
+        sealer: Sealer,
+        robots: int,
+        record: Any = None,
+        echo: bool = True,
+    ) -> None:
+        self.monitor = monitor
+        self.transport = transport
+        self.clock = clock
+        self.opener = opener
+        self.sealer = sealer
+        self.k = robots
+        self.record = record
+        self.echo = echo
+        self.hlc = HlcClock(clock.wall_ns)
+        self.verdicts: list[Verdict] = []
+        self.counts: Counter[str] = Counter()
+        self.log = RateLog(log)
+        self.tick_at: float | None = None
+        self.window_s = monitor.window_ns / 1e9
+
+    def start(self) -> None:
+        self.transport.subscribe(keys.ALL_STATES, lambda key, payload: self.clock.post(lambda: self.on_frame(payload)))
+        self.transport.watch_presence(
+            keys.ALL_ALIVE, lambda key, alive: self.clock.post(lambda: self.on_presence(key, alive))
+        )
+        self.transport.declare_presence(keys.SUPERVISOR_ALIVE)
+        self.clock.call_later(0.1, self.heartbeat)
+
+    def on_frame(self, frame: bytes) -> None:
+        arrived = self.clock.wall_ns()
+        try:
+            env = self.opener.open(frame)
+        except Rejected as r:
+            self.counts["rejected"] += 1
+            if self.log.warning(r.reason, "supervisor rejected a message (%s): %s", r.reason, r.detail):
+                self._event({"kind": "rejected", "reason": r.reason, "detail": r.detail[:200]})
+            return
+        if env.kind is MsgKind.CLOCK and 0 <= env.sender < self.k:
+            self.counts["pulses"] += 1
+            self.monitor.clock(*pulse_of(env))
+            pending = self.monitor.next_release_ns()
+            if pending is not None:  # an item held for this robot's stream may go now
+                self._schedule(pending)
+            return
+        if env.kind is not MsgKind.TRANSITION or not (0 <= env.sender < self.k):
+            self.counts["rejected"] += 1
+            self.opener.rejected["not-a-transition"] += 1
+            self.log.warning(
+                "not-a-transition", "supervisor rejected a %s from %d on a state key", env.kind.name, env.sender
+            )
+            return
+        event = event_of(env, arrived)
+        self.counts["transitions"] += 1
+        if self.record is not None:
+            self.record.write(
+                TRANSITION_TOPIC,
+                {
+                    "robot": event.robot,
+                    "src": event.src,
+                    "dst": event.dst,
+                    "label": event.label,
+                    "round": event.round,
+                    "hlc": list(event.hlc),
+                    "seq": env.seq,
+                    "step": event.step,
+                    "master": event.master,
+                    "restarts": event.restarts,
+                    "wall_ns": arrived,
+                },
+                arrived,
+            )
+        self.monitor.submit(event)
+        self._schedule(event.hlc[0])
+
+    def on_presence(self, key: str, alive: bool) -> None:
+        robot = keys.robot_of(key)
+        if robot is None or not (0 <= robot < self.k):
+            return
+        now = self.clock.wall_ns()
+        if alive:
+            self.monitor.robot_up(robot, now)
+        else:
+            self.monitor.robot_down(robot, now)
+        self._event({"kind": "presence", "robot": robot, "alive": alive})
+        self._schedule(now)
+
+    def _schedule(self, wall_ns: int) -> None:
+        delay = max(0.0, (wall_ns - self.clock.wall_ns()) / 1e9 + self.window_s)
+        at = self.clock.now() + delay
+        if self.tick_at is not None and self.tick_at <= at:
+            return
+        self.tick_at = at
+        self.clock.call_later(delay, self.tick)
+
+    def tick(self) -> None:
+        self.tick_at = None
+        self.emit(self.monitor.tick(self.clock.wall_ns()))
+        pending = self.monitor.next_release_ns()
+        if pending is not None:
+            self._schedule(pending)
+
+    def heartbeat(self) -> None:
+        self.emit(self.monitor.tick(self.clock.wall_ns()))
+        self.clock.call_later(0.1, self.heartbeat)
+
+    def finish(self) -> None:
+        self.emit(self.monitor.finish(self.clock.wall_ns()))
+
+    def emit(self, verdicts: list[Verdict]) -> None:
+        for v in verdicts:
+            self.verdicts.append(v)
+            if self.echo:
+                print(f"verdict {v.verdict}: {v.text}", flush=True)
+            body = {
+                "verdict": v.verdict,
+                "text": v.text[:2048],
+                "robots": list(v.robots),
+                "round": v.round,
+                "start": list(v.start),
+                "end": list(v.end) if v.end is not None else None,
+            }
+            frame = self.sealer.seal(BROADCAST, MsgKind.VERDICT, v.round, self.hlc.now(), body)
+            self.transport.publish(keys.VERDICT, frame)
+            if self.record is not None:
+                self.record.write(VERDICT_TOPIC, body, self.clock.wall_ns())
+
+    def _event(self, record: dict[str, Any]) -> None:
+        if self.record is not None:
+            self.record.write(EVENT_TOPIC, record, self.clock.wall_ns())
+
+    def report(self) -> dict[str, Any]:
+        out = dict(self.monitor.summary())
+        out["rejected"] = dict(self.opener.rejected)
+        out["verdicts"] = [
+            {
+                "verdict": v.verdict,
+                "text": v.text,
+                "robots": list(v.robots),
+                "round": v.round,
+                "start": list(v.start),
+                "end": list(v.end) if v.end else None,
+            }
+            for v in self.verdicts
+        ]
+        return out
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmrt supervise", description="Check a running swarm live.")
+    p.add_argument("--spec", required=True)
+    p.add_argument("--robots", type=int, help="swarm size K (default: the spec's robots)")
+    p.add_argument("--swarm", default="swarm")
+    p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
+    p.add_argument("--run-dir", default=".")
+    p.add_argument("--window-ms", type=float, default=5.0, help="HLC reorder window")
+    p.add_argument(
+        "--hold-ms",
+        type=float,
+        default=2000.0,
+        help="hold a transition until every live robot's stream has passed it (their CLOCK pulses), "
+        "for at most this long (0: the window alone)",
+    )
+    p.add_argument("--stall-s", type=float, default=10.0, help="no progress for this long while robots live: stall")
+    p.add_argument("--grace-s", type=float, default=2.0, help="how long a deferred consensus check may wait")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until signalled)")
+    p.add_argument("--quiet", action="store_true", help="do not print verdicts")
+    p.add_argument("--log-level", default="WARNING")
+    add_cli_flags(p)
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="supervisor %(levelname)s %(message)s")
+    try:
+        return run(args)
+    except SwarmError as e:
+        print(f"supervisor: error: {e}", file=sys.stderr)
+        return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    spec = load_spec(args.spec)
+    k = args.robots or spec.robots
+    key = load_key(args.key_file, os.environ)
+    run_dir = Path(args.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for flag, value in (("--window-ms", args.window_ms), ("--hold-ms", args.hold_ms)):
+        if not value >= 0:
+            raise UsageError(f"{flag} {value}: must be a number of milliseconds >= 0")
+    clock = WallClock()
+    monitor = Monitor(
+        spec,
+        k,
+        window_ns=int(args.window_ms * 1e6),
+        hold_ns=int(args.hold_ms * 1e6),
+        stall_ns=int(args.stall_s * 1e9),
+        grace_ns=int(args.grace_s * 1e9),
+    )
+    # written through at each record, not fsynced: the robots' own logs are the durable ones, and a sync
+    # on the supervisor's loop would delay every verdict behind the disk
+    record = open_supervisor_log(run_dir / "supervisor.mcap", fsync=False)
+    transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
+    sup = Supervisor(
+        monitor,
+        transport,
+        clock,
+        Opener(key, args.swarm, k, now_ns=time.time_ns),
+        Sealer(key, args.swarm, SUPERVISOR, time.time_ns()),
+        k,
+        record=record,
+        echo=not args.quiet,
+    )
+    signal.signal(signal.SIGINT, lambda *_: clock.stop())
+    signal.signal(signal.SIGTERM, lambda *_: clock.stop())
+    try:
+        sup.start()
+        clock.run(until=clock.now() + args.duration if args.duration > 0 else None)
+        sup.finish()
+    finally:
+        transport.close()
+        record.close()
+        report = sup.report()
+        report["recording"] = str(run_dir / "supervisor.mcap")
+        tmp = run_dir / "report.tmp"
+        tmp.write_text(json.dumps(report, indent=2, default=str))
+        os.replace(tmp, run_dir / "report.json")
+    return 1 if report.get("illegal_meta_states") or report.get("consensus_disagreements") else 0

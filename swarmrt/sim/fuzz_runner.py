@@ -1,0 +1,198 @@
+"""``swarmrt fuzz``: random fault schedules against a design in the deterministic simulator.
+
+    swarmrt fuzz --seeds 1000                         # the corrected design, seeds 1..1000
+    swarmrt fuzz --seeds 100000 --jobs 2              # the long run (about 35 min on 2 cores)
+    swarmrt fuzz --seeds 1000 --variant amnesia       # a broken protocol: found, and shrunk
+    swarmrt fuzz --seeds 1 --start 417 --variant amnesia         # replay one seed
+    swarmrt fuzz --replay fuzz-failures/amnesia-seed-417.yaml    # replay a shrunk schedule
+
+Each failure prints its replay command and its shrunk schedule, which is also
+written to ``--out`` (default ``fuzz-failures/``) as a scenario file.  Exit 0: every
+seed passed; 1: some seed failed (the variant was caught); 2: a usage error.
+See :mod:`swarmrt.sim.fuzz` for what a seed runs and how it is judged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import multiprocessing
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from swarmrt.core.consensus import Variant
+from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.substrate import Profile, load_profile
+from swarmrt.sim.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, seeds_of, shrink, summary_line, to_yaml
+from swarmrt.sim.scenario import load_scenario
+
+__all__ = ["main", "parser"]
+
+DEFAULT_SPEC = "robots/specs/paper_corrected.yaml"
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmrt fuzz", description="Nemesis fuzzing in the deterministic simulator.")
+    p.add_argument("--seeds", type=int, default=100, help="how many seeds (default 100)")
+    p.add_argument("--start", type=int, default=1, help="the first seed (default 1)")
+    p.add_argument("--faults", default=",".join(FAULTS), help=f"comma-separated (default {','.join(FAULTS)})")
+    p.add_argument("--variant", default="correct", help="the consensus protocol: correct or a broken variant")
+    p.add_argument("--spec", default=DEFAULT_SPEC, help="the design (default the corrected paper design)")
+    p.add_argument("--substrate", default="physical", help="simulation, physical or a profile file")
+    p.add_argument("--robots", type=int, help="swarm size (default the spec's)")
+    p.add_argument("--duration", type=float, default=30.0, help="virtual seconds per seed (default 30)")
+    p.add_argument("--fair-at", type=float, default=18.0, help="faults end by then (default 18 s)")
+    p.add_argument("--live-s", type=float, default=12.0, help="progress must come this soon after (default 12 s)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--replay", metavar="FILE", help="run one scenario file (e.g. a shrunk schedule) instead")
+    p.add_argument("--shrink-budget", type=int, default=150, help="runs allowed to shrink a failure")
+    p.add_argument("--stop-after", type=int, default=1, help="stop after this many failures (0: never)")
+    p.add_argument("--out", default="fuzz-failures", help="where shrunk schedules go")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init(spec_path: str, substrate: str, cfg: FuzzConfig, variant: str, robots: int | None) -> None:
+    logging.getLogger("swarmrt").setLevel(logging.ERROR)
+    spec = load_spec(spec_path)
+    _WORKER.update(spec=spec, profile=load_profile(substrate, spec), cfg=cfg, variant=Variant(variant), robots=robots)
+
+
+def _one(seed: int) -> tuple[int, bool, str, str, int, float]:
+    w = _WORKER
+    o = run_seed(w["spec"], w["profile"], seed, w["cfg"], variant=w["variant"], robots=w["robots"])
+    return seed, o.ok, o.why, o.detail, int(o.result.summary.get("rounds_completed", 0)), o.result.speedup
+
+
+def main(argv: list[str]) -> int:
+    ns = parser().parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    try:
+        return run(ns)
+    except SwarmError as e:
+        print(f"swarmrt fuzz: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _setup(ns: argparse.Namespace) -> tuple[Spec, Profile, FuzzConfig]:
+    if ns.variant not in {v.value for v in Variant}:
+        raise UsageError(f"--variant {ns.variant!r}: unknown (known: {', '.join(v.value for v in Variant)})")
+    if ns.jobs < 1:
+        raise UsageError(f"--jobs {ns.jobs}: expected at least 1")
+    faults = tuple(f.strip() for f in ns.faults.split(",") if f.strip())
+    cfg = FuzzConfig(duration=ns.duration, fair_at=ns.fair_at, live_s=ns.live_s, faults=faults)
+    spec = load_spec(ns.spec)
+    return spec, load_profile(ns.substrate, spec), cfg
+
+
+def _replay_cmd(ns: argparse.Namespace, seed: int) -> str:
+    parts = ["swarmrt fuzz --seeds 1", f"--start {seed}"]
+    if ns.variant != "correct":
+        parts.append(f"--variant {ns.variant}")
+    if ns.spec != DEFAULT_SPEC:
+        parts.append(f"--spec {ns.spec}")
+    if ns.substrate != "physical":
+        parts.append(f"--substrate {ns.substrate}")
+    if ns.faults != ",".join(FAULTS):
+        parts.append(f"--faults {ns.faults}")
+    for flag, v, d in (
+        ("--duration", ns.duration, 30.0),
+        ("--fair-at", ns.fair_at, 18.0),
+        ("--live-s", ns.live_s, 12.0),
+    ):
+        if v != d:
+            parts.append(f"{flag} {v:g}")
+    if ns.robots:
+        parts.append(f"--robots {ns.robots}")
+    return " ".join(parts)
+
+
+def run(ns: argparse.Namespace) -> int:
+    if ns.replay:  # the file says what ran: its swarm block wins over the defaults of the flags
+        sc = load_scenario(ns.replay)
+        sw = sc.swarm
+        ns.spec = str(sw.get("spec", ns.spec))
+        ns.substrate = str(sw.get("substrate", ns.substrate))
+        ns.variant = str(sw.get("variant", ns.variant))
+        ns.duration = float(sw.get("duration", ns.duration))
+        if sc.checks.live_within_s is not None:
+            ns.live_s = sc.checks.live_within_s
+    spec, profile, cfg = _setup(ns)
+    variant = Variant(ns.variant)
+    console = Console(stderr=True)
+    if ns.replay:
+        seed = int(sc.swarm.get("seed", ns.start))
+        o = run_seed(spec, profile, seed, cfg, variant=variant, robots=ns.robots, scenario=sc)
+        print(summary_line(o) + (f": {o.detail}" if o.detail else ""))
+        return 0 if o.ok else 1
+    seeds = seeds_of(ns.start, ns.seeds)
+    failures: list[tuple[int, str, str]] = []
+    t0 = time.perf_counter()
+    rounds = 0
+    done = 0
+    with Progress(
+        TextColumn("[bold]fuzz[/] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=ns.quiet,
+        transient=True,
+    ) as bar:
+        task = bar.add_task(f"{spec.name} ({variant.value}, {ns.substrate})", total=len(seeds))
+        args = (ns.spec, ns.substrate, cfg, variant.value, ns.robots)
+        if ns.jobs == 1:
+            _init(*args)
+            it: Any = map(_one, seeds)
+            pool = None
+        else:
+            pool = multiprocessing.get_context("fork").Pool(ns.jobs, initializer=_init, initargs=args)
+            it = pool.imap(_one, seeds, chunksize=8)
+        try:
+            for seed, ok, why, detail, r, _speed in it:
+                done += 1
+                rounds += r
+                bar.advance(task)
+                if not ok:
+                    failures.append((seed, why, detail))
+                    if ns.stop_after and len(failures) >= ns.stop_after:
+                        break
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    wall = time.perf_counter() - t0
+    sim_s = done * cfg.duration
+    print(
+        f"fuzz: {done} seed(s) from {ns.start} of {spec.name} ({variant.value}, {ns.substrate}): "
+        f"{len(failures)} failed, {rounds} rounds, {sim_s:.0f} s of swarm time in {wall:.1f} s "
+        f"({sim_s / wall:.0f}x real time, {done / wall:.1f} seeds/s)"
+    )
+    for seed, why, detail in failures:
+        print(f"\nseed {seed} FAILED: {why}: {detail}")
+        print(f"  replay: {_replay_cmd(ns, seed)}")
+        first = run_seed(spec, profile, seed, cfg, variant=variant, robots=ns.robots)
+
+        def rerun(sc: Any, seed: int = seed) -> Outcome:
+            return run_seed(spec, profile, seed, cfg, variant=variant, robots=ns.robots, scenario=sc)
+
+        small, used = shrink(first, rerun, budget=ns.shrink_budget)
+        out = Path(ns.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{variant.value}-seed-{seed}.yaml"
+        text = to_yaml(small, ns.spec, ns.substrate, seed, cfg.duration, variant.value)
+        path.write_text(text)
+        print(f"  shrunk from {len(first.scenario.steps)} to {len(small.steps)} fault(s) in {used} runs: {path}")
+        for s in small.steps:
+            print(f"    {s.describe()}")
+        print(f"  replay the shrunk schedule: swarmrt fuzz --replay {path}")
+    return 1 if failures else 0
