@@ -33,8 +33,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from swarmrt import covering  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.core.spec import load_spec  # noqa: E402
+from swarmrt.verify import covering  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.verify.asynccheck import check_async  # noqa: E402
 from swarmrt.verify.asyncsem import AsyncOptions  # noqa: E402
 from swarmrt.verify.shares import check_shares  # noqa: E402

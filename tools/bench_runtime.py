@@ -546,6 +546,7 @@ def walk(robot: int, k: int) -> Iterator[tuple[str, str, str, int, Any]]:
     -transported-> idle: the slots never overlap, so at most one robot is in path_finding.
     """
     state, tick, period = "idle", 0, 3 * k
+    move: tuple[str, str, str, int, Any]
     yield ("idle", "idle", "boot", -1, None)
     while True:
         tick += 1
@@ -553,9 +554,9 @@ def walk(robot: int, k: int) -> Iterator[tuple[str, str, str, int, Any]]:
             move = ("idle", "detection", "locate", -1, None)
         elif state == "detection":
             mine = tick % period in (3 * robot, 3 * robot + 1)
-            move = (
-                ("detection", "path_finding", "detect", -1, None) if mine else ("detection", "idle", "reject", -1, None)
-            )
+            move = ("detection", "path_finding", "detect", -1, None)
+            if not mine:
+                move = ("detection", "idle", "reject", -1, None)
         elif state == "path_finding":
             move = ("path_finding", "path_following", "path!", robot, (robot, tick))
         else:

@@ -57,12 +57,13 @@ def main(argv: list[str]) -> int:
     if argv[0] == "run":
         return sh(BIN / "swarmrt", "paper", *argv[1:], check=False)
     ensure_spin()
-    for cmd in (
+    checks: tuple[tuple[str | Path, ...], ...] = (
         (BIN / "ruff", "check", "."),
         (BIN / "mypy",),
         (BIN / "python", "-m", "pytest", "-q", *argv[1:]),
         (BIN / "python", "tools/verify_designs.py"),
-    ):
+    )
+    for cmd in checks:
         code = sh(*cmd, check=False)
         if code:
             return code
