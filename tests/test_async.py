@@ -96,7 +96,8 @@ def test_broken_protocols_are_caught_with_a_timeline(
         assert "FAIL  livelock" in text
     if variant is Variant.AMNESIA and verdict != "livelock":
         assert {"crash", "restart"} <= {step.kind for step, _ in cx.steps}  # it forgot across the restart
-        assert "go down" in text and "come back" in text  # each peer's view of it, in the same rows
+        assert "go down" in text
+        assert "come back" in text  # each peer's view of it, in the same rows
 
 
 def test_counterexample_replays_in_robot_ids() -> None:
@@ -160,7 +161,8 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: in
             told = [j for j in range(k) if j != step.robot and isinstance(e2.robots[j], Robot)]
             if step.kind in ("crash", "restart") and pooled.options.detector == "perfect":
                 same = [nxt for s2, nxt in pooled._seen_faults(q) if (s2.kind, s2.robot) == (step.kind, step.robot)]
-                assert len(same) == 1 and same[0] is not None, (step, q)
+                assert len(same) == 1, (step, q)
+                assert same[0] is not None, (step, q)
                 q = same[0]
             elif step.kind == "crash":
                 q = _pooled_step(pooled, q, step.robot, "crash")
@@ -174,7 +176,8 @@ def _simulate(explicit: AsyncSystem, pooled: AsyncSystem, victim: int, pairs: in
                         q = _pooled_step(pooled, q, j, "trust", step.robot)
             elif step.kind in ("partition", "heal"):
                 same = [nxt for s2, nxt in pooled._network_steps(q) if (s2.kind, s2.detail) == (step.kind, step.detail)]
-                assert len(same) == 1 and same[0] is not None, (step, q)
+                assert len(same) == 1, (step, q)
+                assert same[0] is not None, (step, q)
                 q = same[0]
             elif step.kind == "lose" or _covers(e2, p, k):
                 pass  # nothing to do: the pools already hold what this step sent
@@ -210,7 +213,8 @@ def test_every_run_of_the_explicit_links_crashes_and_partitions_is_a_run_with_po
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False, **faults))
     for victim in range(2) if faults.get("crash") else [0]:
         walked, across, _ = _simulate(explicit, pooled, victim)
-        assert walked > 1000 and (across > 100 or not faults.get("partition"))
+        assert walked > 1000
+        assert across > 100 or not faults.get("partition")
 
 
 def test_every_run_with_a_crash_and_a_partition_is_a_run_with_pools() -> None:
@@ -219,7 +223,9 @@ def test_every_run_with_a_crash_and_a_partition_is_a_run_with_pools() -> None:
     pooled = AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False, crash=1, partition=1))
     for victim in range(2):
         walked, across, down = _simulate(explicit, pooled, victim, pairs=25_000)
-        assert walked >= 25_000 and across > 3000 and down > 300, (across, down)
+        assert walked >= 25_000, (across, down)
+        assert across > 3000, (across, down)
+        assert down > 300, (across, down)
 
 
 def test_every_run_of_three_robots_with_a_partition_is_a_run_with_pools() -> None:
@@ -227,7 +233,8 @@ def test_every_run_of_three_robots_with_a_partition_is_a_run_with_pools() -> Non
     explicit = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, loss=True, partition=1))
     pooled = AsyncSystem(CORRECTED, 3, AsyncOptions(rounds=1, pool=True, partition=1, fold=False))
     walked, across, _ = _simulate(explicit, pooled, 0, pairs=15_000)
-    assert walked >= 15_000 and across > 2000
+    assert walked >= 15_000
+    assert across > 2000
 
 
 def _uncached_steps(system: AsyncSystem, g: GState, i: int) -> list[tuple[object, GState]]:
@@ -271,7 +278,8 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
             cached = list(system._robot_steps(g, i))
             assert cached == _uncached_steps(system, g, i), (g, i)
             checked += len(cached)
-    assert checked > 1500 and (len(graph.order) == 3000 or graph.frontier < 0)
+    assert checked > 1500
+    assert len(graph.order) == 3000 or graph.frontier < 0
 
 
 def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_once() -> None:
@@ -300,18 +308,24 @@ def test_a_partition_cuts_the_pools_until_the_heal_and_every_robot_sees_it_at_on
     cuts = {s.detail: nxt for s, nxt in system._network_steps(g)}
     assert set(cuts) == {0b001, 0b011, 0b101}  # every cut; robot 0's side is the mask
     cut = cuts[0b011]  # {0, 1} | {2}
-    assert cut is not None and cut.links == g.links  # the pools keep what crosses: it may arrive after the heal
+    assert cut is not None
+    assert cut.links == g.links  # the pools keep what crosses: it may arrive after the heal
     assert [set(r.core.down) for r in cut.robots] == [{2}, {2}, {0, 1}]  # type: ignore[union-attr]
-    assert hears(cut, 1, 0) and not hears(cut, 2, 0)
+    assert hears(cut, 1, 0)
+    assert not hears(cut, 2, 0)
     assert steps(cut, 2, "trust") == set()  # the heal tells it, not its own pace
     assert [s.kind for s, _ in system._network_steps(cut)] == ["heal"]
     healed = next(nxt for _, nxt in system._network_steps(cut))
-    assert healed is not None and healed.cut == 0 and all(not r.core.down for r in healed.robots)  # type: ignore[union-attr]
-    assert hears(healed, 2, 0) and list(system._network_steps(healed)) == []  # one partition only
+    assert healed is not None
+    assert healed.cut == 0
+    assert all(not r.core.down for r in healed.robots)  # type: ignore[union-attr]
+    assert hears(healed, 2, 0)
+    assert list(system._network_steps(healed)) == []  # one partition only
     crashed = _pooled_step(system, g, 0, "crash")
     assert steps(crashed, 1, "suspect") == {0} == steps(crashed, 2, "suspect")  # each notices when it likes
     noticed = _pooled_step(system, crashed, 1, "suspect", 0, "crashed")
-    assert hears(noticed, 1, 0) and steps(noticed, 1, "trust") == {0}  # a crashed peer's late messages may arrive
+    assert hears(noticed, 1, 0)
+    assert steps(noticed, 1, "trust") == {0}  # a crashed peer's late messages may arrive
 
 
 def test_with_the_perfect_detector_every_robot_that_can_see_a_crash_or_restart_sees_it_at_once() -> None:
@@ -329,24 +343,31 @@ def test_with_the_perfect_detector_every_robot_that_can_see_a_crash_or_restart_s
     def downs(state: GState) -> list[set[int] | None]:
         return [set(r.core.down) if isinstance(r, Robot) and r.core else None for r in state.robots]
 
-    assert ("crash", 2) in kinds(g) and ("crash", 0) not in kinds(g)  # robot 2's budget
+    assert ("crash", 2) in kinds(g)
+    assert ("crash", 0) not in kinds(g)  # robot 2's budget
     assert not any(kind in ("suspect", "trust") for kind, _ in kinds(g))
     crash = [nxt for s, nxt in system._seen_faults(g) if s.kind == "crash"]
-    assert len(crash) == 1 and crash[0] is not None
+    assert len(crash) == 1
+    assert crash[0] is not None
     crashed = crash[0]
     assert downs(crashed) == [{2}, {2}, None]  # seen by both at once
     assert crashed.links[2] == g.links[2]  # the pool keeps what was on its way to robot 2
-    assert ("crash", 2) not in kinds(crashed) and ("restart", 2) in kinds(crashed)
+    assert ("crash", 2) not in kinds(crashed)
+    assert ("restart", 2) in kinds(crashed)
     restarted = next(nxt for s, nxt in system._seen_faults(crashed) if s.kind == "restart")
-    assert restarted is not None and downs(restarted) == [set(), set(), set()]
+    assert restarted is not None
+    assert downs(restarted) == [set(), set(), set()]
     # behind a partition: robot 0 is cut off from robot 2, sees its crash at the cut and, after the heal, its restart
     cut = next(nxt for s, nxt in system._network_steps(g) if s.detail == 0b011)  # {0, 1} | {2}
-    assert cut is not None and downs(cut) == [{2}, {2}, {0, 1}]
+    assert cut is not None
+    assert downs(cut) == [{2}, {2}, {0, 1}]
     down = next(nxt for s, nxt in system._seen_faults(cut) if s.kind == "crash")
     healed = next(nxt for s, nxt in system._network_steps(down) if s.kind == "heal")  # type: ignore[arg-type]
-    assert healed is not None and downs(healed) == [{2}, {2}, None]  # the heal brings no crashed robot back
+    assert healed is not None
+    assert downs(healed) == [{2}, {2}, None]  # the heal brings no crashed robot back
     back = next(nxt for s, nxt in system._seen_faults(healed) if s.kind == "restart")
-    assert back is not None and downs(back) == [set(), set(), set()]
+    assert back is not None
+    assert downs(back) == [set(), set(), set()]
 
 
 def test_a_late_failure_detector_needs_pools() -> None:
@@ -375,9 +396,11 @@ def test_the_covering_search_reaches_every_meta_state_of_the_full_graph_in_fewer
     full = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, reduce=False, **faults))  # type: ignore[arg-type]
     c, stats = explore_covering(covering)
     f = explore(full)
-    assert c.frontier < 0 and f.frontier < 0
+    assert c.frontier < 0
+    assert f.frontier < 0
     assert _views(c.order) == _views(f.order)
-    assert len(c.order) < len(f.order) and stats.covered > 0
+    assert len(c.order) < len(f.order)
+    assert stats.covered > 0
     assert stats.closure_steps > 0 or not spec.consensus  # the flawed design has no timers to retransmit
 
 
@@ -426,7 +449,8 @@ def test_more_messages_in_the_pools_and_more_crashes_left_allow_every_step_of_fe
                 key, pools = system.split(h)
                 assert any(k2 == key and covers(p2, pools) for k2, p2 in bigger), (small, h)
                 checked += 1
-    assert checked > 1000 and budgets > 500
+    assert checked > 1000
+    assert budgets > 500
 
 
 def test_the_covering_search_keeps_the_safety_verdicts() -> None:
@@ -435,18 +459,24 @@ def test_the_covering_search_keeps_the_safety_verdicts() -> None:
         off = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant, reduce=False))
         assert on.verdicts() == off.verdicts(), variant
         assert on.states < off.states
-        assert on.extra["covering"]["covered_states"] > 0 and "covering" not in off.extra
+        assert on.extra["covering"]["covered_states"] > 0
+        assert "covering" not in off.extra
     text = render_result(on)
-    assert "covering search:" in text and "counterexample: invariant one-master-per-round" in text
+    assert "covering search:" in text
+    assert "counterexample: invariant one-master-per-round" in text
     assert "shortest counterexample" not in text  # the covering search is depth first
 
 
 def test_message_pools_judge_safety_only_and_still_catch_two_masters() -> None:
     ok = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True))
-    assert ok.extra["complete"] and ok.extra["liveness_judged"] is False
-    assert ok.deadlock is None and ok.livelock is None and not any(ok.violations.values())
+    assert ok.extra["complete"]
+    assert ok.extra["liveness_judged"] is False
+    assert ok.deadlock is None
+    assert ok.livelock is None
+    assert not any(ok.violations.values())
     text = render_result(ok)
-    assert "skip  deadlock: not judged with message pools" in text and "skip  livelock" in text
+    assert "skip  deadlock: not judged with message pools" in text
+    assert "skip  livelock" in text
     assert "message pools (unbounded links; safety only)" in text
     for variant in (Variant.ACK_TWICE, Variant.IGNORE_ACCEPTED):
         bad = check_async(CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=variant))

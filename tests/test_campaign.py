@@ -73,7 +73,8 @@ def test_writes_every_file_and_they_parse(campaign: tuple[Path, str]) -> None:
     assert {r.seed for r in trials} == set(range(SEED, SEED + TRIALS))
     assert {r.engine for r in trials} == {"sim"}
     table = read_csv(out / "table1.csv", TimingRow)
-    assert table and all(not r.params for r in table)
+    assert table
+    assert all(not r.params for r in table)
     row = next(
         r
         for r in table
@@ -138,7 +139,8 @@ def test_scaled_profile() -> None:
     spec = load_spec(design_path("flawed"))
     wifi = load_profile("physical", spec)
     s = scaled_profile(wifi, dt_scale=0.1, latency_ms=32)
-    assert isinstance(s.link, WifiLink) and isinstance(wifi.link, WifiLink)
+    assert isinstance(s.link, WifiLink)
+    assert isinstance(wifi.link, WifiLink)
     for key, (mean, delta) in wifi.timing.items():
         assert s.timing[key] == (mean, pytest.approx(delta * 0.1))
     assert s.link.latency_s == pytest.approx(0.032)
@@ -147,7 +149,8 @@ def test_scaled_profile() -> None:
     assert load_profile("physical", spec, scale_overrides(wifi, dt_scale=0.1, latency_ms=32)) == s
     ir = load_profile("simulation", spec)
     t = scaled_profile(ir, latency_ms=8)
-    assert isinstance(t.link, IrLink) and t.link.base_latency_s == pytest.approx(0.008)
+    assert isinstance(t.link, IrLink)
+    assert t.link.base_latency_s == pytest.approx(0.008)
     assert dict(t.timing) == dict(ir.timing)
     assert load_profile("simulation", spec, scale_overrides(ir, latency_ms=8)) == t
     assert scaled_profile(ir) == ir
@@ -161,7 +164,8 @@ def test_sweep_tasks_change_the_runs() -> None:
     tasks = plan(["flawed"], ["physical"], 1, seed=15, duration=5, sweep=["dt"])
     assert [t.params for t in tasks] == [{}, *({"dt_scale": v} for v in SWEEP_GRID["dt_scale"])]
     narrow, wide = run_task(tasks[1]), run_task(tasks[-1])
-    assert narrow.params == {"dt_scale": 0.1} and wide.params == {"dt_scale": 10.0}
+    assert narrow.params == {"dt_scale": 0.1}
+    assert wide.params == {"dt_scale": 10.0}
     assert narrow.samples != wide.samples
 
 

@@ -5,26 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from harness.runs import assert_valid_run
 
-from swarmrt.core.spec import Spec, load_spec, parse_spec
+from swarmrt.core.spec import load_spec, parse_spec
 from swarmrt.verify.checker import CheckResult, Counterexample, check
 from swarmrt.verify.cutoff import cutoff
-from swarmrt.verify.semantics import ConcreteSystem
 from swarmrt.verify.timeline import render_counterexample, render_result
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = load_spec(ROOT / "robots" / "specs" / "paper_flawed.yaml")
-
-
-def assert_valid_run(spec: Spec, k: int, cx: Counterexample) -> None:
-    """Every step of the counterexample is a step of the unreduced k-robot system."""
-    system = ConcreteSystem(spec, k)
-    meta = system.initial_state()
-    assert cx.initial == meta
-    for step, reached in cx.steps + cx.loop:
-        options = {(s, n) for s, n in system.successors(meta)}
-        assert (step, reached) in options, f"{step} from {meta} is not a step of the concrete system"
-        meta = reached
 
 
 def test_flawed_k3_full_space_is_64_with_all_three_failures() -> None:
@@ -79,7 +68,8 @@ def test_violation_at_k100_names_two_robots_and_folds_the_rest() -> None:
     assert viol is not None
     assert_valid_run(FLAWED, 100, viol)
     text = render_counterexample(viol)
-    assert "robot 0" in text and "robot 1" in text
+    assert "robot 0" in text
+    assert "robot 1" in text
     assert "robots 2..99 stay in idle throughout" in text
 
 
@@ -116,7 +106,8 @@ def test_unicast_needs_a_partner_and_deadlocks_without_a_holder() -> None:
     r = check(spec, symmetry=False)
     # nobody holds the token initially: nothing can move.
     assert r.states == 1
-    assert r.deadlock is not None and r.deadlock.steps == ()
+    assert r.deadlock is not None
+    assert r.deadlock.steps == ()
     assert r.violations["one-worker"] is None
 
 
@@ -155,7 +146,8 @@ def test_json_fields() -> None:
         "seconds",
     ):
         assert key in j
-    assert j["states"] == 64 and j["violations"] == {"one-path-finder": True}
+    assert j["states"] == 64
+    assert j["violations"] == {"one-path-finder": True}
     assert j["counterexamples"]["violation:one-path-finder"]["steps"][0]["moves"][0]["label"] == "locate"
 
 
@@ -164,7 +156,8 @@ def test_cutoff_settles_the_flawed_violation_for_every_k() -> None:
     by = {v.verdict: v for v in cut.verdicts}
     assert by["violation:one-path-finder"].all_k
     assert by["violation:one-path-finder"].statement == "fails for every k >= 2"
-    assert by["deadlock"].all_k and by["deadlock"].statement == "fails for every k >= 2"
+    assert by["deadlock"].all_k
+    assert by["deadlock"].statement == "fails for every k >= 2"
     assert not by["livelock"].all_k
 
 
@@ -185,7 +178,8 @@ progress: [back]
 def test_cutoff_proves_holds_for_every_k() -> None:
     spec = parse_spec(CLEAN)
     by = {v.verdict: v for v in cutoff(spec).verdicts}
-    assert by["deadlock"].all_k and by["deadlock"].statement.startswith("holds")
+    assert by["deadlock"].all_k
+    assert by["deadlock"].statement.startswith("holds")
     # at most 5 of any k robots in b: fails from k = 6 on, which the no-broadcast argument settles
     assert by["violation:some-a"].statement == "fails for every k >= 6"
 
@@ -212,5 +206,6 @@ def test_cutoff_proves_a_broadcast_election_safe_for_every_k() -> None:
     for k in range(1, 6):
         assert check(spec, robots=k).clean, k
     by = {v.verdict: v for v in cutoff(spec).verdicts}
-    assert by["violation:one-leader"].all_k and by["violation:one-leader"].statement == "holds for every k"
+    assert by["violation:one-leader"].all_k
+    assert by["violation:one-leader"].statement == "holds for every k"
     assert by["deadlock"].all_k

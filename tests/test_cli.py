@@ -24,9 +24,12 @@ def test_check_flawed_json_and_exit_1() -> None:
     assert out.returncode == 1, out.stderr
     j = json.loads(out.stdout)
     assert j["states"] == 64
-    assert j["deadlock"] is True and j["livelock"] is True
+    assert j["deadlock"] is True
+    assert j["livelock"] is True
     assert j["violations"] == {"one-path-finder": True}
-    assert j["robots"] == 3 and j["semantics"] == "csp" and j["symmetry"] is False
+    assert j["robots"] == 3
+    assert j["semantics"] == "csp"
+    assert j["symmetry"] is False
     assert isinstance(j["seconds"], float)
 
 
@@ -89,16 +92,20 @@ def test_bad_spec_is_one_line_and_exit_2(tmp_path: Path, text: str, needle: str)
 
 def test_missing_file_and_bad_robots() -> None:
     out = swarmrt("check", "no/such.yaml")
-    assert out.returncode == 2 and "no/such.yaml: no such file" in out.stderr and "Traceback" not in out.stderr
+    assert out.returncode == 2
+    assert "no/such.yaml: no such file" in out.stderr
+    assert "Traceback" not in out.stderr
     out = swarmrt("check", FLAWED, "--robots", "0")
-    assert out.returncode == 2 and "at least 1 robot" in out.stderr
+    assert out.returncode == 2
+    assert "at least 1 robot" in out.stderr
 
 
 def test_unreachable_state_warning(tmp_path: Path) -> None:
     spec = tmp_path / "w.yaml"
     spec.write_text("name: x\nrobots: 2\ninitial: a\nstates: [a, z]\ntransitions:\n  - {from: a, event: e, to: a}\n")
     out = swarmrt("check", spec)
-    assert "warning" in out.stderr and "'z' is unreachable" in out.stderr
+    assert "warning" in out.stderr
+    assert "'z' is unreachable" in out.stderr
 
 
 def test_csp_exports(tmp_path: Path) -> None:
@@ -132,10 +139,13 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     out = swarmrt("check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--loss", "--json")
     assert out.returncode == 0, out.stdout + out.stderr
     j = json.loads(out.stdout)
-    assert j["semantics"] == "async" and j["network"] == "loss" and j["clean"] is True
+    assert j["semantics"] == "async"
+    assert j["network"] == "loss"
+    assert j["clean"] is True
     assert set(j["violations"]) == {"one-path-finder", "one-master-per-round", "follower-follows-its-master"}
     bad = swarmrt("check", corrected, "--loss", "--crash", "1")
-    assert bad.returncode == 2 and "--loss, --crash need --semantics async" in bad.stderr
+    assert bad.returncode == 2
+    assert "--loss, --crash need --semantics async" in bad.stderr
     broken = swarmrt(
         "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--reorder", "--variant", "ack-twice"
     )
@@ -144,26 +154,36 @@ def test_check_async_json_and_fault_flags_need_async() -> None:
     pooled = swarmrt("check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--json")
     assert pooled.returncode == 0, pooled.stdout + pooled.stderr
     j = json.loads(pooled.stdout)
-    assert j["clean"] is True and j["liveness_judged"] is False and j["complete"] is True
+    assert j["clean"] is True
+    assert j["liveness_judged"] is False
+    assert j["complete"] is True
     assert "message pools" in j["network"]
     assert "--pool need" in swarmrt("check", corrected, "--pool").stderr
     bounded = swarmrt("check", corrected, "--semantics", "async", "--pool", "--channel-bound", "3")
-    assert bounded.returncode == 2 and "--channel-bound 3 means nothing with --pool" in bounded.stderr
-    assert j["covering"]["covered_states"] > 0 and "covering search" in j["network"]
+    assert bounded.returncode == 2
+    assert "--channel-bound 3 means nothing with --pool" in bounded.stderr
+    assert j["covering"]["covered_states"] > 0
+    assert "covering search" in j["network"]
     full = swarmrt(
         "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--no-covering", "--json"
     )
-    assert full.returncode == 0 and json.loads(full.stdout)["states"] > j["states"], full.stdout + full.stderr
+    assert full.returncode == 0, full.stdout + full.stderr
+    assert json.loads(full.stdout)["states"] > j["states"], full.stdout + full.stderr
     alone = swarmrt("check", corrected, "--semantics", "async", "--no-covering")
-    assert alone.returncode == 2 and "--no-covering needs --pool" in alone.stderr
-    assert j["folded"] == ["{idle, detection} (locate, reject)"] and "local cycles folded" in j["network"]
+    assert alone.returncode == 2
+    assert "--no-covering needs --pool" in alone.stderr
+    assert j["folded"] == ["{idle, detection} (locate, reject)"]
+    assert "local cycles folded" in j["network"]
     unfolded = swarmrt(
         "check", corrected, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--no-fold", "--json"
     )
     u = json.loads(unfolded.stdout)
-    assert u["states"] > j["states"] and "folded" not in u and u["clean"] is True, unfolded.stdout + unfolded.stderr
+    assert u["states"] > j["states"], unfolded.stdout + unfolded.stderr
+    assert "folded" not in u, unfolded.stdout + unfolded.stderr
+    assert u["clean"] is True, unfolded.stdout + unfolded.stderr
     lone = swarmrt("check", corrected, "--semantics", "async", "--no-fold")
-    assert lone.returncode == 2 and "--no-fold needs --pool" in lone.stderr
+    assert lone.returncode == 2
+    assert "--no-fold needs --pool" in lone.stderr
 
 
 def test_check_pooled_crash_with_each_failure_detector() -> None:
@@ -175,11 +195,15 @@ def test_check_pooled_crash_with_each_failure_detector() -> None:
         assert run.returncode == 0, run.stdout + run.stderr
         assert f"crash+restart 1 (messages kept, {d} failure detector)" in json.loads(run.stdout)["network"]
     perfect, late = (json.loads(runs[d].stdout) for d in ("perfect", "late"))
-    assert perfect["clean"] and late["clean"] and perfect["complete"] and late["complete"]
+    assert perfect["clean"]
+    assert late["clean"]
+    assert perfect["complete"]
+    assert late["complete"]
     assert perfect["states"] < late["states"]
     assert json.loads(swarmrt(*base).stdout)["states"] == perfect["states"]  # the default
     lone = swarmrt("check", corrected, "--semantics", "async", "--crash", "1", "--detector", "late")
-    assert lone.returncode == 2 and "--detector late needs --pool" in lone.stderr, lone.stderr
+    assert lone.returncode == 2, lone.stderr
+    assert "--detector late needs --pool" in lone.stderr, lone.stderr
     assert "--detector need" in swarmrt("check", corrected, "--detector", "perfect").stderr
 
 
@@ -194,11 +218,14 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     told = swarmrt(*small, "--no-covering", "--progress", "0.01")
     assert told.returncode == 0, told.stderr
     lines = told.stderr.splitlines()
-    assert lines and all(line.startswith("searching: ") and " states, " in line for line in lines), told.stderr
+    assert lines, told.stderr
+    assert all(line.startswith("searching: ") and " states, " in line for line in lines), told.stderr
     quiet = swarmrt(*small, "--no-covering")  # stderr is no terminal here: no progress unless asked
-    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stderr == "", quiet.stderr
     bad = swarmrt(*small, "--progress", "-1")
-    assert bad.returncode == 2 and "--progress: expected a number of seconds >= 0, found -1" in bad.stderr
+    assert bad.returncode == 2
+    assert "--progress: expected a number of seconds >= 0, found -1" in bad.stderr
     # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress
     cmd = [sys.executable, "-m", "swarmrt", "check", str(corrected), "--semantics", "async", "-k", "3"]
     cmd += ["--rounds", "1", "--pool", "--crash", "1", "--progress", "0.2"]
@@ -217,5 +244,7 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
             proc.kill()
             proc.wait(timeout=10)
     assert proc.returncode == 130, err
-    assert "interrupted: the search stopped after " in err and "states" in err and "Traceback" not in err, err
+    assert "interrupted: the search stopped after " in err, err
+    assert "states" in err, err
+    assert "Traceback" not in err, err
     assert out == ""  # no verdict for a search cut short

@@ -30,7 +30,8 @@ def test_up_rejects_bad_input_with_one_line(argv, says, capsys, tmp_path, monkey
     assert main(["up", *argv]) == 2
     err = capsys.readouterr().err
     assert says in err
-    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.count("\n") == 1
+    assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()  # nothing was started
 
 
@@ -45,4 +46,5 @@ def test_supervise_and_robot_processes_report_bad_input(capsys, tmp_path):
     key.write_text("zz")
     assert robot(["--id", "0", "--spec", FLAWED, "--key-file", str(key), "--run-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert str(key) in err and "zz" not in err.replace(str(key), "")
+    assert str(key) in err
+    assert "zz" not in err.replace(str(key), "")

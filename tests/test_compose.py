@@ -114,7 +114,8 @@ def test_services_and_shared_settings() -> None:
     assert cfg["transport/link/tls/listen_private_key"] == '"/certs/router.key"'
     assert cfg["transport/link/tls/root_ca_certificate"] == '"/certs/ca.crt"'
     assert cfg["transport/link/tls/enable_mtls"] == "true"
-    assert cfg["transport/link/tx/lease"] == "1000" and cfg["transport/link/tx/keep_alive"] == "4"
+    assert cfg["transport/link/tx/lease"] == "1000"
+    assert cfg["transport/link/tx/keep_alive"] == "4"
     config = zenoh.Config()  # zenohd's --cfg KEY:VALUE takes json5 values, as insert_json5 does
     for key, value in cfg.items():
         config.insert_json5(key, value)
@@ -129,7 +130,8 @@ def test_services_and_shared_settings() -> None:
         assert svc["environment"]["SWARMRT_ZENOH_TLS_CERT"] == f"/certs/{name}.crt"
         assert svc["environment"]["SWARMRT_ZENOH_TLS_KEY"] == f"/certs/{name}.key"
         assert svc["environment"]["SWARMRT_ZENOH_TLS_MTLS"] == "1"
-        assert "./certs:/certs:ro" in svc["volumes"] and "runs:/runs" in svc["volumes"]
+        assert "./certs:/certs:ro" in svc["volumes"]
+        assert "runs:/runs" in svc["volumes"]
         assert "PYTHONUNBUFFERED" in svc["environment"]
         assert svc["secrets"] == ["swarm_key"]
         assert "router" in svc["depends_on"]
@@ -186,7 +188,8 @@ def test_command_is_a_valid_invocation(name: str, certs: CertSet) -> None:
     spec = load_spec(str(ROOT / args.spec)) if getattr(args, "spec", None) else None
     assert args.robots == 3
     if program != "world":
-        assert spec is not None and spec.robots == 3
+        assert spec is not None
+        assert spec.robots == 3
     if program in ("robot", "world", "supervisor"):
         assert args.run_dir == "/runs/compose"
     if program == "robot":

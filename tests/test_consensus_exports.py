@@ -76,7 +76,8 @@ def cspm_behind(k: int) -> tuple[str, str]:
     text = to_cspm(CORRECTED, robots=k)
     pos = re.search(r"^Pos\(h, r\) = (.*)$", text, re.M)
     behind = re.search(r"^Behind\(i, snd\) = \{ h \| h <- Id, (.*) \}$", text, re.M)
-    assert pos and behind
+    assert pos
+    assert behind
     return pos.group(1), behind.group(1)
 
 

@@ -22,10 +22,13 @@ def step(pose: Pose, cmd: Command, dt: float = DT) -> Pose:
     """One Euler step of the drive's kinematics (the command in the robot frame for omni)."""
     x, y, th = pose
     if cmd.kind == "diff":
-        assert abs(cmd.a) <= MAX_SPEED + 1e-9 and abs(cmd.b) <= MAX_SPEED + 1e-9
+        assert abs(cmd.a) <= MAX_SPEED + 1e-9
+        assert abs(cmd.b) <= MAX_SPEED + 1e-9
         v, w = (cmd.a + cmd.b) / 2, (cmd.b - cmd.a) / WHEEL_BASE
         return x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, wrap_angle(th + w * dt)
-    assert abs(cmd.a) <= MAX_SPEED + 1e-9 and abs(cmd.b) <= MAX_SPEED + 1e-9 and abs(cmd.c) <= 2.5 + 1e-9
+    assert abs(cmd.a) <= MAX_SPEED + 1e-9
+    assert abs(cmd.b) <= MAX_SPEED + 1e-9
+    assert abs(cmd.c) <= 2.5 + 1e-9
     c, s = math.cos(th), math.sin(th)
     return x + (c * cmd.a - s * cmd.b) * dt, y + (s * cmd.a + c * cmd.b) * dt, wrap_angle(th + cmd.c * dt)
 
@@ -72,8 +75,10 @@ def test_pure_pursuit_turns_in_place_when_the_path_is_behind() -> None:
     cmd, index, done = pure_pursuit(
         (0.0, 0.0, math.pi), path, lookahead=0.3, speed=0.3, drive="diff", wheel_base=0.2, max_speed=0.4
     )
-    assert not done and index == 1
-    assert cmd.a == pytest.approx(-cmd.b) and cmd.a != 0.0
+    assert not done
+    assert index == 1
+    assert cmd.a == pytest.approx(-cmd.b)
+    assert cmd.a != 0.0
 
 
 def test_pure_pursuit_at_the_end_reports_done_and_stops() -> None:
@@ -81,7 +86,8 @@ def test_pure_pursuit_at_the_end_reports_done_and_stops() -> None:
         cmd, index, done = pure_pursuit(
             (1.0, 1.0, 0.0), L_PATH, lookahead=0.3, speed=0.3, drive=drive, wheel_base=0.2, max_speed=0.4
         )
-        assert done and index == len(L_PATH) - 1
+        assert done
+        assert index == len(L_PATH) - 1
         assert (cmd.a, cmd.b, cmd.c) == (0.0, 0.0, 0.0)
 
 
@@ -178,13 +184,15 @@ def test_push_drives_towards_the_goal_when_aligned_behind_the_object(drive: Driv
     if drive == "diff":
         assert cmd.a == pytest.approx(cmd.b)
     else:
-        assert cmd.b == pytest.approx(0.0, abs=1e-9) and cmd.c == pytest.approx(0.0, abs=1e-9)
+        assert cmd.b == pytest.approx(0.0, abs=1e-9)
+        assert cmd.c == pytest.approx(0.0, abs=1e-9)
     # slightly off the slot line (further back): it steers back towards it while still going forwards
     off: Pose = (pose[0] + 0.05 * NX - 0.2 * UX, pose[1] + 0.05 * NY - 0.2 * UY, heading)
     after = off
     for _ in range(30):
         after = step(after, _push(after, OBJ, slot, drive))
-    assert _frame(after)[1] - slot < 0.045 and _frame(after)[0] > _frame(off)[0] + 0.1
+    assert _frame(after)[1] - slot < 0.045
+    assert _frame(after)[0] > _frame(off)[0] + 0.1
 
 
 def _push(pose: Pose, obj: tuple[float, float], slot: float, drive: Drive) -> Command:
@@ -264,12 +272,14 @@ def test_random_walk_stays_inside_the_arena(drive: Drive, seed: int) -> None:
         nxt = step(pose, cmd)
         moved += math.dist(nxt[:2], pose[:2])
         pose = nxt
-        assert abs(pose[0]) <= half - radius and abs(pose[1]) <= half - radius, pose
+        assert abs(pose[0]) <= half - radius, pose
+        assert abs(pose[1]) <= half - radius, pose
         assert all(math.dist(pose[:2], o) >= radius + 0.12 for o in obstacles), pose
         seen_x.add(math.floor(pose[0]))
         seen_y.add(math.floor(pose[1]))
     assert moved > 10.0  # it wanders rather than spinning on the spot
-    assert len(seen_x) >= 3 and len(seen_y) >= 3
+    assert len(seen_x) >= 3
+    assert len(seen_y) >= 3
 
 
 def test_random_walk_is_reproducible_and_turns_away_from_a_wall() -> None:
@@ -285,5 +295,7 @@ def test_random_walk_is_reproducible_and_turns_away_from_a_wall() -> None:
     assert run(5) == run(5)
     # facing a wall it is about to touch: it turns in place instead of driving on
     cmd, state = random_walk((1.8, 0.0, 0.0), random.Random(0), 2.0, 0.12, WalkState())
-    assert cmd.a == pytest.approx(-cmd.b) and cmd.a != 0.0
-    assert state.heading is not None and math.cos(state.heading) < 0  # it wants to head back in
+    assert cmd.a == pytest.approx(-cmd.b)
+    assert cmd.a != 0.0
+    assert state.heading is not None
+    assert math.cos(state.heading) < 0  # it wants to head back in

@@ -85,7 +85,9 @@ def test_closures_take_the_steps_that_only_add_messages_and_covered_states_are_n
     assert len(graph.order) < len(full.order)
     for s in graph.order:  # every stored state is closed: robot 1, once it sent, has said hello too
         assert s.b != "sent" or s.pool == {"m", "hello"}
-    assert stats.closure_steps > 0 and stats.covered > 0 and stats.stored == len(graph.order)
+    assert stats.closure_steps > 0
+    assert stats.covered > 0
+    assert stats.stored == len(graph.order)
     # each state's run: its step from its parent, then the closure steps, all real steps
     for i, s in enumerate(graph.order):
         run, state = [], system.initial_state()
@@ -120,7 +122,9 @@ def test_a_closure_that_never_ends_is_an_error_that_says_so(monkeypatch: pytest.
 
 def test_a_state_budget_stops_the_search_and_says_it_is_incomplete() -> None:
     graph, stats = explore_covering(Race(), max_states=2)
-    assert len(graph.order) == 2 and graph.frontier == 0 and stats.stored == 2
+    assert len(graph.order) == 2
+    assert graph.frontier == 0
+    assert stats.stored == 2
     assert explore_covering(Race())[0].frontier == -1
 
 
@@ -144,7 +148,8 @@ def test_the_search_runs_without_the_cyclic_collector_and_leaves_it_as_it_found_
             (gc.enable if before else gc.disable)()
             seen.clear()
             explore_covering(Watched())
-            assert seen and not any(seen)
+            assert seen
+            assert not any(seen)
             assert gc.isenabled() is before
         gc.enable()
         with pytest.raises(RuntimeError):  # back on after an error too

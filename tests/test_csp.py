@@ -232,7 +232,8 @@ def check_cspm(text: str) -> dict[str, set[str]]:
         if ch in "([{":
             stack.append(ch)
         elif ch in ")]}":
-            assert stack and stack.pop() == pairs[ch], f"unbalanced {ch!r}"
+            assert stack, f"unbalanced {ch!r}"
+            assert stack.pop() == pairs[ch], f"unbalanced {ch!r}"
     assert not stack, f"unclosed {stack}"
     # identifiers as FDR4's lexer reads them: a letter first
     assert not re.search(r"(?<![A-Za-z0-9_])_", flat), "an identifier starts with '_'"
@@ -632,7 +633,8 @@ def test_corrected_cspm_structure() -> None:
     ) in text
     assert "  ([] snd : diff(Id, {i}) @ [] h : Id @ sync.snd.h -> ROBOT_awaiting_path(i, mon))\n" in text
     assert "{- Consensus: the circular priority queue (consensus -> path_finding / awaiting_path)." in text
-    assert "Behind" not in to_cspm(flawed()) and "QUEUE" not in to_cspm(flawed())
+    assert "Behind" not in to_cspm(flawed())
+    assert "QUEUE" not in to_cspm(flawed())
 
 
 def test_odd_queue_cspm_tags_unqueued_syncs_and_non_rotating_paths() -> None:

@@ -149,7 +149,9 @@ def test_robot_rows_show_state_time_round_role_and_queue_position() -> None:
     assert row_of(text, 2)[:6] == ["2", "awaiting_path", "0.5s", "0", "follower", "2"]
     assert all(row_of(text, i)[8] == "alive" for i in range(3))
     assert "LEGAL (awaiting_path, path_finding, awaiting_path): one-path-finder holds" in text
-    assert snap.legal and snap.robots[1].role == "master" and snap.robots[1].queue_pos == 1
+    assert snap.legal
+    assert snap.robots[1].role == "master"
+    assert snap.robots[1].queue_pos == 1
     assert "q quit · p pause · 0-9 select" in text
 
 
@@ -173,8 +175,10 @@ def test_the_consensus_round_with_its_master_and_duration() -> None:
     snap = f.snapshot(2.0)
     (rd,) = snap.rounds
     assert (rd.round, rd.master) == (0, 1)
-    assert rd.started == pytest.approx(T0 + 1.5) and rd.decided == pytest.approx(T0 + 1.55)
-    assert rd.duration == pytest.approx(0.05) and rd.path_sent == pytest.approx(T0 + 1.7)
+    assert rd.started == pytest.approx(T0 + 1.5)
+    assert rd.decided == pytest.approx(T0 + 1.55)
+    assert rd.duration == pytest.approx(0.05)
+    assert rd.path_sent == pytest.approx(T0 + 1.7)
     text = text_of(snap)
     line = next(ln for ln in text.splitlines() if re.search(r"│\s+0 │\s+1 │", ln))
     assert [c.strip() for c in line.split("│")][1:7] == ["0", "1", "1.50s", "1.55s", "50 ms", "1.70s"]
@@ -188,7 +192,8 @@ def test_time_in_state_survives_pseudo_transitions_and_duplicates_are_ignored() 
     stale = f.env(0, MsgKind.TRANSITION, 0, {**_body("idle", "detection", "locate"), "step": 1})
     f.model.on_transition(stale, T0 + 2.5)  # the same step again: ignored
     after = f.snapshot(3.0).robots[0]
-    assert before == after and after.in_state_s == pytest.approx(2.0)
+    assert before == after
+    assert after.in_state_s == pytest.approx(2.0)
     assert f.model.transitions == 4
 
 
@@ -206,7 +211,8 @@ def test_a_crashed_robot_leaves_the_meta_state_and_a_stopped_one_is_not_a_crash(
     assert [r.status for r in snap.robots] == ["alive", "crashed", "stopped"]
     assert snap.meta == ("idle", None, None)
     text = text_of(snap)
-    assert row_of(text, 1)[8] == "crashed" and row_of(text, 2)[8] == "stopped"
+    assert row_of(text, 1)[8] == "crashed"
+    assert row_of(text, 2)[8] == "stopped"
     assert row_of(text, 1)[9] == "1.0s ago"
     assert "LEGAL (idle, ✗, ✗)" in text
     f.move(1, "idle", "boot", 2.5)  # it came back
@@ -234,8 +240,11 @@ def test_the_flawed_design_with_two_robots_in_path_finding_is_shown_illegal_in_r
         1.45,
     )
     snap = f.snapshot(2.0)
-    assert not snap.legal and snap.broken[0].name == "one-path-finder" and snap.broken[0].robots == (0, 1)
-    assert [r.role for r in snap.robots] == ["-", "-", "-"] and snap.rounds == ()
+    assert not snap.legal
+    assert snap.broken[0].name == "one-path-finder"
+    assert snap.broken[0].robots == (0, 1)
+    assert [r.role for r in snap.robots] == ["-", "-", "-"]
+    assert snap.rounds == ()
     console = Console(record=True, width=120, force_terminal=True, color_system="truecolor")
     console.print(render(snap))
     plain = console.export_text(clear=False)
@@ -259,7 +268,8 @@ def test_the_verdict_log_keeps_the_last_n() -> None:
     snap = m.snapshot(T0 + 5)
     assert [v.text for v in snap.verdicts] == ["robot 2 went down", "robot 3 went down", "robot 4 went down"]
     text = text_of(snap)
-    assert "crash: robot 4 went down" in text and "robot 1 went down" not in text
+    assert "crash: robot 4 went down" in text
+    assert "robot 1 went down" not in text
 
 
 # --------------------------------------------------------------------------- the world
@@ -280,13 +290,18 @@ def test_the_mini_map_draws_robots_target_decoys_and_goal() -> None:
     m = Model(load_spec(CORRECTED), 3)
     m.on_world_state(WORLD, T0)
     w = m.snapshot(T0).world
-    assert isinstance(w, WorldView) and w.episode == 2
+    assert isinstance(w, WorldView)
+    assert w.episode == 2
     lines = arena_map(w, width=40, height=20)
     assert lines[0] == lines[-1] == "+" + "-" * 40 + "+"
-    assert len(lines) == 22 and all(len(ln) == 42 for ln in lines)
+    assert len(lines) == 22
+    assert all(len(ln) == 42 for ln in lines)
     grid = [ln[1:-1] for ln in lines[1:-1]]
-    assert grid[0][0] == "0" and grid[10][20] == "1" and grid[19][39] == "2"  # y up, x right
-    assert grid[13][26] == "T" and grid[14][10] == "o"
+    assert grid[0][0] == "0"
+    assert grid[10][20] == "1"
+    assert grid[19][39] == "2"  # y up, x right
+    assert grid[13][26] == "T"
+    assert grid[14][10] == "o"
     # the goal (1.1, 1.1)-(1.9, 1.9): the top-right corner, about columns 31..39, rows 0..4
     assert all(grid[r][c] == "░" for r in range(1, 5) for c in range(32, 39))
     assert grid[6][30] == " "
@@ -318,7 +333,8 @@ def test_messages_are_counted_per_robot_and_drawn_as_sparklines() -> None:
     assert snap.rates_out[0][-6:] == (1, 2, 3, 4, 5, 6)
     assert sparkline([0, 1, 2, 4, 8]) == " ▂▃▅█"
     text = text_of(snap)
-    assert row_of(text, 0)[7] == "0/21" and row_of(text, 2)[7] == "22/0"
+    assert row_of(text, 0)[7] == "0/21"
+    assert row_of(text, 2)[7] == "22/0"
     assert any("▂▃▄▅▆█" in ln.replace(" ", "") for ln in text.splitlines()), text
 
 
@@ -326,16 +342,23 @@ def test_the_selected_robot_detail_takes_the_arenas_place_and_the_paused_footer(
     f = Feed(load_spec(CORRECTED))
     one_round(f)
     text = text_of(f.snapshot(2.0), selected=1, paused=True)
-    assert "robot 1" in text and "round 0 · role master" in text and "queue position 1 of [0 1 2]" in text
-    assert "state path_finding for 0.5s" in text and "last event sync!" in text and "no heartbeat yet" in text
+    assert "robot 1" in text
+    assert "round 0 · role master" in text
+    assert "queue position 1 of [0 1 2]" in text
+    assert "state path_finding for 0.5s" in text
+    assert "last event sync!" in text
+    assert "no heartbeat yet" in text
     assert "PAUSED q quit · p pause · 0-9 select" in text
     assert "no world" not in text
     unselected = text_of(f.snapshot(2.0))
-    assert "no world: no world/state seen" in unselected and "last event" not in unselected
-    assert "faults" in text and "none" in text
+    assert "no world: no world/state seen" in unselected
+    assert "last event" not in unselected
+    assert "faults" in text
+    assert "none" in text
     f.stats(1, 2.0, skew_ms=-40.0)
     text = text_of(f.snapshot(2.5), selected=1)
-    assert "heartbeat 0.5s ago · path_finding" in text and "clock -40 ms · rejected 1" in text
+    assert "heartbeat 0.5s ago · path_finding" in text
+    assert "clock -40 ms · rejected 1" in text
     assert "sent 10 · received 20" in text
 
 
@@ -382,10 +405,13 @@ def test_the_link_matrix_shows_the_recent_delay_and_loss_of_every_pair() -> None
     snap = f.snapshot(2.2)
     assert counts(snap.link(1, 0)) == (10, 0, 0, 4.0)
     two_to_zero = snap.link(2, 0)  # 5 delivered, 3 lost, 2 faulted since the last second; (120 - 50) / 5 ms
-    assert two_to_zero is not None and counts(two_to_zero) == (5, 3, 2, 14.0)
-    assert two_to_zero.loss == pytest.approx(0.5) and two_to_zero.dropped == 5
+    assert two_to_zero is not None
+    assert counts(two_to_zero) == (5, 3, 2, 14.0)
+    assert two_to_zero.loss == pytest.approx(0.5)
+    assert two_to_zero.dropped == 5
     assert counts(snap.link(0, 1)) == (20, 2, 0, 3.0)
-    assert snap.link(0, 2) == LinkCell() and LinkCell().loss is None  # robot 2 sent no heartbeat
+    assert snap.link(0, 2) == LinkCell()
+    assert LinkCell().loss is None  # robot 2 sent no heartbeat
     text = text_of(snap)
     assert matrix_row(text, 0) == ["—", "3ms 9%", "·"]
     assert matrix_row(text, 1) == ["4ms 0%", "—", "·"]
@@ -419,7 +445,9 @@ def test_a_restart_starts_the_links_afresh_without_negative_values() -> None:
     assert counts(snap.link(0, 1)) == (3, 1, 0, 6.0)
     assert counts(snap.link(2, 1)) == (4, 0, 0, 1.0)
     robot = snap.robots[1].stats
-    assert robot is not None and robot.restarts == 1 and not robot.stale
+    assert robot is not None
+    assert robot.restarts == 1
+    assert not robot.stale
     f.stats(1, 4.0, [[0, 13, 1, 0, 6.0], [2, 2, 0, 0, 1.0]], restarts=1)  # robot 2's counter went down: afresh
     snap = f.snapshot(4.0)
     assert counts(snap.link(0, 1)) == (10, 0, 0, 6.0)
@@ -429,7 +457,8 @@ def test_a_restart_starts_the_links_afresh_without_negative_values() -> None:
     assert all(c.loss is None or 0.0 <= c.loss <= 1.0 for c in cells)
     assert all(c.delay_ms is None or c.delay_ms >= 0.0 for c in cells)
     text = text_of(snap)
-    assert matrix_row(text, 0) == ["—", "6ms 0%", "·"] and matrix_row(text, 2) == ["·", "1ms 0%", "—"]
+    assert matrix_row(text, 0) == ["—", "6ms 0%", "·"]
+    assert matrix_row(text, 2) == ["·", "1ms 0%", "—"]
 
 
 def test_a_late_heartbeat_is_dropped() -> None:
@@ -460,11 +489,14 @@ def test_heartbeats_from_unknown_robots_and_links_from_unknown_senders_are_ignor
     f.model.on_stats(stranger, T0 + 1.0)
     f.stats(0, 1.0, [[7, 5, 5, 0, 1.0], [0, 5, 5, 0, 1.0], [1, 4, 0, 0, 2.0]])  # from robot 7, from itself
     snap = f.snapshot(1.5)
-    assert snap.ignored == 1 and snap.faults == () and snap.skewed == ()
+    assert snap.ignored == 1
+    assert snap.faults == ()
+    assert snap.skewed == ()
     assert [(i, j) for i in range(3) for j in range(3) if snap.links[i][j] != LinkCell()] == [(1, 0)]
     text = text_of(snap)
     assert " · ignored 1" in text.splitlines()[0]
-    assert matrix_row(text, 0) == ["—", "·", "·"] and matrix_row(text, 1) == ["2ms 0%", "—", "·"]
+    assert matrix_row(text, 0) == ["—", "·", "·"]
+    assert matrix_row(text, 1) == ["2ms 0%", "—", "·"]
 
 
 LOSS = ["f3", "loss 50% on all links", 4.2]
@@ -484,7 +516,8 @@ def test_the_faults_panel_lists_the_faults_in_force_the_robots_and_the_skewed_cl
         ("f4", "partition 0,1|2", None, (0, 1, 2)),
         ("f10", "skew robot 2 +300 ms", None, (2,)),  # f10 after f4
     ]
-    assert [r.id for r in snap.skewed] == [2] and snap.robots[2].skew_ms == 300.0
+    assert [r.id for r in snap.skewed] == [2]
+    assert snap.robots[2].skew_ms == 300.0
     text = text_of(snap)
     assert "faults · 3 in force" in text
     assert re.search(r"│ f3 loss 50% on all links +2\.7s 0,1 +│", text), text
@@ -497,7 +530,8 @@ def test_the_faults_panel_lists_the_faults_in_force_the_robots_and_the_skewed_cl
     snap = f.snapshot(5.0)  # robot 2's heartbeat is 3.5 s old
     assert faults_of(snap) == [("f3", "loss 50% on all links", 0.2, (1,)), ("f4", "partition 0,1|2", None, (1,))]
     assert snap.skewed == ()
-    assert snap.robots[2].stats is not None and snap.robots[2].stats.stale
+    assert snap.robots[2].stats is not None
+    assert snap.robots[2].stats.stale
 
 
 def test_the_faults_panel_shows_the_last_commands_seen_with_their_age() -> None:
@@ -514,9 +548,11 @@ def test_the_faults_panel_shows_the_last_commands_seen_with_their_age() -> None:
         "heal partition",
     ]
     text = text_of(snap)
-    assert "commands seen" in text and "5.0s ago set f3 loss for_s=10 p=0.5" in text
+    assert "commands seen" in text
+    assert "5.0s ago set f3 loss for_s=10 p=0.5" in text
     assert "1.0s ago heal partition" in text
-    assert "f2 loss" not in text and snap.faults == ()  # commands are what was asked, not what is in force
+    assert "f2 loss" not in text
+    assert snap.faults == ()  # commands are what was asked, not what is in force
 
 
 def test_no_faults_in_force_renders_none() -> None:
@@ -525,9 +561,12 @@ def test_no_faults_in_force_renders_none() -> None:
     for i in range(3):
         f.stats(i, 1.0, [[(i + 1) % 3, 1, 0, 0, 1.0]])
     snap = f.snapshot(1.5)
-    assert snap.faults == () and snap.skewed == ()
+    assert snap.faults == ()
+    assert snap.skewed == ()
     panel = text_of(snap).split("╭─ faults ")[1]
-    assert panel.startswith("─") and "│ none " in panel and "in force" not in panel
+    assert panel.startswith("─")
+    assert "│ none " in panel
+    assert "in force" not in panel
 
 
 def test_a_fitted_frame_keeps_the_footer_on_its_last_line() -> None:
@@ -546,8 +585,10 @@ def test_a_fitted_frame_keeps_the_footer_on_its_last_line() -> None:
     console = Console(record=True, width=120, height=40)
     console.print(render(f.snapshot(2.5), height=40))
     lines = console.export_text().splitlines()
-    assert len(lines) == 40 and lines[-1].startswith("q quit · p pause · 0-9 select")
-    assert lines[0].startswith("swarmrt dash") and any("to 0" in ln for ln in lines)
+    assert len(lines) == 40
+    assert lines[-1].startswith("q quit · p pause · 0-9 select")
+    assert lines[0].startswith("swarmrt dash")
+    assert any("to 0" in ln for ln in lines)
     assert any("f3 loss 50% on all links" in ln for ln in lines)
     assert all(len(ln) <= 120 for ln in lines)
 
@@ -585,7 +626,8 @@ def test_the_adapter_reads_the_run_directory(tmp_path: Path) -> None:
     run = _run_dir(tmp_path, key)
     t = dash.resolve(_args(run_dir=run), {})
     assert (t.swarm, t.key, t.robots, t.spec_path) == (SWARM, key, 3, str(CORRECTED))
-    assert t.zenoh.mode == "peer" and t.zenoh.connect == ("tcp/127.0.0.1:17000", "tcp/127.0.0.1:17001")
+    assert t.zenoh.mode == "peer"
+    assert t.zenoh.connect == ("tcp/127.0.0.1:17000", "tcp/127.0.0.1:17001")
     assert t.zenoh.listen == ()
     t = dash.resolve(_args(run_dir=run, zenoh_connect="tcp/127.0.0.1:7447"), {})
     assert t.zenoh.connect == ("tcp/127.0.0.1:7447",)
@@ -594,7 +636,9 @@ def test_the_adapter_reads_the_run_directory(tmp_path: Path) -> None:
 def test_the_adapter_reports_errors_as_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert dash.main(["--run-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("dash: error: ") and "no run.json" in err and "\n" not in err
+    assert err.startswith("dash: error: ")
+    assert "no run.json" in err
+    assert "\n" not in err
     assert dash.main(["--swarm", SWARM, "--spec", str(CORRECTED), "--key-file", str(tmp_path / "nope")]) == 2
     assert "no such file" in capsys.readouterr().err
 
@@ -630,14 +674,19 @@ def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Pa
         d.put("key", ch)
     d.drain()
     snap = d.model.snapshot(time.time())
-    assert snap.robots[0].state == "idle" and snap.robots[0].alive and snap.rejected == 2
+    assert snap.robots[0].state == "idle"
+    assert snap.robots[0].alive
+    assert snap.rejected == 2
     assert counts(snap.link(1, 0)) == (4, 1, 0, 2.0)
-    assert [fr.id for fr in snap.faults] == ["f1"] and [c.text for c in snap.commands] == ["heal"]
-    assert d.selected == 2 and d.paused
+    assert [fr.id for fr in snap.faults] == ["f1"]
+    assert [c.text for c in snap.commands] == ["heal"]
+    assert d.selected == 2
+    assert d.paused
     d.on_key("2")
     d.on_key("9")  # no robot 9
     d.on_key("q")
-    assert d.selected is None and d.quit.is_set()
+    assert d.selected is None
+    assert d.quit.is_set()
 
 
 # --------------------------------------------------------------------------- end to end, in tmux
@@ -674,9 +723,13 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
             time.sleep(0.25)
         rows = _rows(screen)
         assert [r[0] for r in rows] == ["0", "1", "2"], screen
-        assert all(r[1] in states for r in rows) and any(r[1] != "idle" for r in rows), screen
-        assert "meta-state" in screen and "q quit · p pause · 0-9 select" in screen
-        assert "network" in screen and "to 0" in screen and "faults" in screen  # the matrix may still be empty
+        assert all(r[1] in states for r in rows), screen
+        assert any(r[1] != "idle" for r in rows), screen
+        assert "meta-state" in screen
+        assert "q quit · p pause · 0-9 select" in screen
+        assert "network" in screen
+        assert "to 0" in screen
+        assert "faults" in screen  # the matrix may still be empty
         _tmux(sock, "send-keys", "-t", "dash", "q")
         deadline = time.monotonic() + 10
         while not rc_file.exists() and time.monotonic() < deadline:

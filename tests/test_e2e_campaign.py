@@ -54,7 +54,8 @@ def test_live_and_sim_incidences_agree(tmp_path: Path) -> None:
     paired = incidence([r for r in sim if r.seed in live_seeds], by=("design", "substrate", "engine"))[0]
     for r in (*rows.values(), paired):
         print(f"{r.engine}: {r.illegal_trials}/{r.trials} illegal, 95 % CI [{r.low:.3f}, {r.high:.3f}]")
-    assert rows["sim"].trials == SIM_TRIALS and rows["live"].trials == LIVE_TRIALS
+    assert rows["sim"].trials == SIM_TRIALS
+    assert rows["live"].trials == LIVE_TRIALS
     assert rows["sim"].illegal_trials >= 5, rows["sim"]  # meaningful: the race shows in the simulator
     # the same seeds and profile in both engines (a paired design): the incidences agree within their intervals
     assert agree(rows["live"], paired), (rows["live"], paired)
@@ -66,7 +67,8 @@ def test_live_and_sim_incidences_agree(tmp_path: Path) -> None:
     assert same >= LIVE_TRIALS - 2
 
     for r in live:
-        assert r.engine == "live" and r.rounds > 0
+        assert r.engine == "live"
+        assert r.rounds > 0
         assert r.disagreements == 0
         for key, (n, mean, _std) in r.timing.items():  # the robots' own records give the supervisor's samples
             acc = Running.from_samples(r.samples.get(key, []))
@@ -90,5 +92,6 @@ def test_cli_live_engine(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     printed = capsys.readouterr().out
     assert "corrected: 0/1 on physical" in printed
     meta = json.loads((out / "campaign.json").read_text())
-    assert meta["engine"] == "live" and meta["seeds"] == [2]
+    assert meta["engine"] == "live"
+    assert meta["seeds"] == [2]
     assert "live" in (out / "incidence.csv").read_text()

@@ -61,7 +61,8 @@ def test_corrected_design_survives_every_shipped_scenario(tmp_path: Path, name: 
     run = swarmrt("scenario", str(FAULTS / f"{name}.yaml"), "--run-dir", str(tmp_path / "run"))
     report = json.loads((tmp_path / "run" / "scenario.json").read_text())
     assert run.returncode == 0, run.stdout[-4000:]
-    assert not report["safety_violated"] and report["illegal_meta_states"] == 0
+    assert not report["safety_violated"]
+    assert report["illegal_meta_states"] == 0
     assert report["consensus_disagreements"] == 0
     assert report["failures"] == [], report["failures"]
     # liveness came back after the last fault, within the scenario's bound
@@ -96,8 +97,10 @@ def test_flawed_design_is_caught_under_the_scenario_that_provokes_it(tmp_path: P
     run = swarmrt("scenario", str(FAULTS / "flawed-race.yaml"), "--run-dir", str(tmp_path / "run"))
     report = json.loads((tmp_path / "run" / "scenario.json").read_text())
     assert run.returncode == 1, run.stdout[-3000:]
-    assert report["safety_violated"] and report["illegal_meta_states"] >= 1
-    assert "!! " in run.stdout and "illegal-meta-state" in run.stdout
+    assert report["safety_violated"]
+    assert report["illegal_meta_states"] >= 1
+    assert "!! " in run.stdout
+    assert "illegal-meta-state" in run.stdout
     assert "SAFETY VIOLATED (exit 1)" in run.stdout
 
 
@@ -141,13 +144,18 @@ def test_inject_cli_against_a_running_swarm(tmp_path: Path) -> None:
         assert loss.returncode == 0, loss.stdout
         assert "loss 100% on all links for 6 s [blackout]: confirmed by robot(s) 0, 1, 2" in loss.stdout
         bad = swarmrt("inject", *d, "partition", "0,5|1", timeout=40)
-        assert bad.returncode == 2 and "robot 5" in bad.stdout and "ids 0..2" in bad.stdout, bad.stdout
+        assert bad.returncode == 2, bad.stdout
+        assert "robot 5" in bad.stdout, bad.stdout
+        assert "ids 0..2" in bad.stdout, bad.stdout
         pid_before = json.loads((run_dir / "run.json").read_text())["pids"]["robot-1"]
         kill = swarmrt("inject", *d, "kill", "1", timeout=40)
-        assert kill.returncode == 0 and "robot-1" in kill.stdout and "SIGKILL" in kill.stdout, kill.stdout
+        assert kill.returncode == 0, kill.stdout
+        assert "robot-1" in kill.stdout, kill.stdout
+        assert "SIGKILL" in kill.stdout, kill.stdout
         time.sleep(1.0)
         again = swarmrt("inject", *d, "restart", "1", timeout=40)
-        assert again.returncode == 0 and "restarted" in again.stdout, again.stdout
+        assert again.returncode == 0, again.stdout
+        assert "restarted" in again.stdout, again.stdout
         out, _ = up.communicate(timeout=90)
     finally:
         if up.poll() is None:
@@ -155,8 +163,10 @@ def test_inject_cli_against_a_running_swarm(tmp_path: Path) -> None:
             up.communicate(timeout=10)
     assert up.returncode == 0, out[-3000:]
     report = json.loads((run_dir / "report.json").read_text())
-    assert report["crashes"] >= 1 and report["rejoins"] >= 1
-    assert report["illegal_meta_states"] == 0 and report["consensus_disagreements"] == 0
+    assert report["crashes"] >= 1
+    assert report["rejoins"] >= 1
+    assert report["illegal_meta_states"] == 0
+    assert report["consensus_disagreements"] == 0
     robot0 = json.loads((run_dir / "robot-0.json").read_text())
     robot2 = json.loads((run_dir / "robot-2.json").read_text())
     # the blackout dropped what reached the robots that lived through it (the restarted robot's RESYNC at least)

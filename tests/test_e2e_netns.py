@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from netns import NetnsLab, available
+from harness.netns import NetnsLab, available
 
 from swarmrt.core.faults import Fault
 from swarmrt.ops.inject import Injector

@@ -43,8 +43,10 @@ def test_flawed_design_on_the_physical_substrate_reaches_an_illegal_meta_state(t
     summary = s.run()
     assert summary["illegal_meta_states"] >= 1, summary
     iv = summary["illegal_intervals"][0]
-    assert iv["invariant"] == "one-path-finder" and len(iv["robots"]) == 2
-    assert iv["end"] is not None and iv["duration_ms"] > 0
+    assert iv["invariant"] == "one-path-finder"
+    assert len(iv["robots"]) == 2
+    assert iv["end"] is not None
+    assert iv["duration_ms"] > 0
     assert summary["stopped_by"]["supervisor"] in ("SIGINT", "exited")
     assert all(by in ("SIGINT", "exited") for by in summary["stopped_by"].values()), summary["stopped_by"]
     # the robots' own logs hold the same transitions the supervisor judged
@@ -61,7 +63,8 @@ def test_corrected_design_is_clean_and_completes_rounds(tmp_path, substrate):
     assert summary["illegal_meta_states"] == 0, summary["illegal_intervals"]
     assert summary["consensus_disagreements"] == 0, summary
     assert summary["rounds_completed"] >= 2
-    assert summary["crashes"] == 0 and summary["messages_rejected"] == 0
+    assert summary["crashes"] == 0
+    assert summary["messages_rejected"] == 0
     assert summary["messages_sent"] > 0
 
 
@@ -94,13 +97,16 @@ def test_master_killed_mid_round_rejoins_and_resyncs_without_a_safety_violation(
     finally:
         s.stop()
     summary = s.summary()
-    assert summary["crashes"] >= 1 and summary["rejoins"] >= 1 and summary["resyncs"] >= 1, summary
+    assert summary["crashes"] >= 1, summary
+    assert summary["rejoins"] >= 1, summary
+    assert summary["resyncs"] >= 1, summary
     assert summary["illegal_meta_states"] == 0
     assert summary["consensus_disagreements"] == 0, summary
     # the restarted robot took part in rounds after its restart
     relog = s.run_dir / f"robot-{killed}.1.mcap"
     rounds = [r["round"] for _, r, _ in read_records(relog)]
-    assert rounds and max(rounds) >= 1
+    assert rounds
+    assert max(rounds) >= 1
     assert summary["rounds_completed"] >= 2
 
 
@@ -148,10 +154,13 @@ def test_forged_and_replayed_messages_are_rejected_and_the_run_is_unaffected(tmp
     summary = s.summary()
     # every robot rejects the 10 forged broadcasts and the 3 replays (the sender of a replay sees it too)
     assert summary["messages_rejected"] >= 3 * 10 + 3 * 3 + 1 + 10, summary["messages_rejected"]
-    assert summary["illegal_meta_states"] == 0 and summary["consensus_disagreements"] == 0
+    assert summary["illegal_meta_states"] == 0
+    assert summary["consensus_disagreements"] == 0
     assert summary["rounds_completed"] >= 2
     by_reason: dict[str, int] = {}
     for st in summary["robot_stats"]:
         for reason, n in st["rejected"].items():
             by_reason[reason] = by_reason.get(reason, 0) + n
-    assert by_reason.get("bad-mac", 0) >= 30 and by_reason.get("replay", 0) >= 9 and by_reason.get("short", 0) >= 1
+    assert by_reason.get("bad-mac", 0) >= 30
+    assert by_reason.get("replay", 0) >= 9
+    assert by_reason.get("short", 0) >= 1

@@ -226,7 +226,8 @@ def over_the_wire(body: dict[str, Any]) -> dict[str, Any]:
     key = bytes(range(32))
     frame = Sealer(key, "wire", OPERATOR, 1).seal(BROADCAST, MsgKind.FAULT, -1, Hlc(1, 0), body)
     env = Opener(key, "wire", K).open(frame)
-    assert env.kind is MsgKind.FAULT and env.sender == OPERATOR
+    assert env.kind is MsgKind.FAULT
+    assert env.sender == OPERATOR
     return env.body
 
 
@@ -270,7 +271,9 @@ def test_fault_texts():
     assert Fault("a", "delay", ms=200, jitter_ms=50).text() == "delay 200±50 ms on all links"
     assert Fault("a", "partition", groups=(G({1, 0}), G({2}))).text() == "partition 0,1|2"
     assert Fault("a", "skew", ms=300, robots=G({1})).text() == "skew robot 1 +300 ms"
-    assert Heal("x").text() == "heal x" and Heal(kind="loss").text() == "heal loss" and Heal().text() == "heal all"
+    assert Heal("x").text() == "heal x"
+    assert Heal(kind="loss").text() == "heal loss"
+    assert Heal().text() == "heal all"
 
 
 def test_a_fault_on_no_links_is_refused():
@@ -374,7 +377,8 @@ def test_unicode_digit_robot_is_a_fault_error():
 
 
 def test_ids_are_the_documented_alphabet():
-    assert ID_RE.fullmatch("a-Z_0.9:x") and ID_RE.fullmatch("x" * 64)
+    assert ID_RE.fullmatch("a-Z_0.9:x")
+    assert ID_RE.fullmatch("x" * 64)
     for bad in ("", "x" * 65, "a b", "é", "a/b"):
         assert not ID_RE.fullmatch(bad)
         with pytest.raises(FaultError, match="id"):
@@ -402,7 +406,9 @@ def test_no_fault_passes_everything_untouched():
     s = fset()
     for src in (1, 2):
         assert s.route(src, 0.0) == PASS
-    assert s.active(0.0) == [] and s.next_expiry() is None and s.skew_ms(0.0) == 0.0
+    assert s.active(0.0) == []
+    assert s.next_expiry() is None
+    assert s.skew_ms(0.0) == 0.0
 
 
 def test_partition_drops_between_groups_both_ways_and_only_between_groups():
@@ -448,16 +454,21 @@ def test_loss_on_some_robots_links_touches_only_those_links():
     assert at0.route(1, 0.0) == ((), "loss")  # from robot 1
     assert at0.route(2, 0.0) == PASS  # 2 -> 0 is not robot 1's link
     at1 = set_with(only1, me=1)
-    assert at1.route(0, 0.0) == ((), "loss") and at1.route(2, 0.0) == ((), "loss")  # to robot 1
-    assert only1.touches(1, 0) and only1.touches(0, 1) and not only1.touches(2, 0)
+    assert at1.route(0, 0.0) == ((), "loss")
+    assert at1.route(2, 0.0) == ((), "loss")  # to robot 1
+    assert only1.touches(1, 0)
+    assert only1.touches(0, 1)
+    assert not only1.touches(2, 0)
 
 
 def test_dup_always_gives_two_copies_the_second_soon_after():
     s = set_with(Fault("u", "dup", p=1.0), seed=3)
     for i in range(500):
         extra, why = s.route(1, i * 0.01)
-        assert why is None and len(extra) == 2
-        assert extra[0] == 0.0 and 0.0 <= extra[1] < DUP_SPREAD_S
+        assert why is None
+        assert len(extra) == 2
+        assert extra[0] == 0.0
+        assert 0.0 <= extra[1] < DUP_SPREAD_S
     assert s.duplicated == 500
 
 
@@ -471,7 +482,9 @@ def test_dup_never_with_p_0_and_on_touched_links_only():
 def test_two_dup_faults_can_make_three_copies():
     s = set_with(Fault("u", "dup", p=1.0), Fault("v", "dup", p=1.0))
     extra, why = s.route(1, 0.0)
-    assert why is None and len(extra) == 3 and s.duplicated == 2
+    assert why is None
+    assert len(extra) == 3
+    assert s.duplicated == 2
 
 
 def test_delay_with_jitter_stays_within_bounds_and_averages_the_delay():
@@ -479,11 +492,13 @@ def test_delay_with_jitter_stays_within_bounds_and_averages_the_delay():
     ds = []
     for i in range(4000):
         extra, why = s.route(1, i * 0.01)
-        assert why is None and len(extra) == 1
+        assert why is None
+        assert len(extra) == 1
         ds.append(extra[0])
     assert all(0.15 <= d <= 0.25 for d in ds)
     assert sum(ds) / len(ds) == pytest.approx(0.2, abs=0.003)
-    assert min(ds) < 0.16 and max(ds) > 0.24  # the jitter spans its range
+    assert min(ds) < 0.16
+    assert max(ds) > 0.24  # the jitter spans its range
 
 
 def test_delay_never_goes_negative_and_fixed_delay_is_exact():
@@ -521,19 +536,22 @@ def test_partition_wins_over_everything():
     state = s.rng.getstate()
     assert s.route(1, 0.0) == ((), "partition")
     assert s.rng.getstate() == state  # a partitioned message draws nothing
-    assert s.dropped == {"partition": 1, "loss": 0} and s.duplicated == 0
+    assert s.dropped == {"partition": 1, "loss": 0}
+    assert s.duplicated == 0
 
 
 def test_loss_comes_before_duplication():
     s = set_with(Fault("u", "dup", p=1.0), Fault("l", "loss", p=1.0))
     assert s.route(1, 0.0) == ((), "loss")
-    assert s.duplicated == 0 and s.dropped["loss"] == 1
+    assert s.duplicated == 0
+    assert s.dropped["loss"] == 1
 
 
 def test_every_copy_is_delayed_and_held_back():
     s = set_with(Fault("u", "dup", p=1.0), Fault("d", "delay", ms=100), Fault("r", "reorder", p=1.0), seed=4)
     extra, why = s.route(1, 0.0)
-    assert why is None and len(extra) == 2
+    assert why is None
+    assert len(extra) == 2
     assert extra[0] == pytest.approx(0.1 + REORDER_HOLD_S)
     assert 0.1 + REORDER_HOLD_S <= extra[1] < 0.1 + REORDER_HOLD_S + DUP_SPREAD_S
 
@@ -542,7 +560,8 @@ def test_for_s_expiry():
     s = fset()
     f = Fault("l", "loss", p=1.0, for_s=2.0)
     forever = Fault("d", "delay", ms=5)
-    assert s.apply(f, 10.0) == [] and s.apply(forever, 10.0) == []
+    assert s.apply(f, 10.0) == []
+    assert s.apply(forever, 10.0) == []
     assert s.next_expiry() == 12.0
     assert s.active(11.0) == [(forever, None), (f, pytest.approx(1.0))]  # in id order
     assert s.route(1, 11.999) == ((), "loss")
@@ -590,7 +609,9 @@ def test_heal_by_id_by_kind_and_all():
     assert s.apply(Heal("c", kind="loss"), 0.0) == [c]  # an id wins over a kind
     s = set_with(a, b, c)
     assert sorted(f.id for f in s.apply(Heal(), 0.0)) == ["a", "b", "c"]
-    assert s.active(0.0) == [] and s.route(1, 0.0) == PASS and s.reachable(1, 0.0)
+    assert s.active(0.0) == []
+    assert s.route(1, 0.0) == PASS
+    assert s.reachable(1, 0.0)
 
 
 def test_skew_applies_only_at_its_robot_and_sums():
@@ -602,11 +623,13 @@ def test_skew_applies_only_at_its_robot_and_sums():
     for me in (0, 2):
         other = fset(me)
         assert other.apply(plus, 0.0) == []
-        assert other.skew_ms(0.0) == 0.0 and other.active(0.0) == []
+        assert other.skew_ms(0.0) == 0.0
+        assert other.active(0.0) == []
     at1.apply(Heal("s1"), 1.0)
     assert at1.skew_ms(1.0) == -100.0
     timed = set_with(Fault("s", "skew", ms=50, robots=G({0}), for_s=1.0), me=0)
-    assert timed.skew_ms(0.5) == 50.0 and timed.skew_ms(1.0) == 0.0
+    assert timed.skew_ms(0.5) == 50.0
+    assert timed.skew_ms(1.0) == 0.0
 
 
 def test_skew_moved_to_another_robot_replaces_it_here():
@@ -637,8 +660,10 @@ def test_equally_seeded_fault_sets_route_identically():
     ra = [a.route(src, t) for src, t in msgs]
     rb = [b.route(src, t) for src, t in msgs]
     assert ra == rb
-    assert a.dropped == b.dropped and a.duplicated == b.duplicated
-    assert a.dropped["loss"] > 0 and a.duplicated > 0
+    assert a.dropped == b.dropped
+    assert a.duplicated == b.duplicated
+    assert a.dropped["loss"] > 0
+    assert a.duplicated > 0
     c = set_with(*MIX, robots=4, seed=43)
     assert [c.route(src, t) for src, t in msgs] != ra
 
@@ -679,7 +704,8 @@ def test_each_message_draws_a_fixed_number_of_variates_per_fault(f):
             outcomes.add(out)
         else:
             assert out == PASS  # 2 -> 0 is not robot 1's link
-    assert len(used[1]) == 1 and len(used[2]) == 1, used
+    assert len(used[1]) == 1, used
+    assert len(used[2]) == 1, used
     assert len(outcomes) > 1  # the draws did decide different things
 
 
@@ -758,7 +784,9 @@ class Rig:
         for key, frame in self.heartbeats:
             if key == keys.stats(robot):
                 env = opener.open(frame)
-                assert env.kind is MsgKind.STATS and env.sender == robot and env.receiver == BROADCAST
+                assert env.kind is MsgKind.STATS
+                assert env.sender == robot
+                assert env.receiver == BROADCAST
                 out.append(env)
         return out
 
@@ -796,7 +824,8 @@ def test_partition_isolating_one_robot_shows_it_down_and_up_again_after_heal():
     assert r.down() == [set(), set(), set()]
     mid = r.rounds()
     r.run(20)
-    assert delivered(n2.links)[0] > seen_by_2.get(0, 0) and delivered(n2.links)[1] > seen_by_2.get(1, 0)
+    assert delivered(n2.links)[0] > seen_by_2.get(0, 0)
+    assert delivered(n2.links)[1] > seen_by_2.get(1, 0)
     assert r.rounds() > mid
     r.s.finish()
     assert r.safety() == []
@@ -838,7 +867,8 @@ def test_total_loss_stops_rounds_and_healing_restarts_them_safely(substrate, see
     r.run(20)
     assert r.rounds() >= stuck + 2
     summary = r.s.finish()
-    assert summary["illegal_meta_states"] == 0 and summary["consensus_disagreements"] == 0
+    assert summary["illegal_meta_states"] == 0
+    assert summary["consensus_disagreements"] == 0
     assert r.safety() == []
 
 
@@ -860,7 +890,8 @@ def test_the_corrected_design_stays_safe_and_live_under_each_fault(f):
     r.run(30)
     summary = r.s.finish()
     assert summary["rounds_completed"] >= 3
-    assert summary["illegal_meta_states"] == 0 and summary["consensus_disagreements"] == 0
+    assert summary["illegal_meta_states"] == 0
+    assert summary["consensus_disagreements"] == 0
     assert r.safety() == []
     if f.kind == "dup":
         assert all(n.faults.duplicated > 0 for n in r.nodes)
@@ -882,7 +913,8 @@ def test_skew_offsets_only_the_named_robots_hlc_and_shows_in_its_stats():
     r.send(Fault("drift2", "skew", ms=-100, robots=G({1})))
     assert n1.skew_ns == 200_000_000
     r.send(Heal(kind="skew"))
-    assert n1.skew_ns == 0 and r.stats_of(1)[-1].body["skew_ms"] == 0.0
+    assert n1.skew_ns == 0
+    assert r.stats_of(1)[-1].body["skew_ms"] == 0.0
     r.run(1.0)  # the HLC never goes back: it rejoins the physical clock once that catches up
     assert abs(n1.hlc.now().wall - r.s.clock.wall_ns()) < 1_000_000
 
@@ -928,7 +960,8 @@ def test_forged_and_malformed_fault_commands_are_counted_and_change_nothing():
         assert n.stats["unexpected"] == 1
         assert n.stats["rejected"] == 7
         assert n.stats["fault-commands"] == 2
-        assert n.faults.active(r.s.clock.now()) == [] and n.skew_ns == 0
+        assert n.faults.active(r.s.clock.now()) == []
+        assert n.skew_ns == 0
     r.run(8)
     assert all(n.stats["faulted"] == 0 for n in r.nodes)
     # the protocol ran exactly as it does without any of it (the heartbeats aside)
@@ -949,7 +982,8 @@ def test_heartbeats_pass_the_strict_decoder_and_list_the_faults_in_force():
     for i in range(3):
         beats = r.stats_of(i)
         assert 3 <= len(beats) <= 5  # about one a second (stats_s = 1)
-        assert beats[-1].body["faults"] == () and beats[-1].body["skew_ms"] == 0.0
+        assert beats[-1].body["faults"] == ()
+        assert beats[-1].body["skew_ms"] == 0.0
     n0 = r.nodes[0]
     count = len(r.stats_of(0))
     f = Fault("slow", "delay", ms=20, jitter_ms=5, for_s=5.0)
@@ -960,7 +994,9 @@ def test_heartbeats_pass_the_strict_decoder_and_list_the_faults_in_force():
     assert set(beats[-1].body) == set(n0.stats_body())
     r.run(2.0)
     lefts = [b.body["faults"][0][2] for b in r.stats_of(0)[count:]]
-    assert len(lefts) >= 3 and lefts == sorted(lefts, reverse=True) and 2.9 <= lefts[-1] < 4.0
+    assert len(lefts) >= 3
+    assert lefts == sorted(lefts, reverse=True)
+    assert 2.9 <= lefts[-1] < 4.0
     forever = Fault("cut", "partition", groups=(G({2}),))
     r.send(forever)
     body = r.stats_of(0)[-1].body
@@ -971,11 +1007,19 @@ def test_heartbeats_pass_the_strict_decoder_and_list_the_faults_in_force():
         last = r.stats_of(i)[-1].body
         assert last["faults"] == (("cut", "partition 2", None),)
         assert last["state"] == r.nodes[i].state_name()
-        assert last["sent"] > 0 and last["received"] > 0 and last["rejected"] == 0
+        assert last["sent"] > 0
+        assert last["received"] > 0
+        assert last["rejected"] == 0
         for src, ok, lost, bad, delay_ms in last["links"]:
-            assert 0 <= src < 3 and src != i and ok >= 0 and lost >= 0 and bad >= 0 and delay_ms >= 0.0
+            assert 0 <= src < 3
+            assert src != i
+            assert ok >= 0
+            assert lost >= 0
+            assert bad >= 0
+            assert delay_ms >= 0.0
     from_2 = [row for row in r.stats_of(0)[-1].body["links"] if row[0] == 2]
-    assert from_2 and from_2[0][3] > 0  # robot 0 counts what the partition kept from robot 2
+    assert from_2
+    assert from_2[0][3] > 0  # robot 0 counts what the partition kept from robot 2
 
 
 def test_same_seed_same_run_with_faults():

@@ -7,9 +7,9 @@ from typing import Any
 
 import pytest
 import yaml
+from harness.strategies import specs
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from strategies import specs
 
 from swarmrt.core.consensus import Kind, Msg, Send, Variant
 from swarmrt.core.executor import Executor, Robot
@@ -63,7 +63,8 @@ def test_a_robot_folds_unless_its_core_waits_in_a_round_and_landing_would_follow
     waiting, _ = robot.core.receive(_sync_from(1))
     assert waiting.phase.name == "WAITING"
     held = Robot(detection, waiting)
-    assert not cycles.folded(held) and cycles.fold(held) == held  # reject would take it to awaiting_path
+    assert not cycles.folded(held)
+    assert cycles.fold(held) == held  # reject would take it to awaiting_path
     assert AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1, pool=True, fold=False)).cycles is None
     assert AsyncSystem(CORRECTED, 2, AsyncOptions(rounds=1)).cycles is None  # explicit links: liveness is judged
     assert idle == cycles.members[detection][0]
@@ -131,13 +132,16 @@ def test_a_folded_counterexample_is_a_run_of_the_robots_with_their_quiet_events_
     plain = check_async(
         CORRECTED, robots=2, options=AsyncOptions(rounds=1, pool=True, variant=Variant.ACK_TWICE, fold=False)
     )
-    assert folded.verdicts() == plain.verdicts() and folded.states < plain.states
-    assert "local cycles folded" in folded.extra["network"] and "folded" not in plain.extra["network"]
+    assert folded.verdicts() == plain.verdicts()
+    assert folded.states < plain.states
+    assert "local cycles folded" in folded.extra["network"]
+    assert "folded" not in plain.extra["network"]
     cx = folded.violations[ONE_MASTER]
     assert isinstance(cx, AsyncCounterexample)
     assert _moves_hold_together(cx, CORRECTED) >= 2  # each robot's locate, before it can detect
     stands = [s for s, _ in cx.steps if s.kind == "event" and s.detail.label == "detect"]  # type: ignore[union-attr]
-    assert stands and all(s.start == CORRECTED.states.index("detection") for s in stands)
+    assert stands
+    assert all(s.start == CORRECTED.states.index("detection") for s in stands)
     assert ONE_MASTER in cx.final().bad
 
 
@@ -211,5 +215,6 @@ def test_every_step_of_a_folded_state_is_a_step_from_a_state_of_its_class(detect
             assert mine == theirs - {g}, (g, i)
             checked += 1
     local = {"suspect", "trust"} if detector == "late" else set()
-    assert checked > 300 and {"event", "dup", "crash", *local} <= kinds, kinds
+    assert checked > 300, kinds
+    assert {"event", "dup", "crash", *local} <= kinds, kinds
     assert detector == "late" or not {"suspect", "trust"} & kinds

@@ -113,7 +113,8 @@ def test_schedule_steps_are_healed_by_fair_at_and_of_the_configured_kinds(cfg: F
         assert len({s.id for s in sc.steps}) == len(sc.steps)
         for s in sc.steps:
             assert s.do in cfg.faults, (seed, s)
-            assert s.for_s is not None and s.for_s > 0.05, (seed, s)
+            assert s.for_s is not None, (seed, s)
+            assert s.for_s > 0.05, (seed, s)
             assert s.at >= cfg.start, (seed, s)
             assert s.at + s.for_s <= cfg.fair_at + 1e-9, f"seed {seed}: {s.describe()} ends after {cfg.fair_at}"
             assert s.when_state is None
@@ -291,9 +292,12 @@ def test_shrink_keeps_fewer_steps_that_fail_the_same_way(
     for s in small.steps:  # the shrunk steps are the original ones, durations at most as long
         orig = next(x for x in o.scenario.steps if x.id == s.id)
         assert (s.do, s.at, dict(s.args)) == (orig.do, orig.at, dict(orig.args))
-        assert s.for_s is not None and orig.for_s is not None and s.for_s <= orig.for_s
+        assert s.for_s is not None
+        assert orig.for_s is not None
+        assert s.for_s <= orig.for_s
     again = run_seed(spec, physical, o.seed, FuzzConfig(), variant=Variant.ACK_TWICE, scenario=small)
-    assert not again.ok and again.why == o.why
+    assert not again.ok
+    assert again.why == o.why
     # deterministic: the same shrunk schedule, the same run
     twice = run_seed(spec, physical, o.seed, FuzzConfig(), variant=Variant.ACK_TWICE, scenario=small)
     assert twice.result.digest() == again.result.digest()
@@ -315,7 +319,8 @@ def test_shrunk_yaml_reproduces_the_failure(
     }
     back = parse_scenario(doc)
     replayed = run_seed(spec, physical, o.seed, cfg, variant=Variant(back.swarm["variant"]), scenario=back)
-    assert not replayed.ok and replayed.why == o.why
+    assert not replayed.ok
+    assert replayed.why == o.why
     direct = run_seed(spec, physical, o.seed, cfg, variant=Variant.ACK_TWICE, scenario=small)
     assert replayed.result.digest() == direct.result.digest()
 
@@ -359,21 +364,26 @@ def test_cli_minority_fails_prints_replay_writes_shrunk_yaml_and_replays(tmp_pat
     p = fuzz("--variant", "minority", "--seeds", "50", "--quiet", "--out", str(out))
     assert p.returncode == 1, p.stdout + p.stderr
     m = SUMMARY.search(p.stdout)
-    assert m and m.group(4) == "minority" and int(m.group(6)) == 1, p.stdout  # --stop-after 1 by default
+    assert m, p.stdout
+    assert m.group(4) == "minority", p.stdout
+    assert int(m.group(6)) == 1, p.stdout  # --stop-after 1 by default
     r = re.search(r"replay: swarmrt fuzz --seeds 1 --start (\d+) --variant minority$", p.stdout, re.M)
     assert r, p.stdout
     seed = int(r.group(1))
     w = re.search(rf"^seed {seed} FAILED: ([a-z-]+): ", p.stdout, re.M)
-    assert w and w.group(1) in SAFETY_VERDICTS, p.stdout  # minority elects two masters: a safety failure
+    assert w, p.stdout
+    assert w.group(1) in SAFETY_VERDICTS, p.stdout  # minority elects two masters: a safety failure
     why = w.group(1)
     path = out / f"minority-seed-{seed}.yaml"
     assert path.is_file(), (list(out.iterdir()) if out.exists() else None, p.stdout)
     assert f"replay the shrunk schedule: swarmrt fuzz --replay {path}" in p.stdout
     sc = load_scenario(path)
-    assert sc.swarm["seed"] == seed and sc.swarm["variant"] == "minority"
+    assert sc.swarm["seed"] == seed
+    assert sc.swarm["variant"] == "minority"
     assert sc.steps
     m2 = re.search(r"shrunk from (\d+) to (\d+) fault\(s\)", p.stdout)
-    assert m2 and int(m2.group(2)) == len(sc.steps) <= int(m2.group(1))
+    assert m2
+    assert int(m2.group(2)) == len(sc.steps) <= int(m2.group(1))
     # the shrunk file replays the failure
     again = fuzz("--replay", str(path))
     assert again.returncode == 1, again.stdout + again.stderr
@@ -398,7 +408,8 @@ def test_cli_minority_fails_prints_replay_writes_shrunk_yaml_and_replays(tmp_pat
 def test_cli_usage_errors_exit_2(tmp_path: Path, args: list[str], fragment: str) -> None:
     p = fuzz(*args, "--quiet", "--out", str(tmp_path / "x"))
     assert p.returncode == 2, p.stdout + p.stderr
-    assert fragment in p.stderr and "swarmrt fuzz: error:" in p.stderr, p.stderr
+    assert fragment in p.stderr, p.stderr
+    assert "swarmrt fuzz: error:" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
 
 
@@ -418,7 +429,8 @@ def test_cli_a_failure_that_needs_no_fault_still_replays(tmp_path: Path) -> None
     out = tmp_path / "failures"
     p = fuzz("--spec", FLAWED, "--seeds", "1", "--start", "15", "--quiet", "--out", str(out))
     assert p.returncode == 1, p.stdout + p.stderr
-    assert "shrunk from" in p.stdout and "to 1 fault(s)" in p.stdout, p.stdout
+    assert "shrunk from" in p.stdout, p.stdout
+    assert "to 1 fault(s)" in p.stdout, p.stdout
     (path,) = out.glob("*.yaml")
     again = fuzz("--replay", str(path))
     assert again.returncode == 1, again.stdout + again.stderr  # actual: 2, "nothing to inject"

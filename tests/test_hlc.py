@@ -77,7 +77,8 @@ def test_receive_is_greater_than_both_the_previous_local_and_the_remote_timestam
             remote = Hlc(wall.t + rng.randint(-2_000, 1_000), rng.randint(0, 5))
             before = c.last
             got = c.observe(remote)
-            assert got > before and got > remote
+            assert got > before
+            assert got > remote
             assert got.wall <= max(before.wall, remote.wall, wall.t)
 
 

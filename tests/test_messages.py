@@ -280,7 +280,8 @@ def test_every_kind_round_trips(case: tuple[MsgKind, int, int, int, Hlc, dict[st
     assert len(frame) <= MAX_FRAME
     env = opener().open(frame)
     assert env == Envelope(SWARM, sender, receiver, kind, rnd, epoch, 1, hlc, tuplify(body))
-    assert env.kind is kind and isinstance(env.hlc, Hlc)
+    assert env.kind is kind
+    assert isinstance(env.hlc, Hlc)
 
 
 @st.composite
@@ -311,7 +312,9 @@ def test_consensus_msgs_round_trip(msgs: list[Msg]) -> None:
         frame = s.seal(m.dst, MsgKind(int(m.kind)), m.round, Hlc(NOW, 0), consensus_body(m))
         back = to_consensus(o.open(frame))
         assert back == m
-        assert type(back.kind) is Kind and type(back.ballot) is tuple and type(back.extra_ballot) is tuple
+        assert type(back.kind) is Kind
+        assert type(back.ballot) is tuple
+        assert type(back.extra_ballot) is tuple
         hash(back)  # decoded paths are tuples: the message is hashable
 
 
@@ -431,7 +434,8 @@ def test_oversize_and_short() -> None:
     assert reason(o, memoryview(b"\0" * (MAX_FRAME + 1))) == "oversize"  # type: ignore[arg-type]
     assert reason(o, b"") == "short"
     assert reason(o, b"\0" * 32) == "short"
-    assert o.rejected == {"oversize": 2, "short": 2} and o.accepted == 0
+    assert o.rejected == {"oversize": 2, "short": 2}
+    assert o.accepted == 0
 
 
 def test_bad_mac_for_another_key_and_for_any_altered_byte() -> None:
@@ -536,7 +540,8 @@ def test_bad_body(kind: MsgKind, body: dict[str, Any]) -> None:
     with pytest.raises(Rejected) as info:
         o.open(raw_frame(fields(kind, body=body)))
     assert info.value.reason == "bad-body"
-    assert kind.name in info.value.detail and "body" in info.value.detail
+    assert kind.name in info.value.detail
+    assert "body" in info.value.detail
 
 
 def test_replay_of_the_same_frame() -> None:
@@ -545,7 +550,8 @@ def test_replay_of_the_same_frame() -> None:
     assert o.open(frame).seq == 1
     assert reason(o, frame) == "replay"
     assert reason(o, frame) == "replay"
-    assert o.accepted == 1 and o.rejected == {"replay": 2}
+    assert o.accepted == 1
+    assert o.rejected == {"replay": 2}
 
 
 def test_sliding_window_accepts_out_of_order_and_rejects_old_seqs() -> None:
@@ -629,7 +635,8 @@ def test_generate_key() -> None:
     assert generate_key(random.Random(1)) == generate_key(random.Random(1))
     assert generate_key(random.Random(1)) != generate_key(random.Random(2))
     a, b = generate_key(), generate_key()
-    assert len(a) == len(b) == KEY_BYTES and a != b
+    assert len(a) == len(b) == KEY_BYTES
+    assert a != b
 
 
 def test_write_and_load_key(tmp_path: Path) -> None:
@@ -668,7 +675,8 @@ def test_load_key_errors_name_the_source_and_never_echo_the_key(tmp_path: Path, 
         assert message in text
         assert (str(path) if source else "SWARMRT_KEY") in text
         if content:
-            assert content not in text and content[:16] not in text
+            assert content not in text
+            assert content[:16] not in text
 
 
 def test_load_key_missing_sources(tmp_path: Path) -> None:

@@ -139,15 +139,22 @@ def test_flawed_two_path_finders_is_one_illegal_episode() -> None:
     early = mon.tick(25 * MS + WINDOW)  # releases up to robot 1's detect: the episode starts at once
     assert kinds(early) == ["illegal-meta-state"]
     v = early[0]
-    assert v.robots == (0, 1) and v.start == (25 * MS, 0) and v.end is None
-    assert "one-path-finder" in v.text and "(path_finding, path_finding, idle)" in v.text and "\n" not in v.text
+    assert v.robots == (0, 1)
+    assert v.start == (25 * MS, 0)
+    assert v.end is None
+    assert "one-path-finder" in v.text
+    assert "(path_finding, path_finding, idle)" in v.text
+    assert "\n" not in v.text
     assert mon.meta_state() == ("path_finding", "path_finding", "idle")
-    assert mon.summary()["illegal_meta_states"] == 1 and mon.summary()["illegal_intervals"] == []
+    assert mon.summary()["illegal_meta_states"] == 1
+    assert mon.summary()["illegal_intervals"] == []
     assert mon.tick(59 * MS + WINDOW) == []  # still the same episode
     rest = mon.finish(200 * MS)
     assert kinds(rest) == ["illegal-meta-state-end"]
     end = rest[0]
-    assert end.start == (25 * MS, 0) and end.end == (60 * MS, 0) and "35.000 ms" in end.text
+    assert end.start == (25 * MS, 0)
+    assert end.end == (60 * MS, 0)
+    assert "35.000 ms" in end.text
     s = mon.summary()
     assert s["illegal_meta_states"] == 1
     assert s["illegal_intervals"] == [
@@ -161,7 +168,8 @@ def test_flawed_two_path_finders_is_one_illegal_episode() -> None:
         }
     ]
     assert s["rounds_completed"] == 2  # two robots left path_finding: two path-finding episodes
-    assert s["consensus_disagreements"] == 0 and s["events"] == len(tr.events)
+    assert s["consensus_disagreements"] == 0
+    assert s["events"] == len(tr.events)
     assert s["transitions_per_robot"] == [4, 4, 2]
     json.dumps(s)
 
@@ -174,7 +182,8 @@ def test_open_illegal_interval_is_closed_at_the_last_hlc_by_finish() -> None:
         tr.move(r, "detection", "path_finding", "detect", 3 + r)
     out = feed_all(Monitor(FLAWED, 3), tr.events)
     assert kinds(out) == ["illegal-meta-state", "illegal-meta-state-end"]
-    assert out[1].start == (4 * MS, 0) and out[1].end == (4 * MS, 0)
+    assert out[1].start == (4 * MS, 0)
+    assert out[1].end == (4 * MS, 0)
 
 
 def test_out_of_order_within_window_gives_the_sorted_verdicts() -> None:
@@ -231,7 +240,8 @@ def test_ties_are_ordered_by_robot_then_step() -> None:
     tr.move(1, "path_finding", "path_following", "path!", 3)
     out = feed_all(Monitor(FLAWED, 2), list(reversed(tr.events)))
     assert kinds(out) == ["illegal-meta-state", "illegal-meta-state-end"]
-    assert out[0].start == (3 * MS, 0) and out[1].end == (3 * MS, 0)
+    assert out[0].start == (3 * MS, 0)
+    assert out[1].end == (3 * MS, 0)
 
 
 # --------------------------------------------------------------------------- the corrected design
@@ -254,8 +264,12 @@ def test_corrected_normal_rounds_have_no_findings() -> None:
     s = mon.summary()
     assert s["rounds_completed"] == 4
     assert s["masters"] == {0: 0, 1: 1, 2: 2, 3: 0}
-    assert s["consensus_disagreements"] == 0 and s["illegal_meta_states"] == 0 and s["unconfirmed_paths"] == 0
-    assert s["lost_events"] == 0 and s["bad_events"] == 0 and s["events"] == len(tr.events)
+    assert s["consensus_disagreements"] == 0
+    assert s["illegal_meta_states"] == 0
+    assert s["unconfirmed_paths"] == 0
+    assert s["lost_events"] == 0
+    assert s["bad_events"] == 0
+    assert s["events"] == len(tr.events)
     assert mon.meta_state() == ("idle", "idle", "idle")
     assert mon.alive() == frozenset({0, 1, 2})
     json.dumps(s)
@@ -276,10 +290,14 @@ def test_two_masters_in_one_round() -> None:
     mon = Monitor(CORRECTED, 3)
     out = feed_all(mon, tr.events)
     assert kinds(out) == ["two-masters"]
-    assert out[0].robots == (0, 1) and out[0].round == 0 and out[0].start == (7 * MS, 0)
-    assert "round 0" in out[0].text and "robot 1" in out[0].text
+    assert out[0].robots == (0, 1)
+    assert out[0].round == 0
+    assert out[0].start == (7 * MS, 0)
+    assert "round 0" in out[0].text
+    assert "robot 1" in out[0].text
     s = mon.summary()
-    assert s["consensus_disagreements"] == 1 and s["masters"] == {0: 0}
+    assert s["consensus_disagreements"] == 1
+    assert s["masters"] == {0: 0}
 
 
 def test_same_master_twice_is_not_a_finding() -> None:
@@ -308,8 +326,11 @@ def test_follower_taking_a_path_from_a_non_master() -> None:
     mon = Monitor(CORRECTED, 3)
     out = feed_all(mon, tr.events)
     assert kinds(out) == ["foreign-path", "foreign-path"]
-    assert out[0].robots == (0, 1, 2) and "robot 1 follows robot 2" in out[0].text
-    assert out[1].robots == (0, 2) and "'B'" in out[1].text and "'A'" in out[1].text
+    assert out[0].robots == (0, 1, 2)
+    assert "robot 1 follows robot 2" in out[0].text
+    assert out[1].robots == (0, 2)
+    assert "'B'" in out[1].text
+    assert "'A'" in out[1].text
     assert mon.summary()["consensus_disagreements"] == 2
 
 
@@ -335,10 +356,13 @@ def test_unconfirmed_path_after_grace() -> None:
     assert mon.next_release_ns() == 2 * MS + grace
     assert mon.tick(2 * MS + grace + WINDOW - 1) == []
     out = mon.tick(2 * MS + grace + WINDOW)
-    assert kinds(out) == ["unconfirmed-path"] and out[0].robots == (1,) and out[0].round == 0
+    assert kinds(out) == ["unconfirmed-path"]
+    assert out[0].robots == (1,)
+    assert out[0].round == 0
     assert mon.finish(10**12) == []
     s = mon.summary()
-    assert s["unconfirmed_paths"] == 1 and s["consensus_disagreements"] == 0
+    assert s["unconfirmed_paths"] == 1
+    assert s["consensus_disagreements"] == 0
 
 
 def test_deferred_path_check_resolved_when_the_master_path_arrives() -> None:
@@ -363,7 +387,9 @@ def test_queue_regression_within_and_across_incarnations() -> None:
         mon.submit(e)
     out = mon.tick(4 * MS + WINDOW)
     assert kinds(out) == ["queue-regression"]
-    assert out[0].robots == (0,) and out[0].round == 2 and "from 3" in out[0].text
+    assert out[0].robots == (0,)
+    assert out[0].round == 2
+    assert "from 3" in out[0].text
 
     tr = Trace()
     tr.boot(1, 0, 0)
@@ -378,7 +404,8 @@ def test_queue_regression_within_and_across_incarnations() -> None:
         mon.submit(e)
     out = mon.tick(6 * MS + WINDOW)
     assert kinds(out) == ["queue-regression"]
-    assert out[0].start == (6 * MS, 0) and "before it restarted" in out[0].text
+    assert out[0].start == (6 * MS, 0)
+    assert "before it restarted" in out[0].text
     assert mon.summary()["consensus_disagreements"] == 1
 
 
@@ -407,7 +434,9 @@ def test_round_without_master_is_deferred_then_cleared_or_reported() -> None:
         mon.submit(e)
     assert mon.tick(1 * MS + grace + WINDOW - 1) == []
     out = mon.tick(1 * MS + grace + WINDOW)
-    assert kinds(out) == ["round-without-master"] and out[0].round == 1 and out[0].robots == (2,)
+    assert kinds(out) == ["round-without-master"]
+    assert out[0].round == 1
+    assert out[0].robots == (2,)
     assert "round 2" in out[0].text
     assert mon.finish(10**12) == []  # reported once
     assert mon.summary()["consensus_disagreements"] == 1
@@ -425,7 +454,9 @@ def test_stall_and_stall_end() -> None:
     assert mon.tick(5000 * MS + WINDOW) == []
     assert mon.tick(6000 * MS - 1) == []
     out = mon.tick(6000 * MS)
-    assert kinds(out) == ["stall"] and out[0].start == (5000 * MS, 0) and out[0].robots == (0,)
+    assert kinds(out) == ["stall"]
+    assert out[0].start == (5000 * MS, 0)
+    assert out[0].robots == (0,)
     assert mon.tick(9000 * MS) == []  # once per stall
     tr = Trace()
     tr.boot(0, 9000)
@@ -438,7 +469,9 @@ def test_stall_and_stall_end() -> None:
     assert mon.tick(9003 * MS + WINDOW) == []  # no progress label yet
     out = mon.tick(9004 * MS + WINDOW)
     assert kinds(out) == ["stall-end"]
-    assert out[0].start == (5000 * MS, 0) and out[0].end == (9004 * MS, 0) and "4004 ms" in out[0].text
+    assert out[0].start == (5000 * MS, 0)
+    assert out[0].end == (9004 * MS, 0)
+    assert "4004 ms" in out[0].text
     assert mon.tick(10003 * MS) == []  # re-armed from the progress event
     assert kinds(mon.tick(10004 * MS)) == ["stall"]
     assert mon.summary()["stalls"] == 2
@@ -454,8 +487,10 @@ def test_crash_rejoin_resynced() -> None:
     assert mon.tick(100 * MS) == []
     mon.robot_down(1, 100 * MS)
     out = mon.tick(100 * MS + WINDOW)
-    assert kinds(out) == ["crash"] and out[0].robots == (1,)
-    assert mon.meta_state() == ("idle", None, "idle") and mon.alive() == frozenset({0, 2})
+    assert kinds(out) == ["crash"]
+    assert out[0].robots == (1,)
+    assert mon.meta_state() == ("idle", None, "idle")
+    assert mon.alive() == frozenset({0, 2})
     mon.robot_down(1, 101 * MS)  # not up: nothing
     mon.robot_up(1, 200 * MS)
     assert kinds(mon.tick(200 * MS + WINDOW)) == ["rejoin"]
@@ -466,9 +501,12 @@ def test_crash_rejoin_resynced() -> None:
     for e in after.events:
         mon.submit(e)
     out = mon.tick(210 * MS + WINDOW)
-    assert out == [] and mon.meta_state()[1] == "idle"
+    assert out == []
+    assert mon.meta_state()[1] == "idle"
     out = mon.tick(250 * MS + WINDOW)
-    assert kinds(out) == ["resynced"] and out[0].round == 2 and "50.0 ms" in out[0].text
+    assert kinds(out) == ["resynced"]
+    assert out[0].round == 2
+    assert "50.0 ms" in out[0].text
     mon.robot_up(1, 260 * MS)  # already up: nothing
     assert mon.finish(300 * MS) == []
     s = mon.summary()
@@ -488,7 +526,8 @@ def test_lost_events_late_events_and_duplicates() -> None:
     for e in (e0, e1, e1, e3):  # a duplicate, then a gap: step 2 lost
         mon.submit(e)
     out = mon.tick(3 * MS + WINDOW)
-    assert kinds(out) == ["lost-event"] and "1 event(s) lost before step 3" in out[0].text
+    assert kinds(out) == ["lost-event"]
+    assert "1 event(s) lost before step 3" in out[0].text
     mon.submit(e2)  # it arrives late after all: not applied again, not a new finding
     mon.submit(e1)
     assert mon.tick(4 * MS + WINDOW) == []
@@ -496,9 +535,12 @@ def test_lost_events_late_events_and_duplicates() -> None:
     assert mon.tick(10 * MS + WINDOW) == []
     mon.submit(e4)  # an event of incarnation 0 after incarnation 1 started
     out = mon.tick(20 * MS)
-    assert kinds(out) == ["lost-event"] and "incarnation 0" in out[0].text
+    assert kinds(out) == ["lost-event"]
+    assert "incarnation 0" in out[0].text
     s = mon.summary()
-    assert s["lost_events"] == 2 and s["late_events"] == 1 and s["duplicates"] == 2
+    assert s["lost_events"] == 2
+    assert s["late_events"] == 1
+    assert s["duplicates"] == 2
     assert s["events"] == 4  # boot, locate, locate, boot
 
 
@@ -508,7 +550,8 @@ def test_first_events_of_an_incarnation_missing() -> None:
     tr.move(2, "idle", "detection", "locate", 1)  # step 5, no boot seen
     mon = Monitor(FLAWED, 3)
     out = feed_all(mon, tr.events, up=False)
-    assert kinds(out) == ["lost-event"] and mon.summary()["lost_events"] == 5
+    assert kinds(out) == ["lost-event"]
+    assert mon.summary()["lost_events"] == 5
     assert mon.meta_state() == (None, None, "detection")
 
 
@@ -536,7 +579,8 @@ def test_bad_events_are_counted_and_never_raise() -> None:
     out = mon.tick(10**9)
     assert kinds(out) == ["bad-event"] * 13
     s = mon.summary()
-    assert s["bad_events"] == 13 and s["events"] == 1
+    assert s["bad_events"] == 13
+    assert s["events"] == 1
     assert mon.meta_state() == ("idle", None, None)
     # odd paths do not break the comparison either
     tr = Trace()
@@ -571,9 +615,13 @@ def test_timing_statistics() -> None:
         "path_following->idle",
     }
     dp = timing["detection->path_finding"]
-    assert dp["n"] == 3 and abs(dp["mean_ms"] - 4.0) < 1e-9 and abs(dp["std_ms"] - 2.0) < 1e-9
+    assert dp["n"] == 3
+    assert abs(dp["mean_ms"] - 4.0) < 1e-9
+    assert abs(dp["std_ms"] - 2.0) < 1e-9
     pf = timing["path_finding->path_following"]
-    assert pf["n"] == 3 and abs(pf["mean_ms"] - 30.0) < 1e-9 and pf["std_ms"] < 1e-9
+    assert pf["n"] == 3
+    assert abs(pf["mean_ms"] - 30.0) < 1e-9
+    assert pf["std_ms"] < 1e-9
     idet = timing["idle->detection"]
     assert idet["n"] == 6  # 10 ms after boot, and 100 ms after transported (the resync in between)
     assert abs(idet["mean_ms"] - 55.0) < 1e-9
@@ -701,8 +749,11 @@ def test_executed_corrected_traces_have_no_findings(choices: list[int], jitters:
     mon, out = monitor_run(events, jitters)
     assert out == [], [v.text for v in out]
     s = mon.summary()
-    assert s["consensus_disagreements"] == 0 and s["illegal_meta_states"] == 0
-    assert s["unconfirmed_paths"] == 0 and s["lost_events"] == 0 and s["bad_events"] == 0
+    assert s["consensus_disagreements"] == 0
+    assert s["illegal_meta_states"] == 0
+    assert s["unconfirmed_paths"] == 0
+    assert s["lost_events"] == 0
+    assert s["bad_events"] == 0
     assert s["events"] == len(events)
     assert s["rounds_completed"] == sum(1 for e in events if e.label == "path!")
 
@@ -728,11 +779,13 @@ def test_tampered_executed_trace_is_caught() -> None:
     n = next(i for i, e in enumerate(events) if e.label == "path?")
     tampered = [*events[:n], replace(events[n], path=("forged",)), *events[n + 1 :]]
     _, out = monitor_run(tampered, [])
-    assert kinds(out) == ["foreign-path"] and events[n].robot in out[0].robots
+    assert kinds(out) == ["foreign-path"]
+    assert events[n].robot in out[0].robots
     m = next(i for i, e in enumerate(events) if e.label == "path!" and e.round >= 1)
     dropped = [e for i, e in enumerate(events) if i != m]  # the master's path of a round never arrives
     _, out = monitor_run(dropped, [])
-    assert "lost-event" in kinds(out) and "round-without-master" in kinds(out)
+    assert "lost-event" in kinds(out)
+    assert "round-without-master" in kinds(out)
 
 
 def test_broken_consensus_variants_are_caught_on_executed_traces() -> None:

@@ -15,7 +15,7 @@ import time
 from typing import Any
 
 import pytest
-from netns import LabError, NetemUnavailable, NetnsLab, available
+from harness.netns import LabError, NetemUnavailable, NetnsLab, available
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 

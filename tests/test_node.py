@@ -84,12 +84,14 @@ def test_master_killed_while_finding_the_path_rejoins_and_resyncs():
     s.run_for(45)
     summary = s.finish()
     assert killed, "no robot became master"
-    assert summary["crashes"] == 1 and summary["rejoins"] == 1
+    assert summary["crashes"] == 1
+    assert summary["rejoins"] == 1
     assert summary["resyncs"] == 1
     assert summary["consensus_disagreements"] == 0
     assert summary["illegal_meta_states"] == 0
     rounds_after = [r["round"] for r in s.records if r["robot"] == killed[0] and r["restarts"] == 1]
-    assert rounds_after and max(rounds_after) >= 2
+    assert rounds_after
+    assert max(rounds_after) >= 2
     assert summary["rounds_completed"] >= 4
 
 
@@ -128,8 +130,10 @@ def test_forged_and_replayed_messages_are_rejected_and_counted():
         assert n.opener.rejected["bad-mac"] == 20
         assert n.opener.rejected["replay"] >= 5
         assert n.stats["rejected"] >= 25
-    assert s.nodes[0] is not None and s.nodes[0].opener.rejected["short"] == 1
-    assert summary["consensus_disagreements"] == 0 and summary["illegal_meta_states"] == 0
+    assert s.nodes[0] is not None
+    assert s.nodes[0].opener.rejected["short"] == 1
+    assert summary["consensus_disagreements"] == 0
+    assert summary["illegal_meta_states"] == 0
     assert summary["rounds_completed"] >= 3
 
 
@@ -139,7 +143,8 @@ def test_own_broadcasts_are_not_counted_as_rejected():
     for n in s.nodes:
         assert n is not None
         assert n.stats["rejected"] == 0
-        assert n.stats["sent"] > 0 and n.stats["received"] > 0
+        assert n.stats["sent"] > 0
+        assert n.stats["received"] > 0
 
 
 def test_environment_overrides_change_the_model_and_name_bad_values():
@@ -147,8 +152,10 @@ def test_environment_overrides_change_the_model_and_name_bad_values():
     from swarmrt.runtime.environment import EnvModel, parse_env_overrides
 
     m = parse_env_overrides(EnvModel(), ["locate=100,50", "weight.reject=0.5", "object_gap_ms=4000,1000", "speed=2"])
-    assert m.events["locate"] == (100.0, 50.0) and m.weights["reject"] == 0.5
-    assert m.object_gap_ms == (4000.0, 1000.0) and m.speed == 2.0
+    assert m.events["locate"] == (100.0, 50.0)
+    assert m.weights["reject"] == 0.5
+    assert m.object_gap_ms == (4000.0, 1000.0)
+    assert m.speed == 2.0
     for bad, says in [("locate", "KEY=VALUE"), ("speed=-1", "> 0"), ("transported=1,x", "MEAN,STD")]:
         with pytest.raises(UsageError, match=says):
             parse_env_overrides(EnvModel(), [bad])
@@ -176,7 +183,9 @@ def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_
     s.run_for(4.0)
     for r in range(s.k):
         mine = [f for f in frames if f[1] == r]
-        assert mine[0][2] is MsgKind.TRANSITION and mine[0][4]["label"] == "boot" and mine[0][0] >= 1.0
+        assert mine[0][2] is MsgKind.TRANSITION
+        assert mine[0][4]["label"] == "boot"
+        assert mine[0][0] >= 1.0
         # one ordered stream: HLCs never go back, and a pulse's step counts the transitions before it
         assert all(a[3] <= b[3] for a, b in itertools.pairwise(mine))
         steps = 0
@@ -190,7 +199,8 @@ def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_
         assert max(b - a for a, b in itertools.pairwise(times)) <= 2 * 0.025 + 1e-9
         assert sum(f[2] is MsgKind.CLOCK for f in mine) <= 4.0 / 0.025 + 1
     summary = s.finish()
-    assert summary["rounds_completed"] >= 1 and summary["illegal_meta_states"] == 0
+    assert summary["rounds_completed"] >= 1
+    assert summary["illegal_meta_states"] == 0
     assert summary["bad_events"] == 0
 
     # no supervisor at all: the robot boots when the wait is over, and says so

@@ -355,10 +355,13 @@ def test_scene_generator_is_seeded_and_covers_every_scenario() -> None:
 def test_ground_truth_sees_a_target_straight_ahead_and_not_one_behind_a_decoy() -> None:
     target = Thing("target", 0, 1.0, 0.0, 0.0, "box", 0.15, TARGET_RGB)
     clear = ground_truth(Scene(2.0, (target,), GOAL), (0.0, 0.0, 0.0), CAM)
-    assert clear is not None and clear.fully_visible and clear.visible_columns > 10
+    assert clear is not None
+    assert clear.fully_visible
+    assert clear.visible_columns > 10
     wall = Thing("decoy", 0, 0.5, 0.0, 0.0, "circle", 0.14, DECOY_RGBS[0])
     hidden = ground_truth(Scene(2.0, (target, wall), GOAL), (0.0, 0.0, 0.0), CAM)
-    assert hidden is not None and hidden.visible_columns == 0
+    assert hidden is not None
+    assert hidden.visible_columns == 0
 
 
 # --- unit tests ----------------------------------------------------------------------------------------------------
@@ -402,7 +405,9 @@ def test_target_among_decoys_is_target_with_bearing_and_distance() -> None:
         frame = _jpeg(scene)
         assert classify(detect(frame, CAM)) == "target"
         blob = sees_target(frame, CAM)
-        assert blob is not None and blob.label == "target" and blob.colour == "red"
+        assert blob is not None
+        assert blob.label == "target"
+        assert blob.colour == "red"
         assert abs(math.degrees(blob.bearing) - bearing_deg) < 1.5
         assert blob.distance_m == pytest.approx(1.2, rel=0.12)
 
@@ -461,4 +466,6 @@ def test_blobs_are_largest_first_and_sees_target_picks_the_largest_red() -> None
     blobs = detect(frame, CAM)
     assert [b.area for b in blobs] == sorted((b.area for b in blobs), reverse=True)
     best = sees_target(frame, CAM)
-    assert best is not None and 100 <= best.column <= 140 and best.bearing < 0
+    assert best is not None
+    assert 100 <= best.column <= 140
+    assert best.bearing < 0

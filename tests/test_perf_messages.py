@@ -259,7 +259,8 @@ def test_fast_sealing_is_the_reference_byte_for_byte() -> None:
         assert fast.seq == ref.seq
         framed += got[0] == "frame"
         errors += got[0] == "error"
-    assert framed > 10_000 and errors > 3_000  # both sides of every check were exercised
+    assert framed > 10_000
+    assert errors > 3_000  # both sides of every check were exercised
 
 
 def test_a_sealed_frame_is_the_documented_bytes() -> None:
@@ -345,8 +346,10 @@ def test_fast_opening_is_the_reference_envelope_for_envelope() -> None:
         assert got == want, fields
         accepted += got[0] == "env"
         rejected += got[0] == "rejected"
-    assert fast.accepted == ref.accepted == accepted and fast.rejected == ref.rejected
-    assert accepted > 8_000 and rejected > 8_000
+    assert fast.accepted == ref.accepted == accepted
+    assert fast.rejected == ref.rejected
+    assert accepted > 8_000
+    assert rejected > 8_000
     assert {"replay", "stale-epoch", "bad-body", "bad-sender", "bad-receiver", "future-timestamp"} <= set(fast.rejected)
 
 

@@ -169,7 +169,8 @@ def test_grid_from_scene_inflates_walls_and_things() -> None:
     assert not grid.point_free(0.0, 0.0)
     assert not grid.point_free(0.15 * math.sqrt(2) + R + 0.02, 0.0)  # the rotated box's corner, inflated
     assert grid.point_free(0.6, 0.0)
-    assert not grid.point_free(-1.9, 0.0) and not grid.point_free(0.0, 1.87)  # walls
+    assert not grid.point_free(-1.9, 0.0)
+    assert not grid.point_free(0.0, 1.87)  # walls
     assert grid.point_free(-1.75, 0.0)
     assert not grid.point_free(2.5, 0.0)  # outside the arena
     assert grid.point_free(1.0, 1.0)  # robots are not obstacles by default
@@ -201,11 +202,13 @@ def test_astar_goes_around_a_wall() -> None:
     start, goal = (-1.0, -1.0), (1.0, -1.0)
     raw = astar(grid, start, goal)
     assert raw is not None
-    assert raw[0] == start and raw[-1] == goal
+    assert raw[0] == start
+    assert raw[-1] == goal
     assert max(y for _, y in raw) > 1.0  # through the gap
     assert _path_is_free(raw, grid)
     path = smooth(raw, grid)
-    assert path[0] == start and path[-1] == goal
+    assert path[0] == start
+    assert path[-1] == goal
     assert _path_is_free(path, grid)
     assert len(path) <= MAX_WAYPOINTS
     assert all(math.dist(a, b) <= WAYPOINT_SPACING + 1e-9 for a, b in itertools.pairwise(path))
@@ -231,7 +234,8 @@ def test_astar_starts_from_the_nearest_free_cell_when_the_start_is_occupied() ->
     grid = Grid.from_scene(_wall_scene(), R)
     start = (0.0, -1.0)  # inside the wall
     raw = astar(grid, start, (1.0, -1.0))
-    assert raw is not None and raw[0] == start
+    assert raw is not None
+    assert raw[0] == start
     assert grid.point_free(*raw[1])
     assert _path_is_free(raw[1:], grid)
 
@@ -240,7 +244,8 @@ def test_smooth_limits_waypoints() -> None:
     grid = Grid.from_scene(_empty_scene(), R)
     path = smooth([(-1.8, -1.8), (1.8, 1.8)], grid, max_points=10)
     assert len(path) == 10
-    assert path[0] == (-1.8, -1.8) and path[-1] == (1.8, 1.8)
+    assert path[0] == (-1.8, -1.8)
+    assert path[-1] == (1.8, 1.8)
     assert len(smooth([(-1.8, -1.8), (1.8, 1.8)], grid)) == math.ceil(math.dist((-1.8, -1.8), (1.8, 1.8)) / 0.25) + 1
 
 

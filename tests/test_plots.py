@@ -52,7 +52,8 @@ def sweep_rows(param: str, values: tuple[float, ...], slope: float = 1.0) -> lis
 
 
 def read_png(path: Path) -> np.ndarray:
-    assert path.is_file() and path.stat().st_size > 0
+    assert path.is_file()
+    assert path.stat().st_size > 0
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     assert image is not None, f"cv2 cannot read {path}"
     return image

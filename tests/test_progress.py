@@ -47,7 +47,8 @@ def test_a_search_calls_its_hook_every_so_many_transitions() -> None:
     calls: list[tuple[int, int]] = []
     r = check(load_spec(CORRECTED), robots=6, symmetry=False, progress=lambda s, t: calls.append((s, t)))
     assert [t for _, t in calls] == [EVERY * n for n in range(1, r.transitions // EVERY + 1)]
-    assert all(0 < s <= r.states for s, _ in calls) and calls == sorted(calls)
+    assert all(0 < s <= r.states for s, _ in calls)
+    assert calls == sorted(calls)
 
 
 def test_a_labelled_reporter_names_its_search() -> None:

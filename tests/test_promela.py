@@ -77,7 +77,8 @@ TWO_RECEIVES_UNICAST = doc(
 
 def test_the_model_is_one_proctype_of_d_step_options_with_no_init_step() -> None:
     text = to_promela(FLAWED, 3)
-    assert text.count("proctype") == 1 and "active proctype swarm()" in text
+    assert text.count("proctype") == 1
+    assert "active proctype swarm()" in text
     assert not re.search(r"\binit\b\s*\{", text)
     assert "byte robot[3] = S_idle;" in text
     options = [line.strip() for line in text.splitlines() if line.strip().startswith("::")]
@@ -104,8 +105,10 @@ def test_state_names_that_are_promela_keywords_and_odd_names_are_safe() -> None:
         invariants="name: 'no */ here', at_most: 0, of: [robot]",
     )
     text = to_promela(spec, 2)
-    assert "#define S_do 0" in text and "byte robot[2] = S_do;" in text
-    assert "no * / here" in text and "no */" not in text
+    assert "#define S_do 0" in text
+    assert "byte robot[2] = S_do;" in text
+    assert "no * / here" in text
+    assert "no */" not in text
 
 
 def test_k1_unicast_send_never_fires_and_an_empty_loop_still_parses() -> None:
@@ -126,7 +129,8 @@ def test_flawed_spec_at_k3_has_64_states_a_deadlock_and_a_violation(tmp_path: Pa
     Three robots in path_finding is a deadlock; two there break one-path-finder."""
     r = spin(FLAWED, 3, tmp_path)
     assert (r.states, r.transitions, r.deadlock, r.violation) == (64, 195, True, True)
-    assert r.seconds > 0 and r.memory_mb > 0
+    assert r.seconds > 0
+    assert r.memory_mb > 0
 
 
 @pytest.mark.spin
@@ -231,7 +235,8 @@ def test_a_broken_model_raises_naming_the_command_and_its_output(tmp_path: Path)
     with pytest.raises(SpinError) as err:
         run_spin("active proctype p() { this is not promela }", tmp_path, timeout=60)
     assert isinstance(err.value, RuntimeError)
-    assert "spin -a model.pml" in str(err.value) and "Error: undeclared variable: this" in str(err.value)
+    assert "spin -a model.pml" in str(err.value)
+    assert "Error: undeclared variable: this" in str(err.value)
     assert err.value.kind == "failed"
 
 
@@ -240,7 +245,8 @@ def test_a_broken_model_raises_naming_the_command_and_its_output(tmp_path: Path)
 def test_a_timeout_is_reported_as_such(tmp_path: Path) -> None:
     with pytest.raises(SpinError) as err:
         run_spin(to_promela(FLAWED, 3), tmp_path, timeout=0.01)
-    assert err.value.kind == "timeout" and "timed out" in str(err.value)
+    assert err.value.kind == "timeout"
+    assert "timed out" in str(err.value)
 
 
 @pytest.mark.spin
@@ -248,7 +254,8 @@ def test_a_timeout_is_reported_as_such(tmp_path: Path) -> None:
 def test_running_out_of_memory_is_reported_as_such(tmp_path: Path) -> None:
     with pytest.raises(SpinError) as err:
         run_spin(to_promela(FLAWED, 9), tmp_path, timeout=120, optimize="-O0", memlim_mb=8)
-    assert err.value.kind == "out of memory" and "MEMLIM" in str(err.value)
+    assert err.value.kind == "out of memory"
+    assert "MEMLIM" in str(err.value)
 
 
 @pytest.mark.spin
@@ -302,7 +309,9 @@ def test_specs_without_a_consensus_block_have_no_head() -> None:
     for spec in (FLAWED, UNQUEUED):
         text = to_promela(spec, 3)
         code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
-        assert "head" not in code and "top" not in code and "Consensus" not in text
+        assert "head" not in code
+        assert "top" not in code
+        assert "Consensus" not in text
 
 
 class _Unguarded(ConcreteSystem):

@@ -196,11 +196,13 @@ def test_package_reader_opens_a_closed_file(tmp_path: Path) -> None:
         reader = make_reader(f)
         assert reader.get_header().profile == "swarmrt"
         summary = reader.get_summary()
-        assert summary is not None and summary.statistics is not None
+        assert summary is not None
+        assert summary.statistics is not None
         assert summary.statistics.message_count == 3
         seen = []
         for schema, channel, message in reader.iter_messages():
-            assert schema is not None and schema.encoding == "jsonschema"
+            assert schema is not None
+            assert schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
             seen.append(
                 (channel.topic, json.loads(schema.data)["title"], json.loads(message.data), message.publish_time)
@@ -307,7 +309,8 @@ def test_sigkill_loses_no_reported_record(tmp_path: Path, fsync: bool) -> None:
             proc.wait(timeout=10)
         proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
-    assert len(reported) >= 50 and reported == list(range(len(reported)))
+    assert len(reported) >= 50
+    assert reported == list(range(len(reported)))
     seqs = [record["seq"] for _, record, _ in read_records(path)]
     assert seqs == list(range(len(seqs)))
     # every reported record is there; at most the one written but not yet reported is extra

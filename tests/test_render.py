@@ -104,7 +104,8 @@ def test_goal_zone_is_drawn_on_the_floor() -> None:
 def test_thing_straight_ahead_is_centred_and_left_is_left() -> None:
     centre = (CAM.width - 1) / 2
     ahead = red_columns(render_camera(scene(target(1.2, 0.0)), ORIGIN, CAM))
-    assert ahead.size > 0 and abs((ahead.min() + ahead.max()) / 2 - centre) <= 1.0
+    assert ahead.size > 0
+    assert abs((ahead.min() + ahead.max()) / 2 - centre) <= 1.0
     left = red_columns(render_camera(scene(target(1.2, 0.4)), ORIGIN, CAM))
     right = red_columns(render_camera(scene(target(1.2, -0.4)), ORIGIN, CAM))
     assert left.max() < centre < right.min()
@@ -144,9 +145,11 @@ def test_things_are_shaded_not_flat() -> None:
     img = render_camera(scene(target(0.9, 0.1, theta=0.6), decoy(1, 0.7, -0.3)), ORIGIN, CAM)
     tgt = img[red(img)]
     assert len(np.unique(tgt, axis=0)) > 5
-    assert (tgt[:, 0] > 2 * tgt[:, 1]).all() and (tgt[:, 0] > 2 * tgt[:, 2]).all(), "still red"
+    assert (tgt[:, 0] > 2 * tgt[:, 1]).all(), "still red"
+    assert (tgt[:, 0] > 2 * tgt[:, 2]).all(), "still red"
     green = img[is_colour(img, DECOY_RGBS[1])]
-    assert len(green) > 0 and len(np.unique(green, axis=0)) > 5
+    assert len(green) > 0
+    assert len(np.unique(green, axis=0)) > 5
 
 
 def test_a_decoy_in_between_hides_the_target() -> None:
@@ -189,7 +192,9 @@ def test_partly_in_view_things_are_clipped() -> None:
     half_fov = math.radians(CAM.fov_deg) / 2
     t = target(1.2 * math.cos(half_fov), 1.2 * math.sin(half_fov))  # centred on the left edge
     cols = red_columns(render_camera(scene(t), ORIGIN, CAM))
-    assert cols.size > 3 and cols.min() == 0 and cols.max() < 40
+    assert cols.size > 3
+    assert cols.min() == 0
+    assert cols.max() < 40
 
 
 def test_own_robot_is_excluded() -> None:
@@ -222,10 +227,12 @@ def test_rendering_is_deterministic_and_noise_is_seeded() -> None:
 def test_jpeg_round_trip() -> None:
     img = render_camera(scene(target(1.0, 0.1), decoy(0, 0.8, -0.3), decoy(2, 1.5, 0.5)), ORIGIN, CAM)
     data = encode_frame(img, quality=80)
-    assert isinstance(data, bytes) and data[:2] == b"\xff\xd8"
+    assert isinstance(data, bytes)
+    assert data[:2] == b"\xff\xd8"
     assert len(data) < img.nbytes / 4
     back = decode_frame(data)
-    assert back.shape == img.shape and back.dtype == np.uint8
+    assert back.shape == img.shape
+    assert back.dtype == np.uint8
     assert np.abs(back.astype(float) - img).mean() < 3.0
     # The channels stay in RGB order: the target is still red, and OpenCV itself reads it as BGR.
     r = red(img)
@@ -278,13 +285,15 @@ def test_any_scene_renders(x: float, y: float, heading: float, things: list[tupl
         else:
             made.append(decoy(kind - 1, tx, ty))
     img = render_camera(scene(*made), (x, y, heading), CAM, exclude_robot=0)
-    assert img.shape == (CAM.height, CAM.width, 3) and img.dtype == np.uint8
+    assert img.shape == (CAM.height, CAM.width, 3)
+    assert img.dtype == np.uint8
 
 
 def test_topdown_places_things_where_they_are() -> None:
     for tx, ty, quadrant in ((1.0, 1.0, "NE"), (-1.0, 1.0, "NW"), (-1.0, -1.0, "SW"), (1.0, -1.0, "SE")):
         img = render_topdown(scene(target(tx, ty, 0.3)), 200)
-        assert img.shape == (200, 200, 3) and img.dtype == np.uint8
+        assert img.shape == (200, 200, 3)
+        assert img.dtype == np.uint8
         rows, cols = np.nonzero((img == TARGET_RGB).all(axis=-1))
         assert rows.size > 50
         north, east = rows.mean() < 100, cols.mean() > 100

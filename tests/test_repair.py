@@ -7,9 +7,9 @@ import warnings
 from pathlib import Path
 
 import pytest
+from harness.strategies import dump_spec, specs
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from strategies import dump_spec, specs
 
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import Action, ChannelKind, ConsensusBlock, Spec, SpecWarning, load_spec, parse_spec
@@ -115,7 +115,8 @@ def test_a_violation_needing_two_events_in_a_row_puts_consensus_on_the_last() ->
     assert "consensus on its last event, claim, the one that enters the illegal states" in report.reason
     assert "(spot) lead only into legal states" in report.reason
     result = repair(spec_of(SEQUENCE), max_robots=4)
-    assert result.changed and result.clean
+    assert result.changed
+    assert result.clean
     # the robot that saw something but did not claim yet joins the round too
     assert ("seen", "receive", "sync", "awaiting_plan") in edges(result.spec)
 
@@ -131,8 +132,10 @@ def test_repair_of_the_paper_builds_the_corrected_design() -> None:
     flawed = load_spec(FLAWED)
     result = repair(flawed, max_robots=6)
     spec = result.spec
-    assert result.changed and result.original is flawed
-    assert result.trigger is not None and result.trigger.event == "detect"
+    assert result.changed
+    assert result.original is flawed
+    assert result.trigger is not None
+    assert result.trigger.event == "detect"
     assert spec.name == "paper-corrected"
     assert spec.states == ("idle", "detection", "consensus", "path_finding", "awaiting_path", "path_following")
     assert dict(spec.channels) == {"path": ChannelKind.BROADCAST, "sync": ChannelKind.BROADCAST}
@@ -188,10 +191,13 @@ def test_corrected_is_clean_for_k2_to_6_and_flawed_is_not() -> None:
     assert [r.k for r in result.before] == [2, 3, 4, 5, 6]
     for k, before, after in zip(range(2, 7), result.before, result.after, strict=True):
         bad, good = check(flawed, robots=k), check(corrected, robots=k)
-        assert bad.violations["one-path-finder"] is not None and bad.deadlock is not None
+        assert bad.violations["one-path-finder"] is not None
+        assert bad.deadlock is not None
         assert good.clean, f"corrected fails at k={k}: {good.verdicts()}"
-        assert before == Row.of(bad) and after == Row.of(good)
-        assert not before.clean and after.clean
+        assert before == Row.of(bad)
+        assert after == Row.of(good)
+        assert not before.clean
+        assert after.clean
     assert result.clean
     for k in (2, 3, 4):  # the counter abstraction agrees with the concrete swarm (queue head included)
         assert check(corrected, robots=k, symmetry=False).clean
@@ -208,12 +214,16 @@ def test_the_table_shows_states_and_verdicts_per_k() -> None:
 def test_a_clean_spec_comes_back_unchanged() -> None:
     spec = load_spec(CORRECTED)
     result = repair(spec, max_robots=4)
-    assert not result.changed and result.spec is spec and result.trigger is None
+    assert not result.changed
+    assert result.spec is spec
+    assert result.trigger is None
     assert (
         result.message
         == "paper-corrected passes every check for k=2..4: nothing to repair, the spec is returned unchanged"
     )
-    assert result.before == result.after and result.clean and result.notes == ()
+    assert result.before == result.after
+    assert result.clean
+    assert result.notes == ()
 
 
 def test_new_names_do_not_clash_with_the_specs_own() -> None:
@@ -231,7 +241,9 @@ def test_new_names_do_not_clash_with_the_specs_own() -> None:
 def test_a_unicast_path_cannot_carry_consensus() -> None:
     spec = spec_of(UNICAST)
     report = find_trigger(spec, 3)
-    assert report is not None and report.event == "spot" and report.k == 2
+    assert report is not None
+    assert report.event == "spot"
+    assert report.k == 2
     with pytest.raises(RepairError, match=r"unicast channel 'job'.*'job' must be broadcast"):
         repair(spec, max_robots=3)
 
@@ -334,10 +346,12 @@ def test_repair_of_random_specs_is_valid_or_refused(spec: Spec) -> None:
         return
     assert isinstance(result.spec, Spec)
     if not result.changed:
-        assert result.spec is spec and all(r.clean for r in result.before)
+        assert result.spec is spec
+        assert all(r.clean for r in result.before)
         return
     cons = result.spec.consensus
-    assert cons is not None and result.trigger is not None
+    assert cons is not None
+    assert result.trigger is not None
     assert cons.trigger == result.trigger.event
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SpecWarning)
@@ -404,7 +418,8 @@ def test_races_in_the_papers_shape_are_repaired(case: tuple[Spec, tuple[str, ...
     result = repair(spec, max_robots=3)
     assert result.trigger is not None
     assert (result.trigger.event, result.trigger.chain, result.trigger.k) == (chain[-1], chain, 2)
-    assert result.changed and result.clean, result.table()
+    assert result.changed, result.table()
+    assert result.clean, result.table()
     assert not any(r.clean for r in result.before)
     assert parse_spec(to_yaml(result.spec), file=result.spec.source) == result.spec
 
@@ -416,15 +431,19 @@ def test_corrected_equations_are_eq_3_made_correct() -> None:
     text = corrected_equations(load_spec(CORRECTED))
     lines = text.splitlines()
     assert lines[0] == "R = (l → (d → C ⊓ ¬d → R)) □ (s?s → C_s)"
-    assert lines[1].startswith("C = ") and "s!s → P" in lines[1] and "(s?s → C_s)" in lines[1]
+    assert lines[1].startswith("C = ")
+    assert "s!s → P" in lines[1]
+    assert "(s?s → C_s)" in lines[1]
     assert lines[2:5] == ["P = (c!p → F)", "C_s = (c?p → F)", "F = (t → R)"]
-    assert "C: consensus" in text and "C_s: awaiting_path" in text
+    assert "C: consensus" in text
+    assert "C_s: awaiting_path" in text
 
 
 def test_corrected_equations_never_give_an_event_a_channels_name() -> None:
     result = repair(spec_of(SEQUENCE), max_robots=2)
     text = corrected_equations(result.spec)
-    assert "sp: spot" in text and "cl: claim" in text  # not s or c: those are the channels
+    assert "sp: spot" in text
+    assert "cl: claim" in text  # not s or c: those are the channels
 
 
 def test_repair_errors_are_swarm_errors() -> None:

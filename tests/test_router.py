@@ -113,7 +113,9 @@ def test_bad_arguments_are_one_line_and_exit_2(
 ) -> None:
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("swarmrt router: error: ") and expected in err[0], err
+    assert len(err) == 1, err
+    assert err[0].startswith("swarmrt router: error: "), err
+    assert expected in err[0], err
 
 
 def test_tls_entries_check_their_inputs(tmp_path: Path) -> None:
@@ -348,7 +350,9 @@ def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     text = subprocess.run(
         ["openssl", "x509", "-in", str(out / "router.crt"), "-noout", "-text"], capture_output=True, text=True
     ).stdout
-    assert "DNS:router" in text and "DNS:localhost" in text and "IP Address:127.0.0.1" in text
+    assert "DNS:router" in text
+    assert "DNS:localhost" in text
+    assert "IP Address:127.0.0.1" in text
     verify = subprocess.run(["openssl", "verify", "-CAfile", str(out / "ca.crt"), str(out / "robot-0.crt")])
     assert verify.returncode == 0
     ca = (out / "ca.crt").read_bytes()

@@ -93,7 +93,8 @@ def test_shipped_loss_bursts_expands() -> None:
         ("burst.1", 9.0, 3.0, 0.5),
         ("burst.2", 15.0, 3.0, 0.5),
     ]
-    assert sc.checks.live_within_s == 12 and sc.checks.min_rounds == 2
+    assert sc.checks.live_within_s == 12
+    assert sc.checks.min_rounds == 2
 
 
 def test_shipped_master_killed_after_sync_plays() -> None:
@@ -103,7 +104,8 @@ def test_shipped_master_killed_after_sync_plays() -> None:
     tl.saw(3.5, 1, "path_finding")
     fired = run(tl, grid(3.5, 10))
     assert [(t, a.do, a.robot) for t, a in fired] == [(3.5, "kill", 1), (6.5, "restart", 1)]
-    assert tl.done() and tl.waiting() == []
+    assert tl.done()
+    assert tl.waiting() == []
     assert tl.last_fault_end == pytest.approx(6.5)
 
 
@@ -149,8 +151,11 @@ def test_each_action_parses(step: dict[str, Any], args: dict[str, Any], for_s: f
     assert s.at == 4.0
     assert dict(s.args) == args
     assert s.for_s == for_s
-    assert s.id == "s0" and s.origin == "steps" and s.index == 0
-    assert s.when_state is None and s.after == 0.0
+    assert s.id == "s0"
+    assert s.origin == "steps"
+    assert s.index == 0
+    assert s.when_state is None
+    assert s.after == 0.0
 
 
 def test_every_action_is_covered() -> None:
@@ -218,7 +223,8 @@ def test_bad_probability_names_the_key() -> None:
 )
 def test_delay_jitter_forms(ms: str, base: float, jitter: float) -> None:
     s = only({"do": "delay", "ms": ms})
-    assert s.args["ms"] == base and s.args["jitter"] == jitter
+    assert s.args["ms"] == base
+    assert s.args["jitter"] == jitter
 
 
 @pytest.mark.parametrize("ms", ["fast", "200±", -5, True, "700000"])
@@ -287,14 +293,17 @@ def test_bad_repeat(repeat: object, path: str) -> None:
 
 def test_when_any_robot() -> None:
     s = only({"at": 2, "when": {"enters": "path_finding"}, "do": "kill", "robot": "$robot", "for": 3, "after": 0.5})
-    assert s.when_state == "path_finding" and s.when_robot is None
-    assert s.args["robot"] == "$robot" and s.after == 0.5
+    assert s.when_state == "path_finding"
+    assert s.when_robot is None
+    assert s.args["robot"] == "$robot"
+    assert s.after == 0.5
     assert "when any robot enters path_finding (+0.5 s)" in s.describe()
 
 
 def test_when_one_robot() -> None:
     s = only({"at": 2, "when": {"enters": "consensus", "robot": 1}, "do": "partition", "isolate": "$robot"})
-    assert s.when_state == "consensus" and s.when_robot == 1
+    assert s.when_state == "consensus"
+    assert s.when_robot == 1
     assert s.args["isolate"] == "$robot"
     assert "when robot 1 enters consensus" in s.describe()
 
@@ -437,9 +446,12 @@ def test_top_level_defaults_and_values() -> None:
         },
         "some/dir/my-test.yaml",
     )
-    assert sc.name == "my-test" and sc.about == "a" and sc.path == "some/dir/my-test.yaml"
+    assert sc.name == "my-test"
+    assert sc.about == "a"
+    assert sc.path == "some/dir/my-test.yaml"
     assert dict(sc.swarm) == {"robots": 4, "seed": 2}
-    assert sc.checks.live_within_s == 9.0 and sc.checks.min_rounds == 3
+    assert sc.checks.live_within_s == 9.0
+    assert sc.checks.min_rounds == 3
     assert sc.nemesis is None
     assert parse_scenario({"steps": [{"do": "heal"}]}).checks.live_within_s is None
 
@@ -455,7 +467,8 @@ def test_load_invalid_yaml(tmp_path: Path) -> None:
     with pytest.raises(SpecError) as ei:
         load_scenario(p)
     msg = str(ei.value)
-    assert str(p) in msg and "not valid YAML" in msg
+    assert str(p) in msg
+    assert "not valid YAML" in msg
     assert re.search(r"line \d+ column \d+", msg), msg
 
 
@@ -477,7 +490,8 @@ def test_load_names_file_in_key_path(tmp_path: Path) -> None:
         load_scenario(p)
     p.write_text("steps:\n  - {at: 1, do: kill, robot: 0, for: 2}\n")
     sc = load_scenario(p)
-    assert sc.name == "s" and sc.steps[0].for_s == 2.0
+    assert sc.name == "s"
+    assert sc.steps[0].for_s == 2.0
 
 
 # --------------------------------------------------------------------------- robots against the swarm
@@ -500,7 +514,9 @@ def test_robot_out_of_range(step: dict[str, Any], key: str, robot: str) -> None:
         with pytest.raises(SpecError) as ei:
             check()
         msg = str(ei.value)
-        assert key in msg and robot in msg and "swarm of 3" in msg, msg
+        assert key in msg, msg
+        assert robot in msg, msg
+        assert "swarm of 3" in msg, msg
     assert one(step).with_robots(10) is not None
 
 
@@ -528,7 +544,8 @@ NEM = {"seed": 7, "start": 5, "until": 60, "gap": [1, 4], "max_for": 3}
 def test_nemesis_is_deterministic() -> None:
     a = nemesis_steps(dict(NEM))
     b = nemesis_steps(dict(NEM))
-    assert a == b and len(a) >= 5
+    assert a == b
+    assert len(a) >= 5
     assert parse_scenario({"nemesis": dict(NEM)}).steps == tuple(nemesis_steps(dict(NEM), "scenario.nemesis"))
 
 
@@ -561,7 +578,8 @@ def test_nemesis_properties(seed: int, block: dict[str, Any], robots: int) -> No
         assert s.origin == "nemesis"
         assert s.do in kinds
         assert start <= s.at < until, s
-        assert s.for_s is not None and 0 < s.for_s <= max_for, s
+        assert s.for_s is not None, s
+        assert 0 < s.for_s <= max_for, s
         if prev_end is not None:
             assert s.at > prev_end, (s, prev_end)
         prev_end = s.at + s.for_s
@@ -571,7 +589,8 @@ def test_nemesis_properties(seed: int, block: dict[str, Any], robots: int) -> No
         if s.do in ("loss", "dup", "reorder"):
             assert 0 < s.args["p"] <= 0.9
         if s.do == "delay":
-            assert s.args["ms"] > 0 and s.args["jitter"] >= 0
+            assert s.args["ms"] > 0
+            assert s.args["jitter"] >= 0
         if s.do == "skew":
             assert set(s.args) == {"robot", "ms"}
         if s.do == "partition":
@@ -597,7 +616,8 @@ def test_nemesis_only_listed_kinds_each_appear() -> None:
 
 def test_nemesis_defaults() -> None:
     steps = nemesis_steps({})
-    assert steps and all(5 <= s.at < 35 and s.for_s <= 4 for s in steps)
+    assert steps
+    assert all(5 <= s.at < 35 and s.for_s <= 4 for s in steps)
     assert nemesis_steps({"seed": 0}) == steps
 
 
@@ -639,8 +659,10 @@ def test_nemesis_bad_key_in_scenario_names_path() -> None:
 
 def test_nemesis_and_steps_together() -> None:
     sc = parse_scenario({"steps": [{"id": "first", "at": 1, "do": "kill", "robot": 0}], "nemesis": {"seed": 2}})
-    assert sc.steps[0].id == "first" and sc.steps[0].origin == "steps"
-    assert all(s.origin == "nemesis" for s in sc.steps[1:]) and len(sc.steps) > 1
+    assert sc.steps[0].id == "first"
+    assert sc.steps[0].origin == "steps"
+    assert all(s.origin == "nemesis" for s in sc.steps[1:])
+    assert len(sc.steps) > 1
     bad({"steps": [{"id": "n0", "do": "heal"}], "nemesis": {"seed": 2}}, "n0 used twice")
 
 
@@ -668,14 +690,22 @@ def timeline(*steps: dict[str, Any], robots: int = 3) -> Timeline:
 
 def test_plain_step_fires_once_at_its_time() -> None:
     tl = timeline({"id": "k", "at": 5, "do": "kill", "robot": 1})
-    assert not tl.done() and [s.id for s in tl.waiting()] == ["k"]
-    assert tl.due(0) == [] and tl.due(4.99) == []
+    assert not tl.done()
+    assert [s.id for s in tl.waiting()] == ["k"]
+    assert tl.due(0) == []
+    assert tl.due(4.99) == []
     fired = run(tl, grid(5, 20, 0.5))
     assert len(fired) == 1
     t, a = fired[0]
-    assert t == 5 and a.do == "kill" and a.robot == 1 and a.item is None and a.for_s is None
-    assert a.bound_robot is None and a.step.id == "k"
-    assert tl.done() and tl.waiting() == []
+    assert t == 5
+    assert a.do == "kill"
+    assert a.robot == 1
+    assert a.item is None
+    assert a.for_s is None
+    assert a.bound_robot is None
+    assert a.step.id == "k"
+    assert tl.done()
+    assert tl.waiting() == []
     assert [x for _, x in tl.fired] == [a]
     assert tl.last_fault_end == 5.0
     assert a.describe() == "kill robot 1"
@@ -684,10 +714,12 @@ def test_plain_step_fires_once_at_its_time() -> None:
 def test_late_tick_fires_at_that_tick() -> None:
     tl = timeline({"at": 5, "do": "stop", "robot": 0, "for": 2})
     (a,) = tl.due(6)
-    assert a.do == "stop" and a.for_s == 2
+    assert a.do == "stop"
+    assert a.for_s == 2
     assert tl.due(7.9) == []
     (u,) = tl.due(8)
-    assert u.do == "cont" and u.robot == 0
+    assert u.do == "cont"
+    assert u.robot == 0
     assert tl.last_fault_end == 8.0
 
 
@@ -713,7 +745,9 @@ def test_when_step_waits_for_at_and_transition() -> None:
     fired = run(tl, grid(6.25, 12))
     assert len(fired) == 1
     t, a = fired[0]
-    assert t == 6.25 and a.robot == 2 and a.bound_robot == 2
+    assert t == 6.25
+    assert a.robot == 2
+    assert a.bound_robot == 2
     assert tl.done()
 
 
@@ -727,7 +761,8 @@ def test_when_at_boundary_counts() -> None:
 def test_when_after_adds_delay() -> None:
     tl = timeline({"at": 2, "after": 1.5, "when": {"enters": "s"}, "do": "stop", "robot": "$robot", "for": 1})
     tl.saw(4, 2, "s")
-    assert tl.due(4) == [] and tl.due(5.4) == []
+    assert tl.due(4) == []
+    assert tl.due(5.4) == []
     (a,) = tl.due(5.5)
     assert (a.do, a.robot) == ("stop", 2)
     assert tl.due(6.4) == []
@@ -743,14 +778,16 @@ def test_when_robot_restricts_the_match() -> None:
     assert run(tl, grid(0, 4)) == []
     tl.saw(5, 1, "s")
     (a,) = tl.due(5)
-    assert a.robot == 1 and a.bound_robot == 1
+    assert a.robot == 1
+    assert a.bound_robot == 1
 
 
 def test_when_step_with_fixed_robot() -> None:
     tl = timeline({"at": 1, "when": {"enters": "s"}, "do": "kill", "robot": 0})
     tl.saw(3, 2, "s")
     (a,) = tl.due(3)
-    assert a.robot == 0 and a.bound_robot == 2
+    assert a.robot == 0
+    assert a.bound_robot == 2
 
 
 def test_when_partition_isolates_bound_robot() -> None:
@@ -760,11 +797,14 @@ def test_when_partition_isolates_bound_robot() -> None:
     )
     tl.saw(3, 2, "path_finding")
     (a,) = tl.due(3)
-    assert a.do == "partition" and a.bound_robot == 2
+    assert a.do == "partition"
+    assert a.bound_robot == 2
     assert isinstance(a.item, Fault)
-    assert a.item.kind == "partition" and a.item.id == "iso"
+    assert a.item.kind == "partition"
+    assert a.item.id == "iso"
     assert a.item.groups == (frozenset({2}), frozenset({0, 1, 3}))
-    assert a.item.for_s == 8 and a.for_s == 8
+    assert a.item.for_s == 8
+    assert a.for_s == 8
     assert tl.last_fault_end == 11
     assert tl.done()  # network faults end by themselves at the robots
 
@@ -774,7 +814,10 @@ def test_when_skew_binds_robot() -> None:
     tl.saw(1, 1, "s")
     (a,) = tl.due(1)
     assert isinstance(a.item, Fault)
-    assert a.item.kind == "skew" and a.item.robots == frozenset({1}) and a.item.ms == -250 and a.item.for_s == 4
+    assert a.item.kind == "skew"
+    assert a.item.robots == frozenset({1})
+    assert a.item.ms == -250
+    assert a.item.for_s == 4
 
 
 def test_kill_for_schedules_restart() -> None:
@@ -782,7 +825,8 @@ def test_kill_for_schedules_restart() -> None:
     tl.saw(4, 1, "consensus")
     fired = run(tl, grid(0, 12))
     assert [(t, a.do, a.robot) for t, a in fired] == [(4, "kill", 1), (7, "restart", 1)]
-    assert fired[0][1].for_s == 3 and fired[0][1].describe() == "kill robot 1 for 3 s"
+    assert fired[0][1].for_s == 3
+    assert fired[0][1].describe() == "kill robot 1 for 3 s"
     assert fired[1][1].step is fired[0][1].step
     assert tl.done()
 
@@ -790,8 +834,10 @@ def test_kill_for_schedules_restart() -> None:
 def test_stop_for_schedules_cont_and_done_waits_for_it() -> None:
     tl = timeline({"at": 1, "do": "stop", "robot": 2, "for": 5})
     (a,) = tl.due(1)
-    assert a.do == "stop" and a.robot == 2
-    assert not tl.done() and tl.waiting() == []
+    assert a.do == "stop"
+    assert a.robot == 2
+    assert not tl.done()
+    assert tl.waiting() == []
     assert tl.due(5.9) == []
     (u,) = tl.due(6)
     assert (u.do, u.robot) == ("cont", 2)
@@ -839,7 +885,10 @@ def test_repeated_network_fault_ids_and_end() -> None:
 def test_pause_world_action() -> None:
     tl = timeline({"at": 4, "do": "pause-world", "for": 2.5})
     (a,) = tl.due(4)
-    assert a.do == "pause-world" and a.for_s == 2.5 and a.robot is None and a.item is None
+    assert a.do == "pause-world"
+    assert a.for_s == 2.5
+    assert a.robot is None
+    assert a.item is None
     assert tl.last_fault_end == 6.5
     assert tl.done()
 

@@ -53,12 +53,15 @@ def test_the_shares_add_up_to_the_one_search_in_this_process_and_in_workers() ->
     here = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=1)
     apart = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=2)
     for r in (here, apart):
-        assert r.clean and r.extra["complete"] and r.verdicts() == one.verdicts()
+        assert r.clean
+        assert r.extra["complete"]
+        assert r.verdicts() == one.verdicts()
         assert (r.states, r.transitions) == (one.states, one.transitions)
         assert [s["crashes"] for s in r.extra["shares"]] == [[1, 0], [0, 1]]
         assert sum(s["states"] for s in r.extra["shares"]) == r.states + 1  # the root, in both
         assert r.extra["network"] == one.extra["network"]
-    assert here.extra["jobs"] == 1 and apart.extra["jobs"] == 2
+    assert here.extra["jobs"] == 1
+    assert apart.extra["jobs"] == 2
 
     def counts(r: CheckResult) -> list[dict[str, object]]:
         return [{key: v for key, v in s.items() if key != "seconds"} for s in r.extra["shares"]]
@@ -71,7 +74,8 @@ def test_a_counterexample_comes_back_from_the_worker_that_found_it() -> None:
     spec = load_spec(CORRECTED)
     broken = AsyncOptions(pool=True, crash=1, rounds=1, variant=Variant.ACK_TWICE, max_states=500)
     apart = check_shares(spec, robots=2, options=broken, jobs=2)
-    assert not apart.clean and not apart.extra["complete"]  # each share's search stopped at 500 states
+    assert not apart.clean
+    assert not apart.extra["complete"]  # each share's search stopped at 500 states
     assert apart.violations[ONE_MASTER] is not None
     found = [tuple(s["crashes"]) for s in apart.extra["shares"] if not s["clean"]]
     for name, cx in apart.violations.items():
@@ -109,20 +113,25 @@ def test_check_jobs_on_the_command_line() -> None:
     split = swarmrt(*base, "--jobs", "2", "--progress", "0.01")
     assert split.returncode == 0, split.stdout + split.stderr
     assert "one search per way of sharing out the crashes, 2 at a time in separate processes:" in split.stdout
-    assert "    only robot 0 1x may crash: " in split.stdout and "    only robot 1 1x may crash: " in split.stdout
+    assert "    only robot 0 1x may crash: " in split.stdout
+    assert "    only robot 1 1x may crash: " in split.stdout
     labels = {line.split(": searching: ")[0] for line in split.stderr.splitlines()}
     assert labels == {"only robot 0 1x may crash", "only robot 1 1x may crash"}, split.stderr
     as_json = json.loads(swarmrt(*base, "--jobs", "2", "--json").stdout)
     alone = json.loads(swarmrt(*base, "--json").stdout)
     assert (as_json["states"], as_json["transitions"]) == (alone["states"], alone["transitions"])
-    assert as_json["clean"] and alone["clean"]
-    assert [s["crashes"] for s in as_json["shares"]] == [[1, 0], [0, 1]] and "shares" not in alone
+    assert as_json["clean"]
+    assert alone["clean"]
+    assert [s["crashes"] for s in as_json["shares"]] == [[1, 0], [0, 1]]
+    assert "shares" not in alone
     for flags, needs in (
         (("--pool",), "--jobs 2 needs --pool and --crash"),
         (("--crash", "1"), "--jobs 2 needs --pool and --crash"),
     ):
         bad = swarmrt("check", CORRECTED, "--semantics", "async", "-k", "2", *flags, "--jobs", "2")
-        assert bad.returncode == 2 and needs in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+        assert bad.returncode == 2, bad.stderr
+        assert needs in bad.stderr, bad.stderr
+        assert "Traceback" not in bad.stderr, bad.stderr
     assert "--jobs needs --semantics async" in swarmrt("check", CORRECTED, "--jobs", "2").stderr
     assert swarmrt(*base, "--jobs", "0").returncode == 2
 
@@ -178,7 +187,8 @@ def test_ctrl_c_stops_every_worker() -> None:
     proc, workers = _split_search_started()
     out, err = _stopped(proc, workers, lambda: proc.send_signal(signal.SIGINT))
     assert proc.returncode == 130, err
-    assert "interrupted: the search stopped" in err and "Traceback" not in err, err
+    assert "interrupted: the search stopped" in err, err
+    assert "Traceback" not in err, err
     assert out == ""
 
 
@@ -189,5 +199,7 @@ def test_a_worker_killed_is_an_error_and_the_others_stop() -> None:
     assert len(searching) == 2, workers  # not multiprocessing's resource tracker
     out, err = _stopped(proc, workers, lambda: os.kill(searching[0], signal.SIGKILL))
     assert proc.returncode == 2, err
-    assert "swarmrt: error: the search where only robot " in err and "(exit code -9" in err, err
-    assert "Traceback" not in err and out == "", err
+    assert "swarmrt: error: the search where only robot " in err, err
+    assert "(exit code -9" in err, err
+    assert "Traceback" not in err, err
+    assert out == "", err

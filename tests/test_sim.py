@@ -209,7 +209,9 @@ def test_kill_with_for_crashes_then_restarts_the_robot(corrected: Spec, physical
     assert [b["restarts"] for b in boots] == [0, 1]
     seen = {v["verdict"] for v in kinds(r, "verdict") if 1 in v["robots"]}
     assert {"crash", "rejoin", "resynced"} <= seen, seen
-    assert r.summary["crashes"] == 1 and r.summary["rejoins"] == 1 and r.summary["resyncs"] == 1
+    assert r.summary["crashes"] == 1
+    assert r.summary["rejoins"] == 1
+    assert r.summary["resyncs"] == 1
     assert r.safe
     # the restarted robot runs again
     assert any(e["robot"] == 1 and e["t"] > t_boot1 and e["label"] != "boot" for e in kinds(r, "transition"))
@@ -277,8 +279,11 @@ def test_event_log_has_transitions_faults_verdicts_in_time_order(corrected: Spec
 def test_result_fields(corrected: Spec, physical: Profile) -> None:
     r = Sim(corrected, physical, seed=2).play(None, 15)
     assert (r.seed, r.design, r.substrate, r.robots, r.variant) == (2, corrected.name, "physical", 3, "correct")
-    assert r.sim_s == 15 and r.wall_s > 0 and r.speedup == pytest.approx(15 / r.wall_s)
-    assert r.last_fault_end_s == 0.0 and r.unfired == []
+    assert r.sim_s == 15
+    assert r.wall_s > 0
+    assert r.speedup == pytest.approx(15 / r.wall_s)
+    assert r.last_fault_end_s == 0.0
+    assert r.unfired == []
     assert r.summary["rounds_completed"] >= 1
     assert r.live_after(0.0, 15.0)
     assert not r.live_after(15.0, 5.0)
@@ -287,7 +292,9 @@ def test_result_fields(corrected: Spec, physical: Profile) -> None:
 def test_simulation_substrate_and_other_swarm_sizes(corrected: Spec) -> None:
     sim_profile = load_profile("simulation", corrected)
     r = Sim(corrected, sim_profile, seed=5).play(mixed(), 30)
-    assert r.substrate == "simulation" and r.safe and r.summary["rounds_completed"] >= 1
+    assert r.substrate == "simulation"
+    assert r.safe
+    assert r.summary["rounds_completed"] >= 1
     physical = load_profile("physical", corrected)
     for k in (2, 5):
         sc = parse_scenario(
@@ -300,7 +307,9 @@ def test_simulation_substrate_and_other_swarm_sizes(corrected: Spec) -> None:
             }
         )
         r = Sim(corrected, physical, robots=k, seed=5).play(sc, 30)
-        assert r.robots == k and r.safe and r.summary["rounds_completed"] >= 1, (k, r.summary)
+        assert r.robots == k, (k, r.summary)
+        assert r.safe, (k, r.summary)
+        assert r.summary["rounds_completed"] >= 1, (k, r.summary)
 
 
 # --------------------------------------------------------------------------- the world

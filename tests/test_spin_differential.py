@@ -18,9 +18,9 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from harness.strategies import dump_spec, specs
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from strategies import dump_spec, specs
 
 from swarmrt.core.spec import Action, ChannelKind, Spec, load_spec
 from swarmrt.verify.checker import check

@@ -106,7 +106,8 @@ def test_wilson_edges_are_exact() -> None:
     # a wider z widens the interval
     _, lo90, hi90 = wilson(5, 10, z=1.6448536269514722)
     _, lo95, hi95 = wilson(5, 10)
-    assert lo95 < lo90 and hi90 < hi95
+    assert lo95 < lo90
+    assert hi90 < hi95
 
 
 @pytest.mark.parametrize(
@@ -139,7 +140,8 @@ def test_wilson_properties(sn: tuple[int, int]) -> None:
     # one more success moves both ends up (or keeps them at the bound)
     if s < n:
         _, low_up, high_up = wilson(s + 1, n)
-        assert low_up > low and high_up >= high
+        assert low_up > low
+        assert high_up >= high
 
 
 # --------------------------------------------------------------------------- Welford
@@ -170,7 +172,9 @@ def test_merge_equals_concatenation(a: list[float], b: list[float]) -> None:
     assert (left, right) == before  # merge leaves its operands alone
     # and from (n, mean, std) summaries, as trials report them
     again = Running.from_stats(*left.as_tuple()).merge(Running.from_stats(*right.as_tuple()))
-    assert again.n == whole.n and close(again.mean, whole.mean) and close(again.std, whole.std)
+    assert again.n == whole.n
+    assert close(again.mean, whole.mean)
+    assert close(again.std, whole.std)
 
 
 def test_running_rejects_non_finite_and_bad_summaries() -> None:
@@ -250,7 +254,8 @@ def test_timing_table_groups_and_paper() -> None:
     assert (sim.paper_mean_ms, sim.paper_delta_ms) == (10.0, 1.0)
     assert sim.rel_error == pytest.approx((32.0 / 3 - 10.0) / 10.0)
     assert phys.rel_error == pytest.approx(0.15)  # signed: measured 23 vs paper 20
-    assert zero.paper_mean_ms == 0.0 and zero.rel_error is None  # no relative error against 0
+    assert zero.paper_mean_ms == 0.0
+    assert zero.rel_error is None  # no relative error against 0
     assert (unknown.paper_mean_ms, unknown.paper_delta_ms, unknown.rel_error) == (None, None, None)
     assert all(r.paper_mean_ms is None for r in timing_table(results))
 
@@ -290,7 +295,8 @@ def test_incidence_by_design_and_substrate() -> None:
         ("flawed", "physical", 10, 7, 7),
     ]
     for r in rows:
-        assert r.engine == ANY and r.params == {}
+        assert r.engine == ANY
+        assert r.params == {}
         assert (r.estimate, r.low, r.high) == wilson(r.illegal_trials, r.trials)
     assert rows[0].high == pytest.approx(0.2775, abs=5e-5)
 

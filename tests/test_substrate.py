@@ -91,8 +91,10 @@ def _wifi(**kw: float) -> Profile:
 def test_builtin_profiles_match_the_dataclass_defaults(corrected: Spec) -> None:
     sim = load_profile("simulation", corrected)
     phy = load_profile("physical", corrected)
-    assert sim.link == IrLink() and isinstance(sim.link, IrLink)
-    assert phy.link == WifiLink() and isinstance(phy.link, WifiLink)
+    assert sim.link == IrLink()
+    assert isinstance(sim.link, IrLink)
+    assert phy.link == WifiLink()
+    assert isinstance(phy.link, WifiLink)
     assert (sim.name, sim.substrate, sim.speed) == ("simulation", "simulation", 1.0)
     assert (phy.name, phy.substrate, phy.speed) == ("physical", "physical", 1.0)
     # the timing rows come from the spec, unchanged
@@ -107,9 +109,16 @@ def test_builtin_profiles_match_the_dataclass_defaults(corrected: Spec) -> None:
 def test_describe_is_one_line(corrected: Spec) -> None:
     sim = describe(load_profile("simulation", corrected, ["loss=0.1", "speed=4"]))
     phy = describe(load_profile("physical", corrected))
-    assert "\n" not in sim and "\n" not in phy
-    assert sim.startswith("simulation") and "IR" in sim and "loss 10.0%" in sim and "x4" in sim
-    assert phy.startswith("physical") and "WiFi" in phy and "4 ms" in phy and "3 timing rows" in phy
+    assert "\n" not in sim
+    assert "\n" not in phy
+    assert sim.startswith("simulation")
+    assert "IR" in sim
+    assert "loss 10.0%" in sim
+    assert "x4" in sim
+    assert phy.startswith("physical")
+    assert "WiFi" in phy
+    assert "4 ms" in phy
+    assert "3 timing rows" in phy
 
 
 # --------------------------------------------------------------------------- IR link
@@ -131,7 +140,8 @@ def test_ir_bernoulli_loss_rate() -> None:
     n = 20_000
     lost = sum(sub.arrival(1, 40, i * 0.01) is None for i in range(n))
     assert abs(lost / n - 0.1) < 0.01
-    assert sub.stats.lost["loss"] == lost and sub.stats.lost["burst"] == 0
+    assert sub.stats.lost["loss"] == lost
+    assert sub.stats.lost["burst"] == 0
     assert sub.stats.delivered == n - lost
     assert sub.stats.as_dict()["lost_total"] == lost
 
@@ -149,7 +159,8 @@ def test_gilbert_elliott_long_run_loss_and_burst_length(p_gb: float, p_bg: float
     expected = pi_bad * l_bad + (1 - pi_bad) * l_good
     assert link.loss_rate == pytest.approx(expected)
     assert abs(sum(lost) / n - expected) < 0.012
-    assert sub.stats.lost["burst"] == sum(lost) and sub.stats.lost["loss"] == 0
+    assert sub.stats.lost["burst"] == sum(lost)
+    assert sub.stats.lost["loss"] == 0
     if l_good == 0.0 and l_bad == 1.0:  # then a burst of losses is exactly a sojourn in the bad state
         bursts: list[int] = []
         run = 0
@@ -192,7 +203,9 @@ def test_ir_fifo_per_link_and_links_independent() -> None:
     big = sub.arrival(1, 10_000, 0.0)  # ~0.87 s on the wire
     small_same = sub.arrival(1, 1, 0.001)  # same link: may not overtake
     small_other = sub.arrival(2, 1, 0.001)  # another sender: not held by link 1
-    assert big is not None and small_same is not None and small_other is not None
+    assert big is not None
+    assert small_same is not None
+    assert small_other is not None
     assert big == pytest.approx(0.0005 + 100_000 / 115200)
     assert small_same == big
     assert small_other == pytest.approx(0.001 + 0.0005 + 10 / 115200)
@@ -236,7 +249,8 @@ def test_wifi_base_delay_has_the_configured_median_and_std() -> None:
     assert abs(np.std(d) / 0.002 - 1) < 0.05
     assert d.min() > 0
     stats = sub.stats.as_dict()["delay"]
-    assert stats["count"] == n and stats["mean"] == pytest.approx(float(np.mean(d)), rel=1e-6)
+    assert stats["count"] == n
+    assert stats["mean"] == pytest.approx(float(np.mean(d)), rel=1e-6)
 
 
 def test_wifi_delay_median_p99_mean_match_the_configured_tail() -> None:
@@ -289,7 +303,8 @@ def test_wifi_fifo_per_link_under_jitter() -> None:
     for i in range(5000):
         src = 1 + i % 2
         a = sub.arrival(src, 10, i * 0.001)
-        assert a is not None and a >= i * 0.001
+        assert a is not None
+        assert a >= i * 0.001
         per_src[src].append(a)
     for seq in per_src.values():
         assert all(x <= y for x, y in itertools.pairwise(seq))
@@ -343,10 +358,13 @@ def test_speed_divides_every_duration() -> None:
     fast = Substrate(Profile("t", IrLink(), timing, speed=2.0), seed=4, me=1)
     for _ in range(200):
         d1, d2 = slow.dwell("a", "b"), fast.dwell("a", "b")
-        assert d1 is not None and d2 is not None
+        assert d1 is not None
+        assert d2 is not None
         assert d2 == pytest.approx(d1 / 2, rel=1e-12)
     a1, a2 = slow.arrival(0, 500, 0.0), fast.arrival(0, 500, 0.0)
-    assert a1 is not None and a2 is not None and a2 == pytest.approx(a1 / 2, rel=1e-12)
+    assert a1 is not None
+    assert a2 is not None
+    assert a2 == pytest.approx(a1 / 2, rel=1e-12)
     # WiFi: delays, tails and the stall schedule all scale, so the whole time line is a time-lapse
     wl = WifiLink(stall_rate_hz=1.0, stall_s=0.3, tail_prob=0.1)
     w1 = Substrate(Profile("t", wl, {}, speed=1.0), seed=4, me=1)
@@ -354,10 +372,12 @@ def test_speed_divides_every_duration() -> None:
     for i in range(3000):
         t = i * 0.01
         b1, b3 = w1.arrival(2, 50, t), w3.arrival(2, 50, t / 3)
-        assert b1 is not None and b3 is not None
+        assert b1 is not None
+        assert b3 is not None
         assert b3 == pytest.approx(b1 / 3, rel=1e-9)
     held = w1.stats.held
-    assert held > 0 and w3.stats.held == held
+    assert held > 0
+    assert w3.stats.held == held
 
 
 def _trace(sub: Substrate, with_traffic: bool = True) -> tuple[list[float | None], list[float | None]]:
@@ -403,14 +423,17 @@ def test_profile_file_overrides_spec_rows_and_flags_override_both(tmp_path: Path
         "speed: 2\n"
     )
     p = load_profile(str(f), corrected)
-    assert p.name == "lab" and p.substrate == "physical" and p.speed == 2.0
+    assert p.name == "lab"
+    assert p.substrate == "physical"
+    assert p.speed == 2.0
     assert p.link == WifiLink(latency_s=0.01, stall_rate_hz=0.0)
     assert p.timing["detection->idle"] == (500.0, 50.0)
     assert p.timing["consensus->path_finding"] == (99.0, 9.0)
     assert p.timing["detection->consensus"] == corrected.timing["physical"]["detection->consensus"]  # the base
     q = load_profile(str(f), corrected, ["jitter_s=0.005", "speed=4", "timing.detection->idle=100,5"])
     assert q.link == WifiLink(latency_s=0.01, jitter_s=0.005, stall_rate_hz=0.0)
-    assert q.speed == 4.0 and q.timing["detection->idle"] == (100.0, 5.0)
+    assert q.speed == 4.0
+    assert q.timing["detection->idle"] == (100.0, 5.0)
     s = load_profile("simulation", corrected, ["loss=0.1", "cone_deg=90", "baud=9600"])
     assert s.link == IrLink(loss=0.1, cone_deg=90.0, baud=9600)
 

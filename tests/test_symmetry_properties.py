@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from harness.runs import assert_valid_run
+from harness.strategies import specs
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from strategies import specs
-from test_checker import assert_valid_run
 
 from swarmrt.core.spec import Spec
 from swarmrt.verify.checker import check

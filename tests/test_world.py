@@ -139,7 +139,8 @@ def test_placement_is_seeded_and_nothing_overlaps():
         things += [(*p[:2], c.decoy_radius) for p in w.decoy_poses()]
         things.append((*w.target_pose()[:2], c.target_half * math.sqrt(2)))
         for i, (x, y, r) in enumerate(things):
-            assert abs(x) + r <= c.half and abs(y) + r <= c.half
+            assert abs(x) + r <= c.half
+            assert abs(y) + r <= c.half
             for x2, y2, r2 in things[i + 1 :]:
                 assert math.hypot(x - x2, y - y2) > r + r2
         tx, ty, _ = w.target_pose()
@@ -160,9 +161,11 @@ def test_walls_hold_the_robots_in(drive):
         w.step(cmds)
         if step % 20 == 0:
             for x, y, _ in w.poses().values():
-                assert abs(x) <= c.half - c.robot_radius + 0.01 and abs(y) <= c.half - c.robot_radius + 0.01
+                assert abs(x) <= c.half - c.robot_radius + 0.01
+                assert abs(y) <= c.half - c.robot_radius + 0.01
     for x, y, _ in [w.target_pose(), *w.decoy_poses()]:
-        assert abs(x) < c.half and abs(y) < c.half
+        assert abs(x) < c.half
+        assert abs(y) < c.half
 
 
 def test_diff_drive_moves_along_the_heading_at_the_commanded_speed_and_turns_at_r_minus_l_over_the_base():
@@ -197,7 +200,8 @@ def test_omni_strafes_in_the_robot_frame_and_yaw_rate_is_clamped():
     for _ in range(61):
         w.step({0: Command("omni", 0.0, 0.3, 0.0)})
     x, y, th = w.poses()[0]
-    assert x == pytest.approx(-0.3, rel=0.01) and y == pytest.approx(-0.5, abs=1e-6)
+    assert x == pytest.approx(-0.3, rel=0.01)
+    assert y == pytest.approx(-0.5, abs=1e-6)
     assert th == pytest.approx(math.pi / 2, abs=1e-9)
     place(w, w.robots[0], 0.0, 0.0, 0.0)
     for _ in range(31):
@@ -246,7 +250,8 @@ def test_three_robots_push_the_target_into_the_goal_and_it_is_teleported(seed):
     tx, ty, _ = w.target_pose()
     x0, y0, x1, y1 = c.goal
     assert math.hypot(max(x0 - tx, 0, tx - x1), max(y0 - ty, 0, ty - y1)) >= GOAL_CLEARANCE
-    assert tuple(w.target.velocity) == (0.0, 0.0) and w.target.angular_velocity == 0.0
+    assert tuple(w.target.velocity) == (0.0, 0.0)
+    assert w.target.angular_velocity == 0.0
     for x, y, _ in w.poses().values():
         assert math.hypot(x - tx, y - ty) > c.robot_radius + c.target_half * math.sqrt(2)
     assert not w.target_in_goal()
@@ -260,7 +265,8 @@ def test_ir_geometry_is_occluded_by_a_box_between_the_robots_but_not_by_the_robo
     place(w, w.target, 0.0, 0.05, 0.3)
     a, b, occluded = w.ir_geometry(0, 1)
     assert occluded
-    assert a[:2] == pytest.approx((-1.0, 0.0)) and b[:2] == pytest.approx((1.0, 0.0))
+    assert a[:2] == pytest.approx((-1.0, 0.0))
+    assert b[:2] == pytest.approx((1.0, 0.0))
     assert w.ir_geometry(1, 0)[2]
     place(w, w.target, 0.0, 0.6)
     assert not w.ir_geometry(0, 1)[2]
@@ -277,9 +283,11 @@ def test_scene_lists_every_thing_and_the_camera_leaves_its_own_robot_out():
     s = w.scene()
     kinds = [t.kind for t in s.things]
     assert kinds == ["robot"] * 3 + ["target"] + ["decoy"] * 3
-    assert s.goal == w.config.goal and s.half == w.config.half
+    assert s.goal == w.config.goal
+    assert s.half == w.config.half
     img = w.camera(0)
-    assert img.shape == (120, 160, 3) and img.dtype.name == "uint8"
+    assert img.shape == (120, 160, 3)
+    assert img.dtype.name == "uint8"
 
 
 # ------------------------------------------------------------------------------------------ protocol
@@ -310,18 +318,25 @@ def test_protocol_round_trips_every_kind():
     opener = WorldOpener(KEY, SWARM, 3)
     jpeg = jpeg_bytes()
     m = opener.open(server.seal("state", state_of(w), 5), wkeys.STATE)
-    assert m.kind == "state" and m.sender == WORLD and m.seq == 1000 and m.t_ns == 5
+    assert m.kind == "state"
+    assert m.sender == WORLD
+    assert m.seq == 1000
+    assert m.t_ns == 5
     assert m.body["robots"] == tuple(w.poses()[i] for i in range(3))
-    assert m.body["target"] == w.target_pose() and m.body["in_goal"] is False
+    assert m.body["target"] == w.target_pose()
+    assert m.body["in_goal"] is False
     m = opener.open(server.seal("frame", {"robot": 1, "step": 3, "jpeg": jpeg}, 6), wkeys.frame(1))
-    assert m.body["jpeg"] == jpeg and m.key() == "world/frame/1"
+    assert m.body["jpeg"] == jpeg
+    assert m.key() == "world/frame/1"
     assert decode_frame(m.body["jpeg"]).shape == (120, 160, 3)
     m = opener.open(server.seal("topdown", {"step": 3, "jpeg": jpeg}, 7), wkeys.TOPDOWN)
     assert m.body["step"] == 3
     cmd = Command("omni", 0.1, -0.2, 1)
     m = opener.open(robot.seal("cmd", command_body(cmd), 8), wkeys.cmd(2))
-    assert command_of(m) == Command("omni", 0.1, -0.2, 1.0) and m.sender == 2
-    assert opener.accepted == 4 and not opener.rejected
+    assert command_of(m) == Command("omni", 0.1, -0.2, 1.0)
+    assert m.sender == 2
+    assert opener.accepted == 4
+    assert not opener.rejected
 
 
 def test_frames_of_one_sender_on_different_streams_may_overtake_each_other_but_never_replay():
@@ -400,7 +415,8 @@ def test_protocol_rejections_name_their_reason():
         {**state, "time": -1.0},
     ):
         assert rejection(opener, raw_frame([1, SWARM, "state", WORLD, 5, T, bad])) in ("bad-body", "malformed")
-    assert sum(opener.rejected.values()) == len(cases) + 7 and opener.accepted == 0
+    assert sum(opener.rejected.values()) == len(cases) + 7
+    assert opener.accepted == 0
     assert set(opener.rejected) <= set(REASONS)
     # nothing rejected changed what is accepted later: seq 1 of robot 0 is still fresh
     assert opener.open(raw_frame([1, SWARM, "cmd", 0, 1, T, good_cmd])).seq == 1
@@ -567,8 +583,10 @@ def test_server_steps_in_real_time_drives_on_the_latest_command_and_stops_a_sile
     assert kinds["topdown"] == pytest.approx(5 * sim, abs=2)
     h.server.stop()
     summary = h.server.summary()
-    assert summary["steps"] == h.world.steps and summary["rejected"] == {"bad-mac": 1, "wrong-key": 1}
-    assert summary["mean_tick_ms"] > 0 and summary["commands"] >= 10
+    assert summary["steps"] == h.world.steps
+    assert summary["rejected"] == {"bad-mac": 1, "wrong-key": 1}
+    assert summary["mean_tick_ms"] > 0
+    assert summary["commands"] >= 10
 
 
 class FrozenClock(VirtualClock):
@@ -618,14 +636,19 @@ def test_cli_mistakes_are_one_line_usage_errors(tmp_path, capsys):
     assert main(["--robots", "3", "--substrate", "mars", "--run-dir", str(tmp_path)]) == 2
     assert main(["--robots", "3", "--key-file", str(tmp_path / "nope"), "--run-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("world: error: ") for line in err)
-    assert "--robots 0" in err[0] and "mars" in err[1] and "no such file" in err[2]
+    assert len(err) == 3
+    assert all(line.startswith("world: error: ") for line in err)
+    assert "--robots 0" in err[0]
+    assert "mars" in err[1]
+    assert "no such file" in err[2]
 
 
 def test_snapshot_writes_a_png_and_refuses_an_unwritable_path(tmp_path):
     out = snapshot(tmp_path / "arena.png", robots=4, seed=2, substrate="physical")
     img = cv2.imread(str(out))
-    assert img is not None and img.shape[2] == 3 and img.shape[0] == img.shape[1]
+    assert img is not None
+    assert img.shape[2] == 3
+    assert img.shape[0] == img.shape[1]
     with pytest.raises(UsageError, match="does not exist"):
         snapshot(tmp_path / "missing" / "arena.png")
     with pytest.raises(UsageError, match=r"\.png"):
@@ -724,8 +747,10 @@ def test_world_process_over_zenoh_moves_robot_0_and_streams_frames(tmp_path):
         log.close()
     assert proc.returncode == 0, (tmp_path / "world.log").read_text()
     summary = json.loads((run_dir / "world.json").read_text())
-    assert summary["commands"] >= 10 and summary["rejected"] == {"bad-mac": 1}
-    assert summary["steps"] > 60 and summary["frames"] > 0
+    assert summary["commands"] >= 10
+    assert summary["rejected"] == {"bad-mac": 1}
+    assert summary["steps"] > 60
+    assert summary["frames"] > 0
 
 
 def test_pause_world_hangs_physics_and_publications_then_resumes_without_catching_up():
@@ -747,7 +772,8 @@ def test_pause_world_hangs_physics_and_publications_then_resumes_without_catchin
 
     fault("pause", {"for_s": 2.0})
     h.clock.advance(1.9)
-    assert h.world.steps == steps and len(h.seen) == published  # hung: no step, no publication
+    assert h.world.steps == steps
+    assert len(h.seen) == published  # hung: no step, no publication
     h.clock.advance(1.1)  # 1 s after the pause ended: one second of steps, not three (no catch-up)
     assert h.world.steps - steps == pytest.approx(60, abs=2)
     assert len(h.seen) > published

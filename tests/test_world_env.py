@@ -72,8 +72,10 @@ def test_the_object_is_below_the_beam_but_a_tall_thing_blocks_it():
     e = env()
     e.world = world_state([(-1.0, 0.0, 0.0), (1.0, 0.0, 3.14), (0.0, 1.5, 0.0)])
     g = e.geometry(0, 1)
-    assert g is not None and not g.occluded  # the target between them is lower than the IR transceivers
-    assert e.config.target_half > 0 and IR_BEAM_HEIGHT > 0.15
+    assert g is not None
+    assert not g.occluded  # the target between them is lower than the IR transceivers
+    assert e.config.target_half > 0
+    assert IR_BEAM_HEIGHT > 0.15
     from world.scene import Thing
 
     tall = Thing("decoy", 9, 0.0, 0.0, 0.0, "circle", 0.12, (0, 0, 255), height=0.5)
@@ -81,7 +83,8 @@ def test_the_object_is_below_the_beam_but_a_tall_thing_blocks_it():
     assert scene is not None
     e.scene = lambda: scene.__class__(scene.half, (*scene.things, tall), scene.goal)  # type: ignore[method-assign]
     g = e.geometry(0, 1)
-    assert g is not None and g.occluded
+    assert g is not None
+    assert g.occluded
 
 
 def test_follower_takes_its_own_path_and_transported_fires_on_the_next_episode():
@@ -92,7 +95,8 @@ def test_follower_takes_its_own_path_and_transported_fires_on_the_next_episode()
     paths = {0: [(-1.0, -1.0), (-0.5, -0.5)], 1: [(1.0, -1.0), (0.5, -0.5)], 2: [(0.0, -1.5), (0.0, -0.6)]}
     e.moved("path_following", 0, path_to_wire(paths))
     assert e.path == [(0.0, -1.5), (0.0, -0.6)]
-    assert e.episode_at_follow == 4 and not e.pushing
+    assert e.episode_at_follow == 4
+    assert not e.pushing
     e.apply_state(dict(e.world))
     assert node.triggered == []  # the same episode: not yet
     e.apply_state(dict(e.world, episode=5))
@@ -114,7 +118,9 @@ def test_the_robot_looks_only_where_its_way_out_depends_on_the_camera_but_checks
     jpeg = encode_frame(render_camera(scene, (0.0, 0.0, 0.0), cfg.camera))
     sealer = WorldSealer(KEY, "t", WORLD, now_ns=e.clock.wall_ns)
     e._on_frame(sealer.seal("frame", {"robot": 0, "step": 1, "jpeg": jpeg}))
-    assert node.triggered == ["locate"] and e.frames == 1 and e.verdict == "target"
+    assert node.triggered == ["locate"]
+    assert e.frames == 1
+    assert e.verdict == "target"
     node.triggered.clear()
     frames, verdict = e.frames, e.verdict
     e.moved("path_following", 1, None)
@@ -124,10 +130,12 @@ def test_the_robot_looks_only_where_its_way_out_depends_on_the_camera_but_checks
     forged = bytearray(sealer.seal("frame", {"robot": 0, "step": 2, "jpeg": jpeg}))
     forged[-1] ^= 1
     e._on_frame(bytes(forged))  # not looking, yet a forgery is still caught and counted
-    assert e.opener.rejected["bad-mac"] == 1 and e.frames_ignored == 1
+    assert e.opener.rejected["bad-mac"] == 1
+    assert e.frames_ignored == 1
     # back to idle from path following (the object is home): no decoy memory; from rejecting a decoy: some
     e.moved("idle", 1, None)
-    assert e.ignore_decoys_until == 0.0 and e.looking()
+    assert e.ignore_decoys_until == 0.0
+    assert e.looking()
     e.moved("detection", 1, None)
     e.verdict = "decoy"
     e.moved("idle", 1, None)

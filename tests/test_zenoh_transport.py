@@ -479,7 +479,8 @@ def test_from_env_defaults_and_values() -> None:
     )
     assert o == ZenohOptions(mode="client", connect=("tcp/10.0.0.1:7447", "tcp/[::1]:7448"), lease_ms=3000)
     o = ZenohOptions.from_env({"SWARMRT_ZENOH_LISTEN": "tcp/0.0.0.0:1"}, listen=["tcp/127.0.0.1:2"], mode=None)
-    assert o.listen == ("tcp/127.0.0.1:2",) and o.mode == "peer"
+    assert o.listen == ("tcp/127.0.0.1:2",)
+    assert o.mode == "peer"
 
 
 @pytest.mark.parametrize(
@@ -551,8 +552,10 @@ def test_zenoh_config_keys() -> None:
     assert get("mode") == "peer"
     assert get("listen/endpoints") == ["tcp/127.0.0.1:7001"]
     assert get("connect/endpoints") == ["tcp/127.0.0.1:7002"]
-    assert get("transport/link/tx/lease") == 2500 and get("transport/link/tx/keep_alive") == 5
-    assert get("scouting/multicast/enabled") is False and get("scouting/gossip/enabled") is False
+    assert get("transport/link/tx/lease") == 2500
+    assert get("transport/link/tx/keep_alive") == 5
+    assert get("scouting/multicast/enabled") is False
+    assert get("scouting/gossip/enabled") is False
     assert get("connect/retry")["period_max_ms"] == CONNECT_RETRY["period_max_ms"]
     assert get("timestamping/enabled") is None  # our envelopes carry their own HLC
     assert json.loads(zenoh_config(ZenohOptions(scouting=True)).get_json("scouting/multicast/enabled")) is None
@@ -568,7 +571,8 @@ def test_mesh_and_free_ports() -> None:
     m = mesh(ports)
     assert [o.listen for o in m] == [(f"tcp/127.0.0.1:{p}",) for p in ports]
     for i, o in enumerate(m):
-        assert o.mode == "peer" and not o.scouting
+        assert o.mode == "peer"
+        assert not o.scouting
         assert o.connect == tuple(f"tcp/127.0.0.1:{p}" for p in ports[:i])  # one link per pair
     with pytest.raises(UsageError, match="distinct"):
         mesh([1, 1])
@@ -601,7 +605,8 @@ def test_tls_options_default_off_and_change_nothing() -> None:
     assert args.zenoh_tls_mtls is None  # absent: the environment decides
     assert options_from_args(args, {}) == ZenohOptions()
     keys = json.loads(zenoh_config(o).get_json("transport/link/tls"))
-    assert keys.get("root_ca_certificate") is None and keys.get("connect_certificate") is None
+    assert keys.get("root_ca_certificate") is None
+    assert keys.get("connect_certificate") is None
     assert keys.get("enable_mtls") in (None, False)
 
 

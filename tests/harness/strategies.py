@@ -11,7 +11,7 @@ Unreachable states are legal (the loader warns); the warning is silenced here.
 State names come from a pool that includes Promela keywords and names that
 collide with the exporter's own identifiers, to keep exports honest.
 
-    from strategies import dump_spec, specs
+    from harness.strategies import dump_spec, specs
 
     @given(specs(), st.integers(2, 4))
     def test_something(spec: Spec, k: int) -> None: ...

@@ -1,0 +1,1 @@
+"""What the tests share: the consensus harness, spec strategies, the network-namespace lab, run checks."""
