@@ -63,7 +63,7 @@ from typing import Any
 import msgpack
 
 from swarmrt.core.errors import UsageError
-from swarmrt.wire.messages import SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
+from swarmrt.wire.messages import Rejected, SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
 from world.scene import Command, Pose
 
 __all__ = [
@@ -156,15 +156,10 @@ class WorldMsg:
         return _key_of(self.kind, self.sender, self.body)
 
 
-class WorldRejected(Exception):
-    """A frame :class:`WorldOpener` refuses; ``reason`` is one of :data:`REASONS`."""
+class WorldRejected(Rejected):
+    """A frame :class:`WorldOpener` refuses; ``reason`` is one of :data:`REASONS` (the world's)."""
 
-    def __init__(self, reason: str, detail: str) -> None:
-        if reason not in REASONS:
-            raise ValueError(f"unknown rejection reason {reason!r}")
-        self.reason = reason
-        self.detail = detail
-        super().__init__(f"{reason}: {detail}")
+    reasons = REASONS
 
 
 # ------------------------------------------------------------------------------------------ validation

@@ -90,7 +90,7 @@ import random
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import msgpack
 
@@ -203,10 +203,16 @@ class Envelope:
 
 
 class Rejected(Exception):
-    """A frame :class:`Opener` refuses; ``reason`` is one of :data:`REASONS`."""
+    """A frame an opener refuses; ``reason`` is one of the opener's reasons (:class:`Opener`: :data:`REASONS`).
+
+    The one rejection type of every sealed protocol: the world's (``world.protocol``) subclasses it
+    with its own reasons, so whoever counts refusals catches one type.
+    """
+
+    reasons: ClassVar[tuple[str, ...]] = REASONS
 
     def __init__(self, reason: str, detail: str) -> None:
-        if reason not in REASONS:
+        if reason not in self.reasons:
             raise ValueError(f"unknown rejection reason {reason!r}")
         self.reason = reason
         self.detail = detail
