@@ -22,7 +22,7 @@ import pytest
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
 ROOT = Path(__file__).resolve().parent.parent
-FAULTS = ROOT / "tools" / "faults"
+FAULTS = ROOT / "swarmrt" / "ops" / "scenarios"
 CORRECT_SCENARIOS = sorted(p.stem for p in FAULTS.glob("*.yaml") if p.stem != "flawed-race")
 
 

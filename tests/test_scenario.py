@@ -24,7 +24,7 @@ from swarmrt.sim.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = sorted((ROOT / "tools" / "faults").glob("*.yaml"))
+SHIPPED = sorted((ROOT / "swarmrt" / "ops" / "scenarios").glob("*.yaml"))
 
 
 def one(step: dict[str, Any]) -> Scenario:
@@ -87,7 +87,7 @@ def test_shipped_scenario_loads(path: Path) -> None:
 
 
 def test_shipped_loss_bursts_expands() -> None:
-    sc = load_scenario(ROOT / "tools" / "faults" / "loss-bursts.yaml")
+    sc = load_scenario(ROOT / "swarmrt" / "ops" / "scenarios" / "loss-bursts.yaml")
     assert [(s.id, s.at, s.for_s, s.args["p"]) for s in sc.steps] == [
         ("burst.0", 3.0, 3.0, 0.5),
         ("burst.1", 9.0, 3.0, 0.5),
@@ -98,7 +98,7 @@ def test_shipped_loss_bursts_expands() -> None:
 
 
 def test_shipped_master_killed_after_sync_plays() -> None:
-    tl = Timeline(load_scenario(ROOT / "tools" / "faults" / "master-killed-after-sync.yaml"), 3)
+    tl = Timeline(load_scenario(ROOT / "swarmrt" / "ops" / "scenarios" / "master-killed-after-sync.yaml"), 3)
     tl.saw(1.0, 0, "path_finding")  # before at: 2, ignored
     assert run(tl, grid(0, 3)) == []
     tl.saw(3.5, 1, "path_finding")
@@ -110,7 +110,7 @@ def test_shipped_master_killed_after_sync_plays() -> None:
 
 
 def test_shipped_nemesis_is_a_schedule() -> None:
-    sc = load_scenario(ROOT / "tools" / "faults" / "nemesis.yaml")
+    sc = load_scenario(ROOT / "swarmrt" / "ops" / "scenarios" / "nemesis.yaml")
     assert sc.nemesis is not None
     assert all(s.origin == "nemesis" for s in sc.steps)
     assert sc.steps == tuple(nemesis_steps(sc.nemesis, f"{sc.path}.nemesis"))

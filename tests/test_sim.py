@@ -27,7 +27,7 @@ from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 pytestmark = pytest.mark.timeout(120)
 
 ROOT = Path(__file__).resolve().parent.parent
-FAULTS = ROOT / "tools" / "faults"
+FAULTS = ROOT / "swarmrt" / "ops" / "scenarios"
 CORRECTED = ROOT / "robots" / "specs" / "paper_corrected.yaml"
 FLAWED = ROOT / "robots" / "specs" / "paper_flawed.yaml"
 

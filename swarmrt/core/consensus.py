@@ -104,7 +104,12 @@ from collections.abc import Hashable
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
+from swarmrt.core.renaming import Renaming
+
 __all__ = [
+    "CORE_FIELDS",
+    "DURABLE_FIELDS",
+    "MSG_FIELDS",
     "Ballot",
     "Core",
     "Decision",
@@ -186,6 +191,35 @@ class Msg(NamedTuple):
     last_master: int = -1  # STATUS: that round's master
     restarted: bool = False  # RESYNC: from a robot that restarted (always answered), not a lookup
 
+    def renamed(self, rn: Renaming) -> Msg:
+        """This message in a state renamed by ``rn`` (:mod:`swarmrt.core.renaming`; fields: :data:`MSG_FIELDS`)."""
+        return self._replace(
+            src=rn.robot(self.src),
+            dst=rn.robot(self.dst),
+            round=rn.round(self.round),
+            master=rn.robot(self.master),
+            path=rn.path(self.path),
+            last_round=rn.record(self.last_round),
+            last_master=rn.robot(self.last_master),
+        )
+
+
+# What each field of Msg holds under renaming (roles: swarmrt.core.renaming.ROLES).  Ballots are kept: their
+# priority is relative to the round, which the renaming shifts together with the ids.
+MSG_FIELDS = {
+    "kind": "kept",
+    "src": "robot",
+    "dst": "robot",
+    "round": "round",
+    "ballot": "kept",
+    "master": "robot",
+    "path": "path",
+    "extra_ballot": "kept",
+    "last_round": "record",
+    "last_master": "robot",
+    "restarted": "kept",
+}
+
 
 @dataclass(frozen=True)
 class Durable:
@@ -196,6 +230,21 @@ class Durable:
     accepted: tuple[Ballot, int] | None = None
     led: int = -1  # the last round whose path this robot sent as master
     path: Hashable = None  # that round's path: a restarted master still has it to relay
+
+    def renamed(self, rn: Renaming) -> Durable:
+        """This record in a state renamed by ``rn`` (fields: :data:`DURABLE_FIELDS`)."""
+        acc = self.accepted
+        return Durable(
+            round=rn.record(self.round),
+            promised=self.promised,
+            accepted=None if acc is None else (acc[0], rn.robot(acc[1])),
+            led=rn.record(self.led),
+            path=rn.path(self.path),
+        )
+
+
+# accepted: (ballot, master), the master renamed.
+DURABLE_FIELDS = {"round": "record", "promised": "kept", "accepted": "composite", "led": "record", "path": "path"}
 
 
 @dataclass(frozen=True)
@@ -223,6 +272,27 @@ class Decision:
 
 
 Effect = Send | Persist | SetTimer | Decision
+
+
+# best: (ballot, master); last: (record round, master, path): each part renamed by its role.
+CORE_FIELDS = {
+    "me": "robot",
+    "k": "kept",
+    "durable": "nested",
+    "round": "round",
+    "phase": "kept",
+    "candidate": "kept",
+    "ballot": "kept",
+    "votes": "robots",
+    "best": "composite",
+    "proposal": "robot",
+    "master": "robot",
+    "waiting_on": "robot",
+    "down": "robots",
+    "last": "composite",
+    "heard": "robots",
+    "variant": "kept",
+}
 
 
 def majority(k: int) -> int:
@@ -265,6 +335,25 @@ class Core:
     last: tuple[int, int, Hashable] | None = None  # (round, master, path) of the last completed round
     heard: frozenset[int] = frozenset()  # RESYNCING: who answered
     variant: Variant = field(default=Variant.CORRECT, compare=False)
+
+    def renamed(self, rn: Renaming) -> Core:
+        """This core in a state renamed by ``rn`` (fields: :data:`CORE_FIELDS`)."""
+        best = self.best
+        last = self.last
+        return replace(
+            self,
+            me=rn.robot(self.me),
+            durable=self.durable.renamed(rn),
+            round=rn.round(self.round),
+            votes=rn.robots(self.votes),
+            best=None if best is None else (best[0], rn.robot(best[1])),
+            proposal=rn.robot(self.proposal),
+            master=rn.robot(self.master),
+            waiting_on=rn.robot(self.waiting_on),
+            down=rn.robots(self.down),
+            last=None if last is None else (rn.record(last[0]), rn.robot(last[1]), rn.path(last[2])),
+            heard=rn.robots(self.heard),
+        )
 
     # ------------------------------------------------------------------ inputs
 

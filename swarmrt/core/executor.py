@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from swarmrt.core.consensus import Core, Decision, Durable, Effect, Msg, Phase, Role, Timer, Variant
+from swarmrt.core.renaming import Renaming
 from swarmrt.core.spec import Action, ChannelKind, Spec, Transition
 
 __all__ = ["ChanMsg", "Executor", "Moved", "Robot"]
@@ -37,6 +38,13 @@ class ChanMsg(NamedTuple):
     channel: str
     src: int
     dst: int
+
+    def renamed(self, rn: Renaming) -> ChanMsg:
+        """This message in a state renamed by ``rn`` (fields: :data:`CHANMSG_FIELDS`)."""
+        return self._replace(src=rn.robot(self.src), dst=rn.robot(self.dst))
+
+
+CHANMSG_FIELDS = {"channel": "kept", "src": "robot", "dst": "robot"}
 
 
 class Robot(NamedTuple):

@@ -108,6 +108,7 @@ from typing import Any, NamedTuple
 
 from swarmrt.core.consensus import Core, Decision, Durable, Effect, Msg, Phase, Role, Send, Timer, Variant
 from swarmrt.core.executor import ChanMsg, Executor, Moved, Robot
+from swarmrt.core.renaming import Renaming
 from swarmrt.core.spec import Action, Spec, Transition
 
 __all__ = ["AsyncOptions", "AsyncStep", "AsyncSystem", "Budget", "Down", "GState", "LocalCycles", "describe_share"]
@@ -1137,89 +1138,35 @@ def _remove(links: tuple[tuple[Message, ...], ...], at: int, msg: Message) -> tu
 # ---------------------------------------------------------------------- renaming (round shift + ring rotation)
 
 
-def _rid(i: int, rot: int, k: int) -> int:
-    return i if i < 0 else (i - rot) % k
-
-
-def _rr(r: int, shift: int) -> int:
-    return max(r - shift, -1) if r >= 0 else r
-
-
-def _rdurable(d: Durable, shift: int, rot: int, k: int) -> Durable:
-    acc = d.accepted
-    return Durable(
-        round=_rr(d.round, shift),
-        promised=d.promised,
-        accepted=None if acc is None else (acc[0], _rid(acc[1], rot, k)),
-        led=_rr(d.led, shift),
-        path=_rpath(d.path, rot, k),
-    )
-
-
-def _rcore(c: Core, shift: int, rot: int, k: int) -> Core:
-    best = c.best
-    last = c.last
-    return replace(
-        c,
-        me=_rid(c.me, rot, k),
-        durable=_rdurable(c.durable, shift, rot, k),
-        round=c.round - shift,
-        votes=frozenset(_rid(v, rot, k) for v in c.votes),
-        best=None if best is None else (best[0], _rid(best[1], rot, k)),
-        proposal=_rid(c.proposal, rot, k),
-        master=_rid(c.master, rot, k),
-        waiting_on=_rid(c.waiting_on, rot, k),
-        down=frozenset(_rid(v, rot, k) for v in c.down),
-        last=None if last is None else (_rr(last[0], shift), _rid(last[1], rot, k), _rpath(last[2], rot, k)),
-        heard=frozenset(_rid(v, rot, k) for v in c.heard),
-    )
-
-
-def _rpath(p: Hashable, rot: int, k: int) -> Hashable:
-    return _rid(p, rot, k) if isinstance(p, int) else p
-
-
-def _rmsg(m: Message, shift: int, rot: int, k: int) -> Message:
-    if isinstance(m, ChanMsg):
-        return m._replace(src=_rid(m.src, rot, k), dst=_rid(m.dst, rot, k))
-    return m._replace(
-        src=_rid(m.src, rot, k),
-        dst=_rid(m.dst, rot, k),
-        round=m.round - shift,
-        master=_rid(m.master, rot, k),
-        path=_rpath(m.path, rot, k),
-        last_round=_rr(m.last_round, shift),
-        last_master=_rid(m.last_master, rot, k),
-    )
-
-
 def _sorted(link: tuple[Message, ...]) -> tuple[Message, ...]:
     """A link in its normal form when messages may overtake each other: its order then means nothing."""
     return tuple(sorted(link, key=_msg_key))
 
 
 def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -> GState:
+    """``g`` renamed by the symmetry (``shift``, ``rot``): each value renames itself (:mod:`swarmrt.core.renaming`)."""
+    rn = Renaming(shift, rot, k)
     robots: list[Slot] = [Down(Durable())] * k
     for i, s in enumerate(g.robots):
-        j = _rid(i, rot, k)
+        j = rn.robot(i)
         if isinstance(s, Down):
-            robots[j] = Down(_rdurable(s.durable, shift, rot, k))
+            robots[j] = Down(s.durable.renamed(rn))
         else:
-            robots[j] = s if s.core is None else s._replace(core=_rcore(s.core, shift, rot, k))
+            robots[j] = s if s.core is None else s._replace(core=s.core.renamed(rn))
     links: list[tuple[Message, ...]] = [()] * (k * k)
     for a in range(k):
         for b in range(k):
             link = g.links[a * k + b]
             if link:
-                moved = tuple(_rmsg(m, shift, rot, k) for m in link)
-                links[_rid(a, rot, k) * k + _rid(b, rot, k)] = _sorted(moved) if unordered else moved
+                moved = tuple(m.renamed(rn) for m in link)
+                links[rn.robot(a) * k + rn.robot(b)] = _sorted(moved) if unordered else moved
     cut = 0
     if g.cut:
         side = [i for i in range(k) if (g.cut >> i) & 1]
-        cut = sum(1 << _rid(i, rot, k) for i in side)
+        cut = sum(1 << rn.robot(i) for i in side)
         if not cut & 1:
             cut = ((1 << k) - 1) ^ cut
-    ghost = tuple(sorted((r - shift, _rid(m, rot, k)) for r, m in g.ghost if r - shift >= 0))
+    ghost = tuple(sorted((r - shift, rn.robot(m)) for r, m in g.ghost if r - shift >= 0))
     limit = g.limit - shift if g.limit >= 0 else g.limit
     local = g.local
     if local and rot:
@@ -1227,22 +1174,23 @@ def _renamed(g: GState, shift: int, rot: int, k: int, unordered: bool = False) -
         for i, budget in enumerate(local):
             noticed = [0] * k
             for peer in range(k):
-                noticed[_rid(peer, rot, k)] = budget.noticed[peer]
-            turned[_rid(i, rot, k)] = budget._replace(noticed=tuple(noticed))
+                noticed[rn.robot(peer)] = budget.noticed[peer]
+            turned[rn.robot(i)] = budget._replace(noticed=tuple(noticed))
         local = tuple(turned)
     return GState(tuple(robots), tuple(links), cut, g.crashes, g.partitions, ghost, g.bad, limit, local)
 
 
 def rename_step(step: AsyncStep, shift: int, rot: int, k: int) -> AsyncStep:
     """The same step, seen in a state whose rounds were shifted and ids rotated."""
+    rn = Renaming(shift, rot, k)
     detail = step.detail
     if isinstance(detail, Msg | ChanMsg):
-        detail = _rmsg(detail, shift, rot, k)
+        detail = detail.renamed(rn)
     elif isinstance(detail, tuple) and detail and isinstance(detail[0], ChanMsg):
-        detail = (_rmsg(detail[0], shift, rot, k), detail[1])
+        detail = (detail[0].renamed(rn), detail[1])
     elif step.kind in ("partition", "heal") and isinstance(detail, int):
-        detail = sum(1 << _rid(i, rot, k) for i in range(k) if (detail >> i) & 1)
+        detail = sum(1 << rn.robot(i) for i in range(k) if (detail >> i) & 1)
     moved = tuple(
-        (_rid(i, rot, k), replace(m, round=m.round - shift if m.round >= 0 else m.round)) for i, m in step.moved
+        (rn.robot(i), replace(m, round=m.round - shift if m.round >= 0 else m.round)) for i, m in step.moved
     )
-    return step._replace(robot=_rid(step.robot, rot, k), other=_rid(step.other, rot, k), detail=detail, moved=moved)
+    return step._replace(robot=rn.robot(step.robot), other=rn.robot(step.other), detail=detail, moved=moved)
