@@ -546,6 +546,14 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_recover(args: argparse.Namespace) -> int:
+    from swarmrt.runtime.recover import recover_all
+
+    for r in recover_all(args.paths):
+        print(r.describe())
+    return 0
+
+
 def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--substrate", default="physical", help="simulation, physical (default), or a profile file")
     p.add_argument("--duration", type=float, default=20.0, help="seconds the swarm runs (default 20)")
@@ -692,6 +700,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("router", help="a Zenoh router, for swarms across machines (see its --help)")
     sub.add_parser("certs", help="a CA and a TLS certificate per host, for tls/ endpoints (see its --help)")
     sub.add_parser("dash", help="the live terminal dashboard of a running swarm (see its --help)")
+
+    p = sub.add_parser(
+        "recover", help="finish the MCAP recordings of processes that died, so that every MCAP tool opens them"
+    )
+    p.add_argument("paths", nargs="+", metavar="RUN_DIR|FILE.mcap", help="a run directory (its *.mcap) or files")
+    p.set_defaults(handler=cmd_recover)
 
     p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")

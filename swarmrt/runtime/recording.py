@@ -29,7 +29,7 @@ import io
 import json
 import os
 import threading
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -54,6 +54,7 @@ __all__ = [
     "Recorder",
     "open_supervisor_log",
     "open_transition_log",
+    "raw_records",
     "read_records",
     "summarize",
 ]
@@ -305,22 +306,28 @@ class _Scan:
     closed: bool = False  # the footer was reached: the writer closed the file
 
 
-def _scan(path: str | Path) -> _Scan:
+def _read(path: str | Path) -> bytes:
     where = str(path)
     try:
-        data = Path(path).read_bytes()
+        return Path(path).read_bytes()
     except FileNotFoundError:
         raise UsageError(f"recording {where!r} does not exist") from None
     except OSError as exc:
         raise UsageError(f"cannot read recording {where!r}: {exc.strerror or exc}") from None
-    scan = _Scan()
+
+
+def raw_records(data: bytes, where: str) -> Iterator[tuple[int, bytes, int]]:
+    """Every complete top-level record of an MCAP file's bytes as ``(opcode, body, offset)``, up to the footer.
+
+    Stops quietly at an incomplete last record (a killed writer's); the footer is yielded, and
+    nothing after it.  A file that is not MCAP raises :class:`UsageError` naming ``where``.
+    """
     if len(data) < len(_MAGIC):
         if _MAGIC.startswith(data):  # the writer died before it wrote the magic: no records
-            return scan
+            return
         raise UsageError(f"{where!r} is not an MCAP recording (no MCAP magic at its start)")
     if data[: len(_MAGIC)] != _MAGIC:
         raise UsageError(f"{where!r} is not an MCAP recording (no MCAP magic at its start)")
-    state = _State(where)
     offset = len(_MAGIC)
     first = True
     while offset + _RECORD_HEAD <= len(data):
@@ -328,15 +335,25 @@ def _scan(path: str | Path) -> _Scan:
         length = int.from_bytes(data[offset + 1 : offset + _RECORD_HEAD], "little")
         end = offset + _RECORD_HEAD + length
         if end > len(data):
-            break  # the last record is incomplete: its writer was killed while writing it
+            return  # the last record is incomplete: its writer was killed while writing it
         if first and opcode != Opcode.HEADER:
             raise UsageError(f"{where!r} is not an MCAP recording (its first record is not a header)")
         first = False
+        yield opcode, data[offset + _RECORD_HEAD : end], offset
+        if opcode == Opcode.FOOTER:
+            return
+        offset = end
+
+
+def _scan(path: str | Path) -> _Scan:
+    where = str(path)
+    scan = _Scan()
+    state = _State(where)
+    for opcode, body, offset in raw_records(_read(path), where):
         if opcode == Opcode.FOOTER:
             scan.closed = True
             break
-        state.record(opcode, data[offset + _RECORD_HEAD : end], offset, scan.records)
-        offset = end
+        state.record(opcode, body, offset, scan.records)
     return scan
 
 
