@@ -231,7 +231,12 @@ def _sdf(xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64], thing: Thing)
 
 
 class Grid:
-    """A square occupancy grid over the arena ``[-half, half]^2``; ``occupied[i, j]``: cell i along x, j along y."""
+    """A square occupancy grid over the arena ``[-half, half]^2``; ``occupied[i, j]``: cell i along x, j along y.
+
+    Cells are ``resolution`` m wide; ``occupied`` (copied) must have one entry per cell.
+    ``inflation`` is how far obstacles were grown (robot radius plus margin), kept so that
+    discs added later are grown alike.  Usually built by :meth:`from_scene`.
+    """
 
     __slots__ = ("_centres", "half", "inflation", "n", "occupied", "resolution")
 
@@ -250,6 +255,7 @@ class Grid:
 
     @property
     def half_diagonal(self) -> float:
+        """Half a cell's diagonal: added to a clearance tested at cell centres, so any cell it touches counts."""
         return self.resolution * math.sqrt(0.5)
 
     def _mesh(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
@@ -305,15 +311,19 @@ class Grid:
         return min(max(i, 0), self.n - 1), min(max(j, 0), self.n - 1)
 
     def center(self, i: int, j: int) -> Point:
+        """The arena point at the centre of cell (i, j)."""
         return float(self._centres[i]), float(self._centres[j])
 
     def free(self, i: int, j: int) -> bool:
+        """Is (i, j) a cell of the grid with no obstacle in it?"""
         return 0 <= i < self.n and 0 <= j < self.n and not bool(self.occupied[i, j])
 
     def inside(self, x: float, y: float) -> bool:
+        """Is the point within the arena?"""
         return -self.half <= x <= self.half and -self.half <= y <= self.half
 
     def point_free(self, x: float, y: float) -> bool:
+        """Is the point within the arena, in a free cell: may a robot's centre stand there?"""
         return self.inside(x, y) and self.free(*self.cell(x, y))
 
     def nearest_free(self, i: int, j: int) -> tuple[int, int] | None:

@@ -118,6 +118,8 @@ _JPEG_SOI = b"\xff\xd8"
 
 
 class wkeys:  # a namespace of key builders, relative to swarm/<id>/
+    """The world's keys (see the module docstring), relative to ``swarm/<id>/``: constants and builders."""
+
     STATE = "world/state"
     TOPDOWN = "world/topdown"
     ALIVE = "world/alive"
@@ -126,10 +128,12 @@ class wkeys:  # a namespace of key builders, relative to swarm/<id>/
 
     @staticmethod
     def frame(robot: int) -> str:
+        """Where robot ``robot``'s camera frames go."""
         return f"world/frame/{robot}"
 
     @staticmethod
     def cmd(robot: int) -> str:
+        """Where robot ``robot`` sends its actuator commands."""
         return f"world/cmd/{robot}"
 
     @staticmethod
@@ -146,9 +150,9 @@ class WorldMsg:
     """A decoded world message; ``body`` is validated and normalised for ``kind``."""
 
     kind: str
-    sender: int
-    seq: int
-    t_ns: int
+    sender: int  # WORLD (-4) or a robot id
+    seq: int  # the sender's counter, growing in each stream
+    t_ns: int  # the sender's wall clock when it sealed the message, ns since the epoch
     body: Mapping[str, Any]
 
     def key(self) -> str:
@@ -330,6 +334,7 @@ def _num(x: Any) -> Any:
 class WorldSealer:
     """Seals one sender's world messages, numbering them ``first_seq``, ``first_seq + 1``, ...
 
+    ``key`` is the swarm's shared secret, ``swarm`` its id, ``sender`` WORLD or a robot id.
     ``now_ns`` is the sender's wall clock (ns since the epoch): the default ``t_ns`` of
     :meth:`seal`, and the default ``first_seq`` (its reading now), so a restarted
     sender's frames are fresh to receivers that saw its previous life.  Tests pass a
@@ -401,7 +406,13 @@ class WorldSealer:
 
 
 class WorldOpener:
-    """Authenticates, decodes and de-duplicates the world messages of one swarm of ``robots`` robots."""
+    """Authenticates, decodes and de-duplicates the world messages of one swarm of ``robots`` robots.
+
+    ``key`` is the swarm's shared secret and ``swarm`` its id.  With a clock ``now_ns`` (ns since
+    the epoch) a message stamped more than ``max_skew_ns`` away from it is refused as ``stale`` or
+    ``future-timestamp``; without one, only the seq guards freshness.  ``rejected`` counts the
+    refusals by reason, ``accepted`` the rest.
+    """
 
     def __init__(
         self,

@@ -144,7 +144,11 @@ def check_config(config: WorldConfig) -> None:
 
 
 class World:
-    """The arena's physics; see the module docstring."""
+    """The arena's physics; see the module docstring.
+
+    ``config`` (checked first: a bad one raises UsageError naming the field) sets the arena
+    and its bodies; ``seed`` places them and every teleported target.
+    """
 
     def __init__(self, config: WorldConfig, seed: int) -> None:
         check_config(config)
@@ -375,12 +379,15 @@ class World:
         return {i: self._pose(b) for i, b in enumerate(self.robots)}
 
     def target_pose(self) -> Pose:
+        """Where the target is, and its heading."""
         return self._pose(self.target)
 
     def decoy_poses(self) -> list[Pose]:
+        """Every decoy's pose, in the order they were placed."""
         return [self._pose(b) for b in self.decoys]
 
     def target_in_goal(self) -> bool:
+        """Is the target's centre inside the goal zone (what ends an episode)?"""
         tx, ty, _ = self.target_pose()
         return in_rect(tx, ty, self.config.goal)
 

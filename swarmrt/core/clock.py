@@ -26,7 +26,10 @@ __all__ = ["Clock", "Handle", "VirtualClock", "WallClock"]
 
 
 class Handle:
-    """A pending :meth:`Clock.call_later`; :meth:`cancel` makes it a no-op."""
+    """A pending :meth:`Clock.call_later`; :meth:`cancel` makes it a no-op.
+
+    ``when`` is the clock time it is due at, ``fn`` what it will call then.
+    """
 
     __slots__ = ("cancelled", "fn", "when")
 
@@ -36,10 +39,13 @@ class Handle:
         self.cancelled = False
 
     def cancel(self) -> None:
+        """Keep ``fn`` from running; harmless if it has run or was cancelled already."""
         self.cancelled = True
 
 
 class Clock(Protocol):
+    """What an engine needs of time: a monotonic now, the wall time for stamps, and timers."""
+
     def now(self) -> float:
         """Seconds on a monotonic time line (its origin is arbitrary)."""
         ...
@@ -48,7 +54,9 @@ class Clock(Protocol):
         """Nanoseconds since the Unix epoch (the physical part of HLC timestamps)."""
         ...
 
-    def call_later(self, delay: float, fn: Callable[[], None]) -> Handle: ...
+    def call_later(self, delay: float, fn: Callable[[], None]) -> Handle:
+        """Call ``fn`` once, ``delay`` seconds from now (a negative delay counts as 0)."""
+        ...
 
 
 class _Timers:
@@ -77,7 +85,11 @@ class _Timers:
 
 
 class VirtualClock:
-    """Simulated time: deterministic, and as fast as the code it drives."""
+    """Simulated time: deterministic, and as fast as the code it drives.
+
+    Time starts at ``start`` seconds; :meth:`wall_ns` reads ``epoch_ns`` at time 0 and moves
+    with it, so the HLC stamps of a replayed run are the same every time.
+    """
 
     def __init__(self, start: float = 0.0, epoch_ns: int = 1_700_000_000_000_000_000) -> None:
         self._now = start
@@ -85,15 +97,19 @@ class VirtualClock:
         self._timers = _Timers()
 
     def now(self) -> float:
+        """The simulated time, in seconds."""
         return self._now
 
     def wall_ns(self) -> int:
+        """A simulated Unix time that moves with :meth:`now`."""
         return self._epoch_ns + round(self._now * 1e9)
 
     def call_later(self, delay: float, fn: Callable[[], None]) -> Handle:
+        """Set a timer; it fires when :meth:`advance` or :meth:`run` reaches its time."""
         return self._timers.push(self._now + max(0.0, delay), fn)
 
     def pending(self) -> int:
+        """How many timers are set and not cancelled."""
         return len(self._timers)
 
     def advance(self, dt: float, max_events: int = 10_000_000) -> int:
@@ -126,9 +142,11 @@ class WallClock:
         self._stopped = False
 
     def now(self) -> float:
+        """The monotonic clock, in seconds."""
         return time.monotonic()
 
     def wall_ns(self) -> int:
+        """The system's Unix time in nanoseconds."""
         return time.time_ns()
 
     def call_later(self, delay: float, fn: Callable[[], None]) -> Handle:
@@ -146,6 +164,7 @@ class WallClock:
 
     @property
     def stopped(self) -> bool:
+        """Whether :meth:`stop` was called."""
         return self._stopped
 
     def run(self, until: float | None = None) -> None:

@@ -86,7 +86,7 @@ class FaultError(UsageError):
 class Fault:
     """One fault: its ``kind`` (see :data:`KINDS`) and the parameters that kind uses."""
 
-    id: str
+    id: str  # names it for a later heal, and replaces a fault set earlier under the same id
     kind: str
     groups: tuple[frozenset[int], ...] = ()  # partition
     p: float = 0.0  # loss, dup, reorder
@@ -130,6 +130,7 @@ class Fault:
         return self.robots is None or src in self.robots or dst in self.robots
 
     def group_of(self, robot: int) -> int:
+        """The index of the partition group ``robot`` is in; two robots talk only within one group."""
         for i, g in enumerate(self.groups):
             if robot in g:
                 return i
@@ -164,11 +165,13 @@ class Heal:
     kind: str | None = None
 
     def matches(self, f: Fault) -> bool:
+        """Does this heal remove ``f``?"""
         if self.id is not None:
             return f.id == self.id
         return self.kind is None or f.kind == self.kind
 
     def text(self) -> str:
+        """A one-line description, e.g. ``heal loss``."""
         return f"heal {self.id or self.kind or 'all'}"
 
 
@@ -262,6 +265,7 @@ def parse_command(action: str, args: Mapping[str, Any], robots: int, where: str 
 
 
 def parse_robots(text: object, robots: int, where: str) -> frozenset[int]:
+    """``0,2`` -> {0, 2}; every id must be a robot of a swarm of ``robots``, and ``where`` heads the error."""
     if not isinstance(text, str) or not text.strip():
         raise FaultError(f"{where}: expected robot ids like 0,2, found {text!r}")
     out: set[int] = set()
@@ -330,10 +334,10 @@ class FaultSet:
 
     me: int
     robots: int
-    rng: random.Random
+    rng: random.Random  # the caller's; each message draws a fixed number of variates, so a run replays
     _active: dict[str, _Active] = field(default_factory=dict)
-    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(("partition", "loss"), 0))
-    duplicated: int = 0
+    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(("partition", "loss"), 0))  # by cause
+    duplicated: int = 0  # extra copies delivered
 
     def apply(self, item: Fault | Heal, now: float) -> list[Fault]:
         """Set a fault (replacing another with the same id) or heal some; returns the faults that ended.
@@ -366,6 +370,7 @@ class FaultSet:
         return gone
 
     def next_expiry(self) -> float | None:
+        """When the next fault with a duration ends (None: none has one), so a node can set a timer."""
         ends = [a.until for a in self._active.values() if a.until < math.inf]
         return min(ends) if ends else None
 
@@ -385,6 +390,7 @@ class FaultSet:
         return all(f.group_of(peer) == f.group_of(self.me) for f in self._live(now, "partition"))
 
     def skew_ms(self, now: float) -> float:
+        """How far this robot's clock runs off now, in ms: the sum of the skews in force."""
         return sum(f.ms for f in self._live(now, "skew"))
 
     def route(self, src: int, now: float) -> tuple[tuple[float, ...], str | None]:

@@ -14,6 +14,12 @@ __all__ = ["RateLog"]
 
 
 class RateLog:
+    """Per-reason counts of warnings, and the rule that decides which of them reach ``logger``.
+
+    ``first`` occurrences of each reason are logged one by one; after that only every ``every``-th,
+    with the count so far.
+    """
+
     def __init__(self, logger: logging.Logger, first: int = 10, every: int = 100) -> None:
         self.logger = logger
         self.first = first

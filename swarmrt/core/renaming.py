@@ -37,16 +37,21 @@ class Renaming:
     k: int
 
     def robot(self, i: int) -> int:
+        """A robot id rotated on the ring; a negative id (none) stays as it is."""
         return i if i < 0 else (i - self.rot) % self.k
 
     def robots(self, ids: frozenset[int]) -> frozenset[int]:
+        """A set of robot ids, each rotated."""
         return frozenset(self.robot(i) for i in ids)
 
     def round(self, r: int) -> int:
+        """A round number, shifted down by ``shift``."""
         return r - self.shift
 
     def record(self, r: int) -> int:
+        """A round a record points back to, shifted and clamped at -1 (no record); none (negative) is kept."""
         return max(r - self.shift, -1) if r >= 0 else r
 
     def path(self, p: Hashable) -> Hashable:
+        """A path: the checker's stand-in paths are robot ids and rotate; real paths are kept."""
         return self.robot(p) if isinstance(p, int) else p

@@ -143,7 +143,9 @@ class Recorder:
 
     ``path``'s directory is created if missing; a path that cannot be written raises
     :class:`UsageError` naming it.  An existing file at ``path`` is replaced.  All
-    methods are thread-safe.
+    methods are thread-safe.  ``profile`` is the MCAP header's profile name.  With
+    ``fsync`` (the default) every record is on the disk when its method returns;
+    without it, in the kernel only (enough to survive a killed process, not a lost machine).
     """
 
     def __init__(self, path: str | Path, *, profile: str = "swarmrt", fsync: bool = True) -> None:
@@ -171,6 +173,7 @@ class Recorder:
 
     @property
     def closed(self) -> bool:
+        """Whether :meth:`close` has run; nothing more can be written then."""
         return self._closed
 
     def channel(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:

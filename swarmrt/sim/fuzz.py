@@ -45,14 +45,16 @@ FAULTS = ("loss", "dup", "reorder", "delay", "partition", "kill", "skew")
 
 @dataclass(frozen=True)
 class FuzzConfig:
+    """How each seed's run and fault schedule are drawn; the same for every seed of a campaign."""
+
     duration: float = 30.0  # virtual seconds per seed
     fair_at: float = 18.0  # no fault starts or lasts beyond this
     live_s: float = 12.0  # progress must come within this long after the last fault ends
     start: float = 1.0  # the first fault, at the earliest
     gap: tuple[float, float] = (0.2, 2.0)  # between one fault's end and the next's start
-    max_for: float = 3.0
+    max_for: float = 3.0  # the longest a fault lasts
     overlap: float = 0.5  # the chance that the next fault starts before this one ends
-    faults: tuple[str, ...] = FAULTS
+    faults: tuple[str, ...] = FAULTS  # the kinds to draw from (see FAULTS)
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.faults if f not in FAULTS]
@@ -64,14 +66,16 @@ class FuzzConfig:
 
 @dataclass
 class Outcome:
+    """One seed's run and its judgement."""
+
     seed: int
-    ok: bool
+    ok: bool  # safe at every step and live once fair
     why: str  # "" when ok; else the first safety verdict kind, or "liveness"
-    result: SimResult
-    scenario: Scenario
-    detail: str = ""
-    shrunk: Scenario | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    result: SimResult  # the run itself: events, verdicts, the monitor's summary
+    scenario: Scenario  # the fault schedule it ran
+    detail: str = ""  # a sentence on what failed ("" when ok)
+    shrunk: Scenario | None = None  # a smaller schedule that fails the same way, once one is found
+    extra: dict[str, Any] = field(default_factory=dict)  # whatever more a caller keeps with the outcome
 
 
 def schedule(seed: int, k: int, cfg: FuzzConfig) -> Scenario:
@@ -227,6 +231,7 @@ def to_yaml(sc: Scenario, spec_path: str, substrate: str, seed: int, duration: f
 
 
 def summary_line(o: Outcome) -> str:
+    """One line per seed for the console: the verdict, rounds, faults and speed-up over real time."""
     s = o.result.summary
     return (
         f"seed {o.seed}: {'ok' if o.ok else 'FAIL ' + o.why} -- {s.get('rounds_completed', 0)} rounds, "
@@ -235,6 +240,7 @@ def summary_line(o: Outcome) -> str:
 
 
 def seeds_of(start: int, n: int) -> Sequence[int]:
+    """The seeds of ``--start start --seeds n``; ``n`` below 1 is a usage error."""
     if n < 1:
         raise UsageError(f"--seeds {n}: expected at least 1")
     return range(start, start + n)

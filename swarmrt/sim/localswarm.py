@@ -26,6 +26,15 @@ __all__ = ["LocalSwarm"]
 
 
 class LocalSwarm:
+    """``robots`` nodes of ``spec`` (default: the spec's count) on one bus and one virtual clock, under a monitor.
+
+    ``profile`` is the substrate every robot emulates and ``seed`` seeds every source of
+    randomness (substrates, environments, the key).  ``env`` sets the abstract environment's
+    model (default: one at the profile's speed), ``variant`` the consensus protocol, ``config``
+    the nodes' settings; ``window_ns`` and ``stall_ns`` are the monitor's reorder window and
+    stall limit.  Verdicts collect in ``verdicts``, the nodes' records in ``records``.
+    """
+
     def __init__(
         self,
         spec: Spec,
@@ -89,6 +98,7 @@ class LocalSwarm:
         return node
 
     def start(self) -> None:
+        """Boot every robot, at the current virtual time."""
         for i in range(self.k):
             self.boot(i)
 
@@ -103,15 +113,18 @@ class LocalSwarm:
             self.nodes[robot] = None
 
     def run_for(self, seconds: float) -> None:
+        """Move virtual time on by ``seconds``, letting the monitor look every 10 ms on the way."""
         end = self.clock.now() + seconds
         while self.clock.now() < end:
             self.clock.run(until=min(end, self.clock.now() + 0.01))
             self._tick()
 
     def at(self, when: float, fn: Callable[[], None]) -> None:
+        """Call ``fn`` at virtual time ``when`` (or next, if that has passed): a crash or a boot on cue."""
         self.clock.call_later(max(0.0, when - self.clock.now()), fn)
 
     def finish(self) -> dict[str, Any]:
+        """Release what the monitor still holds and return its summary of the run."""
         self.verdicts.extend(self.monitor.finish(self.clock.wall_ns()))
         return self.monitor.summary()
 

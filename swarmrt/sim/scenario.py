@@ -117,18 +117,19 @@ _COMMON = frozenset({"at", "do", "when", "after", "repeat", "id"})
 class Step:
     """One scheduled action: ``do`` with ``args`` at ``at`` s (after a ``when`` transition, if given)."""
 
-    index: int
+    index: int  # its place in the file's list (``origin``), for error messages
     at: float
     do: str
     args: Mapping[str, Any]
-    when_state: str | None = None
-    when_robot: int | None = None
+    when_state: str | None = None  # wait from ``at`` for a robot to enter this state
+    when_robot: int | None = None  # only this robot's transition counts (None: any robot's)
     after: float = 0.0
-    for_s: float | None = None
-    id: str = ""
+    for_s: float | None = None  # temporary: undone (or healed) after this long; None: for good
+    id: str = ""  # names it for a ``heal`` and in reports
     origin: str = "steps"  # "steps" or "nemesis"
 
     def describe(self) -> str:
+        """One line for reports, e.g. ``s0: kill(robot=$robot) for 3 s at 2 s when any robot enters path_finding``."""
         args = ", ".join(f"{k}={v}" for k, v in sorted(self.args.items()))
         when = ""
         if self.when_state:
@@ -140,19 +141,23 @@ class Step:
 
 @dataclass(frozen=True)
 class Checks:
-    live_within_s: float | None = None
-    min_rounds: int = 0
+    """What a run must show at the end besides safety, which is always checked."""
+
+    live_within_s: float | None = None  # some progress within this long after the last fault ended
+    min_rounds: int = 0  # at least this many consensus rounds completed
 
 
 @dataclass(frozen=True)
 class Scenario:
-    name: str
-    about: str
-    swarm: Mapping[str, Any]
+    """A parsed scenario file: its steps (the nemesis's drawn among them) and its checks."""
+
+    name: str  # the file's ``name``, else its stem
+    about: str  # one sentence on what it shows
+    swarm: Mapping[str, Any]  # defaults for ``swarmrt up`` (see SWARM_KEYS)
     steps: tuple[Step, ...]
     checks: Checks
-    path: str = ""
-    nemesis: Mapping[str, Any] | None = None
+    path: str = ""  # where it was read from, for messages
+    nemesis: Mapping[str, Any] | None = None  # the raw block, to draw it again for another swarm size
 
     def with_robots(self, robots: int) -> Scenario:
         """This scenario for a swarm of ``robots``: the nemesis drawn for that size, every robot id checked."""
@@ -170,14 +175,15 @@ class Scenario:
 class Action:
     """What the runner must do now: ``do`` on ``robot`` (process faults) or ``item`` (network faults)."""
 
-    step: Step
+    step: Step  # the step it comes from
     do: str
     robot: int | None = None
     item: Fault | Heal | None = None
-    for_s: float | None = None
+    for_s: float | None = None  # how long it lasts (the step's ``for``; None: for good)
     bound_robot: int | None = None  # the robot a ``when`` matched
 
     def describe(self) -> str:
+        """One line for the runner's log, e.g. ``kill robot 1 for 3 s``."""
         if self.item is not None:
             return self.item.text()
         what = self.do if self.robot is None else f"{self.do} robot {self.robot}"
@@ -357,6 +363,7 @@ def _checks(raw: object, where: str) -> Checks:
 
 
 def parse_scenario(doc: object, where: str = "scenario") -> Scenario:
+    """A scenario from its parsed YAML, checked key by key; ``where`` (the file) heads every error."""
     if not isinstance(doc, Mapping):
         raise _err(where, "expected a mapping with name, swarm, steps and/or nemesis, checks")
     unknown = set(doc) - {"name", "about", "swarm", "steps", "nemesis", "checks"}
@@ -405,6 +412,7 @@ def parse_scenario(doc: object, where: str = "scenario") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file; a missing, unreadable or invalid file raises a SpecError naming it."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -489,13 +497,13 @@ class Timeline:
     duration to the robots, which end them by themselves.
     """
 
-    scenario: Scenario
+    scenario: Scenario  # redrawn for ``robots`` on construction
     robots: int
     _pending: list[Step] = field(default_factory=list)
     _armed: dict[str, tuple[float, int]] = field(default_factory=dict)  # step id -> (fire at, bound robot)
     _undo: list[tuple[float, str, int, Step]] = field(default_factory=list)
-    fired: list[tuple[float, Action]] = field(default_factory=list)
-    last_fault_end: float = 0.0
+    fired: list[tuple[float, Action]] = field(default_factory=list)  # (time, action) of each fired so far
+    last_fault_end: float = 0.0  # the latest end of the faults fired so far: the liveness check counts from it
 
     def __post_init__(self) -> None:
         self.scenario = self.scenario.with_robots(self.robots)
@@ -511,6 +519,7 @@ class Timeline:
             self._armed[s.id] = (t + s.after, robot)
 
     def done(self) -> bool:
+        """Nothing is left to fire and nothing to undo."""
         return not self._pending and not self._undo
 
     def waiting(self) -> list[Step]:
@@ -518,6 +527,7 @@ class Timeline:
         return list(self._pending)
 
     def due(self, t: float) -> list[Action]:
+        """The actions due at ``t``, undoings first; each is fired once and kept in ``fired``."""
         out: list[Action] = []
         for at, do, robot, s in sorted(self._undo, key=lambda u: u[0]):
             if at <= t:

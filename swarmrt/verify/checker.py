@@ -53,16 +53,20 @@ class Counterexample:
     steps: tuple[tuple[Step, Meta], ...]  # each step with the meta-state it reaches
     states: tuple[str, ...]  # local state names, for rendering
     loop: tuple[tuple[Step, Meta], ...] = ()  # livelock: a run that keeps going without progress
-    note: str = ""
+    note: str = ""  # a sentence on why the final meta-state is the verdict's
     robots: int = 0  # the first ``robots`` entries of a meta-state are robots; a last one may be the queue head
 
     def final(self) -> Meta:
+        """The offending meta-state (where the steps end, before any livelock loop)."""
         return self.steps[-1][1] if self.steps else self.initial
 
     def named(self, meta: Meta) -> tuple[str, ...]:
+        """The robots' local state names in ``meta`` (without the queue head)."""
         return tuple(self.states[s] for s in meta[: self.robots])
 
     def to_json(self) -> dict[str, Any]:
+        """The run for ``swarmrt check --json``: each step's moves and the meta-state it reaches, by name."""
+
         def rows(steps: Sequence[tuple[Step, Meta]]) -> list[dict[str, Any]]:
             return [
                 {
@@ -93,30 +97,44 @@ class Witness(Protocol):
     """A counterexample of either semantics."""
 
     @property
-    def verdict(self) -> str: ...
+    def verdict(self) -> str:
+        """``deadlock``, ``violation`` or ``livelock``."""
+        ...
+
     @property
-    def name(self) -> str: ...
+    def name(self) -> str:
+        """The invariant's name, or the verdict again."""
+        ...
+
     @property
-    def note(self) -> str: ...
-    def to_json(self) -> dict[str, Any]: ...
+    def note(self) -> str:
+        """A sentence on why the final state is the verdict's."""
+        ...
+
+    def to_json(self) -> dict[str, Any]:
+        """The run, for ``swarmrt check --json``."""
+        ...
 
 
 @dataclass
 class CheckResult:
-    spec: Spec
-    robots: int
-    symmetry: bool
-    states: int
-    transitions: int
-    deadlock: Witness | None
-    violations: dict[str, Witness | None]
-    livelock: Witness | None
-    seconds: float
-    semantics: str = "csp"
-    extra: dict[str, Any] = field(default_factory=dict)
+    """The verdicts of one search, its size, and a counterexample for each verdict that fails."""
+
+    spec: Spec  # the design searched
+    robots: int  # the swarm size searched
+    symmetry: bool  # searched up to a permutation (or renaming) of robots
+    states: int  # meta-states stored (with symmetry: one per class)
+    transitions: int  # steps followed
+    deadlock: Witness | None  # None: no deadlock
+    violations: dict[str, Witness | None]  # invariant name -> a counterexample, or None if it holds
+    livelock: Witness | None  # None: no livelock
+    seconds: float  # the search's wall time
+    semantics: str = "csp"  # "csp" (robots synchronise on channels) or "async" (messages through lossy links)
+    extra: dict[str, Any] = field(default_factory=dict)  # more keys for to_json (e.g. the cutoff)
 
     @property
     def clean(self) -> bool:
+        """No deadlock, no livelock, and every invariant holds."""
         return self.deadlock is None and self.livelock is None and not any(self.violations.values())
 
     def verdicts(self) -> dict[str, bool]:
@@ -126,6 +144,7 @@ class CheckResult:
         return out
 
     def to_json(self) -> dict[str, Any]:
+        """The result for ``swarmrt check --json``: verdicts, sizes and counterexamples, plus ``extra``."""
         return {
             "spec": self.spec.name,
             "robots": self.robots,
@@ -148,6 +167,7 @@ class CheckResult:
 
 
 def violates(inv: Invariant, counts: Meta, index: dict[str, int]) -> bool:
+    """Does the meta-state with ``counts`` robots per local state (``index``: state -> position) break ``inv``?"""
     return sum(counts[index[s]] for s in inv.of) > inv.at_most
 
 
@@ -156,20 +176,28 @@ class Graph:
     """The reachable meta-state graph in breadth-first order (state 0 is initial)."""
 
     order: list[Any]
-    parent: list[int]
+    parent: list[int]  # the index of the state order[i] was first reached from (-1 for the initial one)
     via: list[Any]  # the step from parent[i] to order[i]
-    succ: list[list[int]]
+    succ: list[list[int]]  # the indices of order[i]'s successors, one per step
     can_progress: list[bool]  # some step out of order[i] is a progress step
-    transitions: int
+    transitions: int  # steps followed in all
     frontier: int = -1  # with a state budget: states from this index on were never expanded (-1: complete)
 
 
 class System(Protocol):
     """What :func:`explore` needs of a transition system."""
 
-    def initial_state(self) -> Any: ...
-    def successors(self, meta: Any) -> Iterable[tuple[Any, Any]]: ...
-    def is_progress(self, step: Any) -> bool: ...
+    def initial_state(self) -> Any:
+        """The meta-state the search starts from."""
+        ...
+
+    def successors(self, meta: Any) -> Iterable[tuple[Any, Any]]:
+        """Each step enabled in ``meta``, with the meta-state it leads to."""
+        ...
+
+    def is_progress(self, step: Any) -> bool:
+        """Does ``step`` carry a progress label (so a run taking it is not a livelock)?"""
+        ...
 
 
 def explore(system: System, *, max_states: int = 0, progress: Progress | None = None) -> Graph:

@@ -55,10 +55,23 @@ MAX_CLOSURE = 10_000  # rounds of closure for one state; a system that needs mor
 
 
 class MonotoneSystem(Protocol):
-    def initial_state(self) -> Any: ...
-    def successors(self, state: Any) -> Iterable[tuple[Any, Any]]: ...
-    def split(self, state: Any) -> tuple[Hashable, Pools]: ...
-    def with_pools(self, state: Any, pools: Pools) -> Any: ...
+    """What :func:`explore_covering` needs of a transition system that has M1 and M2 (see above)."""
+
+    def initial_state(self) -> Any:
+        """The state the search starts from."""
+        ...
+
+    def successors(self, state: Any) -> Iterable[tuple[Any, Any]]:
+        """Each step enabled in ``state``, with the state it leads to."""
+        ...
+
+    def split(self, state: Any) -> tuple[Hashable, Pools]:
+        """The state's rest and its pools; states are compared for covering by these."""
+        ...
+
+    def with_pools(self, state: Any, pools: Pools) -> Any:
+        """``state`` with its pools replaced by ``pools`` (its rest unchanged): how a closure is built."""
+        ...
 
 
 @dataclass
@@ -67,9 +80,10 @@ class Covering:
 
     closure_steps: int = 0  # steps that only added messages, taken into a state's closure
     covered: int = 0  # states found that a stored state covers (duplicates included)
-    stored: int = 0
+    stored: int = 0  # states kept in the graph
 
     def to_json(self) -> dict[str, int]:
+        """The three counts, named for a result's JSON."""
         return {"closure_steps": self.closure_steps, "covered_states": self.covered, "stored_states": self.stored}
 
 

@@ -37,24 +37,30 @@ __all__ = ["CutoffResult", "cutoff"]
 
 @dataclass(frozen=True)
 class Settled:
+    """What is known of one verdict across swarm sizes, and the argument for it."""
+
     verdict: str  # "deadlock", "violation:NAME" or "livelock"
     statement: str  # "holds for every k", "fails for every k >= 2", "checked for k <= 6"
-    reason: str
+    reason: str  # the argument, in one sentence
     all_k: bool  # True when the statement covers every k
 
 
 @dataclass(frozen=True)
 class CutoffResult:
+    """Each verdict of a design for every swarm size, as far as the arguments of this module settle it."""
+
     bound: int  # c of the abstraction
-    abstract_states: int
-    exact_up_to: int
-    verdicts: tuple[Settled, ...]
+    abstract_states: int  # reachable states of the abstraction
+    exact_up_to: int  # swarms of 1..this many robots were checked exactly
+    verdicts: tuple[Settled, ...]  # deadlock, each invariant's violation, livelock
 
     @property
     def summary(self) -> str:
+        """One line: each verdict and its statement, e.g. ``deadlock holds for every k (none); ...``."""
         return "; ".join(f"{v.verdict} {v.statement}" for v in self.verdicts)
 
     def to_json(self) -> dict[str, Any]:
+        """The result for ``swarmrt check --json`` (under ``cutoff``)."""
         return {
             "bound": self.bound,
             "abstract_states": self.abstract_states,
@@ -67,6 +73,11 @@ class CutoffResult:
 
 
 def cutoff(spec: Spec, *, exact_up_to: int = 6) -> CutoffResult:
+    """Settle each verdict of ``spec`` for every k where an argument allows, else say up to which k it is checked.
+
+    Swarms of 1..``exact_up_to`` robots (at least c+1, c being the largest invariant bound and at
+    least 1) are checked exactly, then the abstraction that counts up to c.
+    """
     c = max([1, *(inv.at_most for inv in spec.invariants)])
     upto = max(exact_up_to, c + 1)
     exact = {k: check(spec, robots=k, symmetry=True) for k in range(1, upto + 1)}

@@ -219,6 +219,8 @@ def to_promela(spec: Spec, robots: int | None = None) -> str:
 
 @dataclass(frozen=True)
 class SpinResult:
+    """What SPIN found for one model, in the checker's terms, so the two can be compared."""
+
     states: int  # "states, stored" of a full search: reachable meta-states
     transitions: int  # steps taken (SPIN's stored+matched minus the initial pseudo-step)
     deadlock: bool  # an invalid end state is reachable
@@ -229,7 +231,10 @@ class SpinResult:
 
 
 class SpinError(RuntimeError):
-    """SPIN, gcc or pan failed; ``kind`` is "failed", "timeout" or "out of memory"."""
+    """SPIN, gcc or pan failed; ``kind`` is "failed", "timeout" or "out of memory".
+
+    ``message`` names the command and its directory, and how it failed (with its output's tail).
+    """
 
     def __init__(self, message: str, *, kind: str = "failed") -> None:
         super().__init__(message)

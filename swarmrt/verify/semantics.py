@@ -32,6 +32,8 @@ Meta = tuple[int, ...]  # concrete: local state index per robot; counting: robot
 
 @dataclass(frozen=True)
 class Move:
+    """One robot's part in a step: the ``robot`` and the ``transition`` it takes."""
+
     robot: int
     transition: Transition
 
@@ -44,10 +46,12 @@ class Step:
 
     @property
     def actor(self) -> Move:
+        """The move of the robot that acted (the sender, or the robot of an event)."""
         return self.moves[0]
 
     @property
     def label(self) -> str:
+        """The actor's event or channel label."""
         return self.moves[0].transition.label
 
 
@@ -55,11 +59,12 @@ class Step:
 class CountStep:
     """One step of the quotient: which local transitions fired, and how often."""
 
-    actor: Transition
-    partners: tuple[tuple[Transition, int], ...] = ()
+    actor: Transition  # the transition of the robot that acted
+    partners: tuple[tuple[Transition, int], ...] = ()  # each receive transition and how many robots took it
 
     @property
     def label(self) -> str:
+        """The actor's event or channel label."""
         return self.actor.label
 
 
@@ -112,15 +117,18 @@ class ConcreteSystem(_Tables):
     """
 
     def initial_state(self) -> Meta:
+        """Every robot in the initial state (and, with a consensus block, the queue's head at robot 0)."""
         return (self.initial,) * self.robots + ((0,) if self.queued else ())
 
     def counts(self, meta: Meta) -> Meta:
+        """How many robots are in each local state: what invariants are stated over."""
         out = [0] * self.n
         for s in meta[: self.robots]:
             out[s] += 1
         return tuple(out)
 
     def successors(self, meta: Meta) -> Iterator[tuple[Step, Meta]]:
+        """Every step the module's rules enable in ``meta``, with the meta-state it reaches."""
         dst = self.dst
         k = self.robots
         for i in range(k):
@@ -170,7 +178,7 @@ def _compositions(total: int, parts: int) -> Iterator[tuple[int, ...]]:
 class CountingSystem(_Tables):
     """The quotient under robot permutation: a meta-state counts robots per local state.
 
-    With ``saturate=c`` the counts are abstracted to ``0..c`` and ``c+1`` meaning
+    ``robots`` copies of ``spec``.  With ``saturate=c`` the counts are abstracted to ``0..c`` and ``c+1`` meaning
     "more than c" (the parametric counter abstraction used by
     :mod:`swarmrt.verify.cutoff`); the rules stay the same, only the arithmetic changes:
     taking a robot out of "more than c" leaves "more than c" or exactly c, and
@@ -182,11 +190,13 @@ class CountingSystem(_Tables):
         self.top = None if saturate is None else saturate + 1
 
     def initial_state(self) -> Meta:
+        """All robots in the initial state (with ``saturate``: "more than c" of them)."""
         out = [0] * self.n
         out[self.initial] = self.robots if self.top is None else self.top
         return tuple(out)
 
     def counts(self, meta: Meta) -> Meta:
+        """The meta-state itself: it is already a count per local state."""
         return meta
 
     def _dec(self, v: int) -> tuple[int, ...]:
@@ -203,6 +213,7 @@ class CountingSystem(_Tables):
         return [p for p in itertools.product(range(top + 1), repeat=parts) if top in p or sum(p) >= top]
 
     def successors(self, meta: Meta) -> Iterator[tuple[CountStep, Meta]]:
+        """Every step the module's rules enable in ``meta``, by how many robots take each part."""
         dst = self.dst
         for s, c in enumerate(meta):
             if c == 0:

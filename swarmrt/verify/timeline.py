@@ -28,6 +28,7 @@ def _cell(step: Step, robot: int) -> str:
 
 
 def render_counterexample(cx: Counterexample, *, headline: str = "") -> str:
+    """``cx`` as a table of steps by robot, under ``headline`` if given, with a key to its marks."""
     all_steps: Sequence[tuple[Step, Meta]] = cx.steps + cx.loop
     k = cx.robots
     moved = sorted({mv.robot for step, _ in all_steps for mv in step.moves})
