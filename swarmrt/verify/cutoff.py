@@ -1,6 +1,6 @@
 """Verdicts for every number of robots, where an argument settles them.
 
-Two sound arguments, each reported with its reason:
+Three sound arguments, each reported with its reason:
 
 * **Upward closure of a violation.**  A counterexample at k0 robots that uses no
   broadcast step stays a valid run for every k >= k0: the extra robots stay in
@@ -18,7 +18,7 @@ Two sound arguments, each reported with its reason:
   if no reachable abstract state is bad, and the swarms of 1..c robots checked
   exactly are clean, the verdict holds for every k.
 
-What neither argument settles (livelock always, and a failure the abstraction
+What none of them settles (livelock always, and a failure the abstraction
 finds but no small swarm shows) is reported as checked only up to the largest k
 searched exactly.
 """
