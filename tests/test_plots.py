@@ -11,7 +11,17 @@ import cv2
 import numpy as np
 import pytest
 
-from swarmrt.lab.plots import BAR_SIZE, DPI, HIST_PANEL, SWEEP_SIZE, histogram_grid, incidence_bars, sweep_plot
+from swarmrt.lab.plots import (
+    BAR_SIZE,
+    COLUMN_IN,
+    DPI,
+    HIST_COLUMNS,
+    HIST_PANEL,
+    SWEEP_SIZE,
+    histogram_grid,
+    incidence_bars,
+    sweep_plot,
+)
 from swarmrt.lab.plots import timing_histograms as histograms
 from swarmrt.lab.stats import IncidenceRow, TrialResult, incidence, summarize
 
@@ -68,6 +78,9 @@ def drawn_twice(tmp_path: Path, draw: Callable[[Path], Path]) -> np.ndarray:
     first, second = draw(tmp_path / "a" / "fig.png"), draw(tmp_path / "b" / "fig.png")
     assert first == tmp_path / "a" / "fig.png"
     assert first.read_bytes() == second.read_bytes()  # deterministic down to the byte
+    svg = first.with_suffix(".svg")
+    assert svg.read_bytes() == second.with_suffix(".svg").read_bytes()  # the SVG beside it, likewise
+    assert svg.read_text(encoding="utf-8").lstrip().startswith("<?xml")
     image = read_png(first)
     assert np.array_equal(image, read_png(second))
     assert (image < 250).any(axis=2).mean() > 0.02  # something is drawn, not a blank canvas
@@ -86,6 +99,19 @@ def test_timing_histograms(tmp_path: Path) -> None:
     plain = read_png(histograms(one, tmp_path / "plain.png"))
     assert with_paper.shape == plain.shape == (*pixels(HIST_PANEL), 3)
     assert not np.array_equal(with_paper, plain)
+
+
+def test_timing_histograms_draw_only_the_panels_with_samples(tmp_path: Path) -> None:
+    rs = [r for r in results() if not (r.design == "flawed" and r.substrate == "physical")]
+    # c->d has samples on simulation only: three panels, two a row, and no panel saying "no samples"
+    image = read_png(histograms(rs, tmp_path / "three.png"))
+    assert image.shape == (*pixels((HIST_PANEL[0] * HIST_COLUMNS, HIST_PANEL[1] * 2)), 3)
+    assert "no samples" not in (tmp_path / "three.svg").read_text(encoding="utf-8")
+
+
+def test_figures_are_a_columns_width_at_300_dpi() -> None:
+    assert DPI == 300
+    assert BAR_SIZE[0] == SWEEP_SIZE[0] == COLUMN_IN == 3.5
 
 
 def test_timing_histograms_without_samples(tmp_path: Path) -> None:
@@ -133,7 +159,7 @@ def test_sweep_plot_latency(tmp_path: Path) -> None:
 
 def test_plots_never_import_pyplot(tmp_path: Path) -> None:
     """No GUI backend, no window: the module draws on Figure + the Agg canvas only."""
-    tree = ast.parse((ROOT / "swarmrt" / "plots.py").read_text(encoding="utf-8"))
+    tree = ast.parse((ROOT / "swarmrt" / "lab" / "plots.py").read_text(encoding="utf-8"))
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     imported |= {f"{n.module}.{a.name}" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
     assert not any("pyplot" in name for name in imported)

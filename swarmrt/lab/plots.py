@@ -1,15 +1,19 @@
-"""Campaign figures as PNG files: timing histograms, incidence bars, parameter sweeps.
+"""Campaign figures for papers: timing histograms, incidence bars, parameter sweeps, as PNG and SVG.
 
 The adapter to matplotlib.  It draws on :class:`matplotlib.figure.Figure` with the Agg
 canvas directly and never imports :mod:`matplotlib.pyplot`, so it selects no GUI
 backend, opens no window and touches no global figure registry (safe in threads and
 headless processes alike).  Every figure is drawn under matplotlib's default style
-(a user's matplotlibrc does not leak in), at a fixed size and 100 dpi, and saved
-without the ``Software`` PNG metadata, so the same inputs give the same bytes.
+(a user's matplotlibrc does not leak in), at a fixed size, and saved twice: a PNG of
+``DPI`` (300) dots per inch without the ``Software`` metadata, and an SVG beside it
+(same name, ``.svg``) without a date, so the same inputs give the same bytes.
 
-Sizes in pixels: :func:`incidence_bars` and :func:`sweep_plot` are
-``BAR_SIZE`` / ``SWEEP_SIZE`` x 100; :func:`timing_histograms` draws one panel of
-``HIST_PANEL`` x 100 per (transition row, substrate column).
+The sizes are a journal column's width (``COLUMN_IN``, 3.5 in) with fonts of 7-8 pt, so
+that a figure is read at the size it is printed; legends sit below the axes, where they
+hide no data, and each legend entry shows the marks the plot draws.  In pixels:
+:func:`incidence_bars` and :func:`sweep_plot` are ``BAR_SIZE`` / ``SWEEP_SIZE`` x ``DPI``;
+:func:`timing_histograms` draws one panel of ``HIST_PANEL`` x ``DPI`` per (transition,
+substrate) that has samples, ``HIST_COLUMNS`` panels a row.
 """
 
 from __future__ import annotations
@@ -31,7 +35,9 @@ from swarmrt.lab.stats import ANY, IncidenceRow, TrialResult, substrate_rank
 
 __all__ = [
     "BAR_SIZE",
+    "COLUMN_IN",
     "DPI",
+    "HIST_COLUMNS",
     "HIST_PANEL",
     "SWEEP_SIZE",
     "histogram_grid",
@@ -40,10 +46,12 @@ __all__ = [
     "timing_histograms",
 ]
 
-DPI = 100
-BAR_SIZE = (8.0, 4.5)
-SWEEP_SIZE = (8.0, 4.5)
-HIST_PANEL = (4.8, 2.8)
+DPI = 300
+COLUMN_IN = 3.5
+BAR_SIZE = (COLUMN_IN, 3.0)
+SWEEP_SIZE = (COLUMN_IN, 3.2)
+HIST_PANEL = (COLUMN_IN / 2, 1.6)
+HIST_COLUMNS = 2
 _MAX_BINS = 50
 _RC: dict[Any, Any] = {
     "svg.hashsalt": "swarmrt",
@@ -52,6 +60,13 @@ _RC: dict[Any, Any] = {
     "font.family": "DejaVu Sans",
     "axes.grid": True,
     "grid.alpha": 0.3,
+    "font.size": 7,
+    "axes.titlesize": 7.5,
+    "axes.labelsize": 7,
+    "xtick.labelsize": 6.5,
+    "ytick.labelsize": 6.5,
+    "legend.fontsize": 6.5,
+    "lines.linewidth": 1.0,
 }
 _OTHER_COLOURS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 _SUBSTRATE_STYLE = {"simulation": ("-", "o"), "physical": ("--", "s")}
@@ -97,10 +112,19 @@ def _new_figure(size: tuple[float, float]) -> Figure:
 
 
 def _save(fig: Figure, out_png: str | Path) -> Path:
+    """Write ``fig`` as the PNG ``out_png`` and as an SVG beside it; return the PNG's path."""
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, format="png", dpi=DPI, metadata={"Software": None})
+    fig.savefig(out.with_suffix(".svg"), format="svg", metadata={"Date": None, "Creator": None})
     return out
+
+
+def _legend_below(fig: Figure, ax: Axes, handles: Sequence[Any], labels: Sequence[str]) -> None:
+    """The legend under the axes, in as many columns as fit a column's width."""
+    if handles:
+        ncol = 1 if max((len(lb) for lb in labels), default=0) > 28 else 2
+        fig.legend(handles, labels, loc="outside lower center", ncol=ncol, frameon=False, handletextpad=0.5)
 
 
 def _empty(ax: Axes, text: str) -> None:
@@ -137,47 +161,52 @@ def timing_histograms(results: Iterable[TrialResult], out_png: str | Path, paper
     results = list(results)
     transitions, substrates = histogram_grid(results)
     colours = _colours(r.design for r in results)
-    rows, cols = max(len(transitions), 1), max(len(substrates), 1)
+    panels = [
+        (transition, substrate)
+        for transition in transitions
+        for substrate in substrates
+        if any(r.substrate == substrate and r.samples.get(transition) for r in results)
+    ]
+    cols = max(min(len(panels), HIST_COLUMNS), 1)
+    rows = max(-(-len(panels) // cols), 1)
     with style.context("default"), matplotlib.rc_context(_RC):
         fig = _new_figure((HIST_PANEL[0] * cols, HIST_PANEL[1] * rows))
         axes = fig.subplots(rows, cols, squeeze=False)
-        if not transitions:
+        if not panels:
             _empty(axes[0][0], "no timing samples")
             return _save(fig, out_png)
-        for i, transition in enumerate(transitions):
-            for j, substrate in enumerate(substrates):
-                ax = axes[i][j]
-                ax.set_title(f"{substrate}: {transition}", fontsize=9)
-                by_design: dict[str, list[float]] = {}
-                for r in results:
-                    if r.substrate == substrate and r.samples.get(transition):
-                        by_design.setdefault(r.design, []).extend(r.samples[transition])
-                if not by_design:
-                    _empty(ax, "no samples")
-                    continue
-                pooled = np.asarray([x for d in sorted(by_design) for x in by_design[d]], dtype=float)
-                auto = len(np.histogram_bin_edges(pooled, bins="auto")) - 1
-                edges = np.histogram_bin_edges(pooled, bins=max(1, min(auto, _MAX_BINS)))
-                for design in sorted(by_design):
-                    xs = np.asarray(by_design[design], dtype=float)
-                    ax.hist(
-                        xs,
-                        bins=edges,
-                        histtype="stepfilled",
-                        alpha=0.35,
-                        color=colours[design],
-                        edgecolor=colours[design],
-                        label=f"{design}: {xs.mean():.2f} ± {xs.std(ddof=1) if xs.size > 1 else 0.0:.2f} (n={xs.size})",
-                    )
-                ref = paper.get(substrate, {}).get(transition) if paper is not None else None
-                if ref is not None:
-                    mean, delta = float(ref[0]), float(ref[1])
-                    ax.axvspan(mean - delta, mean + delta, color="black", alpha=0.08, lw=0)
-                    ax.axvline(mean, color="black", ls="--", lw=1, label=f"paper: {mean:.2f} ± {delta:.2f}")
-                ax.set_xlabel("ms", fontsize=8)
-                ax.set_ylabel("count", fontsize=8)
-                ax.tick_params(labelsize=7)
-                ax.legend(fontsize=6, loc="upper right")
+        for n in range(len(panels), rows * cols):
+            axes[n // cols][n % cols].set_axis_off()  # the last row's spare panel, if any
+        for n, (transition, substrate) in enumerate(panels):
+            ax = axes[n // cols][n % cols]
+            ax.set_title(f"{substrate}: {transition}", fontsize=6.5)
+            by_design: dict[str, list[float]] = {}
+            for r in results:
+                if r.substrate == substrate and r.samples.get(transition):
+                    by_design.setdefault(r.design, []).extend(r.samples[transition])
+            pooled = np.asarray([x for d in sorted(by_design) for x in by_design[d]], dtype=float)
+            auto = len(np.histogram_bin_edges(pooled, bins="auto")) - 1
+            edges = np.histogram_bin_edges(pooled, bins=max(1, min(auto, _MAX_BINS)))
+            for design in sorted(by_design):
+                xs = np.asarray(by_design[design], dtype=float)
+                ax.hist(
+                    xs,
+                    bins=edges,
+                    histtype="stepfilled",
+                    alpha=0.35,
+                    color=colours[design],
+                    edgecolor=colours[design],
+                    label=f"{design}: {xs.mean():.1f} ± {xs.std(ddof=1) if xs.size > 1 else 0.0:.1f} (n={xs.size})",
+                )
+            ref = paper.get(substrate, {}).get(transition) if paper is not None else None
+            if ref is not None:
+                mean, delta = float(ref[0]), float(ref[1])
+                ax.axvspan(mean - delta, mean + delta, color="black", alpha=0.08, lw=0)
+                ax.axvline(mean, color="black", ls="--", lw=1, label=f"paper: {mean:.1f} ± {delta:.1f}")
+            ax.set_xlabel("ms", fontsize=6)
+            ax.set_ylabel("count", fontsize=6)
+            ax.tick_params(labelsize=5.5)
+            ax.legend(fontsize=5, loc="upper right", frameon=False)
         return _save(fig, out_png)
 
 
@@ -211,6 +240,8 @@ def incidence_bars(rows: Sequence[IncidenceRow], out_png: str | Path) -> Path:
     colours = _colours(designs)
     width = 0.8 / len(designs)
     labels: dict[tuple[int, str, tuple[tuple[str, float], ...]], str] = {}
+    handles: list[Any] = []
+    names: list[str] = []
     with style.context("default"), matplotlib.rc_context(_RC):
         fig = _new_figure(BAR_SIZE)
         ax = fig.add_subplot()
@@ -223,18 +254,21 @@ def incidence_bars(rows: Sequence[IncidenceRow], out_png: str | Path) -> Path:
                 lo.append(max(r.estimate - r.low, 0.0))
                 hi.append(max(r.high - r.estimate, 0.0))
                 notes.append((r.high, f"{r.illegal_trials}/{r.trials}"))
-            ax.bar(xs, ys, width=width * 0.9, color=colours[design], alpha=0.8, label=design)
+            bars = ax.bar(xs, ys, width=width * 0.9, color=colours[design], alpha=0.8)
             # a marker at the estimate keeps a zero-height bar visible in its design's colour
-            ax.plot(xs, ys, ls="none", marker="D", markersize=5, color=colours[design], zorder=3, clip_on=False)
-            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="none", ecolor="black", elinewidth=1, capsize=4)
+            (dots,) = ax.plot(xs, ys, ls="none", marker="D", markersize=3.5, color=colours[design], zorder=3)
+            dots.set_clip_on(False)
+            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="none", ecolor="black", elinewidth=0.8, capsize=2.5)
             for x, (top, text) in zip(xs, notes, strict=True):
-                ax.text(x, min(top, 1.0) + 0.02, text, ha="center", va="bottom", fontsize=8)
+                ax.text(x, min(top, 1.0) + 0.02, text, ha="center", va="bottom", fontsize=5.5)
+            handles.append((bars, dots))  # the legend shows the bar and its marker, as the plot does
+            names.append(design)
         ax.set_xticks(range(len(groups)), [labels[g] for g in groups])
         ax.set_xlim(-0.6, len(groups) - 0.4)
         ax.set_ylim(0.0, 1.12)
         ax.set_ylabel("trials with an illegal meta-state")
-        ax.set_title("Incidence of illegal meta-states (95% Wilson intervals)")
-        ax.legend(loc="upper left", fontsize=8)
+        ax.set_title("Incidence of illegal meta-states\n(95% Wilson intervals)")
+        _legend_below(fig, ax, handles, names)
         return _save(fig, out_png)
 
 
@@ -266,6 +300,7 @@ def sweep_plot(rows: Sequence[IncidenceRow], param: str, out_png: str | Path, xl
     keys = sorted(series)
     colours = _colours(k[0] for k in keys)
     line_styles = _line_styles(k[1] for k in keys)
+    order = _substrates(k[1] for k in keys)
     with style.context("default"), matplotlib.rc_context(_RC):
         fig = _new_figure(SWEEP_SIZE)
         ax = fig.add_subplot()
@@ -283,7 +318,11 @@ def sweep_plot(rows: Sequence[IncidenceRow], param: str, out_png: str | Path, xl
                 [design, substrate, *([engine] if engine != ANY else []), *([_params_text(dict(rest))] if rest else [])]
             )
             ls, marker = line_styles[substrate]
-            dodge = offset_copy(ax.transData, fig=fig, x=(i - (len(keys) - 1) / 2) * 3.0, y=0.0, units="points")
+            # series that coincide (two designs never illegal: both at 0) stay apart: dodged sideways and
+            # up by a fraction of a point each, and told apart by line style and filled or hollow markers
+            shift = i - (len(keys) - 1) / 2
+            dodge = offset_copy(ax.transData, fig=fig, x=shift * 4.0, y=shift * 1.2, units="points")
+            hollow = order.index(substrate) % 2 == 1
             ax.errorbar(
                 xs,
                 ys,
@@ -291,9 +330,10 @@ def sweep_plot(rows: Sequence[IncidenceRow], param: str, out_png: str | Path, xl
                 color=colours[design],
                 ls=ls,
                 marker=marker,
-                markersize=5,
-                capsize=3,
-                elinewidth=1,
+                markersize=3.5,
+                markerfacecolor="white" if hollow else colours[design],
+                capsize=2,
+                elinewidth=0.8,
                 label=label,
                 transform=dodge,
             )
@@ -308,6 +348,7 @@ def sweep_plot(rows: Sequence[IncidenceRow], param: str, out_png: str | Path, xl
         ax.set_ylim(-0.04, 1.04)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("trials with an illegal meta-state")
-        ax.set_title(f"Incidence of illegal meta-states vs {xlabel} (95% Wilson intervals)")
-        ax.legend(fontsize=8, loc="best")
+        ax.set_title(f"Incidence of illegal meta-states vs {xlabel}\n(95% Wilson intervals)")
+        handles, texts = ax.get_legend_handles_labels()
+        _legend_below(fig, ax, handles, texts)
         return _save(fig, out_png)
