@@ -13,11 +13,14 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.progress import Reporter, peak_memory
 from swarmrt.spec import Spec, SpecWarning, load_spec
+
+if TYPE_CHECKING:
+    from swarmrt.certify import Certificate
 
 PAPER_FLAWED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_flawed.yaml"
 PAPER_CORRECTED = PAPER_FLAWED.with_name("paper_corrected.yaml")
@@ -181,23 +184,77 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
 
 
 def cmd_repair(args: argparse.Namespace) -> int:
-    from swarmrt.repair import corrected_equations, repair, to_yaml
+    """Repair, then verify what repair wrote (csp for every k, async with faults) before calling it correct."""
+    from swarmrt.certify import certify
+    from swarmrt.repair import RepairError, corrected_equations, repair, to_yaml
 
-    result = repair(load_spec(args.spec), max_robots=args.robots)
-    print(f"== {result.message}")
+    spec = load_spec(args.spec)
+    try:
+        result = repair(spec, max_robots=args.robots)
+    except RepairError as exc:
+        return _refuse(spec, args.robots, exc)
     if result.trigger is not None:
         trigger = result.trigger
+        print(f"== {spec.name}: consensus inserted on {trigger.event} ({trigger.describe()}); verified below")
         print(f"\n== trigger: {trigger.event} ({trigger.describe()}), first at k={trigger.k}\n{trigger.reason}")
-    print("\n== the corrected robot in CSP (Eq. (3), made correct)\n" + corrected_equations(result.spec))
-    print("== meta-states and verdicts per k, before and after\n" + result.table())
+        print("\n== the corrected robot in CSP (Eq. (3), made correct)\n" + corrected_equations(result.spec))
+        print("== meta-states and verdicts per k under csp semantics, before and after\n" + result.table())
+    else:
+        print(
+            f"== {spec.name} passes every check under csp semantics for k=2..{args.robots}: nothing to repair, "
+            "the spec is returned unchanged; verified below"
+        )
     for note in result.notes:
         print(f"note: {note}")
+    every = args.progress if args.progress is not None else (PROGRESS_S if sys.stderr.isatty() else 0.0)
+
+    def progress(label: str) -> Reporter | None:
+        return Reporter(sys.stderr, every, time.monotonic, label=label, memory=peak_memory) if every > 0 else None
+
+    try:
+        cert = certify(
+            result.spec, max_robots=args.robots, max_states=args.max_states, quick=args.quick, progress=progress
+        )
+    except KeyboardInterrupt:
+        print("interrupted: the verification stopped; no verdict, nothing written", file=sys.stderr)
+        return 130
+    print(f"\n== what was verified on {result.spec.name}\n" + cert.table())
+    _print_failures(cert)
+    print(cert.summary())
+    if args.quick:
+        print("--quick: async semantics (the real consensus code under faults) was not checked")
     try:
         Path(args.output).write_text(to_yaml(result.spec), encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"-o {args.output}: cannot write: {exc.strerror}") from None
-    print(f"wrote {args.output}", file=sys.stderr)
-    return 0 if result.clean else 1
+    what = "it fails the verification above" if cert.failed else "every check above that ran found no violation"
+    print(f"wrote {args.output} ({what})", file=sys.stderr)
+    return 1 if cert.failed else 0
+
+
+def _print_failures(cert: Certificate) -> None:
+    """Each failing check's counterexample, with the timeline of its semantics (or an argument's reasons)."""
+    from swarmrt.timeline import render_result
+
+    for row in cert.failures():
+        print(f"== counterexample: {row.semantics} semantics, k={row.robots}, {row.faults}")
+        print(render_result(row.result) if row.result is not None else row.note)
+        print()
+
+
+def _refuse(spec: Spec, max_robots: int, exc: SwarmError) -> int:
+    """Repair does not apply: say why, show the first failing check, write nothing, exit 1."""
+    from swarmrt.checker import check
+    from swarmrt.timeline import render_result
+
+    print(f"repair refused: {exc}")
+    for k in range(2, max_robots + 1):
+        result = check(spec, robots=k, symmetry=True)
+        if not result.clean:
+            print(f"\n== the first failing check, at k={k}\n" + render_result(result))
+            break
+    print("nothing written")
+    return 1
 
 
 def cmd_csp(args: argparse.Namespace) -> int:
@@ -575,6 +632,7 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from swarmrt.asyncsem import DETECTORS
+    from swarmrt.certify import DEFAULT_MAX_STATES
 
     parser = argparse.ArgumentParser(prog="swarmrt", description="Correct-by-design robot swarms.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -657,7 +715,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("repair", help="find the racing event and insert consensus (Alg. 1 and 2)")
     p.add_argument("spec")
     p.add_argument("-o", "--output", required=True, metavar="OUT.yaml")
-    p.add_argument("--robots", "-k", type=_robots, default=6, help="check k = 2..K (default 6)")
+    p.add_argument("--robots", "-k", type=_robots, default=6, help="check k = 2..K under csp (default 6)")
+    p.add_argument(
+        "--max-states",
+        type=_positive,
+        default=DEFAULT_MAX_STATES,
+        metavar="N",
+        help=f"the state budget of the bounded async search at k=3 (default {DEFAULT_MAX_STATES:,}: about 20 s)",
+    )
+    p.add_argument("--quick", action="store_true", help="skip the async checks (the real consensus code under faults)")
+    p.add_argument(
+        "--progress", type=_seconds, metavar="S", help="a progress line on stderr every S seconds of an async search"
+    )
     p.set_defaults(handler=cmd_repair)
 
     p = sub.add_parser("csp", help="print the robot process as CSP; export CSPm and Promela")
