@@ -162,26 +162,35 @@ class Certificate:
                 f"({bad.faults}), it fails {', '.join(bad.failed)}"
             )
         parts: list[str] = []
-        clean = [r.robots for r in self.rows if r.semantics == "csp" and r.search is Search.COMPLETE]
+        clean = [
+            r
+            for r in self.rows
+            if r.semantics == "csp" and r.search is Search.COMPLETE and r.liveness and r.robots.isdigit()
+        ]
         if clean:
-            parts.append(f"clean under csp semantics for k={_span(clean)}")
+            parts.append(f"clean under csp semantics for k={_span([r.robots for r in clean])}")
+        searched: dict[tuple[str, str], list[str]] = {}
         for r in self.rows:
+            if r in clean:
+                continue
             if r.search is Search.ARGUMENT:
-                parts.append(f"under csp semantics {r.note}")
+                parts.append(f"under {r.semantics} semantics {r.note}")
             elif not r.ran:
                 parts.append(f"{r.semantics} semantics at {_k(r)} not checked ({r.note})")
-        done = [r for r in self.rows if r.semantics == "async" and r.ran]
-        if done:
-            found = [
-                f"no violation within {r.budget:,} states at {_k(r)} (a bounded search)"
-                if r.search is Search.BOUNDED
-                else f"clean at {_k(r)} (a complete search)"
-                if r.liveness
-                else f"safe at {_k(r)} (a complete search; deadlock and livelock not judged with message pools)"
-                for r in done
-            ]
-            parts.append(f"under async semantics with {done[0].faults}: {', '.join(found)}")
+            else:
+                searched.setdefault((r.semantics, r.faults), []).append(_found(r))
+        for (semantics, faults), found in searched.items():
+            under = f"under {semantics} semantics" + ("" if faults == "none" else f" with {faults}")
+            parts.append(f"{under}: {', '.join(found)}")
         return f"verified: {self.name}: " + "; ".join(parts)
+
+
+def _found(r: Verified) -> str:
+    if r.search is Search.BOUNDED:
+        return f"no violation within {r.budget:,} states at {_k(r)} (a bounded search)"
+    if r.liveness:
+        return f"clean at {_k(r)} (a complete search)"
+    return f"safe at {_k(r)} (a complete search; deadlock and livelock not judged with message pools)"
 
 
 def _span(ks: Sequence[str]) -> str:

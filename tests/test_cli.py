@@ -112,7 +112,7 @@ def test_csp_exports(tmp_path: Path) -> None:
 
 def test_repair_writes_the_committed_corrected_design(tmp_path: Path) -> None:
     out = tmp_path / "corrected.yaml"
-    run = swarmrt("repair", FLAWED, "-o", out)
+    run = swarmrt("repair", FLAWED, "-o", out, "--quick")
     assert run.returncode == 0, run.stderr
     assert "trigger: detect" in run.stdout
     assert "C = (m & s!s → P) □ (s?s → C_s)" in run.stdout
@@ -122,7 +122,7 @@ def test_repair_writes_the_committed_corrected_design(tmp_path: Path) -> None:
 
 def test_repair_of_a_clean_spec_says_so(tmp_path: Path) -> None:
     out = tmp_path / "same.yaml"
-    run = swarmrt("repair", ROOT / "robots" / "specs" / "paper_corrected.yaml", "-o", out, "--robots", "3")
+    run = swarmrt("repair", ROOT / "robots" / "specs" / "paper_corrected.yaml", "-o", out, "--robots", "3", "--quick")
     assert run.returncode == 0, run.stderr
     assert "nothing to repair, the spec is returned unchanged" in run.stdout
 
