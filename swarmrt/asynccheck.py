@@ -37,6 +37,7 @@ class AsyncCounterexample:
     robots: int
     loop: tuple[tuple[AsyncStep, GState], ...] = ()
     note: str = ""
+    path: str = "path"  # the consensus block's path channel: what the master's own send is called
 
     def final(self) -> GState:
         return self.steps[-1][1] if self.steps else self.initial
@@ -45,7 +46,7 @@ class AsyncCounterexample:
         def rows(steps: Sequence[tuple[AsyncStep, GState]]) -> list[dict[str, Any]]:
             return [
                 {
-                    "step": describe_step(step),
+                    "step": describe_step(step, path=self.path),
                     "robot": step.robot,
                     "moves": [
                         {"robot": i, "from": m.src, "to": m.dst, "label": m.label, "round": m.round}
@@ -96,6 +97,7 @@ def check_async(
             states=spec.states,
             robots=k,
             note=note,
+            path=spec.consensus.path if spec.consensus else "path",
         )
 
     # A state whose successors a bound cut is incomplete: beyond the bound the swarm might
@@ -176,12 +178,13 @@ def describe_msg(m: Message) -> str:
     return text
 
 
-def describe_step(step: AsyncStep) -> str:
+def describe_step(step: AsyncStep, *, path: str = "path") -> str:
+    """One step in words; ``path`` is the spec's channel the master sends on once the round is decided."""
     d = step.detail
     if step.kind == "event" and isinstance(d, Transition):
         return d.label
     if step.kind == "path":
-        return "sends its path"
+        return f"sends its {path}"
     if step.kind == "send" and isinstance(d, Transition):
         return f"{d.label}!" + (f" to {step.other}" if step.other >= 0 else "")
     if step.kind in ("deliver", "dup"):
@@ -225,9 +228,9 @@ def render_async(cx: AsyncCounterexample, *, headline: str = "") -> str:
     for n, (step, g) in enumerate(everything, start=1):
         cells = [""] * k
         if 0 <= step.robot < k:
-            cells[step.robot] = describe_step(step)
+            cells[step.robot] = describe_step(step, path=cx.path)
         else:
-            cells = [describe_step(step) if i == 0 else "" for i in range(k)]
+            cells = [describe_step(step, path=cx.path) if i == 0 else "" for i in range(k)]
         for i, m in step.moved:
             piece = f"{m.src} → {m.dst}"
             cells[i] = f"{cells[i]}; {piece}" if cells[i] else piece

@@ -35,10 +35,12 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from swarmrt.environment import EnvModel, parse_env_overrides
 from swarmrt.errors import UsageError
 from swarmrt.spec import Spec, load_spec
 from swarmrt.stats import TrialResult
 from swarmrt.substrate import BUILTIN_PROFILES, IrLink, Profile, WifiLink, load_profile
+from swarmrt.timings import untimed_warning
 
 __all__ = [
     "DESIGNS",
@@ -50,6 +52,7 @@ __all__ = [
     "Task",
     "design_label",
     "design_path",
+    "is_paper_design",
     "live_trial",
     "plan",
     "run_task",
@@ -59,6 +62,7 @@ __all__ = [
     "timing_from_summary",
     "transition_samples",
     "trial_seeds",
+    "untimed_warnings",
 ]
 
 DESIGNS = ("flawed", "corrected")
@@ -93,6 +97,24 @@ def design_path(name: str) -> Path:
     if path.suffix in (".yaml", ".yml") and path.is_file():
         return path
     raise UsageError(f"unknown design {name!r}: expected {' or '.join(DESIGNS)}, or a spec YAML file")
+
+
+def is_paper_design(name: str) -> bool:
+    """Whether ``name`` is one of the paper's designs, whose tables may speak of "the paper"."""
+    return design_path(name).resolve() in {(SPECS_DIR / f"paper_{d}.yaml").resolve() for d in DESIGNS}
+
+
+def untimed_warnings(tasks: Sequence[Task]) -> list[str]:
+    """Per design and substrate of ``tasks``: the events that take the environment's default time, as one line."""
+    out: list[str] = []
+    for spec_path, substrate, env in dict.fromkeys((t.spec_path, t.substrate, t.env) for t in tasks):
+        spec = load_spec(spec_path)
+        profile = load_profile(substrate, spec)
+        model = parse_env_overrides(EnvModel(speed=profile.speed), env)
+        line = untimed_warning(spec, profile, model, sub_flag=False)  # a campaign takes no --sub
+        if line is not None and line not in out:
+            out.append(line)
+    return out
 
 
 def design_label(name: str) -> str:
@@ -222,12 +244,17 @@ def sim_trial(
     world: bool = False,
     *,
     design: str | None = None,
+    env: Sequence[str] = (),
 ) -> TrialResult:
-    """One trial in the deterministic simulator; ``profile`` is used as given (already scaled)."""
+    """One trial in the deterministic simulator; ``profile`` is used as given (already scaled).
+
+    ``env`` holds ``--env KEY=VALUE`` overrides of the environment model, as ``swarmrt up`` takes them.
+    """
     from swarmrt.sim import Sim
 
+    model = parse_env_overrides(EnvModel(speed=profile.speed), env)
     t0 = time.perf_counter()
-    result = Sim(spec, profile, seed=seed, world=world).play(None, duration)
+    result = Sim(spec, profile, seed=seed, world=world, env=model).play(None, duration)
     wall = time.perf_counter() - t0
     s = result.summary
     records = [e for e in result.events if e["kind"] == "transition"]
@@ -256,6 +283,7 @@ def live_trial(
     *,
     design: str | None = None,
     run_dir: str | Path | None = None,
+    env: Sequence[str] = (),
 ) -> TrialResult:
     """One trial as real processes over Zenoh on loopback (costs ``duration`` + a few seconds).
 
@@ -280,6 +308,7 @@ def live_trial(
             duration=duration,
             run_dir=str(where),
             sub=overrides,
+            env=list(env),
             world=world,
         )
         t0 = time.perf_counter()
@@ -321,6 +350,7 @@ class Task:
     engine: str = "sim"
     params: dict[str, float] = field(default_factory=dict)
     world: bool = False
+    env: tuple[str, ...] = ()  # environment overrides KEY=VALUE, as `swarmrt up --env`
 
     @property
     def cell(self) -> tuple[str, str, tuple[tuple[str, float], ...]]:
@@ -338,13 +368,15 @@ def plan(
     engine: str = "sim",
     sweep: Sequence[str] = (),
     world: bool = False,
+    env: Sequence[str] = (),
 ) -> list[Task]:
     """Every trial of a campaign, cell by cell: the baseline cells, then each sweep value's cells.
 
     Names are checked here (``UsageError`` naming the bad one): designs (:func:`design_path`),
-    substrates, the engine and the sweep names (``dt``, ``latency``).  Sweeps run with the
-    sim engine whatever ``engine`` is.
+    substrates, the engine, the sweep names (``dt``, ``latency``) and the ``env`` overrides.
+    Sweeps run with the sim engine whatever ``engine`` is.
     """
+    parse_env_overrides(EnvModel(), env)
     if engine not in ENGINES:
         raise UsageError(f"unknown engine {engine!r}: expected {' or '.join(ENGINES)}")
     if not designs:
@@ -364,7 +396,7 @@ def plan(
         params_list.extend(("sim", {param: v}) for v in SWEEP_GRID[param])
     seeds = trial_seeds(seed, trials)
     return [
-        Task(design_label(d), paths[d], s, k, duration, eng, dict(p), world)
+        Task(design_label(d), paths[d], s, k, duration, eng, dict(p), world, tuple(env))
         for eng, p in params_list
         for d in designs
         for s in substrates
@@ -380,7 +412,14 @@ def run_task(task: Task) -> TrialResult:
     """Run one planned trial with its engine (specs and profiles are loaded once per process)."""
     if task.engine == "live":
         return live_trial(
-            task.spec_path, task.substrate, task.seed, task.duration, task.params, task.world, design=task.design
+            task.spec_path,
+            task.substrate,
+            task.seed,
+            task.duration,
+            task.params,
+            task.world,
+            design=task.design,
+            env=task.env,
         )
     spec = _SPECS.get(task.spec_path)
     if spec is None:
@@ -391,4 +430,4 @@ def run_task(task: Task) -> TrialResult:
         base = load_profile(task.substrate, spec)
         profile = _PROFILES[key] = scaled_profile(base, **_param_args(task.params))
     logging.getLogger("swarmrt").setLevel(logging.ERROR)
-    return sim_trial(spec, profile, task.seed, task.duration, task.params, task.world, design=task.design)
+    return sim_trial(spec, profile, task.seed, task.duration, task.params, task.world, design=task.design, env=task.env)

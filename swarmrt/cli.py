@@ -571,7 +571,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         world=args.world,
         record_video=args.record_video or "",
     )
-    summary = Swarm(opts).run()
+    swarm = Swarm(opts)
+    for line in swarm.warnings:
+        print(f"swarmrt: warning: {line}", file=sys.stderr, flush=True)
+    summary = swarm.run()
     if summary["interrupted"]:
         print("interrupted: the swarm was stopped early", file=sys.stderr)
     if args.json:

@@ -286,6 +286,7 @@ class Snapshot:
     link_window_s: float = 5.0
     commands: tuple[CommandRow, ...] = ()  # the last fault commands seen, oldest first
     ignored: int = 0  # heartbeats from robots outside 0..k-1
+    path_channel: str = "path"  # the consensus block's path channel, named as the spec names it
 
     @property
     def legal(self) -> bool:
@@ -698,6 +699,7 @@ class Model:
             bucket_s=self.bucket_s,
             faults=self._faults(stale, now),
             has_consensus=self.cons is not None,
+            path_channel=self.cons.path if self.cons is not None else "path",
             transitions=self.transitions,
             rejected=self.rejected,
             links=self._links(stale),
@@ -874,7 +876,7 @@ def _rounds_table(snap: Snapshot) -> RenderableType:
     if not snap.has_consensus:
         return Panel(Text("no consensus block in this design", style="dim"), title="consensus", title_align="left")
     t = Table(title="consensus rounds", expand=True, title_justify="left")
-    for name in ("round", "master", "started", "decided", "duration", "path sent"):
+    for name in ("round", "master", "started", "decided", "duration", f"{snap.path_channel} sent"):
         t.add_column(name, justify="right")
     for rd in snap.rounds:
         dur = rd.duration

@@ -40,6 +40,7 @@ from swarmrt.errors import UsageError
 from swarmrt.messages import generate_key, write_key
 from swarmrt.spec import load_spec
 from swarmrt.substrate import load_profile
+from swarmrt.timings import untimed_warning
 from swarmrt.zenoh_transport import free_tcp_ports, mesh
 
 __all__ = ["Swarm", "UpOptions", "stop_process"]
@@ -104,7 +105,9 @@ class Swarm:
             raise UsageError(f"--robots {self.k}: a swarm needs at least 2 robots")
         # check what the processes would check, before starting any of them
         profile = load_profile(opts.substrate, spec, opts.sub)
-        parse_env_overrides(EnvModel(speed=profile.speed), opts.env)
+        model = parse_env_overrides(EnvModel(speed=profile.speed), opts.env)
+        untimed = untimed_warning(spec, profile, model)
+        self.warnings: list[str] = [untimed] if untimed else []  # for the caller to show before the run
         if opts.variant not in {v.value for v in Variant}:
             known = ", ".join(v.value for v in Variant)
             raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")

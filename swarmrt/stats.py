@@ -421,8 +421,12 @@ def _params_text(params: Mapping[str, float]) -> str:
     return ", ".join(f"{k}={v:g}" for k, v in sorted(params.items()))
 
 
-def render_timing_table(rows: Sequence[TimingRow]) -> str:
-    """A fixed-width table: measured ``mean ± std`` beside the paper's ``mean ± delta`` (ms)."""
+def render_timing_table(rows: Sequence[TimingRow], reference: str = "paper") -> str:
+    """A fixed-width table: measured ``mean ± std`` beside the reference ``mean ± delta`` (ms).
+
+    The reference column is the specs' ``timing:`` rows: Table I of the paper for its designs
+    (``reference="paper"``), what the user wrote for theirs (e.g. ``reference="spec timing"``).
+    """
     show_design = any(r.design != ANY for r in rows)
     show_engine = any(r.engine != ANY for r in rows)
     show_params = any(r.params for r in rows)
@@ -435,7 +439,7 @@ def render_timing_table(rows: Sequence[TimingRow]) -> str:
         "trials",
         "n",
         "measured (ms)",
-        "paper (ms)",
+        f"{reference} (ms)",
         "rel. error",
     ]
     body = []

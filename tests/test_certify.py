@@ -217,6 +217,7 @@ def test_repair_exits_1_with_the_counterexample_when_the_async_check_fails(tmp_p
     assert "nothing to repair, the spec is returned unchanged" in run.stdout
     assert "== counterexample: async semantics, k=2" in run.stdout
     assert "FAIL  invariant one-at-the-dock" in run.stdout and "in flight after the step" in run.stdout
+    assert "sends its dock" in run.stdout and "path" not in run.stdout  # the spec's words, not the paper's
     assert "charging-dock-consensus is NOT verified" in run.stdout
     assert not any(ln.startswith("verified: ") for ln in run.stdout.splitlines())
     assert "(it fails the verification above)" in run.stderr

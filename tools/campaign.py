@@ -47,9 +47,11 @@ from swarmrt.campaign import (
     SWEEP_NAMES,
     Task,
     design_path,
+    is_paper_design,
     plan,
     run_task,
     trial_seeds,
+    untimed_warnings,
 )
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.spec import load_spec
@@ -67,10 +69,13 @@ from swarmrt.stats import (
 
 __all__ = ["main", "parser", "run", "verdict"]
 
-_XLABELS = {
-    "dt_scale": "timing spread (x paper delta)",
-    "latency_ms": "link latency (ms)",
-}
+
+def _xlabels(paper: bool) -> dict[str, str]:
+    """Axis labels of the sweep plots: the deltas scaled are the paper's only for the paper's designs."""
+    return {
+        "dt_scale": "timing spread (x paper delta)" if paper else "timing spread (x the spec's timing: deltas)",
+        "latency_ms": "link latency (ms)",
+    }
 
 
 def parser() -> argparse.ArgumentParser:
@@ -84,6 +89,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", default="sim", help="sim (deterministic simulator, default) or live (real processes)")
     p.add_argument("--duration", type=float, default=30.0, help="seconds of swarm time per trial (default 30)")
     p.add_argument("--world", action="store_true", help="run the pymunk world too (much slower)")
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the environment, as `swarmrt up --env` (e.g. charged=4000,500 or weight.reject=0.5)",
+    )
     p.add_argument("--sweep", default="", help="comma-separated: dt, latency (sim engine)")
     p.add_argument("--seed", type=int, default=1, help="the first trial seed (default 1)")
     p.add_argument("--out", help="output directory (default campaign/<stamp>)")
@@ -277,7 +289,7 @@ def _paper(designs: Sequence[str]) -> dict[str, dict[str, dict[str, tuple[float,
 
 
 def write_outputs(
-    out: Path, results: Sequence[TrialResult], tasks: Sequence[Task], papers: Mapping[str, Any]
+    out: Path, results: Sequence[TrialResult], tasks: Sequence[Task], papers: Mapping[str, Any], paper: bool = True
 ) -> dict[str, Any]:
     """Every file of the campaign; returns the tables the terminal shows."""
     from swarmrt.plots import incidence_bars, sweep_plot, timing_histograms
@@ -315,7 +327,7 @@ def write_outputs(
             continue
         prow = incidence(chosen, by=("design", "substrate", param))
         sweep_rows.extend(prow)
-        sweep_plot(prow, param, out / f"sweep_{name}.png", _XLABELS[param], log_x=True)
+        sweep_plot(prow, param, out / f"sweep_{name}.png", _xlabels(paper)[param], log_x=True)
         files.append(f"sweep_{name}.png")
     if sweep_rows:
         write_csv(out / "sweep.csv", sweep_rows, IncidenceRow)
@@ -340,7 +352,11 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         engine=ns.engine,
         sweep=sweep,
         world=ns.world,
+        env=ns.env,
     )
+    for line in untimed_warnings(tasks):
+        print(f"swarmrt campaign: warning: {line}", file=sys.stderr, flush=True)
+    paper = all(is_paper_design(d) for d in designs)
     labels = list(dict.fromkeys(t.design for t in tasks))
     papers = _paper(designs)
     papers = {label: papers[d] for label, d in zip(labels, designs, strict=True)}
@@ -348,7 +364,7 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     t0 = time.perf_counter()
     results = run_all(tasks, ns.jobs, ns.quiet)
     wall = time.perf_counter() - t0
-    shown = write_outputs(out, results, tasks, papers)
+    shown = write_outputs(out, results, tasks, papers, paper)
     command = "swarmrt campaign " + shlex.join(argv) if argv else "swarmrt campaign"
     commit, dirty = _git_commit()
     meta = {
@@ -359,6 +375,7 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         "trials": ns.trials,
         "duration_s": ns.duration,
         "world": ns.world,
+        "env": ns.env,
         "sweep": {SWEEP_NAMES[s]: list(SWEEP_GRID[SWEEP_NAMES[s]]) for s in sweep},
         "seeds": trial_seeds(ns.seed, ns.trials),
         "jobs": ns.jobs,
@@ -375,8 +392,11 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         f"campaign: {len(results)} trials ({ns.trials} seeds {ns.seed}..{ns.seed + ns.trials - 1} per cell), "
         f"{sim_s:.0f} s of swarm time in {wall:.1f} s; files in {out}/"
     )
-    print("\nTable I: transition times (baseline trials) beside the paper's")
-    print(render_timing_table(shown["table"]))
+    if paper:
+        print("\nTable I: transition times (baseline trials) beside the paper's")
+    else:
+        print("\nTransition times (baseline trials) beside each spec's timing: rows (the paper's, for its designs)")
+    print(render_timing_table(shown["table"], "paper" if paper else "spec timing"))
     print("Incidence of illegal meta-states (trials with at least one), Wilson 95 % intervals")
     print(render_incidence(shown["incidence"]))
     if shown["sweep"]:
