@@ -1,0 +1,119 @@
+"""A user's design is spoken of in its own words: channel and event names from the spec, warnings for defaults.
+
+The paper's designs keep the paper's words (``path``, Table I); the charging dock
+(``tests/designs/charging_dock_consensus.yaml``: consensus on ``claim``, the
+winner announces on ``dock``, no ``timing:`` block) gets its own.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from swarmrt.asynccheck import describe_step
+from swarmrt.asyncsem import AsyncStep
+from swarmrt.campaign import is_paper_design, plan, untimed_warnings
+from swarmrt.dashboard import Model, render
+from swarmrt.environment import EnvModel, parse_env_overrides
+from swarmrt.errors import UsageError
+from swarmrt.launch import Swarm, UpOptions
+from swarmrt.spec import load_spec
+from swarmrt.substrate import load_profile
+from swarmrt.timings import untimed, untimed_warning
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCK = ROOT / "tests" / "designs" / "charging_dock_consensus.yaml"
+SPECS = ROOT / "robots" / "specs"
+PAPER = (SPECS / "paper_flawed.yaml", SPECS / "paper_corrected.yaml")
+
+
+def swarmrt(*args: str | Path, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmrt", *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
+
+
+def test_the_masters_send_is_named_after_the_specs_path_channel() -> None:
+    step = AsyncStep("path", 0)
+    assert describe_step(step, path="dock") == "sends its dock"
+    assert describe_step(step) == "sends its path"  # the paper's words, unchanged
+
+
+@pytest.mark.parametrize(("spec", "column"), [(DOCK, "dock sent"), (PAPER[1], "path sent")])
+def test_the_dashboards_rounds_table_names_the_path_channel(spec: Path, column: str) -> None:
+    snap = Model(load_spec(spec), 2, swarm="words").snapshot(1_700_000_000.0)
+    assert snap.path_channel == column.split()[0]
+    console = Console(record=True, width=140)
+    console.print(render(snap))
+    text = console.export_text()
+    assert column in text
+    if column != "path sent":
+        assert "path sent" not in text
+
+
+def test_events_on_the_default_time_are_named_and_the_papers_have_none() -> None:
+    dock = load_spec(DOCK)
+    physical = load_profile("physical", dock)
+    assert [t.label for t in untimed(dock, physical, EnvModel())] == ["battery_low", "claim", "charged"]
+    timed = parse_env_overrides(EnvModel(), ["charged=4000,500", "claim=50,10"])
+    line = untimed_warning(dock, physical, timed)
+    assert line is not None and line.startswith(f"{dock.source}: charging-dock-consensus: battery_low ")
+    assert "(working->low_battery) has no timing: entry in substrate profile 'physical'" in line
+    assert "default 300 ± 100 ms" in line and "--sub 'timing.working->low_battery=MEAN,DELTA'" in line
+    assert "--sub" not in (untimed_warning(dock, physical, timed, sub_flag=False) or "")
+    every = parse_env_overrides(EnvModel(), ["battery_low=1000,10", "claim=50,10", "charged=4000,500"])
+    assert untimed_warning(dock, physical, every) is None
+    for path in PAPER:
+        spec = load_spec(path)
+        for sub in ("simulation", "physical"):
+            assert untimed_warning(spec, load_profile(sub, spec), EnvModel()) is None, (path, sub)
+
+
+def test_up_names_the_untimed_events_before_it_starts_anything(tmp_path: Path) -> None:
+    swarm = Swarm(UpOptions(spec=str(DOCK), run_dir=str(tmp_path / "run"), env=["charged=4000,500"]))
+    assert len(swarm.warnings) == 1 and "battery_low (working->low_battery), claim" in swarm.warnings[0]
+    assert "charged" not in swarm.warnings[0]
+    paper = Swarm(UpOptions(spec=str(PAPER[1]), run_dir=str(tmp_path / "paper")))
+    assert paper.warnings == []
+
+
+def test_campaign_takes_env_and_checks_it() -> None:
+    tasks = plan([str(DOCK)], ["physical"], 2, duration=5, env=["charged=4000,500"])
+    assert {t.env for t in tasks} == {("charged=4000,500",)}
+    assert [line.split(": ")[2].split(" (")[0] for line in untimed_warnings(tasks)] == ["battery_low"]
+    assert "--sub" not in untimed_warnings(tasks)[0]  # a campaign has no --sub to offer
+    with pytest.raises(UsageError, match="--env 'charged=soon'"):
+        plan([str(DOCK)], ["physical"], 1, env=["charged=soon"])
+    assert is_paper_design("flawed") and is_paper_design(str(PAPER[1])) and not is_paper_design(str(DOCK))
+
+
+def test_a_campaign_of_a_users_design_speaks_of_its_spec(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    run = swarmrt(
+        "campaign", "--designs", DOCK, "--substrates", "physical", "--trials", "2", "--engine", "sim",
+        "--duration", "8", "--env", "charged=4000,500", "--out", out, "--quiet",
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "swarmrt campaign: warning: " in run.stderr and "battery_low (working->low_battery), claim" in run.stderr
+    assert "charged (" not in run.stderr
+    assert "beside each spec's timing: rows" in run.stdout and "spec timing (ms)" in run.stdout
+    assert "paper" not in run.stdout.replace("(the paper's, for its designs)", "")
+    charging = next(ln for ln in run.stdout.splitlines() if "charging->leaving" in ln)
+    mean = float(charging.split()[-5])  # the --env duration reached the robots: 4000 ms, not the 300 ms default
+    assert 2500 < mean < 6000, charging
+    assert json.loads((out / "campaign.json").read_text())["env"] == ["charged=4000,500"]
+
+
+def test_a_campaign_of_the_papers_design_keeps_the_papers_words(tmp_path: Path) -> None:
+    run = swarmrt(
+        "campaign", "--designs", "flawed", "--substrates", "physical", "--trials", "1", "--engine", "sim",
+        "--duration", "4", "--out", tmp_path / "camp", "--quiet",
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "Table I: transition times (baseline trials) beside the paper's" in run.stdout
+    assert "paper (ms)" in run.stdout and "warning" not in run.stderr
