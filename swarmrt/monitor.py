@@ -278,6 +278,7 @@ class Monitor:
         self.stall_ns = stall_ns
         self.grace_ns = grace_ns
         self.cons = spec.consensus
+        self._channel = spec.consensus.path if spec.consensus else "path"  # the spec's word, in verdict texts
         self._states = frozenset(spec.states)
         self._progress = frozenset(spec.progress)
         self._of = [frozenset(inv.of) for inv in spec.invariants]
@@ -845,7 +846,7 @@ class Monitor:
 
     def _path_sent(self, e: Event) -> None:
         rnd = e.round
-        self._master_claim(e.robot, rnd, e.hlc, "sent a path")
+        self._master_claim(e.robot, rnd, e.hlc, f"sent a {self._channel}")
         if rnd in self._paths:
             return
         self._paths[rnd] = (e.robot, e.path)
@@ -872,7 +873,7 @@ class Monitor:
         if master is not None and e.master != master:
             why = f"follows robot {e.master}, but round {rnd}'s master is robot {master}"
         elif known is not None and not _same(e.path, known[1]):
-            why = f"took path {_short(e.path)}, but master {known[0]} sent {_short(known[1])}"
+            why = f"took {self._channel} {_short(e.path)}, but master {known[0]} sent {_short(known[1])}"
         else:
             return
         robots = tuple(sorted({e.robot, e.master} | ({master} if master is not None and master >= 0 else set())))
@@ -888,7 +889,8 @@ class Monitor:
             pending.remove(check)
         self._emit(
             "unconfirmed-path",
-            f"round {e.round}: robot {e.robot} follows robot {e.master}'s path, but no master's path of that round "
+            f"round {e.round}: robot {e.robot} follows robot {e.master}'s {self._channel}, but no master's "
+            f"{self._channel} of that round "
             f"was seen within {_ms(self.grace_ns):.0f} ms (hlc {_fmt_hlc(e.hlc)})",
             (e.robot,),
             e.round,
@@ -918,7 +920,7 @@ class Monitor:
         shown = ", ".join(str(q) for q in missing[:5]) + (", ..." if n_missing > 5 else "")
         self._emit(
             "round-without-master",
-            f"robot {e.robot} reports round {hi}, but round(s) {shown} had no master's path within "
+            f"robot {e.robot} reports round {hi}, but round(s) {shown} had no master's {self._channel} within "
             f"{_ms(self.grace_ns):.0f} ms (hlc {_fmt_hlc(e.hlc)})",
             (e.robot,),
             missing[0] if missing else lo,

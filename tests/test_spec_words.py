@@ -22,6 +22,7 @@ from swarmrt.dashboard import Model, render
 from swarmrt.environment import EnvModel, parse_env_overrides
 from swarmrt.errors import UsageError
 from swarmrt.launch import Swarm, UpOptions
+from swarmrt.monitor import Event, Monitor
 from swarmrt.spec import load_spec
 from swarmrt.substrate import load_profile
 from swarmrt.timings import untimed, untimed_warning
@@ -117,3 +118,20 @@ def test_a_campaign_of_the_papers_design_keeps_the_papers_words(tmp_path: Path) 
     assert run.returncode == 0, run.stdout + run.stderr
     assert "Table I: transition times (baseline trials) beside the paper's" in run.stdout
     assert "paper (ms)" in run.stdout and "warning" not in run.stderr
+
+
+def test_the_supervisors_verdicts_name_the_specs_path_channel() -> None:
+    """A follower takes a dock announcement no master of its round sent: the verdict speaks of the dock."""
+    ms = 1_000_000
+    mon = Monitor(load_spec(DOCK), 2, grace_ns=100 * ms)
+    events = [
+        Event(0, "working", "working", "boot", 0, (0, 0), 0, 0),
+        Event(1, "working", "working", "boot", 0, (0, 0), 0, 0),
+        Event(1, "working", "awaiting_dock", "sync?", 0, (1 * ms, 0), 1, 0),
+        Event(1, "awaiting_dock", "dock_busy", "dock?", 0, (2 * ms, 0), 2, 0, 0, "A"),
+    ]
+    for e in events:
+        mon.submit(e)
+    out = mon.tick(10**12) + mon.finish(10**12)
+    texts = [v.text for v in out if v.verdict == "unconfirmed-path"]
+    assert len(texts) == 1 and "follows robot 0's dock, but no master's dock of that round" in texts[0], out
