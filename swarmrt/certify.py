@@ -159,7 +159,7 @@ class Certificate:
             bad = self.failures()[0]
             return (
                 f"{self.name} is NOT verified: under {bad.semantics} semantics, {_k(bad)} "
-                f"({bad.faults}), it fails {', '.join(bad.failed)}"
+                f"({'no faults' if bad.faults == 'none' else bad.faults}), it fails {', '.join(bad.failed)}"
             )
         parts: list[str] = []
         clean = [

@@ -233,13 +233,19 @@ def cmd_repair(args: argparse.Namespace) -> int:
 
 
 def _print_failures(cert: Certificate) -> None:
-    """Each failing check's counterexample, with the timeline of its semantics (or an argument's reasons)."""
+    """The first failing check's counterexample, in its semantics' timeline (or an argument's reasons)."""
     from swarmrt.timeline import render_result
 
-    for row in cert.failures():
-        print(f"== counterexample: {row.semantics} semantics, k={row.robots}, {row.faults}")
-        print(render_result(row.result) if row.result is not None else row.note)
-        print()
+    failures = cert.failures()
+    if not failures:
+        return
+    row = failures[0]
+    faults = "no faults" if row.faults == "none" else row.faults
+    print(f"== counterexample: {row.semantics} semantics, k={row.robots}, {faults}")
+    print(render_result(row.result) if row.result is not None else row.note)
+    if len(failures) > 1:
+        print("(also failing: " + ", ".join(f"{r.semantics} k={r.robots}" for r in failures[1:]) + ")")
+    print()
 
 
 def _refuse(spec: Spec, max_robots: int, exc: SwarmError) -> int:

@@ -237,6 +237,25 @@ def test_repair_never_says_clean_for_a_design_whose_async_check_fails(tmp_path: 
         assert "== counterexample: async semantics, k=2" in run.stdout
 
 
+def test_a_repair_that_still_fails_under_csp_shows_why_and_checks_no_further(tmp_path: Path) -> None:
+    """The dock without a busy state: robots waiting for consensus cannot hear the leaving robot (a deadlock)."""
+    spec = tmp_path / "dock0.yaml"
+    text = DOCK.read_text().replace(
+        "working, low_battery, claiming, charging, dock_busy, leaving",
+        "working, low_battery, claiming, charging, leaving",
+    )
+    text = text.replace("to: dock_busy}", "to: working}").replace(
+        "{from: dock_busy, receive: free", "{from: working, receive: free"
+    )
+    spec.write_text(text)
+    run = swarmrt("repair", spec, "-o", tmp_path / "out.yaml", "--robots", "3")
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert "== counterexample: csp semantics, k=2, no faults" in run.stdout and "FAIL  deadlock" in run.stdout
+    assert "(also failing: csp k=3)" in run.stdout
+    assert "is NOT verified: under csp semantics, k=2 (no faults), it fails deadlock" in run.stdout
+    assert [ln.split()[-1] for ln in run.stdout.splitlines() if ln.startswith("async ")] == ["fails", "fails"]
+
+
 def test_a_flaw_that_is_not_a_race_is_refused_with_why_and_nothing_written(tmp_path: Path) -> None:
     spec = tmp_path / "stuck.yaml"
     spec.write_text(
