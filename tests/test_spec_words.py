@@ -81,6 +81,21 @@ def test_up_names_the_untimed_events_before_it_starts_anything(tmp_path: Path) -
     assert "charged" not in swarm.warnings[0]
     paper = Swarm(UpOptions(spec=str(PAPER[1]), run_dir=str(tmp_path / "paper")))
     assert paper.warnings == []
+    world = Swarm(UpOptions(spec=str(DOCK), run_dir=str(tmp_path / "world"), world=True, substrate="simulation"))
+    assert len(world.warnings) == 1 and "substrate profile 'simulation'" in world.warnings[0]
+
+
+def test_a_users_design_runs_as_real_processes_and_up_warns_first(tmp_path: Path) -> None:
+    """Real processes over Zenoh on loopback, 4 s: the warning comes before the run, and rounds complete."""
+    run = swarmrt(
+        "up", "--spec", DOCK, "--robots", "2", "--duration", "4", "--env", "charged=1500,200",
+        "--run-dir", tmp_path / "run", "--json",
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stderr.startswith("swarmrt: warning: ") and "battery_low (working->low_battery), claim" in run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["design"] == "charging-dock-consensus" and summary["rounds_completed"] >= 1, summary
+    assert summary["messages_rejected"] == 0  # (no claim on safety: this design's repair is the unsafe one)
 
 
 def test_campaign_takes_env_and_checks_it() -> None:
