@@ -54,8 +54,8 @@ __all__ = [
     "certify",
 ]
 
-# The k=3 budget: the paper's corrected design explores about 1,000 states a second there on a busy core,
-# and its complete k=2 search takes 40 s, so the two together fit about a minute on 2 cores.
+# The k=3 budget: on a lightly loaded 2-core machine the paper's corrected design stores about 1,000 states a
+# second there (20,000 in 20 s) and its complete k=2 search takes 39 s, so the two together fit about a minute.
 DEFAULT_MAX_STATES = 20_000
 # k=2 runs to the end, but not for ever: a design whose k=2 graph is larger than this is reported bounded.
 COMPLETE_CAP = 400_000
