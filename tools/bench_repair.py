@@ -12,8 +12,9 @@ this run and this process:
   k = 2 complete and k = 3 bounded at ``--max-states`` (what ``repair`` runs
   unless ``--quick``).
 
-Each part is printed with its ratio to the baseline, and the total against the
-target (60 s a design on 2 cores).  A design repair refuses, or whose repaired
+Each part is printed with its ratio to the baseline, the total (wall clock)
+against the target (60 s a design on 2 cores), and the CPU seconds the
+verification took, which tell a slow design from a busy machine.  A design repair refuses, or whose repaired
 form fails a check, is timed as far as repair got and says so.
 """
 
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     clock = time.perf_counter
     head = f"{'design':<28} {'baseline s':>10} {'csp part s':>10} {'x base':>9} {'async s':>8} {'x base':>9}"
-    print(head + f" {'total s':>8}  {'target':<7} outcome")
+    print(head + f" {'total s':>8} {'verify cpu':>9}  {'target':<7} outcome")
     missed = 0
     for path in designs(args.specs):
         try:
@@ -75,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
                   f" {spent:>8.1f}  {'-':<7} repair refused (not a race)")  # fmt: skip
             continue
         rewrite = clock() - start
+        cpu0 = time.process_time()
         cert = certify(result.spec, max_robots=args.robots, max_states=args.max_states, clock=clock)
+        cpu = time.process_time() - cpu0
         csp = rewrite + sum(r.seconds for r in cert.rows if r.semantics == "csp")
         ran = [r for r in cert.rows if r.semantics == "async" and r.ran]
         asy = sum(r.seconds for r in ran)
@@ -86,10 +89,14 @@ def main(argv: list[str] | None = None) -> int:
         outcome = "fails: " + ", ".join(cert.failures()[0].failed) if cert.failed else "no violation found"
         print(
             f"{spec.name:<28} {baseline:>10.4f} {csp:>10.3f} {csp / baseline:>8.0f}x"
-            f" {asy:>8.1f} {asy / baseline:>8.0f}x {total:>8.1f}  {'met' if met else 'MISSED':<7} {outcome} ({states})"
+            f" {asy:>8.1f} {asy / baseline:>8.0f}x {total:>8.1f} {cpu:>9.1f}  {'met' if met else 'MISSED':<7}"
+            f" {outcome} ({states})"
         )
-    print(f"(x base: the part's time over the baseline, `swarmrt check SPEC` of the same design in this run; "
-          f"target {args.target:g} s a design)")  # fmt: skip
+    print(
+        "(x base: the part's time over the baseline, `swarmrt check SPEC` of the same design in this run; "
+        "verify cpu: the CPU seconds of this process for the verification, which other load on the machine does "
+        f"not inflate; target: total wall-clock seconds <= {args.target:g})"
+    )
     return 1 if missed else 0
 
 
