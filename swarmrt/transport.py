@@ -10,7 +10,8 @@ Key-expression layout (relative to ``swarm/<id>/``)
 ``msg/<n>``                 protocol messages to robot n (sealed envelopes, RELIABLE, BLOCK)
 ``bcast``                   protocol messages to every robot (sealed envelopes, RELIABLE, BLOCK)
 ``robot/<n>/state``         robot n's FSM transitions and CLOCK pulses (sealed envelopes), for the supervisor
-``robot/<n>/alive``         robot n's liveliness token (presence)
+``robot/<n>/alive``         robot n's liveliness token (presence: counted only with n's sealed frames, see
+                            :mod:`swarmrt.presence`)
 ``robot/<n>/stats``         robot n's heartbeat, about once a second: counters, per-link delivery, faults in force
 ``supervisor/alive``        the supervisor's liveliness token
 ``verdict``                 the supervisor's verdicts (sealed envelopes)
@@ -38,9 +39,31 @@ __all__ = [
     "Transport",
     "keyexpr_matches",
     "keys",
+    "parse_robot_id",
 ]
 
+KEY_MAX = 256  # the longest relative key worth parsing (ours are under 20 characters)
+ROBOT_ID_DIGITS = 6  # a robot id in a key has at most this many digits
+_ROBOT_SUFFIXES = frozenset({"alive", "state", "stats"})
+
 SampleHandler = Callable[[str, bytes], None]  # (relative key, payload)
+
+
+def parse_robot_id(text: str, robots: int | None = None) -> int | None:
+    """``text`` as a robot id, or None: 1..ROBOT_ID_DIGITS ASCII digits, no leading zero, below ``robots``.
+
+    The one parser of robot ids found in keys (which anyone on the bus may choose); it never raises.
+    """
+    if not isinstance(text, str) or not 0 < len(text) <= ROBOT_ID_DIGITS:
+        return None
+    if not (text.isascii() and text.isdigit()) or (text[0] == "0" and text != "0"):
+        return None
+    n = int(text)
+    if robots is not None and not n < robots:
+        return None
+    return n
+
+
 PresenceHandler = Callable[[str, bool], None]  # (relative key of the token, alive?)
 
 
@@ -74,11 +97,21 @@ class keys:  # a namespace of key builders
         return f"robot/{robot}/stats"
 
     @staticmethod
-    def robot_of(key: str) -> int | None:
-        """The robot number in ``robot/<n>/...`` or ``msg/<n>``, else None."""
-        parts = key.split("/")
-        if len(parts) >= 2 and parts[0] in ("robot", "msg") and parts[1].isdigit():
-            return int(parts[1])
+    def robot_of(key: str, robots: int | None = None) -> int | None:
+        """The robot number in ``robot/<n>/alive|state|stats`` or ``msg/<n>``, else None.
+
+        Strict, because keys come from anyone on the Zenoh network: exactly those layouts
+        (no extra chunk), ``n`` in ASCII digits without a leading zero (``"0"`` itself
+        excepted), at most :data:`ROBOT_ID_DIGITS` of them, and below ``robots`` when given.
+        ``str.isdigit`` alone would let ``"²"`` through to an ``int()`` that raises.
+        """
+        if not isinstance(key, str) or len(key) > KEY_MAX:
+            return None
+        parts = key.split("/", 3)
+        if len(parts) == 3 and parts[0] == "robot" and parts[2] in _ROBOT_SUFFIXES:
+            return parse_robot_id(parts[1], robots)
+        if len(parts) == 2 and parts[0] == "msg":
+            return parse_robot_id(parts[1], robots)
         return None
 
 

@@ -1,0 +1,195 @@
+"""Strict parsing of robot ids in keys, and presence backed by sealed frames (the pure core).
+
+Keys come from anyone on the Zenoh network, so :func:`swarmrt.transport.keys.robot_of` must
+return an id or None for *any* string, never raise, and accept only the exact layouts.
+:class:`swarmrt.presence.PresenceTracker` must not count a token as a robot without sealed
+frames from it, and must see a robot down when its frames stop even if a token stays.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from swarmrt.presence import Change, PresenceTracker
+from swarmrt.transport import MemoryBus, MemoryTransport, keys, parse_robot_id
+
+K = 5
+ODD_DIGITS = ["²", "³", "¹", "٣", "۷", "߁", "१", "১", "௫", "๓", "０", "１", "𝟘", "𝟙", "⑤", "²³"]
+
+
+# --------------------------------------------------------------------------- robot ids in keys
+
+
+@pytest.mark.parametrize(
+    ("key", "expected"),
+    [
+        ("robot/0/alive", 0),
+        ("robot/4/alive", 4),
+        ("robot/3/state", 3),
+        ("robot/2/stats", 2),
+        ("msg/1", 1),
+        ("robot/²/alive", None),
+        ("robot/٣/alive", None),
+        ("robot/１/alive", None),
+        ("robot/01/alive", None),
+        ("robot/00/alive", None),
+        ("robot/5/alive", None),  # not below k
+        ("robot/99/alive", None),
+        ("robot/" + "9" * 5000 + "/alive", None),
+        ("robot//alive", None),
+        ("robot/-1/alive", None),
+        ("robot/+1/alive", None),
+        ("robot/ 1/alive", None),
+        ("robot/1 /alive", None),
+        ("robot/1_0/alive", None),
+        ("robot/1/alive/extra", None),
+        ("robot/1/alive/", None),
+        ("robot/1", None),
+        ("robot/1/other", None),
+        ("msg/1/x", None),
+        ("msg/", None),
+        ("", None),
+        ("/", None),
+        ("robot", None),
+        ("supervisor/alive", None),
+    ],
+)
+def test_robot_of_is_strict(key: str, expected: int | None) -> None:
+    assert keys.robot_of(key, K) == expected
+
+
+def test_robot_of_without_k_still_bounds_the_digits() -> None:
+    assert keys.robot_of("robot/123456/alive") == 123456
+    assert keys.robot_of("robot/1234567/alive") is None  # more digits than any swarm has robots
+    assert keys.robot_of("robot/" + "1" * 10**6 + "/alive") is None  # too long to parse at all
+
+
+@given(st.text(max_size=40))
+def test_robot_of_never_raises_and_agrees_with_the_rule(segment: str) -> None:
+    got = keys.robot_of(f"robot/{segment}/alive", K)
+    ok = (
+        0 < len(segment) <= 6
+        and all(c in "0123456789" for c in segment)
+        and (segment == "0" or not segment.startswith("0"))
+        and int(segment) < K
+    )
+    assert got == (int(segment) if ok else None)
+    if got is not None:
+        assert str(got) == segment  # the id names exactly one key: no aliases such as "01"
+
+
+@given(st.sampled_from(ODD_DIGITS), st.sampled_from(["", "1", "0"]))
+def test_unicode_digits_are_not_ids(odd: str, other: str) -> None:
+    for text in (odd, other + odd, odd + other):
+        assert text.isdigit()  # what the old check accepted ...
+        assert parse_robot_id(text, K) is None  # ... and int() then failed on or aliased
+        assert keys.robot_of(f"robot/{text}/alive", K) is None
+
+
+@given(st.lists(st.text(alphabet="robt/alive0123²", max_size=8), max_size=6).map("/".join))
+def test_any_key_shape_is_an_id_or_none(key: str) -> None:
+    got = keys.robot_of(key, K)
+    assert got is None or (0 <= got < K and key in {f"robot/{got}/{s}" for s in ("alive", "state", "stats")})
+
+
+@given(st.integers(min_value=0, max_value=10**30))
+def test_huge_numbers_are_rejected_above_k(n: int) -> None:
+    assert keys.robot_of(f"robot/{n}/alive", K) == (n if n < K else None)
+
+
+# --------------------------------------------------------------------------- the tracker
+
+
+def test_a_token_counts_only_with_sealed_frames() -> None:
+    p = PresenceTracker(3, 3.0)
+    assert p.token("robot/1/alive", True, 0.0) == []  # an outsider's token, or a robot not booted yet
+    assert p.counts["unproven-token"] == 1 and not p.is_up(1)
+    assert p.sealed(1, 7, 0.5) == [Change(1, True, "proven")]
+    assert p.up() == {1}
+    # the order may be the other way round: a frame first, its token after
+    assert p.sealed(2, 9, 1.0) == []
+    assert p.token("robot/2/alive", True, 1.1) == [Change(2, True, "proven")]
+
+
+def test_a_stale_frame_does_not_prove_a_later_token() -> None:
+    p = PresenceTracker(3, 3.0)
+    p.sealed(0, 1, 0.0)
+    assert p.token("robot/0/alive", True, 3.0) == []  # the frame is 3 s old: not evidence any more
+    assert p.counts["unproven-token"] == 1
+
+
+def test_down_when_the_token_goes_or_the_frames_stop() -> None:
+    p = PresenceTracker(3, 3.0)
+    for r in (0, 1):
+        p.token(f"robot/{r}/alive", True, 0.0)
+        p.sealed(r, 1, 0.0)
+    assert p.up() == {0, 1}
+    assert p.token("robot/0/alive", False, 1.0) == [Change(0, False, "token-lost")]
+    # robot 1 killed while a forged token keeps its key alive: no DELETE comes, its frames stop
+    p.sealed(1, 1, 1.0)
+    assert p.next_expiry() == pytest.approx(4.0)
+    assert p.expire(3.9) == []
+    assert p.expire(4.0) == [Change(1, False, "silent")]
+    assert p.up() == frozenset() and p.next_expiry() is None
+    assert p.counts["silent"] == 1 and p.counts["token-lost"] == 1
+    # a late frame of the same incarnation brings it back while its token is there (it was only slow)
+    assert p.sealed(1, 1, 5.0) == [Change(1, True, "proven")]
+    # the token already gone: frames alone never make a robot up
+    assert p.sealed(0, 1, 5.0) == []
+
+
+def test_a_newer_incarnation_while_up_is_a_crash_and_a_rejoin() -> None:
+    p = PresenceTracker(2, 3.0)
+    p.token("robot/1/alive", True, 0.0)
+    p.sealed(1, 100, 0.0)
+    # killed and restarted within the timeout, its token never seen to go (a forger held the key)
+    assert p.sealed(1, 200, 1.0) == [Change(1, False, "restarted"), Change(1, True, "proven")]
+    assert p.sealed(1, 100, 1.1) == []  # the old incarnation's frame changes nothing
+    assert p.is_up(1)
+
+
+def test_bad_keys_are_counted_and_rate_logged_never_raised(caplog: pytest.LogCaptureFixture) -> None:
+    p = PresenceTracker(3, 3.0, who="supervisor")
+    bad = ["robot/²/alive", "robot/99/alive", "robot/01/alive", "robot/1/alive/x", "", "robot/1/state"]
+    with caplog.at_level(logging.WARNING, logger="swarmrt.presence"):
+        for i in range(300):
+            assert p.token(bad[i % len(bad)], True, float(i)) == []
+    assert p.counts["bad-key"] == 300 and p.up() == frozenset()
+    lines = [r for r in caplog.records if "ignored a liveliness token" in r.getMessage()]
+    assert 10 <= len(lines) <= 13  # the first ten, then one per hundred
+    assert "'robot/²/alive'" in lines[0].getMessage() and "supervisor" in lines[0].getMessage()
+
+
+def test_timeout_zero_trusts_tokens_alone_but_still_parses_strictly() -> None:
+    p = PresenceTracker(2, 0.0)
+    assert p.token("robot/0/alive", True, 0.0) == [Change(0, True, "token")]
+    assert p.token("robot/٣/alive", True, 0.0) == []
+    assert p.expire(1e9) == [] and p.next_expiry() is None
+    assert p.token("robot/0/alive", False, 1.0) == [Change(0, False, "token-lost")]
+
+
+def test_odd_senders_and_arguments() -> None:
+    p = PresenceTracker(2, 1.0)
+    assert p.sealed(-2, 1, 0.0) == [] and p.sealed(2, 1, 0.0) == [] and p.sealed(True, 1, 0.0) == []
+    for robots, timeout in ((0, 1.0), (True, 1.0), (2, -1.0), (2, float("nan")), (2, float("inf"))):
+        with pytest.raises(ValueError):
+            PresenceTracker(robots, timeout)
+
+
+def test_memory_bus_tokens_aggregate_like_zenoh() -> None:
+    """The in-memory adapter reports a key down only when its last holder goes, as Zenoh does."""
+    bus = MemoryBus()
+    seen: list[tuple[str, bool]] = []
+    watcher = MemoryTransport(bus, "s")
+    watcher.watch_presence(keys.ALL_ALIVE, lambda key, alive: seen.append((key, alive)))
+    real, forger = MemoryTransport(bus, "s"), MemoryTransport(bus, "s")
+    real.declare_presence(keys.alive(1))
+    forger.declare_presence(keys.alive(1))
+    real.close()
+    assert seen == [("robot/1/alive", True)]  # the kill is hidden from the token
+    forger.close()
+    assert seen == [("robot/1/alive", True), ("robot/1/alive", False)]
