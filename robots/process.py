@@ -194,6 +194,14 @@ def parser() -> argparse.ArgumentParser:
         metavar="S",
         help="publish the boot and start the FSM only once the supervisor is seen, waiting at most S seconds",
     )
+    p.add_argument(
+        "--presence-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="a peer whose sealed frames (heartbeats, messages) stop this long is down, even if a liveliness "
+        "token for it remains (0: trust tokens alone)",
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until signalled)")
     p.add_argument(
         "--fsync",
@@ -221,8 +229,12 @@ def run(args: argparse.Namespace) -> int:
     k = args.robots or spec.robots
     if not (0 <= args.id < k):
         raise UsageError(f"--id {args.id}: must be between 0 and {k - 1} for a swarm of {k}")
-    for flag, value in (("--pulse-ms", args.pulse_ms), ("--await-supervisor", args.await_supervisor)):
-        if not value >= 0:
+    for flag, value in (
+        ("--pulse-ms", args.pulse_ms),
+        ("--await-supervisor", args.await_supervisor),
+        ("--presence-timeout", args.presence_timeout),
+    ):
+        if not 0 <= value < float("inf"):
             raise UsageError(f"{flag} {value}: must be >= 0")
     profile = load_profile(args.substrate, spec, args.sub)
     env_model = parse_env_overrides(EnvModel(speed=profile.speed), args.env)
@@ -273,7 +285,10 @@ def run(args: argparse.Namespace) -> int:
         sink=lambda rec: recorder.write(TRANSITION_TOPIC, rec, rec["wall_ns"]),
         variant=Variant(args.variant),
         config=NodeConfig(
-            start_at_ns=args.start_at, pulse_s=args.pulse_ms / 1000, await_supervisor_s=args.await_supervisor
+            start_at_ns=args.start_at,
+            pulse_s=args.pulse_ms / 1000,
+            await_supervisor_s=args.await_supervisor,
+            presence_timeout_s=args.presence_timeout,
         ),
         seed=args.seed,
     )
@@ -287,6 +302,11 @@ def run(args: argparse.Namespace) -> int:
     def write_stats() -> None:
         snap = node.snapshot()
         snap.update(incarnation=incarnation, recording=str(log_path), pid=os.getpid())
+        snap["transport"] = {  # what the Zenoh adapter dropped before the node saw it
+            "oversize": transport.oversize,
+            "oversize_bytes": transport.oversize_bytes,
+            "handler_errors": transport.handler_errors,
+        }
         tmp = stats_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(snap))
         os.replace(tmp, stats_path)

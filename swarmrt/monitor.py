@@ -162,6 +162,7 @@ class _Presence:
     robot: int
     up: bool
     now_ns: int
+    why: str = "liveliness lost"  # of a down: how it was seen (the crash verdict says it)
 
 
 @dataclass
@@ -419,17 +420,20 @@ class Monitor:
         return key
 
     def robot_up(self, robot: int, now_ns: int) -> None:
-        """Robot ``robot``'s liveliness token appeared."""
+        """Robot ``robot`` is up: its liveliness token appeared (with sealed frames from it, over Zenoh)."""
         if _is_int(robot) and 0 <= robot < self.k:
             self._heard.add(robot)
             self._gone.discard(robot)
         self._presence(robot, True, now_ns)
 
-    def robot_down(self, robot: int, now_ns: int) -> None:
-        """Robot ``robot``'s liveliness token disappeared."""
+    def robot_down(self, robot: int, now_ns: int, why: str = "liveliness lost") -> None:
+        """Robot ``robot`` is down: its liveliness token disappeared, or ``why`` (e.g. its sealed frames stopped).
+
+        ``why`` goes into the crash verdict's text, so it must say how the loss was seen.
+        """
         if _is_int(robot) and 0 <= robot < self.k:
             self._gone.add(robot)
-        self._presence(robot, False, now_ns)
+        self._presence(robot, False, now_ns, why if isinstance(why, str) and why else "liveliness lost")
 
     def tick(self, now_ns: int) -> list[Verdict]:
         """Apply every buffered item older than the reorder window; run the time-based checks."""
@@ -508,12 +512,12 @@ class Monitor:
         self._seq += 1
         heapq.heappush(self._heap, (wall, logical, robot, step, self._seq, item))
 
-    def _presence(self, robot: object, up: bool, now_ns: object) -> None:
+    def _presence(self, robot: object, up: bool, now_ns: object, why: str = "liveliness lost") -> None:
         if not (isinstance(robot, int) and _is_int(robot) and _is_int(now_ns) and 0 <= robot < self.k):
             self._bad_input(f"presence {'up' if up else 'down'} of robot {robot!r} at {now_ns!r}")
             return
         assert isinstance(now_ns, int)
-        self._push(now_ns, 0, robot, -1, _Presence(robot, up, now_ns))
+        self._push(now_ns, 0, robot, -1, _Presence(robot, up, now_ns, why[:200]))
 
     def _release(self, now_ns: int, *, everything: bool) -> None:
         heap = self._heap
@@ -621,9 +625,7 @@ class Monitor:
             return
         self._crashed.add(r)
         self._awaiting_resync.pop(r, None)
-        self._emit(
-            "crash", f"robot {r} crashed (liveliness lost) in state {self._state[r]}", (r,), self._round_or(r), at
-        )
+        self._emit("crash", f"robot {r} crashed ({p.why}) in state {self._state[r]}", (r,), self._round_or(r), at)
         self._down_inc[r] = self._latest[r]
         self._upped.discard(r)
         self._set_state(r, None)

@@ -14,14 +14,25 @@ the code the checker explored.  The node only supplies the world around it:
   rejected and counted), then delayed or dropped by the substrate emulation
   on the receive side, then delivered to the core;
 * **timers** -- the core's retry / wait / resync timers on the clock;
-* **presence** -- liveliness of the peers becomes ``peer_down`` / ``peer_up``;
+* **presence** -- liveliness of the peers becomes ``peer_down`` / ``peer_up``.
+  With ``presence_timeout_s`` > 0 (what the robot process runs) a peer's token
+  counts only while sealed frames from it (its heartbeats on ``robot/<n>/stats``,
+  its protocol messages) keep arriving (:mod:`swarmrt.presence`): a token an
+  outsider forges cannot make a dead peer look alive for longer than that, so
+  a candidate deferring to a dead peer's ballot takes over after at most the
+  timeout instead of waiting for ever.  (Safety never rested on presence: per
+  round the consensus is Paxos, safe under any failure detector; presence only
+  decides when a robot stops waiting.)  0 trusts tokens alone (the simulator's
+  in-memory bus has no outsiders);
 * **injected faults** -- ``FAULT`` commands on ``fault/net`` (:mod:`swarmrt.faults`)
   drop, delay, duplicate or hold back received messages after the substrate's
   emulation, hide the peers across a partition (they are seen down until it
   heals) and offset the robot's HLC (``skew``); duplicates are made past the
   replay window, so the protocol itself sees them;
 * **heartbeat** -- about once a second a ``STATS`` envelope on ``robot/<n>/stats``:
-  counters, per-sender delivery and loss, the faults in force;
+  counters, per-sender delivery and loss, the faults in force.  It starts with
+  the FSM, or at the boot when the FSM's start time is still ahead, so that a
+  robot waiting for the swarm's start keeps proving its presence;
 * **durability** -- ``Persist`` effects go to a :class:`DurableStore` before the
   sends that rely on them; a restarted robot resumes from it;
 * **observability** -- every transition is published on ``robot/<n>/state``
@@ -67,6 +78,7 @@ from swarmrt.messages import (
     consensus_body,
     to_consensus,
 )
+from swarmrt.presence import Change, PresenceTracker
 from swarmrt.ratelog import RateLog
 from swarmrt.spec import Action, ChannelKind, Spec, Transition
 from swarmrt.substrate import Substrate
@@ -116,6 +128,7 @@ class NodeConfig:
     stats_s: float = 1.0  # the heartbeat period (0: none)
     pulse_s: float = 0.0  # the CLOCK pulse period while no transition is published (0: none)
     await_supervisor_s: float = 0.0  # how long to wait for the supervisor before the boot (0: not at all)
+    presence_timeout_s: float = 0.0  # a peer whose sealed frames stop this long is down (0: trust tokens alone)
 
     def timer_s(self, timer: Timer) -> float:
         return {Timer.RETRY: self.retry_s, Timer.WAIT: self.wait_s, Timer.RESYNC: self.resync_s}[timer]
@@ -178,6 +191,9 @@ class RobotNode:
         self.links: dict[int, list[float]] = {}  # sender -> [delivered, lost, faulted, delay sum (s)]
         self.alive: dict[int, bool] = {}  # peer -> its liveliness
         self.seen_up: dict[int, bool] = {}  # peer -> what the core was told (liveliness, minus partitions)
+        self.presence = PresenceTracker(robots, self.config.presence_timeout_s, who=f"robot {me}", ratelog=self.log)
+        self._expire_timer: Handle | None = None
+        self._expire_at: float | None = None
         self.fault_log: list[dict[str, Any]] = []
         self._fault_timer: Handle | None = None
         self._stats_timer: Handle | None = None
@@ -206,6 +222,8 @@ class RobotNode:
         self.transport.subscribe(keys.msg(self.me), self._on_sample, remote_only=True)
         self.transport.subscribe(keys.BCAST, self._on_sample, remote_only=True)
         self.transport.subscribe(keys.FAULT_NET, self._on_fault_sample)
+        if self.config.presence_timeout_s > 0:  # the peers' heartbeats: what keeps their tokens counting
+            self.transport.subscribe(keys.ALL_STATS, self._on_stats_sample, remote_only=True)
         self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.transport.declare_presence(keys.alive(self.me))
         self._boot_effects = effects
@@ -242,6 +260,8 @@ class RobotNode:
             self._tell_presence(peer)
         delay = max(0.0, (self.config.start_at_ns - self.clock.wall_ns()) / 1e9) if self.config.start_at_ns else 0.0
         self.clock.call_later(delay, self._begin)
+        if delay > 0 and self.config.stats_s > 0:
+            self._heartbeat()  # waiting for the start: the heartbeat proves this robot's presence meanwhile
         if self.config.pulse_s > 0:
             self._pulse_timer = self.clock.call_later(self.config.pulse_s, self._pulse)
 
@@ -262,7 +282,7 @@ class RobotNode:
         self.started = True
         self.t0 = self.clock.now()
         self._plan()
-        if self.config.stats_s > 0:
+        if self.config.stats_s > 0 and self._stats_timer is None:
             self._heartbeat()
 
     def stop(self, close: bool = True) -> None:
@@ -279,7 +299,7 @@ class RobotNode:
         for h in self.timers.values():
             h.cancel()
         self.timers.clear()
-        for extra in (self._fault_timer, self._stats_timer, self._pulse_timer, self._await_timer):
+        for extra in (self._fault_timer, self._stats_timer, self._pulse_timer, self._await_timer, self._expire_timer):
             if extra is not None:
                 extra.cancel()
         if close:
@@ -288,15 +308,31 @@ class RobotNode:
     # ------------------------------------------------------------------ inputs from the transport (any thread)
 
     def _on_sample(self, key: str, payload: bytes) -> None:
-        self.post(lambda: self._on_frame(payload))
+        self.post(self._guarded("message", lambda: self._on_frame(payload)))
 
     def _on_fault_sample(self, key: str, payload: bytes) -> None:
-        self.post(lambda: self._on_fault(payload))
+        self.post(self._guarded("fault command", lambda: self._on_fault(payload)))
+
+    def _on_stats_sample(self, key: str, payload: bytes) -> None:
+        self.post(self._guarded("heartbeat", lambda: self._on_stats_frame(payload)))
 
     def _on_presence(self, key: str, alive: bool) -> None:
-        peer = keys.robot_of(key)
-        if peer is not None and peer != self.me and 0 <= peer < self.k:
-            self.post(lambda: self._on_peer(peer, alive))
+        if keys.robot_of(key, self.k) != self.me:  # our own token proves nothing to us
+            self.post(self._guarded("liveliness token", lambda: self._on_token(key, alive)))
+
+    def _guarded(self, what: str, fn: Callable[[], None]) -> Callable[[], None]:
+        """``fn`` for the loop, such that an exception in handling one input is counted and logged, not fatal."""
+
+        def run() -> None:
+            try:
+                fn()
+            except Exception:
+                self.stats["handler-errors"] += 1
+                n = self.stats["handler-errors"]
+                if n <= 10 or n % 100 == 0:
+                    log.exception("robot %d: handling a %s raised (%d so far); carrying on", self.me, what, n)
+
+        return run
 
     # ------------------------------------------------------------------ inputs on the clock's thread
 
@@ -329,6 +365,7 @@ class RobotNode:
             self.opener.rejected["not-a-peer"] += 1
             self.log.warning("not-a-peer", "robot %d rejected a message from %d: not a peer", self.me, env.sender)
             return
+        self._presence_changed(self.presence.sealed(env.sender, env.epoch, self.clock.now()))
         if env.receiver not in (self.me, BROADCAST):
             return  # someone else's (a misrouted unicast): not ours to count as received
         if env.hlc.wall - self._hlc_wall() > self.hlc.max_skew_ns:
@@ -368,6 +405,42 @@ class RobotNode:
             return
         msg = to_consensus(env)
         self._step(self.ex.deliver(self.robot, msg))
+
+    def _on_stats_frame(self, frame: bytes) -> None:
+        """A peer's heartbeat: evidence, sealed with the swarm key, that the peer is alive."""
+        env = self._open(frame, "heartbeat")
+        if env is None:
+            return
+        if env.kind is not MsgKind.STATS or not (0 <= env.sender < self.k) or env.sender == self.me:
+            self.stats["rejected"] += 1
+            self.opener.rejected["not-a-heartbeat"] += 1
+            self.log.warning(
+                "not-a-heartbeat", "robot %d rejected a %s from %d on a stats key", self.me, env.kind.name, env.sender
+            )
+            return
+        self._presence_changed(self.presence.sealed(env.sender, env.epoch, self.clock.now()))
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        if not self.stopped:
+            self._presence_changed(self.presence.token(key, alive, self.clock.now()))
+
+    def _presence_changed(self, changes: list[Change]) -> None:
+        """Apply what the presence tracker decided, and keep its expiry check scheduled."""
+        for c in changes:
+            if c.robot != self.me:
+                self._on_peer(c.robot, c.up)
+        due = self.presence.next_expiry()
+        if due is None or self.stopped or (self._expire_at is not None and self._expire_at <= due):
+            return
+        if self._expire_timer is not None:
+            self._expire_timer.cancel()
+        self._expire_at = due
+        self._expire_timer = self.clock.call_later(max(0.0, due - self.clock.now()), self._expire)
+
+    def _expire(self) -> None:
+        self._expire_timer = self._expire_at = None
+        if not self.stopped:
+            self._presence_changed(self.presence.expire(self.clock.now()))
 
     def _on_peer(self, peer: int, alive: bool) -> None:
         if self.stopped:
@@ -709,6 +782,8 @@ class RobotNode:
             "restarts": self.restarts,
             "stats": dict(self.stats),
             "rejected": dict(self.opener.rejected),
+            "peers_up": sorted(p for p, up in self.alive.items() if up),
+            "presence": {"timeout_s": self.presence.timeout_s, **dict(self.presence.counts)},
             "substrate": self.substrate.stats.as_dict(),
             "links": {
                 str(src): {"delivered": int(v[0]), "lost": int(v[1]), "faulted": int(v[2])}

@@ -2,9 +2,9 @@
 
     swarmrt supervise --spec SPEC --swarm ID --key-file KEY [--robots K] [--run-dir DIR] ...
 
-It subscribes to every robot's transitions (``robot/*/state``) and to their
-liveliness tokens (``robot/*/alive``), opens and checks each envelope (forged
-or replayed ones are rejected and counted), and feeds them to the pure
+It subscribes to every robot's transitions (``robot/*/state``), heartbeats
+(``robot/*/stats``) and liveliness tokens (``robot/*/alive``), opens and checks
+each envelope (forged or replayed ones are rejected and counted), and feeds them to the pure
 :class:`swarmrt.monitor.Monitor`, which orders them by HLC within a reorder
 window -- holding each one, ``--hold-ms`` at most, until every live robot's
 stream has passed it (the robots' ``CLOCK`` pulses on the same keys are the
@@ -16,6 +16,15 @@ logged, and recorded in ``supervisor.mcap``; at the end (SIGINT/SIGTERM or
 
 A tick is scheduled exactly when the oldest buffered event leaves the reorder
 window, so the verdict delay is the window plus the time to apply the event.
+
+Presence (:mod:`swarmrt.presence`): a robot is up while its liveliness token is
+there *and* its sealed frames (transitions, CLOCK pulses, heartbeats) keep
+coming; it is down when the token goes or its frames stop for
+``--presence-timeout-s`` (a token anyone may forge cannot keep a dead robot up
+longer than that).  Tokens on malformed keys or of robots never heard from are
+ignored, counted (``presence`` in ``report.json``) and rate-logged.  Handling
+one input never ends the supervisor: an exception in it is counted
+(``handler_errors``) and logged.
 """
 
 from __future__ import annotations
@@ -34,8 +43,9 @@ from typing import Any
 from swarmrt.clock import WallClock
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.hlc import HlcClock
-from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, load_key
+from swarmrt.messages import BROADCAST, SUPERVISOR, Envelope, MsgKind, Opener, Rejected, Sealer, load_key
 from swarmrt.monitor import Monitor, Verdict, event_of, pulse_of
+from swarmrt.presence import Change, PresenceTracker
 from swarmrt.ratelog import RateLog
 from swarmrt.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
 from swarmrt.spec import load_spec
@@ -45,6 +55,9 @@ from swarmrt.zenoh_transport import ZenohTransport, add_cli_flags, options_from_
 __all__ = ["Supervisor", "main", "parser"]
 
 log = logging.getLogger("swarmrt.supervisor")
+
+PRESENCE_TIMEOUT_S = 3.0  # a robot whose sealed frames stop this long is down, whatever its token says
+_WHY_DOWN = {"token-lost": "liveliness lost", "restarted": "a newer incarnation's frames arrived"}
 
 
 class Supervisor:
@@ -60,6 +73,7 @@ class Supervisor:
         robots: int,
         record: Any = None,
         echo: bool = True,
+        presence_timeout_s: float = PRESENCE_TIMEOUT_S,
     ) -> None:
         self.monitor = monitor
         self.transport = transport
@@ -73,26 +87,67 @@ class Supervisor:
         self.verdicts: list[Verdict] = []
         self.counts: Counter[str] = Counter()
         self.log = RateLog(log)
+        self.presence = PresenceTracker(robots, presence_timeout_s, who="supervisor", ratelog=self.log)
         self.tick_at: float | None = None
+        self.expire_at: float | None = None
         self.window_s = monitor.window_ns / 1e9
 
     def start(self) -> None:
-        self.transport.subscribe(keys.ALL_STATES, lambda key, payload: self.clock.post(lambda: self.on_frame(payload)))
+        self.transport.subscribe(keys.ALL_STATES, lambda key, payload: self._post("frame", self.on_frame, payload))
+        self.transport.subscribe(keys.ALL_STATS, lambda key, payload: self._post("stats", self.on_stats, payload))
         self.transport.watch_presence(
-            keys.ALL_ALIVE, lambda key, alive: self.clock.post(lambda: self.on_presence(key, alive))
+            keys.ALL_ALIVE, lambda key, alive: self._post("presence", lambda: self.on_presence(key, alive))
         )
         self.transport.declare_presence(keys.SUPERVISOR_ALIVE)
         self.clock.call_later(0.1, self.heartbeat)
 
-    def on_frame(self, frame: bytes) -> None:
-        arrived = self.clock.wall_ns()
+    def _post(self, what: str, fn: Any, *args: Any) -> None:
+        """Hand one input to the loop, guarded: an exception in handling it is counted and logged, not fatal."""
+
+        def run() -> None:
+            try:
+                fn(*args)
+            except Exception:
+                self.counts["handler_errors"] += 1
+                n = self.counts["handler_errors"]
+                if n <= 10 or n % 100 == 0:
+                    log.exception("supervisor: handling a %s raised (%d so far); carrying on", what, n)
+
+        self.clock.post(run)
+
+    def _open(self, frame: bytes) -> Envelope | None:
         try:
-            env = self.opener.open(frame)
+            return self.opener.open(frame)
         except Rejected as r:
             self.counts["rejected"] += 1
             if self.log.warning(r.reason, "supervisor rejected a message (%s): %s", r.reason, r.detail):
                 self._event({"kind": "rejected", "reason": r.reason, "detail": r.detail[:200]})
+            return None
+
+    def on_stats(self, frame: bytes) -> None:
+        """A robot's heartbeat: only evidence that it is alive (its counters are the dashboard's business)."""
+        env = self._open(frame)
+        if env is None:
             return
+        if env.kind is not MsgKind.STATS or not (0 <= env.sender < self.k):
+            self.counts["rejected"] += 1
+            self.opener.rejected["not-a-heartbeat"] += 1
+            self.log.warning(
+                "not-a-heartbeat", "supervisor rejected a %s from %d on a stats key", env.kind.name, env.sender
+            )
+            return
+        self._sealed(env)
+
+    def _sealed(self, env: Envelope) -> None:
+        self._apply(self.presence.sealed(env.sender, env.epoch, self.clock.now()))
+
+    def on_frame(self, frame: bytes) -> None:
+        arrived = self.clock.wall_ns()
+        env = self._open(frame)
+        if env is None:
+            return
+        if 0 <= env.sender < self.k and env.kind in (MsgKind.CLOCK, MsgKind.TRANSITION):
+            self._sealed(env)
         if env.kind is MsgKind.CLOCK and 0 <= env.sender < self.k:
             self.counts["pulses"] += 1
             self.monitor.clock(*pulse_of(env))
@@ -131,16 +186,39 @@ class Supervisor:
         self._schedule(event.hlc[0])
 
     def on_presence(self, key: str, alive: bool) -> None:
-        robot = keys.robot_of(key)
-        if robot is None or not (0 <= robot < self.k):
-            return
+        """A liveliness sample: counts only through :class:`PresenceTracker` (tokens need sealed frames)."""
+        before = self.presence.counts["bad-key"]
+        self._apply(self.presence.token(key, alive, self.clock.now()))
+        if self.presence.counts["bad-key"] > before:
+            self.counts["rejected_keys"] += 1
+
+    def _apply(self, changes: list[Change]) -> None:
+        """Tell the monitor what the presence tracker decided, and keep its expiry scheduled."""
         now = self.clock.wall_ns()
-        if alive:
-            self.monitor.robot_up(robot, now)
-        else:
-            self.monitor.robot_down(robot, now)
-        self._event({"kind": "presence", "robot": robot, "alive": alive})
-        self._schedule(now)
+        for c in changes:
+            if c.up:
+                self.monitor.robot_up(c.robot, now)
+            else:
+                why = _WHY_DOWN.get(c.why, f"no sealed frame for {self.presence.timeout_s:g} s")
+                self.monitor.robot_down(c.robot, now, why)
+            self._event({"kind": "presence", "robot": c.robot, "alive": c.up, "why": c.why})
+        if changes:
+            self._schedule(now)
+        self._schedule_expiry()
+
+    def _schedule_expiry(self) -> None:
+        due = self.presence.next_expiry()
+        if due is None:
+            return
+        at = max(due, self.clock.now())
+        if self.expire_at is not None and self.expire_at <= at:
+            return  # an earlier check is pending; it reschedules
+        self.expire_at = at
+        self.clock.call_later(at - self.clock.now(), self._expire)
+
+    def _expire(self) -> None:
+        self.expire_at = None
+        self._apply(self.presence.expire(self.clock.now()))
 
     def _schedule(self, wall_ns: int) -> None:
         delay = max(0.0, (wall_ns - self.clock.wall_ns()) / 1e9 + self.window_s)
@@ -189,6 +267,12 @@ class Supervisor:
     def report(self) -> dict[str, Any]:
         out = dict(self.monitor.summary())
         out["rejected"] = dict(self.opener.rejected)
+        out["presence"] = {"timeout_s": self.presence.timeout_s, **dict(self.presence.counts)}
+        out["handler_errors"] = self.counts["handler_errors"]
+        for name in ("oversize", "handler_errors"):  # what the transport dropped or caught before us
+            value = getattr(self.transport, name, None)
+            if isinstance(value, int):
+                out[f"transport_{name}"] = value
         out["verdicts"] = [
             {
                 "verdict": v.verdict,
@@ -220,6 +304,13 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--stall-s", type=float, default=10.0, help="no progress for this long while robots live: stall")
     p.add_argument("--grace-s", type=float, default=2.0, help="how long a deferred consensus check may wait")
+    p.add_argument(
+        "--presence-timeout-s",
+        type=float,
+        default=PRESENCE_TIMEOUT_S,
+        help="a robot whose sealed frames stop this long is down even if a liveliness token for it remains "
+        "(0: trust tokens alone)",
+    )
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until signalled)")
     p.add_argument("--quiet", action="store_true", help="do not print verdicts")
     p.add_argument("--log-level", default="WARNING")
@@ -246,6 +337,8 @@ def run(args: argparse.Namespace) -> int:
     for flag, value in (("--window-ms", args.window_ms), ("--hold-ms", args.hold_ms)):
         if not value >= 0:
             raise UsageError(f"{flag} {value}: must be a number of milliseconds >= 0")
+    if not (0 <= args.presence_timeout_s < float("inf")):
+        raise UsageError(f"--presence-timeout-s {args.presence_timeout_s}: must be a number of seconds >= 0")
     clock = WallClock()
     monitor = Monitor(
         spec,
@@ -268,6 +361,7 @@ def run(args: argparse.Namespace) -> int:
         k,
         record=record,
         echo=not args.quiet,
+        presence_timeout_s=args.presence_timeout_s,
     )
     signal.signal(signal.SIGINT, lambda *_: clock.stop())
     signal.signal(signal.SIGTERM, lambda *_: clock.stop())

@@ -16,8 +16,15 @@ The adapter only maps the port onto Zenoh; it holds no protocol logic.
 * Keys given to and by the adapter are relative to ``swarm/<id>/``: the adapter
   adds and strips the prefix, so swarms sharing a Zenoh network are isolated.
 * Handlers run on Zenoh's threads.  Per the port they only post work to an
-  event loop; an exception they raise is caught, counted in
-  :attr:`ZenohTransport.handler_errors` and logged, never let into Zenoh.
+  event loop; an exception they raise (or one in reading the sample) is caught,
+  counted in :attr:`ZenohTransport.handler_errors` and logged, never let into Zenoh.
+* Size: a payload longer than ``max_payload`` (the envelope's ``MAX_FRAME``,
+  64 KiB, by default) is rejected from its length alone, before it is copied
+  out of Zenoh, counted in :attr:`ZenohTransport.oversize` and rate-logged; the
+  handler never sees it.  Zenoh itself drops, while reassembling it, any message
+  over :data:`RX_MAX_MESSAGE` (1 MiB: ``transport/link/rx/max_message_size``), so
+  a huge frame is never held in memory at all (such drops happen inside Zenoh and
+  are not counted here); the link and everything else on it carry on.
 
 Good to know
 
@@ -84,6 +91,8 @@ from typing import Any
 import zenoh
 
 from swarmrt.errors import UsageError
+from swarmrt.messages import MAX_FRAME
+from swarmrt.ratelog import RateLog
 from swarmrt.transport import PresenceHandler, SampleHandler
 
 __all__ = [
@@ -95,6 +104,7 @@ __all__ = [
     "ENV_TLS_KEY",
     "ENV_TLS_MTLS",
     "ENV_TLS_ROOT_CA",
+    "RX_MAX_MESSAGE",
     "ZenohOptions",
     "ZenohTransport",
     "add_cli_flags",
@@ -134,6 +144,10 @@ _TLS_FILES = {
 _OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "vsock", "serial")
 _HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+)$")
 _LOG_FIRST_ERRORS = 10  # handler exceptions logged with a traceback; after that one line every 100
+# The largest message Zenoh reassembles for this session (bigger ones are dropped as they come in, so a
+# 132 MB forgery never occupies 132 MB here); well above every frame of ours (MAX_FRAME, 64 KiB), so those
+# between the two reach the adapter's own size check and are counted.
+RX_MAX_MESSAGE = 16 * MAX_FRAME
 
 
 # ---------------------------------------------------------------------------------------------- options
@@ -448,6 +462,7 @@ def zenoh_config(opts: ZenohOptions) -> zenoh.Config:
     if not opts.scouting:
         entries += [("scouting/multicast/enabled", False), ("scouting/gossip/enabled", False)]
     entries += tls_entries(opts)
+    entries.append(("transport/link/rx/max_message_size", RX_MAX_MESSAGE))
     for key, value in entries:
         try:
             config.insert_json5(key, json.dumps(value))
@@ -549,13 +564,19 @@ class ZenohTransport:
     the in-memory adapter) and no handler is called any more.
     """
 
-    def __init__(self, swarm: str, opts: ZenohOptions) -> None:
+    def __init__(self, swarm: str, opts: ZenohOptions, *, max_payload: int = MAX_FRAME) -> None:
         if not isinstance(swarm, str) or not _SWARM_ID.match(swarm):
             raise UsageError(f"swarm id: expected letters, digits, '_', '-' or '.', found {swarm!r}")
+        if isinstance(max_payload, bool) or not isinstance(max_payload, int) or max_payload < 1:
+            raise UsageError(f"max_payload: expected a number of bytes >= 1, found {max_payload!r}")
         self.swarm = swarm
         self.opts = opts
         self.prefix = f"swarm/{swarm}/"
+        self.max_payload = max_payload
         self.handler_errors = 0
+        self.oversize = 0  # samples rejected by their length, before any copy
+        self.oversize_bytes = 0  # their total length
+        self._ratelog = RateLog(log)
         self._closed = False
         self._lock = threading.Lock()  # guards the declarations below, never held while calling a handler
         self._errors_lock = threading.Lock()
@@ -580,10 +601,20 @@ class ZenohTransport:
         prefix_len = len(self.prefix)
 
         def on_sample(sample: Any) -> None:
-            if self._closed or sample.kind != zenoh.SampleKind.PUT:
+            try:
+                if self._closed or sample.kind != zenoh.SampleKind.PUT:
+                    return
+                key = str(sample.key_expr)[prefix_len:]
+                payload = sample.payload
+                size = len(payload)  # ZBytes knows its length without being copied
+                if size > self.max_payload:
+                    self._reject_oversize(key, size)
+                    return
+                data = payload.to_bytes()
+            except Exception:
+                self._error(handler, "?")
                 return
-            key = str(sample.key_expr)[prefix_len:]
-            self._call(handler, key, sample.payload.to_bytes())
+            self._call(handler, key, data)
 
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._declare(
@@ -600,10 +631,15 @@ class ZenohTransport:
         prefix_len = len(self.prefix)
 
         def on_sample(sample: Any) -> None:
-            if self._closed:
+            try:
+                if self._closed:
+                    return
+                key = str(sample.key_expr)[prefix_len:]
+                alive = sample.kind == zenoh.SampleKind.PUT
+            except Exception:
+                self._error(handler, "?")
                 return
-            key = str(sample.key_expr)[prefix_len:]
-            self._call(handler, key, sample.kind == zenoh.SampleKind.PUT)
+            self._call(handler, key, alive)
 
         self._declare(
             self._subscribers,
@@ -681,13 +717,30 @@ class ZenohTransport:
         try:
             handler(key, arg)
         except Exception:
-            with self._errors_lock:
-                self.handler_errors += 1
-                n = self.handler_errors
-            if n <= _LOG_FIRST_ERRORS:
-                log.exception("swarm %s: handler %r raised on %s", self.swarm, handler, key)
-            elif n % 100 == 0:
-                log.error("swarm %s: %d handler exceptions so far (latest on %s)", self.swarm, n, key)
+            self._error(handler, key)
+
+    def _error(self, handler: Callable[[str, Any], None], key: str) -> None:
+        """Count and log the exception being handled (called from an ``except`` block)."""
+        with self._errors_lock:
+            self.handler_errors += 1
+            n = self.handler_errors
+        if n <= _LOG_FIRST_ERRORS:
+            log.exception("swarm %s: handler %r raised on %s", self.swarm, handler, key[:120])
+        elif n % 100 == 0:
+            log.error("swarm %s: %d handler exceptions so far (latest on %s)", self.swarm, n, key[:120])
+
+    def _reject_oversize(self, key: str, size: int) -> None:
+        with self._errors_lock:  # Zenoh calls from several threads; the rate log counts too
+            self.oversize += 1
+            self.oversize_bytes += size
+            self._ratelog.warning(
+                "oversize",
+                "swarm %s: rejected a %d-byte sample on %s unread: more than %d bytes",
+                self.swarm,
+                size,
+                key[:120],
+                self.max_payload,
+            )
 
 
 def _open_session(opts: ZenohOptions) -> Any:
