@@ -56,6 +56,16 @@ and the least time left among them (counted down since each report; None: until
 healed).  The faults panel lists them ("none" when there are none), the robots
 whose clock is skewed (``robot 2 clock +300 ms``) and the last commands seen.
 Heartbeats from robots outside ``0..k-1`` are ignored and counted.
+
+Presence
+--------
+Whether a robot is alive comes from :meth:`Model.on_presence`, which the adapter
+calls with what its :class:`swarmrt.presence.PresenceTracker` decided: a
+liveliness token counts only while sealed frames from that robot keep arriving,
+so a forged token cannot show a killed robot alive for longer than the
+tracker's timeout.  Tokens on malformed keys are counted (``bad keys`` in the
+header, :attr:`Model.bad_keys`), and inputs whose handling raised are counted
+(``errors``, :attr:`Model.errors`) instead of ending the dashboard.
 """
 
 from __future__ import annotations
@@ -286,6 +296,8 @@ class Snapshot:
     link_window_s: float = 5.0
     commands: tuple[CommandRow, ...] = ()  # the last fault commands seen, oldest first
     ignored: int = 0  # heartbeats from robots outside 0..k-1
+    bad_keys: int = 0  # liveliness tokens on keys that name no robot of 0..k-1
+    errors: int = 0  # inputs whose handling raised (counted, not fatal)
 
     @property
     def legal(self) -> bool:
@@ -408,6 +420,8 @@ class Model:
         self.stale_s = stale_s
         self.rejected = 0  # frames the adapter could not open
         self.ignored = 0  # heartbeats from robots outside 0..k-1
+        self.bad_keys = 0  # liveliness tokens on keys naming no robot (set by the adapter)
+        self.errors = 0  # inputs whose handling raised (set by the adapter)
         self.transitions = 0
         self._robots = [_Robot() for _ in range(k)]
         self._beats: list[_Beat | None] = [None] * k
@@ -473,7 +487,7 @@ class Model:
             rnd.master = e.master  # the path's sender, when the master's own transitions were missed
 
     def on_presence(self, robot: int, alive: bool, now: float) -> None:
-        """Robot ``robot``'s liveliness token appeared (``alive``) or vanished."""
+        """Robot ``robot`` is up (``alive``) or down, as the adapter's presence tracker judged it."""
         if not 0 <= robot < self.k:
             return
         self._seen(now)
@@ -704,6 +718,8 @@ class Model:
             link_window_s=self.link_window_s,
             commands=tuple(self._commands),
             ignored=self.ignored,
+            bad_keys=self.bad_keys,
+            errors=self.errors,
         )
 
 
@@ -1041,6 +1057,8 @@ def render(
         f" · k={snap.k} · t={snap.now - snap.t0:.1f}s · transitions {snap.transitions}",
         f" · rejected {snap.rejected}" if snap.rejected else "",
         f" · ignored {snap.ignored}" if snap.ignored else "",
+        f" · bad keys {snap.bad_keys}" if snap.bad_keys else "",
+        f" · errors {snap.errors}" if snap.errors else "",
     )
     robot = snap.robot(selected) if selected is not None else None
     columns = Table.grid(expand=True, padding=(0, 1))

@@ -12,10 +12,13 @@ matrix, the faults in force), ``verdict``, the operator's fault commands on
 ``fault/net``, ``world/state`` and the protocol messages (``bcast``, ``msg/*``),
 opens and checks every frame with the swarm key (a frame that fails is counted
 as rejected), and redraws about four times a second, fitted to the terminal's
-height.  Keys: ``q`` quits, ``p`` pauses the picture (the model keeps up
-underneath), a digit selects a robot, whose detail then takes the arena's place
-(the same digit again deselects it).  Ctrl-C exits cleanly; errors are one line
-on stderr, exit code 2.
+height.  A robot shows alive only while its liveliness token is there and sealed
+frames from it keep arriving (``--presence-timeout``, :mod:`swarmrt.presence`);
+tokens on malformed keys are counted (``bad keys``), and an input whose handling
+raises is counted (``errors``) without ending the dashboard.  Keys: ``q`` quits,
+``p`` pauses the picture (the model keeps up underneath), a digit selects a robot,
+whose detail then takes the arena's place (the same digit again deselects it).
+Ctrl-C exits cleanly; errors are one line on stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from rich.live import Live
 from swarmrt.dashboard import Model, render
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.messages import MsgKind, Opener, Rejected, load_key
+from swarmrt.presence import Change, PresenceTracker
 from swarmrt.spec import load_spec
 from swarmrt.transport import keys
 from swarmrt.zenoh_transport import (
@@ -56,6 +60,7 @@ from world.scene import WorldConfig
 __all__ = ["Target", "main", "parser", "resolve"]
 
 REFRESH_HZ = 4.0
+PRESENCE_TIMEOUT_S = 3.0
 
 Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
 
@@ -70,6 +75,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
     p.add_argument("--wait", type=float, default=2.0, metavar="S", help="with --once: listen this long first")
     p.add_argument("--width", type=int, metavar="N", help="with --once: the frame's width (default: the terminal's)")
+    p.add_argument(
+        "--presence-timeout",
+        type=float,
+        default=PRESENCE_TIMEOUT_S,
+        metavar="S",
+        help="a robot whose sealed frames stop this long shows down even if a liveliness token for it remains",
+    )
     add_cli_flags(p)
     return p
 
@@ -83,6 +95,7 @@ class Target:
     spec_path: str
     robots: int | None
     zenoh: ZenohOptions
+    presence_timeout_s: float = PRESENCE_TIMEOUT_S
 
 
 def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
@@ -136,13 +149,16 @@ def resolve(args: argparse.Namespace, env: dict[str, str]) -> Target:
     robots = args.robots if args.robots is not None else run.get("robots")
     if robots is not None and (not isinstance(robots, int) or isinstance(robots, bool) or robots < 1):
         raise UsageError(f"--robots {robots!r}: expected an integer >= 1")
+    timeout = getattr(args, "presence_timeout", PRESENCE_TIMEOUT_S)
+    if not isinstance(timeout, (int, float)) or not 0 <= timeout < float("inf"):
+        raise UsageError(f"--presence-timeout {timeout!r}: expected a number of seconds >= 0")
     key = load_key(key_file, env)
     names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls")
     flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
     found = _run_endpoints(run) if run else None
     opts = options_from_args(args, env) if flags or from_env or found is None else found
-    return Target(swarm, key, spec_path, robots, opts)
+    return Target(swarm, key, spec_path, robots, opts, float(timeout))
 
 
 class KeyReader:
@@ -207,6 +223,7 @@ class Dash:
         cfg = WorldConfig()
         self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal)
         self.opener = Opener(target.key, target.swarm, self.k, now_ns=time.time_ns)
+        self.presence = PresenceTracker(self.k, target.presence_timeout_s, who="dash")
         self.world_opener = WorldOpener(target.key, target.swarm, self.k, now_ns=time.time_ns)
         self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self.transport: ZenohTransport | None = None
@@ -235,13 +252,26 @@ class Dash:
             self.transport.close()
 
     def drain(self) -> None:
-        """Apply every queued input to the model (on the caller's thread)."""
+        """Apply every queued input to the model (on the caller's thread), then expire silent robots.
+
+        An input whose handling raises is counted (``errors``), never the end of the dashboard.
+        """
         while True:
             try:
                 what, payload, now = self.inbox.get_nowait()
             except queue.Empty:
-                return
-            self.apply(what, payload, now)
+                break
+            try:
+                self.apply(what, payload, now)
+            except Exception:
+                self.model.errors += 1
+        now = time.time()
+        self._presence(self.presence.expire(now), now)
+
+    def _presence(self, changes: list[Change], now: float) -> None:
+        for c in changes:
+            self.model.on_presence(c.robot, c.up, now)
+        self.model.bad_keys = self.presence.counts["bad-key"]
 
     def apply(self, what: str, payload: Any, now: float) -> None:
         m = self.model
@@ -249,9 +279,7 @@ class Dash:
             self.on_key(str(payload))
         elif what == "alive":
             key, alive = payload
-            robot = keys.robot_of(key)
-            if robot is not None:
-                m.on_presence(robot, bool(alive), now)
+            self._presence(self.presence.token(key, bool(alive), now), now)
         elif what == "world":
             try:
                 msg = self.world_opener.open(payload, wkeys.STATE)
@@ -265,6 +293,8 @@ class Dash:
             except Rejected:
                 m.rejected += 1
                 return
+            if 0 <= env.sender < self.k:  # sealed by the swarm key: what makes a token count
+                self._presence(self.presence.sealed(env.sender, env.epoch, now), now)
             if what == "state" and env.kind is MsgKind.TRANSITION:
                 m.on_transition(env, now)
             elif what == "stats" and env.kind is MsgKind.STATS:
