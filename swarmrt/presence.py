@@ -22,8 +22,9 @@ epoch) while it was up (``restarted``: the incarnation that was up is gone; it
 is reported down, then up again).  A token for a robot that never sent a sealed
 frame (an outsider's, or a robot still waiting for the supervisor) counts for
 nothing until such a frame arrives: it is counted (``unproven-token``) and
-logged.  A token whose key is not exactly ``robot/<n>/alive`` with ``n`` in
-``0..k-1`` is rejected (``bad-key``), counted and rate-logged; nothing here
+logged at INFO (every robot's token precedes its first frame at a start).  A
+token whose key is not exactly ``robot/<n>/alive`` with ``n`` in ``0..k-1`` is
+rejected (``bad-key``, each sample), counted and rate-logged; nothing here
 raises on any key.
 
 What a forger can still do, and why it is bounded:
@@ -117,12 +118,14 @@ class PresenceTracker:
         if self.timeout_s == 0 or self._fresh(r, now):
             return self._up(robot, "token" if self.timeout_s == 0 else "proven")
         self.counts["unproven-token"] += 1
-        self.log.warning(
-            "unproven-token",
-            "%s: liveliness token of robot %d, but no sealed frame from it (yet): not counted as up",
-            self.who,
-            robot,
-        )
+        n = self.counts["unproven-token"]
+        if n <= 10 or n % 100 == 0:  # info: a robot's token comes before its first frame at every start
+            log.info(
+                "%s: liveliness token of robot %d, but no sealed frame from it yet: not counted as up (%d such)",
+                self.who,
+                robot,
+                n,
+            )
         return []
 
     def sealed(self, robot: int, epoch: int, now: float) -> list[Change]:
