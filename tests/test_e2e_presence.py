@@ -118,8 +118,10 @@ def test_forged_tokens_neither_end_nor_fool_the_supervisor_the_dashboard_or_the_
                     with lock:
                         verdicts.append((time.monotonic(), str(b["verdict"]), str(b["text"]), tuple(b["robots"])))
 
+        state_keys = {keys.state(i): i for i in range(swarm.k)}
+
         def on_state(key: str, payload: bytes) -> None:
-            robot = keys.robot_of(key, swarm.k)
+            robot = state_keys.get(key)
             if robot is not None:
                 with lock:
                     heard.add(robot)
