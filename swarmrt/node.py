@@ -169,6 +169,12 @@ class RobotNode:
         self.store = store
         self.sink = sink
         self.config = config or NodeConfig()
+        timeout, beat = self.config.presence_timeout_s, self.config.stats_s
+        if timeout > 0 and not 0 < beat < timeout:
+            raise ValueError(
+                f"presence_timeout_s {timeout:g} needs heartbeats more often than that (stats_s {beat:g}): "
+                "the peers' heartbeats are what keeps their liveliness tokens counting"
+            )
         self.post = post or self._post_later
         self.ex = Executor(spec, robots, variant)
         self.faults = FaultSet(me, robots, random.Random(f"{seed}/{me}/faults"))

@@ -9,6 +9,8 @@ frames from it, and must see a robot down when its frames stop even if a token s
 from __future__ import annotations
 
 import logging
+from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -18,6 +20,7 @@ from swarmrt.presence import Change, PresenceTracker
 from swarmrt.transport import MemoryBus, MemoryTransport, keys, parse_robot_id
 
 K = 5
+SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 ODD_DIGITS = ["²", "³", "¹", "٣", "۷", "߁", "१", "১", "௫", "๓", "０", "１", "𝟘", "𝟙", "⑤", "²³"]
 
 
@@ -193,3 +196,71 @@ def test_memory_bus_tokens_aggregate_like_zenoh() -> None:
     assert seen == [("robot/1/alive", True)]  # the kill is hidden from the token
     forger.close()
     assert seen == [("robot/1/alive", True), ("robot/1/alive", False)]
+
+
+# --------------------------------------------------------------------------- the robots' own view
+
+
+def _local(presence_timeout_s: float) -> Any:
+    from swarmrt.localswarm import LocalSwarm
+    from swarmrt.node import NodeConfig
+    from swarmrt.spec import load_spec
+    from swarmrt.substrate import load_profile
+
+    spec = load_spec(SPECS / "paper_corrected.yaml")
+    config = NodeConfig(start_at_ns=1_700_000_000_000_000_000, presence_timeout_s=presence_timeout_s)
+    s = LocalSwarm(spec, load_profile("physical", spec), seed=1, config=config)
+    s.start()
+    return s
+
+
+def test_a_forged_token_does_not_keep_a_dead_peer_up_for_the_robots() -> None:
+    s = _local(3.0)
+    forger = MemoryTransport(s.bus, s.swarm)  # an outsider: no key, only a token on robot 1's key
+    forger.declare_presence(keys.alive(1))
+    forger.declare_presence("robot/²/alive")
+    s.run_for(2.0)
+    node0 = s.nodes[0]
+    assert node0 is not None and node0.seen_up.get(1) is True and node0.stats["handler-errors"] == 0
+    assert node0.presence.counts["bad-key"] == 1
+    s.crash(1)  # its token goes, the forger's stays: the bus reports no loss
+    s.run_for(1.9)
+    assert node0.seen_up.get(1) is True  # its last heartbeat, at most 1 s before the crash, is 3 s fresh
+    s.run_for(1.2)
+    assert node0.seen_up.get(1) is False and node0.presence.counts["silent"] == 1
+    assert node0.snapshot()["peers_up"] == [2]
+    # the peer restarts: its heartbeats prove it again, under a new incarnation
+    s.boot(1)
+    s.run_for(1.5)
+    assert node0.seen_up.get(1) is True
+
+
+def test_tokens_alone_are_trusted_only_when_asked() -> None:
+    s = _local(0.0)
+    forger = MemoryTransport(s.bus, s.swarm)
+    forger.declare_presence(keys.alive(1))
+    s.run_for(1.0)
+    s.crash(1)
+    s.run_for(6.0)
+    node0 = s.nodes[0]
+    assert node0 is not None and node0.seen_up.get(1) is True  # what a forged token does to a trusting robot
+
+
+def test_presence_timeout_needs_heartbeats_more_often() -> None:
+    from swarmrt.node import NodeConfig
+
+    with pytest.raises(ValueError, match="needs heartbeats"):
+        _local_with(NodeConfig(presence_timeout_s=1.0, stats_s=1.0))
+    with pytest.raises(ValueError, match="needs heartbeats"):
+        _local_with(NodeConfig(presence_timeout_s=3.0, stats_s=0.0))
+
+
+def _local_with(config: Any) -> Any:
+    from swarmrt.localswarm import LocalSwarm
+    from swarmrt.spec import load_spec
+    from swarmrt.substrate import load_profile
+
+    spec = load_spec(SPECS / "paper_corrected.yaml")
+    s = LocalSwarm(spec, load_profile("physical", spec), seed=1, config=config)
+    s.start()
+    return s
