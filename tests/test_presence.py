@@ -264,3 +264,51 @@ def _local_with(config: Any) -> Any:
     s = LocalSwarm(spec, load_profile("physical", spec), seed=1, config=config)
     s.start()
     return s
+
+
+# --------------------------------------------------------------------------- the supervisor
+
+
+def test_the_supervisor_survives_bad_keys_and_raising_inputs_and_needs_sealed_frames() -> None:
+    from swarmrt.clock import WallClock
+    from swarmrt.hlc import Hlc
+    from swarmrt.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Sealer, generate_key
+    from swarmrt.monitor import Monitor
+    from swarmrt.spec import load_spec
+    from swarmrt.supervisor import Supervisor
+
+    spec = load_spec(SPECS / "paper_corrected.yaml")
+    bus, key, clock = MemoryBus(), generate_key(), WallClock()
+    sup = Supervisor(
+        Monitor(spec, 3),
+        MemoryTransport(bus, "s"),
+        clock,
+        Opener(key, "s", 3),
+        Sealer(key, "s", SUPERVISOR, 1),
+        3,
+        echo=False,
+        presence_timeout_s=0.5,
+    )
+    sup.start()
+    forger = MemoryTransport(bus, "s")
+    for bad in ("robot/²/alive", "robot/99/alive", "robot/01/alive", "robot/1/alive/x"):
+        forger.declare_presence(bad)
+    forger.declare_presence(keys.alive(1))
+    sup._post("frame", lambda: 1 / 0)  # a bug in handling one input
+    clock.run(until=clock.now() + 0.3)
+    assert sup.counts["handler_errors"] == 1
+    assert sup.presence.counts["bad-key"] == 3  # robot/1/alive/x is no liveliness key we watch
+    assert sup.monitor.alive() == frozenset()  # the forged robot/1/alive proves nothing
+    # robot 1's sealed frames make it count; when they stop, it is down although the token stays
+    robot1 = Sealer(key, "s", 1, 7)
+    robot = MemoryTransport(bus, "s")
+    pulse = robot1.seal(BROADCAST, MsgKind.CLOCK, 0, Hlc(clock.wall_ns(), 0), {"restarts": 0, "step": 0})
+    robot.publish(keys.state(1), pulse)
+    clock.run(until=clock.now() + 0.2)
+    assert sup.monitor.alive() == {1}
+    clock.run(until=clock.now() + 0.6)
+    assert sup.monitor.alive() == frozenset()
+    crash = [v for v in sup.verdicts if v.verdict == "crash"]
+    assert len(crash) == 1 and "no sealed frame for 0.5 s" in crash[0].text
+    report = sup.report()
+    assert report["presence"]["bad-key"] == 3 and report["presence"]["silent"] == 1 and report["handler_errors"] == 1
