@@ -312,3 +312,42 @@ def test_the_supervisor_survives_bad_keys_and_raising_inputs_and_needs_sealed_fr
     assert len(crash) == 1 and "no sealed frame for 0.5 s" in crash[0].text
     report = sup.report()
     assert report["presence"]["bad-key"] == 3 and report["presence"]["silent"] == 1 and report["handler_errors"] == 1
+
+
+# --------------------------------------------------------------------------- the dashboard
+
+
+def test_the_dashboard_counts_bad_keys_survives_raising_inputs_and_shows_a_silent_robot_crashed() -> None:
+    import io
+    import time
+
+    from rich.console import Console
+
+    from swarmrt.dashboard import render
+    from swarmrt.hlc import Hlc
+    from swarmrt.messages import BROADCAST, MsgKind, Sealer, generate_key
+    from swarmrt.zenoh_transport import ZenohOptions
+    from tools import dash
+
+    key = generate_key()
+    d = dash.Dash(dash.Target("s", key, str(SPECS / "paper_corrected.yaml"), 3, ZenohOptions(), 3.0))
+    now = time.time()
+    boot = {"src": "idle", "dst": "idle", "label": "boot", "master": -1, "path": None, "restarts": 0, "step": 0}
+    frame = Sealer(key, "s", 1, 5).seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), boot)
+    for bad in ("robot/²/alive", "robot/99/alive", "robot/1/alive/x"):
+        d.apply("alive", (bad, True), now)
+    d.apply("alive", ("robot/2/alive", True), now)  # a token alone: robot 2 stays unknown
+    d.apply("alive", ("robot/1/alive", True), now)
+    d.apply("state", frame, now)
+    d.put("alive", None)  # malformed: handling it raises, the dashboard carries on
+    d.drain()
+    snap = d.model.snapshot(now)
+    assert snap.bad_keys == 3 and snap.errors == 1
+    assert [r.status for r in snap.robots] == ["unknown", "alive", "unknown"]
+    # robot 1 goes silent while its token stays: crashed after the timeout
+    d._presence(d.presence.expire(now + 3.5), now + 3.5)
+    assert d.model.snapshot(now + 3.5).robots[1].status == "crashed"
+    console = Console(width=200, record=True, file=io.StringIO())
+    console.print(render(d.model.snapshot(now + 3.5)))
+    head = console.export_text().splitlines()[0]
+    assert "bad keys 3" in head and "errors 1" in head, head
