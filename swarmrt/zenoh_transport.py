@@ -21,10 +21,12 @@ The adapter only maps the port onto Zenoh; it holds no protocol logic.
 * Size: a payload longer than ``max_payload`` (the envelope's ``MAX_FRAME``,
   64 KiB, by default) is rejected from its length alone, before it is copied
   out of Zenoh, counted in :attr:`ZenohTransport.oversize` and rate-logged; the
-  handler never sees it.  Zenoh itself drops, while reassembling it, any message
-  over :data:`RX_MAX_MESSAGE` (1 MiB: ``transport/link/rx/max_message_size``), so
-  a huge frame is never held in memory at all (such drops happen inside Zenoh and
-  are not counted here); the link and everything else on it carry on.
+  handler never sees it.  Zenoh itself discards, while reassembling it, any
+  message over :data:`RX_MAX_MESSAGE` (1 MiB: ``transport/link/rx/max_message_size``),
+  so a huge frame is never assembled in memory (measured: a robot sent 132 MB grew
+  by about 1 MB, against 97 MB with the copy and Zenoh's default limit of 1 GiB).
+  Those drops happen inside Zenoh, silently: they are not counted here.  The link
+  and everything else on it carry on.
 
 Good to know
 
