@@ -240,8 +240,10 @@ class RobotNode:
             self._boot()
 
     def _on_supervisor(self, key: str, alive: bool) -> None:
+        # anyone may declare this token: a forged one only makes the robot boot before the supervisor
+        # listens (it may miss the first transitions), as the wait's timeout would anyway
         if alive:
-            self.post(self._boot)
+            self.post(self._guarded("supervisor token", self._boot))
 
     def _no_supervisor(self) -> None:
         if not self._booted and not self.stopped:
