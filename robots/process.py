@@ -236,6 +236,11 @@ def run(args: argparse.Namespace) -> int:
     ):
         if not 0 <= value < float("inf"):
             raise UsageError(f"{flag} {value}: must be >= 0")
+    beat = NodeConfig.stats_s
+    if 0 < args.presence_timeout <= beat:
+        raise UsageError(
+            f"--presence-timeout {args.presence_timeout:g}: must be 0 or more than the heartbeat period ({beat:g} s)"
+        )
     profile = load_profile(args.substrate, spec, args.sub)
     env_model = parse_env_overrides(EnvModel(speed=profile.speed), args.env)
     key = load_key(args.key_file, os.environ)

@@ -351,3 +351,37 @@ def test_the_dashboard_counts_bad_keys_survives_raising_inputs_and_shows_a_silen
     console.print(render(d.model.snapshot(now + 3.5)))
     head = console.export_text().splitlines()[0]
     assert "bad keys 3" in head and "errors 1" in head, head
+
+
+# --------------------------------------------------------------------------- the flags
+
+
+@pytest.mark.parametrize(
+    ("tool", "flag", "value", "says"),
+    [
+        ("supervisor", "--presence-timeout-s", "-1", "--presence-timeout-s -1.0: must be a number of seconds >= 0"),
+        ("supervisor", "--presence-timeout-s", "nan", "--presence-timeout-s nan"),
+        ("robot", "--presence-timeout", "-1", "--presence-timeout -1.0: must be >= 0"),
+        ("robot", "--presence-timeout", "0.5", "must be 0 or more than the heartbeat period (1 s)"),
+        ("dash", "--presence-timeout", "inf", "--presence-timeout inf: expected a number of seconds >= 0"),
+    ],
+)
+def test_a_bad_presence_timeout_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], tool: str, flag: str, value: str, says: str
+) -> None:
+    from robots import process
+    from swarmrt import supervisor
+    from tools import dash
+
+    key = tmp_path / "k.key"
+    key.write_text("ab" * 32)
+    spec = str(SPECS / "paper_corrected.yaml")
+    common = ["--spec", spec, "--key-file", str(key), flag, value]
+    if tool == "supervisor":
+        rc = supervisor.main([*common, "--run-dir", str(tmp_path)])
+    elif tool == "robot":
+        rc = process.main(["--id", "0", "--substrate", "physical", *common, "--run-dir", str(tmp_path)])
+    else:
+        rc = dash.main(["--swarm", "s", "--once", *common])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and says in err and "\n" not in err, err
