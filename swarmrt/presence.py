@@ -36,7 +36,7 @@ What a forger can still do, and why it is bounded:
   as the traffic it recorded, never for longer;
 * not make a live robot look dead through liveliness: while the real token is
   declared, Zenoh reports the key alive whatever else is declared or withdrawn
-  on it (checked, see the tests).
+  on it (checked on real sessions: ``tests/test_presence.py``).
 
 ``timeout_s = 0`` trusts tokens alone (the in-memory bus of the simulator, which
 has no outsiders): up and down follow the token, keys are still parsed strictly.

@@ -385,3 +385,46 @@ def test_a_bad_presence_timeout_is_one_line_and_exit_2(
         rc = dash.main(["--swarm", "s", "--once", *common])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and says in err and "\n" not in err, err
+
+
+# --------------------------------------------------------------------------- what Zenoh does with a forged token
+
+
+@pytest.mark.timeout(60)
+def test_zenoh_aggregates_tokens_on_one_key_so_a_forger_hides_deaths_but_fakes_none() -> None:
+    """The premise of the design, on real Zenoh sessions: the key is down only when its last holder goes."""
+    import time
+
+    from swarmrt.zenoh_transport import ZenohTransport, free_tcp_ports, mesh
+
+    opts = mesh(free_tcp_ports(3))
+    seen: list[tuple[str, bool]] = []
+    watcher = ZenohTransport("agg", opts[0])
+    real = ZenohTransport("agg", opts[1])
+    forger = ZenohTransport("agg", opts[2])
+    try:
+        watcher.watch_presence(keys.ALL_ALIVE, lambda key, alive: seen.append((key, alive)))
+        real.declare_presence(keys.alive(1))
+        forger.declare_presence(keys.alive(1))
+        deadline = time.monotonic() + 10
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        assert seen == [("robot/1/alive", True)]
+        forger.close()  # the forger withdraws: the real robot's token keeps the key alive
+        time.sleep(1.5)
+        assert seen == [("robot/1/alive", True)]
+        forger = ZenohTransport("agg", opts[2])
+        forger.declare_presence(keys.alive(1))
+        time.sleep(1.0)
+        real.close()  # the real robot dies: the forged token hides it -- hence the sealed frames
+        time.sleep(1.5)
+        assert seen == [("robot/1/alive", True)]
+        forger.close()
+        deadline = time.monotonic() + 10
+        while len(seen) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert seen == [("robot/1/alive", True), ("robot/1/alive", False)]
+    finally:
+        for t in (watcher, real, forger):
+            t.close()
