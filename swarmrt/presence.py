@@ -102,7 +102,7 @@ class PresenceTracker:
             self.counts["bad-key"] += 1
             self.log.warning(
                 "bad-key",
-                "%s: ignored a liveliness token on %r: not robot/<n>/alive with n in 0..%d",
+                "%s: ignored a liveliness sample on %r: not robot/<n>/alive with n in 0..%d",
                 self.who,
                 _clip(key),
                 self.k - 1,

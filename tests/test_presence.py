@@ -162,7 +162,7 @@ def test_bad_keys_are_counted_and_rate_logged_never_raised(caplog: pytest.LogCap
         for i in range(300):
             assert p.token(bad[i % len(bad)], True, float(i)) == []
     assert p.counts["bad-key"] == 300 and p.up() == frozenset()
-    lines = [r for r in caplog.records if "ignored a liveliness token" in r.getMessage()]
+    lines = [r for r in caplog.records if "ignored a liveliness sample" in r.getMessage()]
     assert 10 <= len(lines) <= 13  # the first ten, then one per hundred
     assert "'robot/²/alive'" in lines[0].getMessage() and "supervisor" in lines[0].getMessage()
 
