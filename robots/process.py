@@ -54,12 +54,33 @@ from swarmrt.zenoh_transport import ZenohTransport, add_cli_flags, options_from_
 log = logging.getLogger("robots")
 
 
-DURABLE_MAGIC = b"swarmrt-durable/2\n"  # the first bytes of a durable log (the format before it: one msgpack map)
-_RECORD = struct.Struct("<II")  # a record's head: payload length, CRC-32 of the payload
+DURABLE_MAGIC = b"swarmrt-durable/3\n"  # the first bytes of a durable log
+DURABLE_MAGIC_2 = b"swarmrt-durable/2\n"  # the log before its heads carried their own check (still read)
+_HEAD = struct.Struct("<III")  # a record's head: payload length, CRC-32 of the payload, CRC-32 of those 8 bytes
+_HEAD_2 = struct.Struct("<II")  # a /2 record's head: payload length, CRC-32 of the payload
+MAX_RECORD = 1 << 20  # a record's payload at most (a Saved is a few KB at worst: a path of 4096 scalars)
+
+
+class CorruptRecord(SwarmError, ValueError):
+    """The durable file is damaged somewhere a killed writer cannot have left it: refuse to start.
+
+    Names the file and the byte offset where the damage starts.  Loading past it would start the
+    robot from an older record than the one it last acknowledged -- its promises rolled back, the
+    ``amnesia`` failure mode that the checker shows breaks agreement -- so no part of it is guessed.
+    """
+
+    def __init__(self, path: Path, offset: int, what: str) -> None:
+        self.path = path
+        self.offset = offset
+        super().__init__(
+            f"{path}: the durable record is corrupt at byte {offset}: {what}; refusing to start from it "
+            "(that would roll back the robot's promises): restore the file, or delete it to start the "
+            "robot afresh, forgetting its promises"
+        )
 
 
 class FileStore:
-    """The durable record in a file: an append-only log of msgpack records, each behind its length and CRC-32.
+    """The durable record in a file: an append-only log of msgpack records, each behind a checked head.
 
     :meth:`save` appends one record with one ``write(2)`` on a file kept open.  Once it has returned,
     the record is in the kernel's page cache and survives the process being killed (SIGKILL); with
@@ -68,11 +89,19 @@ class FileStore:
     0.1-0.3 ms, and 4 ms at the 99th percentile (ext4 starts writing a file back when it is renamed
     over another), four times on a consensus round's path.
 
-    A writer killed in the middle of a ``write`` can leave a torn last record.  :meth:`load` returns
-    the last record that is complete and whose CRC matches, and the first :meth:`save` of a process
-    rewrites the file (to a temporary file, fsynced with ``fsync=True``, then renamed) with that record
-    alone, so a torn tail is never followed by good records; the log is rewritten so too whenever it
-    passes :data:`COMPACT_BYTES`.  A file of the format before the log (one msgpack map) is read too.
+    A record is ``length, crc32(payload), crc32(those 8 bytes)`` then the payload.  A writer killed
+    in the middle of a ``write`` leaves a prefix of its last record: a head cut short, or a whole
+    head (which passes its check) announcing more payload than the file holds.  That torn tail is
+    the only damage :meth:`load` skips: it returns the record before it, which is the last one whose
+    save returned.  Anything else -- a head that fails its check (a flipped bit in a length cannot
+    pass for a torn tail), a length out of range, a payload whose CRC does not match (followed by
+    more records or not: a complete record is never torn), an unknown header -- raises
+    :class:`CorruptRecord` naming the file and the byte offset, and the robot process exits 2
+    without acting.  The first :meth:`save` of a process rewrites the file (to a temporary file,
+    fsynced with ``fsync=True``, then renamed) with its record alone, so a torn tail is never
+    followed by good records; the log is rewritten so too whenever it passes :data:`COMPACT_BYTES`.
+    The formats before it are read too: the ``/2`` log (whose heads have no check of their own, so
+    there a flipped bit in a length may pass for a torn tail), and one msgpack map.
     """
 
     COMPACT_BYTES = 1 << 18
@@ -84,23 +113,33 @@ class FileStore:
         self._size = 0  # its length in bytes
 
     def load(self) -> Saved | None:
-        if not self.path.exists():
-            return None
-        data = self.path.read_bytes()
+        """The last record saved (None: no file, or no record complete in it); :class:`CorruptRecord` if damaged."""
         try:
-            if not data.startswith(DURABLE_MAGIC):
-                return saved_from_obj(msgpack.unpackb(data, raw=False))
-            payload = _last_record(data)
-            # no complete record: the first save was cut short, so nothing was ever acknowledged from it
-            return None if payload is None else saved_from_obj(msgpack.unpackb(payload, raw=False))
+            data = self.path.read_bytes()
+        except FileNotFoundError:
+            return None
+        except OSError as e:
+            raise UsageError(f"{self.path}: cannot read the robot's durable record ({e.strerror})") from None
+        if data.startswith(DURABLE_MAGIC):
+            payload, at = _last_record(data, self.path, len(DURABLE_MAGIC), _HEAD)
+        elif data.startswith(DURABLE_MAGIC_2):
+            payload, at = _last_record(data, self.path, len(DURABLE_MAGIC_2), _HEAD_2)
+        else:
+            payload, at = data, 0  # the format before the log: one msgpack map
+        if payload is None:
+            return None  # no complete record: the first save was cut short, so nothing was acknowledged from it
+        try:
+            return saved_from_obj(msgpack.unpackb(payload, raw=False))
         except (ValueError, msgpack.UnpackException, msgpack.ExtraData) as e:
-            raise UsageError(
-                f"{self.path}: the robot's durable record is unreadable ({e}); delete it to start afresh"
-            ) from None
+            what = "not a durable log and not the format before it" if at == 0 else f"the record there is not one ({e})"
+            raise CorruptRecord(self.path, at, what) from None
 
     def save(self, saved: Saved) -> None:
         payload = msgpack.packb(saved_to_obj(saved), use_bin_type=True)
-        record = _RECORD.pack(len(payload), zlib.crc32(payload)) + payload
+        if len(payload) > MAX_RECORD:
+            raise ValueError(f"a durable record of {len(payload)} bytes, more than MAX_RECORD={MAX_RECORD}")
+        head = struct.pack("<II", len(payload), zlib.crc32(payload))
+        record = head + struct.pack("<I", zlib.crc32(head)) + payload
         fd = self._fd
         if fd is None or self._size + len(record) > self.COMPACT_BYTES:
             self._rewrite(record)
@@ -134,21 +173,36 @@ class FileStore:
         self._size = len(DURABLE_MAGIC) + len(record)
 
 
-def _last_record(data: bytes) -> bytes | None:
-    """The payload of the last complete record with a matching CRC in a durable log (None: none)."""
-    last = None
-    at = len(DURABLE_MAGIC)
-    while at + _RECORD.size <= len(data):
-        n, crc = _RECORD.unpack_from(data, at)
-        end = at + _RECORD.size + n
+def _last_record(data: bytes, path: Path, start: int, head: struct.Struct) -> tuple[bytes | None, int]:
+    """The payload of the last record of a durable log, and its offset (None, -1: no complete record).
+
+    Skips a torn tail (the last record cut short); raises :class:`CorruptRecord` at any other damage.
+    """
+    checked = head.size == _HEAD.size  # a /3 head checks itself; a /2 head does not
+    last: bytes | None = None
+    last_at = -1
+    at = start
+    index = 0
+    while at < len(data):
+        if len(data) - at < head.size:
+            break  # torn: the writer was killed while writing this head
+        fields = head.unpack_from(data, at)
+        n, crc = fields[0], fields[1]
+        if checked and zlib.crc32(data[at : at + 8]) != fields[2]:
+            raise CorruptRecord(path, at, f"the head of record {index} fails its check")
+        if not 0 < n <= MAX_RECORD:
+            raise CorruptRecord(path, at, f"record {index} claims {n} bytes, expected 1..{MAX_RECORD}")
+        end = at + head.size + n
         if end > len(data):
             break  # torn: the writer was killed during this record
-        payload = data[at + _RECORD.size : end]
+        payload = data[at + head.size : end]
         if zlib.crc32(payload) != crc:
-            break
-        last = payload
+            follows = f"{len(data) - end} more bytes follow it" if end < len(data) else "it is whole, not torn"
+            raise CorruptRecord(path, at, f"the {n}-byte payload of record {index} does not match its CRC ({follows})")
+        last, last_at = payload, at
         at = end
-    return last
+        index += 1
+    return last, last_at
 
 
 def _write_all(fd: int, data: bytes) -> None:

@@ -18,9 +18,8 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from robots.process import DURABLE_MAGIC, FileStore
+from robots.process import DURABLE_MAGIC, CorruptRecord, FileStore
 from swarmrt.consensus import Durable
-from swarmrt.errors import UsageError
 from swarmrt.node import Saved, saved_to_obj
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,19 +55,18 @@ def test_a_log_cut_anywhere_gives_the_last_whole_record(tmp_path: Path, fsync: b
         assert FileStore(path).load() == want, cut
     for cut in (0, 1, len(DURABLE_MAGIC) - 1):  # never left by a killed writer (a rename puts the file there)
         path.write_bytes(data[:cut])
-        with pytest.raises(UsageError, match="unreadable"):
+        with pytest.raises(CorruptRecord, match="corrupt at byte 0: not a durable log"):
             FileStore(path).load()
 
 
-def test_a_bad_crc_ends_the_log_and_a_restarted_writer_starts_a_clean_one(tmp_path: Path) -> None:
+def test_a_torn_tail_ends_the_log_and_a_restarted_writer_starts_a_clean_one(tmp_path: Path) -> None:
     path = tmp_path / "r.durable"
     store = FileStore(path)
     for i in range(3):
         store.save(saved(i))
     store.close()
-    data = bytearray(path.read_bytes())
-    data[-1] ^= 0xFF  # the last record's payload
-    path.write_bytes(bytes(data) + b"\x05\x00")  # and a torn head after it
+    data = path.read_bytes()[:-1]  # the last record cut short
+    path.write_bytes(data)
     again = FileStore(path)
     assert again.load() == saved(1)
     again.save(saved(7))  # the first save of a process rewrites the log: nothing torn stays before it
@@ -87,7 +85,7 @@ def test_the_format_before_the_log_is_read(tmp_path: Path) -> None:
     assert FileStore(path).load() == saved(5)
     store.close()
     path.write_bytes(b"\xc1 not a record")
-    with pytest.raises(UsageError, match="unreadable"):
+    with pytest.raises(CorruptRecord, match="corrupt at byte 0"):
         FileStore(path).load()
 
 
