@@ -45,7 +45,7 @@ from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.messages import Opener, Sealer, load_key
-from swarmrt.node import NodeConfig, RobotNode, Saved, saved_from_obj, saved_to_obj
+from swarmrt.node import NodeConfig, RobotNode, Saved, next_epoch, saved_from_obj, saved_to_obj
 from swarmrt.recording import TRANSITION_TOPIC, open_transition_log
 from swarmrt.spec import load_spec
 from swarmrt.substrate import Substrate, load_profile
@@ -288,7 +288,7 @@ def run(args: argparse.Namespace) -> int:
     incarnation = 0 if saved is None else saved.restarts + 1
     log_path = run_dir / (f"robot-{args.id}.mcap" if incarnation == 0 else f"robot-{args.id}.{incarnation}.mcap")
     clock = WallClock()
-    epoch = time.time_ns()
+    epoch = next_epoch(saved, time.time_ns())  # above the last incarnation's, even if the clock stepped back
     recorder = open_transition_log(log_path, fsync=args.fsync)
     stats_path = run_dir / (f"robot-{args.id}.json" if incarnation == 0 else f"robot-{args.id}.{incarnation}.json")
     transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))

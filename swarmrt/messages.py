@@ -68,7 +68,8 @@ the first reason that applies (:data:`REASONS`):
 ``unknown-kind``      not a :class:`MsgKind`
 ``bad-body``          the body does not fit the kind's schema
 ``stale-epoch``       an epoch below the highest seen from that sender (a previous incarnation)
-``replay``            a seq already seen in the sender's epoch, or older than the replay window
+``replay``            a seq already seen in the sender's epoch, or older than the replay window, or an
+                      HLC wall below the receiver's floor (the frame may predate its incarnation)
 ``future-timestamp``  the HLC wall is more than ``max_skew_ns`` ahead of the receiver's clock
 
 Only a frame that passed every check is recorded in the replay window, so a
@@ -76,6 +77,31 @@ rejected frame never changes what is accepted later.  A higher epoch starts a
 fresh window for that sender (it restarted).  :class:`Sealer` validates its own
 input with the same rules and raises :class:`ValueError` naming the key path,
 so it never emits a frame that a peer rejects as malformed.
+
+**Across the receiver's own restart.**  The windows live in memory: a restarted
+receiver knows no seq it accepted before.  Persisting them would cost a durable
+write per frame; instead a receiver keeps one number durable, its *horizon*
+``H``, and :meth:`Opener.resume` gives a new incarnation the rule:
+
+* invariant: every frame any earlier incarnation accepted had an HLC wall ``< H``.
+  It holds because a frame whose wall is ``>= H`` is accepted only after the
+  ``reserve`` callback has made ``H' = wall + lease`` durable (it returns only
+  then); so one durable write per ``lease`` of HLC time, not one per frame;
+* rule: a new incarnation rejects (``replay``) every frame whose wall is
+  ``< floor``, with ``floor >= H`` as loaded from the durable record.
+
+So no frame accepted before a crash is accepted again after it, whatever the
+clocks did: the wall is under the MAC, and the invariant is about the walls
+themselves, not about time.  What the rule cannot refuse is a frame that no
+earlier incarnation accepted (lost to it, or sent while it was down), with a
+wall ``>= floor``: to the receiver that is a message delayed in the network, a
+run the checker explores with pools (see :mod:`swarmrt.asyncsem`).  The robot
+also raises the floor to its boot time minus ``max_skew_ns``, which refuses such
+delayed frames when they are older than any honest peer's clock can be, under
+the same skew bound that ``future-timestamp`` assumes the other way.  The cost
+is liveness, not safety: an honest frame stamped ``< floor`` (a peer whose clock
+lags, within ``lease`` of the crash) is lost, the peer retransmits, and its HLC
+passes the floor as soon as it hears from the restarted robot.
 """
 
 from __future__ import annotations
@@ -887,9 +913,34 @@ class Opener:
         self._senders: dict[int, _Window] = {}
         self.rejected: collections.Counter[str] = collections.Counter()
         self.accepted = 0
+        self.floor_ns = 0  # frames stamped below it may predate this incarnation: replays (see resume)
+        self.horizon_ns = 0  # every frame accepted so far, by any incarnation, was stamped below it
+        self.lease_ns = 1
+        self._reserve: Callable[[int], None] | None = None
+
+    def resume(self, floor_ns: int, horizon_ns: int, lease_ns: int, reserve: Callable[[int], None]) -> None:
+        """Refuse what may predate this incarnation, and keep durable what a later one must refuse.
+
+        ``horizon_ns`` is the horizon the durable record holds (0: none); ``floor_ns`` must be at
+        least that.  Before a frame stamped at or above the horizon is accepted, ``reserve(h)`` is
+        called with the new horizon ``h = wall + lease_ns`` and must have made it durable when it
+        returns (if it raises, the frame is not accepted and the exception propagates).  See the
+        module docstring for why this is sound.
+        """
+        if floor_ns < horizon_ns:
+            raise ValueError(f"floor_ns {floor_ns} is below the durable horizon {horizon_ns}: replays would pass")
+        if lease_ns < 1:
+            raise ValueError(f"lease_ns must be >= 1, got {lease_ns!r}")
+        self.floor_ns = floor_ns
+        self.horizon_ns = horizon_ns
+        self.lease_ns = lease_ns
+        self._reserve = reserve
 
     def open(self, frame: bytes) -> Envelope:
-        """The envelope in ``frame``; raises :class:`Rejected` (and nothing else) for any input."""
+        """The envelope in ``frame``; raises :class:`Rejected` (and nothing else) for any input.
+
+        (Except what the ``reserve`` callback of :meth:`resume` raises: the durable store failing.)
+        """
         try:
             env = self._open(frame)
         except Rejected as r:
@@ -1006,10 +1057,20 @@ class Opener:
                 raise Rejected("replay", f"sender {sender} seq {seq} is older than the window ({self.window})")
             if (w.bits >> offset) & 1:
                 raise Rejected("replay", f"sender {sender} seq {seq} was seen before")
+        if wall < self.floor_ns:
+            raise Rejected(
+                "replay",
+                f"sender {sender} seq {seq} is stamped {self.floor_ns - wall} ns before this incarnation's floor: "
+                "it may have been accepted before the restart",
+            )
         if self._now_ns is not None:
             ahead = wall - self._now_ns()
             if ahead > self.max_skew_ns:
                 raise Rejected("future-timestamp", f"hlc wall is {ahead} ns ahead (max {self.max_skew_ns})")
+        if wall >= self.horizon_ns and self._reserve is not None:
+            horizon = wall + self.lease_ns
+            self._reserve(horizon)  # durable before the frame counts as accepted
+            self.horizon_ns = horizon
         if w is None or not same_epoch:
             self._senders[sender] = _Window(epoch, seq)
         elif seq > w.highest:

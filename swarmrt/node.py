@@ -23,7 +23,8 @@ the code the checker explored.  The node only supplies the world around it:
 * **heartbeat** -- about once a second a ``STATS`` envelope on ``robot/<n>/stats``:
   counters, per-sender delivery and loss, the faults in force;
 * **durability** -- ``Persist`` effects go to a :class:`DurableStore` before the
-  sends that rely on them; a restarted robot resumes from it;
+  sends that rely on them; a restarted robot resumes from it (:class:`Saved`
+  says what it keeps, and why that is all a restart keeps);
 * **observability** -- every transition is published on ``robot/<n>/state``
   (a sealed TRANSITION envelope) and handed to the local recorder, *before* the
   messages it causes are sent, so the supervisor's HLC order respects causality.
@@ -72,17 +73,51 @@ from swarmrt.spec import Action, ChannelKind, Spec, Transition
 from swarmrt.substrate import Substrate
 from swarmrt.transport import Transport, keys
 
-__all__ = ["DurableStore", "MemoryStore", "NodeConfig", "RobotNode", "Saved", "saved_from_obj", "saved_to_obj"]
+__all__ = [
+    "DurableStore",
+    "MemoryStore",
+    "NodeConfig",
+    "RobotNode",
+    "Saved",
+    "next_epoch",
+    "saved_from_obj",
+    "saved_to_obj",
+]
 
 log = logging.getLogger("swarmrt.node")
 
 
 @dataclass(frozen=True)
 class Saved:
-    """What survives a crash: the consensus core's durable record and the incarnation number."""
+    """What survives a crash: all a restarted robot knows of its earlier incarnations.
+
+    * ``durable`` -- the consensus core's record (:class:`swarmrt.consensus.Durable`: round,
+      promise, accepted ballot, the round it led and its path), saved at every ``Persist`` before
+      the sends that rely on it.  It is exactly what the checker's crash model keeps
+      (:mod:`swarmrt.asyncsem`: a crashed robot is ``Down(durable)`` and restarts through
+      :meth:`swarmrt.executor.Executor.restart` from it); everything else of the core, the FSM
+      state, timers, mailboxes and faults in force is volatile, there and here.
+    * ``restarts`` -- how many times it restarted (its incarnation number, on every transition).
+    * ``epoch`` -- the epoch its frames were sealed under.  The next incarnation seals under a
+      higher one (:func:`next_epoch`), so the peers' replay windows, which refuse an epoch below
+      the highest seen, never refuse its frames as stale, even when the wall clock stepped back.
+    * ``horizon_ns`` -- every frame the robot ever accepted was stamped (HLC wall) below it
+      (:meth:`swarmrt.messages.Opener.resume`): the next incarnation refuses anything stamped
+      below it as a replay, so a restart does not reopen the replay windows.
+
+    The last two are below the checker's model, which takes the channels as authenticated and
+    free of replays; they are what makes that assumption hold across a restart.
+    """
 
     durable: Durable
     restarts: int
+    epoch: int = 0
+    horizon_ns: int = 0
+
+
+def next_epoch(saved: Saved | None, wall_ns: int) -> int:
+    """The epoch of a new incarnation: its boot time, and above the last incarnation's in any case."""
+    return wall_ns if saved is None else max(wall_ns, saved.epoch + 1)
 
 
 class DurableStore(Protocol):
@@ -116,6 +151,7 @@ class NodeConfig:
     stats_s: float = 1.0  # the heartbeat period (0: none)
     pulse_s: float = 0.0  # the CLOCK pulse period while no transition is published (0: none)
     await_supervisor_s: float = 0.0  # how long to wait for the supervisor before the boot (0: not at all)
+    horizon_lease_s: float = 0.5  # the replay horizon moves this far past a frame's stamp: a durable write per lease
 
     def timer_s(self, timer: Timer) -> float:
         return {Timer.RETRY: self.retry_s, Timer.WAIT: self.wait_s, Timer.RESYNC: self.resync_s}[timer]
@@ -186,6 +222,8 @@ class RobotNode:
         self._booted = False
         self._await_timer: Handle | None = None
         self._boot_effects: tuple[Any, ...] = ()
+        self._durable = Durable()  # the core's record as last saved
+        self.horizon_ns = 0  # the replay horizon as last saved (see Saved)
 
     def _hlc_wall(self) -> int:
         return self.clock.wall_ns() + self.skew_ns
@@ -199,10 +237,21 @@ class RobotNode:
         saved = self.store.load()
         effects: tuple[Any, ...] = ()
         if saved is not None:
+            if self.sealer.epoch <= saved.epoch:
+                raise ValueError(
+                    f"robot {self.me}: epoch {self.sealer.epoch} is not above the last incarnation's "
+                    f"{saved.epoch}: its peers would refuse its frames as stale (see next_epoch)"
+                )
             self.restarts = saved.restarts + 1
+            self.horizon_ns = saved.horizon_ns
             self.robot, effects = self.ex.restart(self.me, saved.durable)
             self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
         self._save()
+        # what predates this incarnation is refused: what an earlier one accepted, and what no honest
+        # peer's clock can still stamp (see swarmrt.messages, "Across the receiver's own restart")
+        floor = max(self.horizon_ns, self.clock.wall_ns() - self.opener.max_skew_ns)
+        lease = max(1, round(self.config.horizon_lease_s * 1e9))
+        self.opener.resume(floor, self.horizon_ns, lease, self._reserve_horizon)
         self.transport.subscribe(keys.msg(self.me), self._on_sample, remote_only=True)
         self.transport.subscribe(keys.BCAST, self._on_sample, remote_only=True)
         self.transport.subscribe(keys.FAULT_NET, self._on_fault_sample)
@@ -642,7 +691,14 @@ class RobotNode:
     def _save(self, durable: Durable | None = None) -> None:
         if durable is None:
             durable = self.robot.core.durable if self.robot.core else Durable()
-        self.store.save(Saved(durable, self.restarts))
+        self.store.save(Saved(durable, self.restarts, self.sealer.epoch, self.horizon_ns))
+        self._durable = durable
+
+    def _reserve_horizon(self, horizon_ns: int) -> None:
+        """The opener is about to accept a frame stamped past the horizon: move it, durably, first."""
+        self.store.save(Saved(self._durable, self.restarts, self.sealer.epoch, horizon_ns))
+        self.horizon_ns = horizon_ns
+        self.stats["horizon-saves"] += 1
 
     def _round(self) -> int:
         return self.robot.core.round if self.robot.core else -1
@@ -738,6 +794,8 @@ def saved_to_obj(saved: Saved) -> dict[str, Any]:
         "led": d.led,
         "path": d.path,
         "restarts": saved.restarts,
+        "epoch": saved.epoch,
+        "horizon_ns": saved.horizon_ns,
     }
 
 
@@ -753,6 +811,7 @@ def saved_from_obj(obj: Any) -> Saved:
             led=int(obj["led"]),
             path=_tuples(obj["path"]),
         )
-        return Saved(durable, int(obj["restarts"]))
-    except (KeyError, TypeError, IndexError, ValueError) as e:
+        # a record from before epochs and horizons were kept: neither known (0), as on a first boot
+        return Saved(durable, int(obj["restarts"]), int(obj.get("epoch", 0)), int(obj.get("horizon_ns", 0)))
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError) as e:
         raise ValueError(f"not a durable record: {e}") from None
