@@ -23,6 +23,24 @@ Nondeterministic choices, one step each:
 * with ``partition=N``, up to N times the robots split into two groups that
   cannot talk (each side sees the other go down) until the partition heals.
 
+What a crash keeps is ``Down(durable)``: the core's :class:`~swarmrt.consensus.Durable`
+record (round, promise, accepted ballot, the round it led and that path), and
+nothing else -- the FSM state, the rest of the core, timers and mailboxes are
+lost, and the restart is :meth:`~swarmrt.executor.Executor.restart` from that
+record.  The robot process keeps the same record (:class:`swarmrt.node.Saved`,
+written at every ``Persist`` before the sends that rely on it, so a SIGKILL at
+any instant leaves it equal to the core's), and three things below this model:
+its restart count, its epoch and its replay horizon.  The model takes the
+channels as authenticated and free of replays; the horizon keeps that true
+across the receiver's own restart (:meth:`swarmrt.messages.Opener.resume`): a
+frame an earlier incarnation accepted is refused by the new one.  A frame no
+incarnation accepted may still arrive after the restart, as a message delayed
+in the network does: the pools' runs, where messages to a crashed robot stay.
+A durable file damaged other than by a torn last write is refused, not read
+past (:class:`robots.process.FileStore`): a restart from an older record forgets
+promises, as the ``amnesia`` variant does, which elects two masters at k=3 with
+a crash.
+
 With ``pool`` (safety only), loss, duplication and reordering come together in
 a smaller graph: a link is the set of every message sent on it that its
 receiver may still use, unbounded, and delivering one leaves it there.  Any of
