@@ -524,6 +524,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         for key in ("rounds_completed", "illegal_meta_states", "consensus_disagreements", "stalls", "crashes"):
             print(f"  {key.replace('_', ' '):<24} {summary[key]}")
         print(f"  {'messages sent/rejected':<24} {summary['messages_sent']} / {summary['messages_rejected']}")
+        for ex in summary.get("exits", []):
+            said = f": {ex['said']}" if ex.get("said") else ""
+            print(f"  {ex['name']} ended at {ex['t_s']:.1f} s, not by the launcher ({ex['how']}){said}")
         for iv in summary["illegal_intervals"]:
             print(
                 f"  illegal: {iv['invariant']} robots {iv['robots']} {iv['meta_state']} for {iv['duration_ms']:.1f} ms"

@@ -368,7 +368,11 @@ class Swarm:
                 raise UsageError(f"{name} exited with code {code}; its log says: {self.log_tail(name)}")
             how = signal.Signals(-code).name if code < 0 and -code in signal.valid_signals() else f"exit code {code}"
             self.stopped_by[name] = how
-            self.exits.append({"t_s": round((time.time_ns() - self.start_at_ns) / 1e9, 3), "name": name, "how": how})
+            t_s = round((time.time_ns() - self.start_at_ns) / 1e9, 3)
+            exit_: dict[str, Any] = {"t_s": t_s, "name": name, "how": how}
+            if code > 0:  # it gave up by itself (e.g. a damaged durable record): its last line says why
+                exit_["said"] = self.log_tail(name, lines=1)
+            self.exits.append(exit_)
 
     def stop(self) -> None:
         """Robots first (all at once, escalating), then the supervisor."""
