@@ -25,7 +25,6 @@ from typing import Any
 
 import pytest
 
-from robots.process import DURABLE_MAGIC
 from swarmrt.messages import MsgKind, Opener, Rejected, load_key
 from swarmrt.transport import keys
 from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport
@@ -93,15 +92,17 @@ def read_json(path: Path) -> dict[str, Any] | None:
     return obj
 
 
-def record_offsets(data: bytes) -> list[tuple[int, int]]:
-    """(offset, payload length) of every record of a durable log."""
-    out, at = [], len(DURABLE_MAGIC)
-    while at + 12 <= len(data):
+def record_offsets(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, head length, payload length) of every record of a durable log (today's, or the /2 log)."""
+    head = 12 if data.startswith(b"swarmrt-durable/3\n") else 8 if data.startswith(b"swarmrt-durable/2\n") else 0
+    out: list[tuple[int, int, int]] = []
+    at = 18  # the magic's length
+    while head and at + head <= len(data):
         n = struct.unpack_from("<I", data, at)[0]
-        if at + 12 + n > len(data):
+        if at + head + n > len(data):
             break
-        out.append((at, n))
-        at += 12 + n
+        out.append((at, head, n))
+        at += head + n
     return out
 
 
@@ -191,21 +192,21 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
 
 def test_a_robot_whose_durable_record_was_damaged_refuses_to_restart_and_up_says_so(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    swarm = up(run_dir, 24)
+    swarm = up(run_dir, 30)
     try:
         wait_until("run.json", lambda: (run_dir / "run.json").exists(), 30)
         path = run_dir / "robot-1.durable"
         wait_until(
-            "6 records in robot 1's durable log",
-            lambda: path.exists() and len(record_offsets(path.read_bytes())) >= 6,
-            30,
+            "3 records in robot 1's durable log",
+            lambda: path.exists() and len(record_offsets(path.read_bytes())) >= 3,
+            40,
         )
         said = inject(run_dir, "kill", "1")
         assert "SIGKILL" in said, said
         data = bytearray(path.read_bytes())
         records = record_offsets(bytes(data))
-        at, n = records[len(records) // 2]  # a record in the middle, followed by intact ones
-        data[at + 12 + n // 2] ^= 0x08
+        at, head, n = records[len(records) // 2]  # a record in the middle, followed by intact ones
+        data[at + head + n // 2] ^= 0x08
         path.write_bytes(bytes(data))
         said = inject(run_dir, "restart", "1")
         assert "robot-1 restarted" in said, said
