@@ -21,7 +21,12 @@ times on a consensus round's path.
 SIGINT and SIGTERM stop it cleanly: the loop ends, the Zenoh session closes
 (the liveliness token goes with it) and the log gets its footer.  A restarted
 robot (same ``--run-dir``) resumes from its durable record and re-synchronises
-with its peers.
+with its peers; it seals under an epoch above its last one and refuses, as
+replays, the frames its earlier incarnations may have accepted
+(:class:`swarmrt.node.Saved`).  A durable record damaged other than by a torn
+last write is refused (:class:`CorruptRecord`): one line naming the file and
+the byte offset, exit code 2, before the robot joins the swarm or writes
+anything.
 """
 
 from __future__ import annotations

@@ -106,7 +106,9 @@ class Saved:
       below it as a replay, so a restart does not reopen the replay windows.
 
     The last two are below the checker's model, which takes the channels as authenticated and
-    free of replays; they are what makes that assumption hold across a restart.
+    free of replays; they are what makes that assumption hold across a restart.  All four are as
+    durable as the store makes them (:class:`robots.process.FileStore`: past a SIGKILL, and past a
+    power loss with ``--fsync``).
     """
 
     durable: Durable
