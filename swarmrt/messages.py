@@ -99,9 +99,11 @@ run the checker explores with pools (see :mod:`swarmrt.asyncsem`).  The robot
 also raises the floor to its boot time minus ``max_skew_ns``, which refuses such
 delayed frames when they are older than any honest peer's clock can be, under
 the same skew bound that ``future-timestamp`` assumes the other way.  The cost
-is liveness, not safety: an honest frame stamped ``< floor`` (a peer whose clock
-lags, within ``lease`` of the crash) is lost, the peer retransmits, and its HLC
-passes the floor as soon as it hears from the restarted robot.
+is liveness, not safety: an honest frame stamped ``< floor`` is lost, as the
+network may lose it, and the peer retransmits.  The floor is at most ``lease``
+past the latest stamp accepted before the crash, so honest clocks pass it that
+long after the crash (longer only if that stamp was ahead of time, by at most
+``max_skew_ns``); a robot process takes longer than ``lease`` to restart.
 """
 
 from __future__ import annotations

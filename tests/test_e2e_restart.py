@@ -118,9 +118,9 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
         session = ZenohTransport(run["swarm"], opts)
         peek = Opener(key, run["swarm"], run["robots"])
         lock = threading.Lock()
-        captured: list[tuple[str, bytes, int]] = []
+        captured: list[tuple[str, bytes]] = []
         capturing = [True]
-        beats: list[dict[str, Any]] = []
+        beats: list[dict[str, Any]] = []  # robot 1's heartbeats
 
         def capture(k: str, payload: bytes) -> None:  # a Zenoh thread
             try:
@@ -129,7 +129,7 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
                 return
             with lock:
                 if capturing[0] and env.sender != 1:
-                    captured.append((k, payload, env.hlc.wall))
+                    captured.append((k, payload))
 
         def heartbeat(k: str, payload: bytes) -> None:
             try:
@@ -148,7 +148,6 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
             capturing[0] = False
             frames = list(captured)
         time.sleep(1.5)  # robot 1 has them all by now: it received, opened and accepted them
-        restart_wall = time.time_ns()
         said = inject(run_dir, "restart", "1")
         assert "robot-1 restarted" in said, said
         stats_path = run_dir / "robot-1.1.json"  # the second incarnation's counters
@@ -161,7 +160,7 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
         wait_until("robot 1's second incarnation on the bus", restarted_and_running, 40)
         before = read_json(stats_path) or {}
         replays_before = int(before.get("rejected", {}).get("replay", 0))
-        for k, payload, _ in frames:
+        for k, payload in frames:
             session.publish(k, payload)
 
         def counted() -> bool:
@@ -176,8 +175,6 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
         with lock:
             last = [b for b in beats if b["restarts"] == 1][-1]
         assert last["rejected"] >= len(frames)
-        # frames stamped within the skew bound of the restart: only the durable horizon refuses those
-        assert [w for _, _, w in frames if w >= restart_wall - 5_000_000_000], "no frame stamped close to the restart"
     finally:
         if session is not None:
             session.close()

@@ -121,6 +121,9 @@ def test_a_restarted_robot_rejects_replays_of_what_was_sent_to_it_before_its_cra
     s.at(21.5, restart)
     s.run_for(23.0)
     assert len(captured) >= 5, "too little traffic to robot 1 before its crash"
+    # some were stamped less than the skew bound before the new boot: only the durable horizon refuses those
+    boot_floor = s.clock.wall_ns() - round((23.0 - 21.5) * 1e9) - 5_000_000_000
+    assert any(Opener(s.key, s.swarm, s.k).open(f).hlc.wall >= boot_floor for _, f in captured)
     node = s.nodes[1]
     assert node is not None and node.restarts == 1
     rejected = node.opener.rejected["replay"]
