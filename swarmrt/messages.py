@@ -103,7 +103,8 @@ is liveness, not safety: an honest frame stamped ``< floor`` is lost, as the
 network may lose it, and the peer retransmits.  The floor is at most ``lease``
 past the latest stamp accepted before the crash, so honest clocks pass it that
 long after the crash (longer only if that stamp was ahead of time, by at most
-``max_skew_ns``); a robot process takes longer than ``lease`` to restart.
+``max_skew_ns``), and the time a new robot process takes to start counts
+towards it.
 """
 
 from __future__ import annotations
