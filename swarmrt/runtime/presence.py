@@ -79,7 +79,11 @@ class _Robot:
 
 
 class PresenceTracker:
-    """Who is up among robots ``0..robots-1``, from tokens and sealed frames; see the module docstring."""
+    """Who is up among robots ``0..robots-1``, from tokens and sealed frames; see the module docstring.
+
+    ``timeout_s`` is how long a robot's sealed frames may stop before it is down (0: tokens alone
+    decide); ``who`` names the owner in log lines; ``ratelog`` is where rejected keys are logged.
+    """
 
     def __init__(self, robots: int, timeout_s: float, *, who: str = "", ratelog: RateLog | None = None) -> None:
         if isinstance(robots, bool) or not isinstance(robots, int) or robots < 1:
@@ -164,9 +168,11 @@ class PresenceTracker:
     # ------------------------------------------------------------------ queries
 
     def is_up(self, robot: int) -> bool:
+        """Whether ``robot`` is up now."""
         return 0 <= robot < self.k and self._r[robot].up
 
     def up(self) -> frozenset[int]:
+        """The robots up now."""
         return frozenset(i for i, r in enumerate(self._r) if r.up)
 
     def next_expiry(self) -> float | None:

@@ -40,13 +40,14 @@ UNFINISHED = ".unfinished"  # the suffix the original of a recovered file is kep
 class Recovered:
     """What :func:`recover` did to one file."""
 
-    path: str
+    path: str  # the file
     finished: bool  # the file had its footer already: nothing was done
     messages: int  # messages in the (new) file
     torn_bytes: int  # bytes after the last complete record (a write cut short), kept in the original only
     original: str | None  # where the original was kept, when the file was rewritten
 
     def describe(self) -> str:
+        """One line for the operator: what was done to the file, and where the original is."""
         if self.finished:
             return f"{self.path}: finished already ({self.messages} messages)"
         torn = f"; {self.torn_bytes} bytes of a record cut short stay in {self.original}" if self.torn_bytes else ""

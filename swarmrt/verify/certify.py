@@ -67,6 +67,8 @@ ProgressFor = Callable[[str], Progress | None]  # a progress hook for the search
 
 
 class Search(enum.Enum):
+    """How far a check went: to the end, to a budget, by an argument, or not at all."""
+
     COMPLETE = "complete"
     BOUNDED = "bounded"
     ARGUMENT = "cutoff argument"
@@ -80,14 +82,14 @@ class Verified:
     semantics: str  # "csp" or "async"
     robots: str  # "2", "3", "every k"
     faults: str  # "none", or what the async search let the network and robots do
-    search: Search
-    states: int = 0
-    seconds: float = 0.0
+    search: Search  # how far it went
+    states: int = 0  # states it stored
+    seconds: float = 0.0  # wall time it took
     failed: tuple[str, ...] = ()  # failing verdicts, e.g. "violation:one-at-the-dock"
     liveness: bool = True  # whether deadlock and livelock were judged (not with message pools)
     budget: int = 0  # the state budget that cut a bounded search
     note: str = ""  # an argument's statement, or why a check was not run
-    result: CheckResult | None = field(default=None, compare=False, repr=False)
+    result: CheckResult | None = field(default=None, compare=False, repr=False)  # for the counterexample
 
     def __post_init__(self) -> None:
         if self.search is Search.NOT_RUN and (self.failed or self.states):
@@ -97,6 +99,7 @@ class Verified:
 
     @property
     def ran(self) -> bool:
+        """Whether the check ran at all."""
         return self.search is not Search.NOT_RUN
 
     @property
@@ -105,6 +108,7 @@ class Verified:
         return self.ran and not self.failed
 
     def verdict(self) -> str:
+        """What the table says it found: never "clean" for a search that did not reach its end."""
         if not self.ran:
             return f"not run: {self.note}"
         if self.failed:
@@ -120,17 +124,20 @@ class Verified:
 class Certificate:
     """Every check :func:`certify` ran, or did not run, on one spec."""
 
-    name: str
-    rows: tuple[Verified, ...]
+    name: str  # the spec's name
+    rows: tuple[Verified, ...]  # one per check, in the order they ran
 
     @property
     def failed(self) -> bool:
+        """Whether any check found a failing verdict."""
         return any(r.failed for r in self.rows)
 
     def failures(self) -> tuple[Verified, ...]:
+        """The checks that failed, with their results for the counterexamples."""
         return tuple(r for r in self.rows if r.failed)
 
     def table(self) -> str:
+        """The table of exactly what was verified, one row per check."""
         head = ("semantics", "k", "faults", "search", "states", "seconds", "verdict")
         body = [
             (
