@@ -18,8 +18,11 @@ crash; an fsync costs 0.1 to 8 ms on this machine's disk, depending on the
 moment (``python tools/bench_runtime.py --only consensus`` prints it), four
 times on a consensus round's path.
 
-SIGINT and SIGTERM stop it cleanly: the loop ends, the Zenoh session closes
-(the liveliness token goes with it) and the log gets its footer.  A restarted
+SIGINT, SIGTERM and SIGHUP stop it cleanly: the loop ends, the Zenoh session
+closes (the liveliness token goes with it) and the log gets its footer.  A
+signal during start-up, or a second one while it stops, ends it at once with
+exit code 128 + the signal number (:mod:`robots.startup`).  ``--start-at``
+must lie within the last 24 h or the next hour (0: now).  A restarted
 robot (same ``--run-dir``) resumes from its durable record and re-synchronises
 with its peers.
 """
@@ -30,16 +33,15 @@ import argparse
 import json
 import logging
 import os
-import signal
 import struct
 import sys
 import time
 import zlib
 from pathlib import Path
-from typing import Any
 
 import msgpack
 
+from robots.startup import Interrupted, StopSignals, check_start_at
 from swarmrt.clock import WallClock
 from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
@@ -207,16 +209,26 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    guard = StopSignals()
+    guard.install()  # before anything slow: a signal is honoured in every phase (see robots.startup)
     args = parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format=f"robot {args.id} %(levelname)s %(message)s")
     try:
-        return run(args)
+        return run(args, guard)
     except SwarmError as e:
+        guard.abort()
         print(f"robot {args.id}: error: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        guard.abort()
+        when = "while stopping" if guard.phase == "running" else "during start-up, before its FSM ran"
+        print(f"robot {args.id}: stopped by {e.name} {when}", file=sys.stderr)
+        return 128 + e.signum
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
+    guard = guard or StopSignals()
+    check_start_at(args.start_at, time.time_ns())
     spec = load_spec(args.spec)
     k = args.robots or spec.robots
     if not (0 <= args.id < k):
@@ -236,8 +248,10 @@ def run(args: argparse.Namespace) -> int:
     clock = WallClock()
     epoch = time.time_ns()
     recorder = open_transition_log(log_path, fsync=args.fsync)
+    guard.on_abort(recorder.close)
     stats_path = run_dir / (f"robot-{args.id}.json" if incarnation == 0 else f"robot-{args.id}.{incarnation}.json")
     transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
+    guard.on_abort(transport.close)
     environment: Environment = AbstractEnvironment(args.seed, args.id, k, env_model)
     world_env = None
     if args.world:
@@ -258,6 +272,7 @@ def run(args: argparse.Namespace) -> int:
             env_model=env_model,
         )
         environment = world_env
+        guard.on_abort(world_env.stop)
     node = RobotNode(
         spec=spec,
         me=args.id,
@@ -278,11 +293,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
 
-    def on_signal(signum: int, _frame: Any) -> None:
-        clock.stop()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    guard.on_abort(store.close)
+    guard.running(clock.stop)  # from here on the finally below cleans up
 
     def write_stats() -> None:
         snap = node.snapshot()

@@ -12,7 +12,7 @@ robot's compute time comes from T instead (see :mod:`swarmrt.substrate`).
 The swarm searches for one object at a time, as in the paper's mission.
 Objects appear on a schedule that every robot derives from the swarm seed
 alone, so all robots agree on it without talking: object e is in the arena
-from ``appear[e]`` on, and the next one appears a gap later.  A robot that
+from its appearance on, and the next one appears a gap later.  A robot that
 searches (``locate``) while an object it has not yet dealt with is out sees it
 after a short personal delay; otherwise it sees the next one.  So robots tend
 to find each object at nearly the same time -- the race of the flawed design.
@@ -26,6 +26,7 @@ symmetric pattern of the paper, rotated by the round.
 
 from __future__ import annotations
 
+import bisect
 import math
 import random
 from collections.abc import Hashable, Mapping, Sequence
@@ -36,7 +37,7 @@ from swarmrt.errors import UsageError
 from swarmrt.spec import Transition
 from swarmrt.substrate import Geometry
 
-__all__ = ["AbstractEnvironment", "EnvModel", "Environment", "Pose", "parse_env_overrides"]
+__all__ = ["AbstractEnvironment", "EnvModel", "Environment", "ObjectSchedule", "Pose", "parse_env_overrides"]
 
 Pose = tuple[float, float, float]  # x (m), y (m), heading (rad)
 
@@ -140,6 +141,60 @@ class Environment(Protocol):
     def moved(self, state: str, master: int, path: Hashable) -> None: ...
 
 
+class ObjectSchedule:
+    """When each object appears (seconds since the swarm started), drawn lazily from a seeded stream.
+
+    Object 0 is out at 0 s and object e + 1 a lognormal gap after object e, so the e-th appearance
+    is the sum of e draws: the schedule cannot jump ahead, it is drawn up to the time asked for.
+    It keeps only the last :attr:`KEEP` appearances (a robot never looks further back than the
+    object it saw last), so its memory is bounded however long the swarm runs, and one question
+    may draw at most :attr:`MAX_DRAWS` appearances: a time that needs more (a start time decades
+    ago, a gap of microseconds) is a :class:`UsageError` saying so, not minutes of work and
+    gigabytes of floats.
+    """
+
+    KEEP = 4096
+    MAX_DRAWS = 250_000  # at the default gap: two weeks; about 0.5 s of drawing
+
+    def __init__(self, rng: random.Random, model: EnvModel) -> None:
+        self._rng = rng
+        self._model = model
+        self._first = 0  # the index of _times[0]
+        self._times: list[float] = [0.0]
+
+    def _draw(self, *, until_time: float = -math.inf, until_index: int = -1) -> None:
+        gap_mean, gap_std = self._model.object_gap_ms
+        last = self._first + len(self._times) - 1
+        budget = self.MAX_DRAWS
+        while self._times[-1] <= until_time or last < until_index:
+            if budget == 0:
+                where = f"t = {until_time:.6g} s" if until_time > -math.inf else f"object {until_index}"
+                raise UsageError(
+                    f"the object schedule: reaching {where} since the swarm's start needs more than "
+                    f"{self.MAX_DRAWS} object appearances (object_gap_ms={gap_mean:g},{gap_std:g}, "
+                    f"speed={self._model.speed:g}); is the start time right?"
+                )
+            budget -= 1
+            gap = max(0.5, lognormal_ms(self._rng, gap_mean, gap_std)) / 1000.0 / self._model.speed
+            self._times.append(self._times[-1] + gap)
+            last += 1
+            if len(self._times) > 2 * self.KEEP:
+                drop = len(self._times) - self.KEEP
+                del self._times[:drop]
+                self._first += drop
+
+    def index_at(self, t: float) -> int:
+        """The index of the object that is out at time ``t`` (the last to appear at or before it)."""
+        self._draw(until_time=t)
+        i = bisect.bisect_right(self._times, t) - 1
+        return self._first + max(0, i)
+
+    def time_of(self, e: int) -> float:
+        """When object ``e`` appears (``e`` no older than the last :attr:`KEEP` drawn)."""
+        self._draw(until_index=e)
+        return self._times[max(0, e - self._first)]
+
+
 class AbstractEnvironment:
     """One robot's view of the abstract world (seeded by the swarm seed and the robot id)."""
 
@@ -149,17 +204,8 @@ class AbstractEnvironment:
         self.k = robots
         self.model = model or EnvModel()
         self.rng = random.Random(f"{seed}/{me}/environment")
-        self._objects = random.Random(f"{seed}/objects")  # the same schedule in every robot
-        self.appear: list[float] = [0.0]
+        self.schedule = ObjectSchedule(random.Random(f"{seed}/objects"), self.model)  # the same in every robot
         self.seen = -1  # the last object this robot has located
-
-    def _object_at(self, t: float) -> int:
-        """The index of the object that is out at time ``t`` (seconds since the swarm started)."""
-        gap_mean, gap_std = self.model.object_gap_ms
-        while self.appear[-1] <= t:
-            gap = max(0.5, lognormal_ms(self._objects, gap_mean, gap_std)) / 1000.0 / self.model.speed
-            self.appear.append(self.appear[-1] + gap)
-        return len(self.appear) - 2
 
     def moved(self, state: str, master: int, path: Hashable) -> None:
         """The robot entered ``state`` (with the path it follows, if any).  The abstract world needs nothing."""
@@ -183,14 +229,9 @@ class AbstractEnvironment:
         sample = lognormal_ms(self.rng, mean, std) / 1000.0 / self.model.speed
         if event != self.model.locate_event:
             return sample
-        e = self._object_at(now)
-        if e <= self.seen:
-            e = self.seen + 1
-            self._object_at(now + 1e-9)
-            while len(self.appear) <= e:
-                self._object_at(self.appear[-1])
+        e = max(self.schedule.index_at(now), self.seen + 1)
         self.seen = e
-        return max(now, self.appear[e]) + sample - now
+        return max(now, self.schedule.time_of(e)) + sample - now
 
     def peer(self) -> int:
         """A peer for a unicast send on a plain channel."""
