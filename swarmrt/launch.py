@@ -12,6 +12,15 @@ Stopping escalates by pid: SIGINT, then SIGTERM, then SIGKILL.  The supervisor
 is stopped last so that it sees every robot's last transition; its report,
 together with the robots' counters, makes the summary.
 
+However the launcher's run ends -- its duration, :meth:`Swarm.cancel`, Ctrl-C,
+SIGTERM or SIGHUP (under :func:`signals_cancel`, which ``swarmrt up`` uses), or
+an exception -- every process it started is stopped that way, and the summary
+is written to ``summary.json`` in the run directory, with ``ended_by`` (the
+duration, the signal's name, ``cancelled`` or the error) and ``interrupted``;
+``run.json`` gets the same two fields and each process's end.  Only a SIGKILL
+of the launcher itself leaves its processes running (they are in sessions of
+their own, so a Ctrl-C at the terminal reaches the launcher alone).
+
 Process faults (``swarmrt inject kill|stop|cont|restart``) are carried out by
 the launcher on its own pids: the tool drops a request file in the run's
 ``control/`` directory, the launcher's loop (every 0.2 s) performs it, writes
@@ -30,6 +39,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -42,7 +52,9 @@ from swarmrt.spec import load_spec
 from swarmrt.substrate import load_profile
 from swarmrt.zenoh_transport import free_tcp_ports, mesh
 
-__all__ = ["Swarm", "UpOptions", "stop_process"]
+__all__ = ["STOP_SIGNALS", "Swarm", "UpOptions", "signals_cancel", "stop_process"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @dataclass
@@ -134,6 +146,7 @@ class Swarm:
         self.stopped_by: dict[str, str] = {}
         self.cancelled = threading.Event()  # set by cancel() (e.g. on Ctrl-C): run() stops early
         self.interrupted = False
+        self.ended_by = ""  # why run() ended: "duration", a signal's name, "cancelled" or "error: ..."
         self.frozen: set[str] = set()  # SIGSTOPped, not yet continued
         self.exits: list[dict[str, Any]] = []  # robots that ended while the swarm ran, not by our hand
         self.process_faults: list[dict[str, Any]] = []
@@ -224,11 +237,12 @@ class Swarm:
         self.control_dir.mkdir(exist_ok=True)
         self._write_run_json()
 
-    def _write_run_json(self) -> None:
+    def _write_run_json(self, ended: dict[str, Any] | None = None) -> None:
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(
             json.dumps(
                 {
+                    **(ended or {}),
                     "design": self.design,
                     "spec": self.spec_path,
                     "substrate": self.opts.substrate,
@@ -250,7 +264,7 @@ class Swarm:
     def wait_started(self, timeout: float = 30.0) -> None:
         """Until the FSMs' start time has passed (and no process died on the way)."""
         deadline = time.monotonic() + timeout
-        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline:
+        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline and not self.cancelled.is_set():
             self.check_alive()
             time.sleep(0.05)
 
@@ -395,12 +409,19 @@ class Swarm:
             f.close()
         self.logs.clear()
 
-    def cancel(self) -> None:
-        """Make :meth:`run` stop the swarm now (thread-safe)."""
+    def cancel(self, reason: str = "cancelled") -> None:
+        """Make :meth:`run` stop the swarm now (thread-safe; a signal handler may call it); the first reason stays."""
+        if not self.ended_by:
+            self.ended_by = reason
         self.cancelled.set()
 
     def run(self) -> dict[str, Any]:
-        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise."""
+        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise.
+
+        The processes are stopped and the summary written (:meth:`finish`) on every way out,
+        an exception included (which then propagates).
+        """
+        failure: BaseException | None = None
         try:
             self.start()
             self.wait_started()
@@ -410,22 +431,60 @@ class Swarm:
                 self.serve_control()
                 self.cancelled.wait(min(0.2, max(0.0, deadline - time.monotonic())))
         except KeyboardInterrupt:
-            self.interrupted = True
+            self.cancel("SIGINT")
+        except BaseException as e:
+            failure = e
+            raise
         finally:
-            self.stop()
-        self.interrupted |= self.cancelled.is_set()
-        return self.summary()
+            try:
+                self.stop()
+            finally:
+                summary = self.finish(failure)
+        return summary
+
+    def finish(self, failure: BaseException | None = None) -> dict[str, Any]:
+        """After :meth:`stop`: write ``summary.json`` and ``run.json``'s end, return the summary.
+
+        A run that ended early (cancelled, a signal, ``failure``) is ``interrupted`` and
+        summarised from whatever the supervisor reported (nothing, if it wrote no report);
+        a run that went its whole duration without the supervisor's report raises, as before.
+        """
+        if failure is not None and not self.ended_by:
+            self.ended_by = f"error: {failure}" if str(failure) else f"error: {type(failure).__name__}"
+        self.interrupted |= self.cancelled.is_set() or failure is not None
+        if not self.ended_by:
+            self.ended_by = "duration"
+        try:
+            summary = self.summary()
+            missing = ""
+        except UsageError as e:
+            summary = self.summary(require_report=False)
+            missing = str(e)
+            summary["report_error"] = missing
+        summary["ended_by"] = self.ended_by
+        path = self.run_dir / "summary.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(summary, indent=2))
+        os.replace(tmp, path)
+        ended = {"ended_by": self.ended_by, "interrupted": self.interrupted, "summary": str(path)}
+        ended["stopped_by"] = dict(self.stopped_by)
+        self._write_run_json(ended)
+        if missing and not self.interrupted:
+            raise UsageError(missing)
+        return summary
 
     # ------------------------------------------------------------------ the report
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self, *, require_report: bool = True) -> dict[str, Any]:
         report_path = self.run_dir / "report.json"
         try:
             report: dict[str, Any] = json.loads(report_path.read_text())
         except (OSError, ValueError):
-            raise UsageError(
-                f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
-            ) from None
+            if require_report:
+                raise UsageError(
+                    f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
+                ) from None
+            report = {}
         sent = rejected = 0
         robot_stats = []
         for path in sorted(self.run_dir.glob("robot-*.json")):
@@ -474,9 +533,30 @@ class Swarm:
             "exits": list(self.exits),
             "process_faults": list(self.process_faults),
             "interrupted": self.interrupted,
+            "ended_by": self.ended_by,
             "world": world,
             "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
         }
+
+
+@contextlib.contextmanager
+def signals_cancel(swarm: Swarm) -> Iterator[None]:
+    """While inside, SIGINT, SIGTERM and SIGHUP cancel ``swarm`` (by name) instead of ending the process.
+
+    So :meth:`Swarm.run` goes on to stop every process and write the summary.  A signal that
+    comes while the swarm stops changes nothing: stopping is bounded already (SIGKILL after the
+    grace periods).  For the main thread only (Python delivers signals there).
+    """
+
+    def on_signal(signum: int, _frame: object) -> None:
+        swarm.cancel(signal.Signals(signum).name)
+
+    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def safety_violated(summary: dict[str, Any]) -> bool:
