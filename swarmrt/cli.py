@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 import warnings
@@ -218,12 +219,68 @@ def cmd_csp(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Stages:
+    """Which stage of ``swarmrt paper`` runs now and which are done: an interrupted run says how far it got."""
+
+    def __init__(self) -> None:
+        self.done: list[str] = []
+        self.now = ""
+
+    def begin(self, stage: str) -> None:
+        if self.now:
+            self.done.append(self.now)
+        self.now = stage
+
+    def line(self, signame: str) -> str:
+        done = f"; done before it: {', '.join(self.done)}" if self.done else ""
+        return f"interrupted by {signame}: swarmrt paper stopped during {self.now or 'start-up'}{done}; no result"
+
+
+class _StopSignal(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, treated as Ctrl-C is: the swarms are stopped, the run says how far it got."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stop(signum: int, _frame: object) -> None:
+    raise _StopSignal(signum)
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
-    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates."""
-    verified = _paper_verify() if not args.skip_verify else 0
+    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates.
+
+    Ctrl-C (SIGTERM, SIGHUP) at any stage stops the swarms that run (every process by pid, each
+    swarm's summary written), prints one line naming the stage and those done, and exits 128 + the
+    signal (130 for Ctrl-C).
+    """
+    stages = _Stages()
+    old = {sig: signal.signal(sig, _raise_stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _paper(args, stages)
+    except KeyboardInterrupt as e:
+        signum = e.signum if isinstance(e, _StopSignal) else int(signal.SIGINT)
+        sys.stdout.flush()
+        print(stages.line(signal.Signals(signum).name), file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _paper(args: argparse.Namespace, stages: _Stages) -> int:
+    verified = 0
+    if not args.skip_verify:
+        stages.begin("the model checks")
+        verified = _paper_verify()
     print()
+    stages.begin("the experiment (four swarms over Zenoh)")
     ran = _paper_experiment(args)
-    mission = _paper_mission(args) if args.world_duration > 0 else 0
+    mission = 0
+    if args.world_duration > 0:
+        stages.begin("the mission in the world (four swarms)")
+        mission = _paper_mission(args)
     if verified or ran or mission:
         print("result: NOT as in the paper")
         return 1
@@ -297,7 +354,7 @@ PAPER_RUNS = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in
 
 def _four_swarms(
     args: argparse.Namespace, duration: float, *, world: bool
-) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]] | None, dict[int, str]]:
+) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]], dict[int, str]]:
     """Flawed and corrected x simulation and physical, side by side; their summaries by index into the runs."""
     from swarmrt.launch import Swarm, UpOptions
 
@@ -322,8 +379,8 @@ def _four_swarms(
     return PAPER_RUNS, results, errors
 
 
-def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]] | None, dict[int, str]]:
-    """Run swarms at once, one thread each; Ctrl-C stops them all (then None)."""
+def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+    """Run swarms at once, one thread each; Ctrl-C stops them all, then goes on up (KeyboardInterrupt)."""
     import threading
 
     results: dict[int, dict[str, Any]] = {}
@@ -336,20 +393,31 @@ def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]] | None, 
             errors[i] = str(e)
 
     threads = [threading.Thread(target=go, args=(i,)) for i in range(len(swarms))]
-    for t in threads:
-        t.start()
     try:
+        for t in threads:
+            t.start()
         for t in threads:
             while t.is_alive():
                 t.join(0.2)
-    except KeyboardInterrupt:
-        print("interrupted: stopping the swarms", flush=True)
+    except KeyboardInterrupt as e:
+        name = signal.Signals(e.signum).name if isinstance(e, _StopSignal) else "SIGINT"
         for s in swarms:
-            s.cancel()
-        for t in threads:
-            t.join()
-        return None, errors
+            s.cancel(name)
+        _join_all([t for t in threads if t.ident is not None])
+        raise
     return results, errors
+
+
+def _join_all(threads: list[Any]) -> None:
+    """Wait for every thread, through further Ctrl-Cs: each swarm's stop is bounded (SIGKILL after grace)."""
+    pending = list(threads)
+    while pending:
+        try:
+            for t in pending:
+                t.join()
+        except KeyboardInterrupt:
+            pass
+        pending = [t for t in pending if t.is_alive()]
 
 
 # Table I of the paper (ms, mean ± delta), and the transitions of the two designs that correspond to its rows.
@@ -380,8 +448,6 @@ def _paper_mission(args: argparse.Namespace) -> int:
     print(f"\n== the mission in the world: a pymunk world server, a supervisor and {args.robots} robots per swarm,")
     print(f"   {secs:g} s per run, seed {args.seed}: search, identify, converge and push the object into the goal")
     runs, results, errors = _four_swarms(args, secs, world=True)
-    if results is None:
-        return 1
     head = f"{'design':<16} {'substrate':<11} {'episodes':>8} {'s/episode':>9}"
     print(head + f" {'illegal meta-states':>20} {'disagreements':>13}")
     for i, (spec, sub) in enumerate(runs):
@@ -430,8 +496,6 @@ def _paper_experiment(args: argparse.Namespace) -> int:
     print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
     print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
     runs, results, errors = _four_swarms(args, args.duration, world=False)
-    if results is None:
-        return 1
     header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"
     print(header + f" {'msgs sent':>9} {'rejected':>8}")
     for i, (spec, sub) in enumerate(runs):
@@ -493,7 +557,7 @@ def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]]) -> N
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from swarmrt.launch import Swarm, UpOptions, safety_violated
+    from swarmrt.launch import Swarm, UpOptions, safety_violated, signals_cancel
 
     opts = UpOptions(
         spec=args.spec,
@@ -514,9 +578,16 @@ def cmd_up(args: argparse.Namespace) -> int:
         world=args.world,
         record_video=args.record_video or "",
     )
-    summary = Swarm(opts).run()
+    swarm = Swarm(opts)
+    with signals_cancel(swarm):  # Ctrl-C, SIGTERM, SIGHUP: stop every process, write the summary, then exit
+        summary = swarm.run()
+    signum = _signal_number(summary["ended_by"])
     if summary["interrupted"]:
-        print("interrupted: the swarm was stopped early", file=sys.stderr)
+        why = f"by {summary['ended_by']}" if signum else f"({summary['ended_by']})"
+        print(
+            f"interrupted {why}: the swarm was stopped early; its summary is in {swarm.run_dir / 'summary.json'}",
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "robot_stats"}, indent=2))
     else:
@@ -537,7 +608,17 @@ def cmd_up(args: argparse.Namespace) -> int:
         if summary.get("video"):
             print(f"  video                    {summary['video']}")
         print(f"  run directory            {summary['run_dir']}")
-    return 1 if safety_violated(summary) else 0
+    if safety_violated(summary):
+        return 1
+    return 128 + signum if signum else 0
+
+
+def _signal_number(name: str) -> int:
+    """The number of the signal called ``name`` (e.g. ``SIGTERM``: 15); 0 if it names none."""
+    try:
+        return int(signal.Signals[name]) if name.startswith("SIG") else 0
+    except KeyError:
+        return 0
 
 
 def cmd_snapshot(args: argparse.Namespace) -> int:
