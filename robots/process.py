@@ -250,7 +250,7 @@ def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
     recorder = open_transition_log(log_path, fsync=args.fsync)
     guard.on_abort(recorder.close)
     stats_path = run_dir / (f"robot-{args.id}.json" if incarnation == 0 else f"robot-{args.id}.{incarnation}.json")
-    transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
+    transport = ZenohTransport(args.swarm, options_from_args(args, os.environ, tls_name=f"robot-{args.id}"))
     guard.on_abort(transport.close)
     environment: Environment = AbstractEnvironment(args.seed, args.id, k, env_model)
     world_env = None

@@ -577,6 +577,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         stall_s=args.stall_s,
         world=args.world,
         record_video=args.record_video or "",
+        tls_dir=args.tls_dir or "",
     )
     swarm = Swarm(opts)
     with signals_cancel(swarm):  # Ctrl-C, SIGTERM, SIGHUP: stop every process, write the summary, then exit
@@ -607,6 +608,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             print(f"  episodes completed       {w.get('episodes', w.get('error', '?'))}")
         if summary.get("video"):
             print(f"  video                    {summary['video']}")
+        if summary.get("tls"):
+            print(f"  links                    mutual TLS, certificates in {summary['tls']['dir']}")
         print(f"  run directory            {summary['run_dir']}")
     if safety_violated(summary):
         return 1
@@ -652,6 +655,12 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
     p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="multi-host: a zenohd router endpoint")
+    p.add_argument(
+        "--tls-dir",
+        metavar="DIR",
+        help="mutual TLS on every link, with the CA and per-process certificates of `swarmrt certs --out DIR "
+        "--hosts supervisor,robot-0,...` (default: plain TCP, authenticated but readable)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -83,6 +83,9 @@ class UpOptions:
     # order (supervisor, world if any, robots); empty: every process on loopback, started as is
     hosts: list[str] = field(default_factory=list)
     wrap: list[list[str]] = field(default_factory=list)
+    # TLS on every link (peer mesh or router): a directory of `swarmrt certs` with ca.crt and a
+    # certificate per process (supervisor, world, robot-0..K-1); empty: plain TCP
+    tls_dir: str = ""
 
 
 def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
@@ -132,6 +135,7 @@ class Swarm:
             if v and len(v) != n:
                 raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
         self.profile = profile
+        self.tls: dict[str, Any] = self._tls_settings() if opts.tls_dir else {}
         stamp = time.strftime("%Y%m%d-%H%M%S")
         derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
         self.swarm = opts.swarm or derived
@@ -154,16 +158,53 @@ class Swarm:
 
     # ------------------------------------------------------------------ commands
 
+    def process_names(self) -> list[str]:
+        """Every process's name, in mesh order: the supervisor, the world server (with ``world``), the robots."""
+        return ["supervisor", *(["world"] if self.opts.world else []), *(f"robot-{i}" for i in range(self.k))]
+
+    def _tls_settings(self) -> dict[str, Any]:
+        """What run.json records of the TLS set-up (paths, never key material), checked before any process starts.
+
+        Every process needs ``<name>.crt``/``.key`` of the directory (it listens and connects, so
+        it shows its certificate as a TLS server and, mutual TLS, as a client); a missing one is
+        one line naming it and the ``swarmrt certs`` command that makes them all.
+        """
+        tls_dir = Path(self.opts.tls_dir).resolve()
+        plain = [ep for ep in self.opts.zenoh_connect if not ep.startswith(("tls/", "quic/"))]
+        if plain:
+            raise UsageError(f"--tls-dir with --zenoh-connect {plain[0]}: the router's endpoint must be tls/ too")
+        names = self.process_names()
+        make = f"swarmrt certs --out {self.opts.tls_dir} --hosts {','.join(names)}"
+        if not tls_dir.is_dir():
+            raise UsageError(f"--tls-dir {self.opts.tls_dir}: no such directory; make it with: {make}")
+        for file in ["ca.crt", *(f"{n}{ext}" for n in names for ext in (".crt", ".key"))]:
+            if not (tls_dir / file).is_file():
+                raise UsageError(f"--tls-dir {self.opts.tls_dir}: no {file} there; make them with: {make}")
+        return {
+            "dir": str(tls_dir),
+            "protocol": "tls",
+            "root_ca": str(tls_dir / "ca.crt"),
+            "certificates": {n: str(tls_dir / f"{n}.crt") for n in names},
+            "private_keys": {n: str(tls_dir / f"{n}.key") for n in names},  # paths only
+            "mtls": True,
+            "verify_name_on_connect": True,
+        }
+
     def _zenoh_args(self, index: int) -> list[str]:
         o = self.opts
+        tls = ["--zenoh-tls-dir", self.tls["dir"], "--zenoh-tls-name", self.process_names()[index]] if self.tls else []
         if o.zenoh_connect:
-            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect)]
+            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect), *tls]
         assert self.ports is not None
         opts = mesh(self.ports, self.opts.hosts)[index]  # one link per pair of processes
-        args = ["--zenoh-mode", "peer", "--zenoh-listen", opts.listen[0]]
+
+        def link(ep: str) -> str:  # the same mesh, each link a TLS link
+            return "tls/" + ep.partition("/")[2] if self.tls else ep
+
+        args = ["--zenoh-mode", "peer", "--zenoh-listen", link(opts.listen[0])]
         if opts.connect:
-            args += ["--zenoh-connect", ",".join(opts.connect)]
-        return args
+            args += ["--zenoh-connect", ",".join(map(link, opts.connect))]
+        return args + tls
 
     def supervisor_cmd(self) -> list[str]:
         o = self.opts
@@ -255,6 +296,7 @@ class Swarm:
                     "pids": {n: p.pid for n, p in self.procs.items()},
                     "launcher_pid": os.getpid(),
                     "control": str(self.control_dir),
+                    "tls": self.tls or None,
                 },
                 indent=2,
             )
@@ -534,6 +576,7 @@ class Swarm:
             "process_faults": list(self.process_faults),
             "interrupted": self.interrupted,
             "ended_by": self.ended_by,
+            "tls": self.tls or None,
             "world": world,
             "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
         }

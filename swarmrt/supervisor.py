@@ -258,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
     # written through at each record, not fsynced: the robots' own logs are the durable ones, and a sync
     # on the supervisor's loop would delay every verdict behind the disk
     record = open_supervisor_log(run_dir / "supervisor.mcap", fsync=False)
-    transport = ZenohTransport(args.swarm, options_from_args(args, os.environ))
+    transport = ZenohTransport(args.swarm, options_from_args(args, os.environ, tls_name="supervisor"))
     sup = Supervisor(
         monitor,
         transport,

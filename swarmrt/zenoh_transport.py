@@ -57,13 +57,24 @@ Topologies (:class:`ZenohOptions`)
   ``swarmrt certs`` makes the CA and the certificates; ``swarmrt router`` is a
   TLS router.  A client that does not trust the router (or, with mTLS, that
   the router does not trust) never joins: opening its session fails.
+* **TLS between peers** (``swarmrt up --tls-dir DIR``, or ``--zenoh-tls-dir DIR``
+  on each process): every process listens on ``tls/`` and connects ``tls/``, with
+  mutual TLS.  A peer is a TLS server on its listener and a TLS client on its
+  connect links, so it has both a listen and a connect certificate -- the same
+  ``DIR/<name>.crt`` and ``.key`` -- and trusts ``DIR/ca.crt``.  Names are
+  verified on connect (``verify_name_on_connect``): the certificates of
+  ``swarmrt certs`` hold ``localhost`` and ``127.0.0.1``, so loopback verifies.
+  Without a certificate signed by that CA a process cannot join, and a plain
+  ``tcp/`` connection to a ``tls/`` listener gets no frame at all.
 
 Configuration comes from ``SWARMRT_ZENOH_MODE``, ``SWARMRT_ZENOH_CONNECT``,
 ``SWARMRT_ZENOH_LISTEN`` (comma-separated endpoints such as
 ``tcp/127.0.0.1:7447``), ``SWARMRT_ZENOH_LEASE_MS``, ``SWARMRT_ZENOH_TLS_ROOT_CA``,
 ``SWARMRT_ZENOH_TLS_CERT``, ``SWARMRT_ZENOH_TLS_KEY`` (files) and
 ``SWARMRT_ZENOH_TLS_MTLS`` (1/true/yes or 0/false/no), or from the matching
-command-line flags (:func:`add_cli_flags`), which win over the environment.
+command-line flags (:func:`add_cli_flags`), which win over the environment;
+``--zenoh-tls-dir`` stands for the root CA, the certificate and key of the
+process's name and mTLS at once (each flag given on its own wins).
 Mistakes are :class:`~swarmrt.errors.UsageError` naming the variable or flag.
 """
 
@@ -101,6 +112,7 @@ __all__ = [
     "free_tcp_ports",
     "mesh",
     "options_from_args",
+    "tls_dir_options",
     "zenoh_config",
 ]
 
@@ -385,7 +397,7 @@ def _check_endpoint(ep: Any, where: str, *, listen: bool) -> str:
 
 def add_cli_flags(parser: argparse.ArgumentParser) -> None:
     """Add ``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms`` and the
-    ``--zenoh-tls-*`` flags (they win over env)."""
+    ``--zenoh-tls-*`` flags (they win over env), ``--zenoh-tls-dir``/``--zenoh-tls-name`` included."""
     group = parser.add_argument_group("zenoh", "how this process joins the Zenoh network (default: env, then peer)")
     group.add_argument("--zenoh-mode", metavar="MODE", help=f"peer or client (env {ENV_MODE})")
     group.add_argument(
@@ -410,10 +422,24 @@ def add_cli_flags(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"mutual TLS: show --zenoh-tls-cert to the router (env {ENV_TLS_MTLS}=1)",
     )
+    group.add_argument(
+        "--zenoh-tls-dir",
+        metavar="DIR",
+        help="TLS from a directory of `swarmrt certs`: trust DIR/ca.crt, show DIR/NAME.crt (listen and connect), "
+        "mutual TLS; every endpoint must then be tls/",
+    )
+    group.add_argument(
+        "--zenoh-tls-name",
+        metavar="NAME",
+        help="with --zenoh-tls-dir: whose certificate (default: this process's name, e.g. robot-0, supervisor)",
+    )
 
 
-def options_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> ZenohOptions:
-    """Options from the flags of :func:`add_cli_flags`, falling back to ``env`` per option."""
+def options_from_args(args: argparse.Namespace, env: Mapping[str, str], tls_name: str = "") -> ZenohOptions:
+    """Options from the flags of :func:`add_cli_flags`, falling back to ``env`` per option.
+
+    ``tls_name`` is this process's certificate name in a ``--zenoh-tls-dir`` (``--zenoh-tls-name`` wins).
+    """
     given: dict[str, tuple[Any, str]] = {}
     for name, flag in (
         ("mode", "--zenoh-mode"),
@@ -428,7 +454,46 @@ def options_from_args(args: argparse.Namespace, env: Mapping[str, str]) -> Zenoh
         value = getattr(args, "zenoh_" + name, None)
         if value is not None:
             given[name] = (value, flag)
-    return _resolve(env, given)
+    tls_dir = getattr(args, "zenoh_tls_dir", None)
+    if tls_dir is None:
+        if getattr(args, "zenoh_tls_name", None) is not None:
+            raise UsageError("--zenoh-tls-name: only means something with --zenoh-tls-dir DIR")
+        return _resolve(env, given)
+    name = getattr(args, "zenoh_tls_name", None) or tls_name
+    for opt, value in tls_dir_options(tls_dir, name).items():
+        given.setdefault(opt, (value, f"--zenoh-tls-dir {tls_dir}"))
+    opts = _resolve(env, given)
+    plain = [ep for ep in (*opts.listen, *opts.connect) if ep.partition("/")[0] not in _TLS_PROTOCOLS]
+    if plain:
+        raise UsageError(
+            f"--zenoh-tls-dir {tls_dir}: endpoint {plain[0]!r} is not tls/ (nor quic/): its frames would go "
+            f"unencrypted, readable by any process that connects; use tls/{plain[0].partition('/')[2]}"
+        )
+    return opts
+
+
+def tls_dir_options(tls_dir: str, name: str) -> dict[str, Any]:
+    """The TLS options a directory made by ``swarmrt certs`` gives process ``name``: its CA, cert, key; mTLS.
+
+    A missing file is a :class:`UsageError` that names it and the ``swarmrt certs`` command that makes it.
+    """
+    if not name:
+        raise UsageError(
+            f"--zenoh-tls-dir {tls_dir}: this program has no certificate name of its own; "
+            "add --zenoh-tls-name NAME (NAME.crt and NAME.key in the directory)"
+        )
+    if not os.path.isdir(tls_dir):
+        raise UsageError(f"--zenoh-tls-dir {tls_dir!r}: no such directory (make one with swarmrt certs --out DIR)")
+    files = {"tls_root_ca": "ca.crt", "tls_cert": f"{name}.crt", "tls_key": f"{name}.key"}
+    for file in files.values():
+        if not os.path.isfile(os.path.join(tls_dir, file)):
+            raise UsageError(
+                f"--zenoh-tls-dir {tls_dir}: no {file} there; "
+                f"make it with: swarmrt certs --out {tls_dir} --hosts {name}"
+            )
+    options: dict[str, Any] = {opt: os.path.abspath(os.path.join(tls_dir, f)) for opt, f in files.items()}
+    options["tls_mtls"] = True
+    return options
 
 
 # ---------------------------------------------------------------------------------------------- config
@@ -472,6 +537,9 @@ def tls_entries(opts: ZenohOptions) -> list[tuple[str, Any]]:
 
     if opts.tls_root_ca:
         entries.append(("transport/link/tls/root_ca_certificate", path("tls_root_ca")))
+        # Zenoh's default, stated: a peer's certificate must name the host connected to (the
+        # certificates of ``swarmrt certs`` name localhost and 127.0.0.1 besides their host)
+        entries.append(("transport/link/tls/verify_name_on_connect", True))
     if opts.tls_cert and opts.tls_key:
         cert, key = path("tls_cert"), path("tls_key")
         roles = ["connect"]

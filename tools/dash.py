@@ -49,6 +49,7 @@ from swarmrt.zenoh_transport import (
     ZenohTransport,
     add_cli_flags,
     options_from_args,
+    tls_dir_options,
 )
 from world.protocol import WorldOpener, WorldRejected, wkeys
 from world.scene import WorldConfig
@@ -89,10 +90,17 @@ def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
     return [cmd[i + 1] for i, a in enumerate(cmd[:-1]) if a == flag]
 
 
-def _run_endpoints(run: dict[str, Any]) -> ZenohOptions | None:
-    """How the run's processes meet: a router they are clients of, else every endpoint they listen on."""
+def _run_endpoints(run: dict[str, Any], tls_name: str = "dash") -> ZenohOptions | None:
+    """How the run's processes meet: a router they are clients of, else every endpoint they listen on.
+
+    A run over TLS (``run.json``'s ``tls``) is joined with certificate ``tls_name`` of its TLS directory.
+    """
     ports = run.get("ports")
     if isinstance(ports, list) and ports and all(isinstance(p, int) for p in ports):
+        tls = run.get("tls")
+        if isinstance(tls, dict) and isinstance(tls.get("dir"), str):
+            options = tls_dir_options(tls["dir"], tls_name)
+            return ZenohOptions(connect=tuple(f"tls/127.0.0.1:{p}" for p in ports), **options)
         return ZenohOptions(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports))
     commands = run.get("commands")
     if not isinstance(commands, dict):
@@ -110,8 +118,8 @@ def _run_endpoints(run: dict[str, Any]) -> ZenohOptions | None:
     return ZenohOptions(connect=tuple(listen)) if listen else None
 
 
-def resolve(args: argparse.Namespace, env: dict[str, str]) -> Target:
-    """The swarm, key, spec and Zenoh options from the flags and the run directory."""
+def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash") -> Target:
+    """The swarm, key, spec and Zenoh options from the flags and the run directory (``tls_name``: whose cert)."""
     run: dict[str, Any] = {}
     key_file = args.key_file
     if args.run_dir:
@@ -137,11 +145,11 @@ def resolve(args: argparse.Namespace, env: dict[str, str]) -> Target:
     if robots is not None and (not isinstance(robots, int) or isinstance(robots, bool) or robots < 1):
         raise UsageError(f"--robots {robots!r}: expected an integer >= 1")
     key = load_key(key_file, env)
-    names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls")
+    names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls", "tls_dir")
     flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
-    found = _run_endpoints(run) if run else None
-    opts = options_from_args(args, env) if flags or from_env or found is None else found
+    found = _run_endpoints(run, tls_name) if run else None
+    opts = options_from_args(args, env, tls_name) if flags or from_env or found is None else found
     return Target(swarm, key, spec_path, robots, opts)
 
 

@@ -274,7 +274,7 @@ def main(argv: list[str]) -> int:
 
 
 def run(ns: argparse.Namespace) -> int:
-    target = resolve(ns, dict(os.environ))
+    target = resolve(ns, dict(os.environ), tls_name="inject")
     from swarmrt.spec import load_spec
 
     robots = target.robots or load_spec(target.spec_path).robots

@@ -424,7 +424,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.duration >= 0:
         raise UsageError(f"--duration {args.duration:g}: must be >= 0 seconds")
     key = load_key(args.key_file, os.environ)
-    opts = options_from_args(args, os.environ)
+    opts = options_from_args(args, os.environ, tls_name="world")
     run_dir = Path(args.run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
