@@ -181,7 +181,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--swarm", default="swarm", help="swarm id (the key prefix swarm/<id>/)")
     p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
     p.add_argument("--run-dir", default=".", help="where the log, the durable record and the stats go")
-    p.add_argument("--start-at", type=int, default=0, help="wall time (ns since epoch) at which the FSM starts")
+    p.add_argument(
+        "--start-at",
+        type=int,
+        default=0,
+        help="wall time (ns since epoch) at which the FSM starts: within the last 24 h or the next hour (0: now)",
+    )
     p.add_argument("--variant", default="correct", choices=[v.value for v in Variant])
     p.add_argument(
         "--pulse-ms",

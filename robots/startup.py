@@ -104,8 +104,7 @@ class StopSignals:
     def running(self, stop: Callable[[], None]) -> None:
         """Start-up is over: the first signal calls ``stop`` (thread-safe, returns at once), a further one raises.
 
-        A signal that came during start-up without raising (there is none) would be lost; one that
-        came just now, before this call, raised already.  From here on the caller's own clean-up runs.
+        From here on the caller's own clean-up (a ``finally``) takes over from :meth:`on_abort`'s.
         """
         self._undo.clear()
         self._stop = stop

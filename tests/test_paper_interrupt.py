@@ -95,7 +95,8 @@ def _left(runs: list[dict[str, Any]], kill: bool = False) -> list[str]:
     return left
 
 
-def test_ctrl_c_while_the_swarms_run_stops_them_all_and_says_so_in_one_line(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_while_the_swarms_run_stops_them_all_and_says_so_in_one_line(tmp_path: Path, sig: int) -> None:
     paper = _Paper(tmp_path, "--skip-verify", "--duration", "120", "--world-duration", "0")
     try:
         paper.wait_for("the four swarms run side by side", timeout=60)
@@ -108,21 +109,23 @@ def test_ctrl_c_while_the_swarms_run_stops_them_all_and_says_so_in_one_line(tmp_
             time.sleep(0.1)
         else:
             raise AssertionError("the four swarms did not start within 120 s")
-        os.kill(paper.p.pid, signal.SIGINT)
+        os.kill(paper.p.pid, sig)
         err = paper.end(timeout=180)
         runs = _runs(tmp_path)
     finally:
         paper.kill()
         _left(_runs(tmp_path), kill=True)
-    assert paper.p.returncode == 130, (paper.p.returncode, err)
+    name = signal.Signals(sig).name
+    assert paper.p.returncode == 128 + sig, (paper.p.returncode, err)
     assert "Traceback" not in err, err
     assert err.strip().splitlines() == [
-        "interrupted by SIGINT: swarmrt paper stopped during the experiment (four swarms over Zenoh); no result"
+        f"interrupted by {name}: swarmrt paper stopped during the experiment (four swarms over Zenoh); no result"
     ], err
     assert _left(runs) == []
     for run in runs:
+        assert "summary" in run, run
         summary = json.loads(Path(run["summary"]).read_text())
-        assert summary["interrupted"] is True and summary["ended_by"] == "SIGINT", summary["ended_by"]
+        assert summary["interrupted"] is True and summary["ended_by"] == name, summary["ended_by"]
     assert not any("result:" in line for line in paper.out), paper.out[-5:]
 
 
