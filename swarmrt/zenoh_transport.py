@@ -472,24 +472,24 @@ def options_from_args(args: argparse.Namespace, env: Mapping[str, str], tls_name
     return opts
 
 
-def tls_dir_options(tls_dir: str, name: str) -> dict[str, Any]:
+def tls_dir_options(tls_dir: str, name: str, where: str = "--zenoh-tls-dir") -> dict[str, Any]:
     """The TLS options a directory made by ``swarmrt certs`` gives process ``name``: its CA, cert, key; mTLS.
 
-    A missing file is a :class:`UsageError` that names it and the ``swarmrt certs`` command that makes it.
+    A missing file is a :class:`UsageError` that names it, ``where`` the directory came from, and
+    the ``swarmrt certs`` command that makes it.
     """
     if not name:
         raise UsageError(
-            f"--zenoh-tls-dir {tls_dir}: this program has no certificate name of its own; "
+            f"{where} {tls_dir}: this program has no certificate name of its own; "
             "add --zenoh-tls-name NAME (NAME.crt and NAME.key in the directory)"
         )
     if not os.path.isdir(tls_dir):
-        raise UsageError(f"--zenoh-tls-dir {tls_dir!r}: no such directory (make one with swarmrt certs --out DIR)")
+        raise UsageError(f"{where} {tls_dir!r}: no such directory (make one with swarmrt certs --out DIR)")
     files = {"tls_root_ca": "ca.crt", "tls_cert": f"{name}.crt", "tls_key": f"{name}.key"}
     for file in files.values():
         if not os.path.isfile(os.path.join(tls_dir, file)):
             raise UsageError(
-                f"--zenoh-tls-dir {tls_dir}: no {file} there; "
-                f"make it with: swarmrt certs --out {tls_dir} --hosts {name}"
+                f"{where} {tls_dir}: no {file} there; make it with: swarmrt certs --out {tls_dir} --hosts {name}"
             )
     options: dict[str, Any] = {opt: os.path.abspath(os.path.join(tls_dir, f)) for opt, f in files.items()}
     options["tls_mtls"] = True

@@ -97,6 +97,26 @@ def test_up_refuses_a_tls_dir_without_every_process_certificate(tmp_path: Path) 
     )
 
 
+def test_dash_and_inject_join_a_tls_run_with_their_own_certificates(tmp_path: Path) -> None:
+    from tools.dash import parser, resolve
+
+    certs = generate(tmp_path / "certs", "dash")
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "swarm.key").write_text("00" * 32)
+    run = {"swarm": "s", "spec": CORRECTED, "robots": 3, "ports": [7001, 7002], "tls": {"dir": str(certs.out)}}
+    (run_dir / "run.json").write_text(json.dumps(run))
+    target = resolve(parser().parse_args(["--run-dir", str(run_dir)]), {})
+    assert target.zenoh.connect == ("tls/127.0.0.1:7001", "tls/127.0.0.1:7002")
+    assert target.zenoh.tls_cert == str(certs.cert("dash").resolve()) and target.zenoh.tls_mtls
+    with pytest.raises(UsageError) as e:  # inject has no certificate in that directory yet
+        resolve(parser().parse_args(["--run-dir", str(run_dir)]), {}, tls_name="inject")
+    assert str(e.value) == (
+        f"{run_dir / 'run.json'}: the run is over TLS; its tls.dir {certs.out}: no inject.crt there; "
+        f"make it with: swarmrt certs --out {certs.out} --hosts inject"
+    )
+
+
 # ---------------------------------------------------------------------------------------------- a real run
 
 

@@ -90,7 +90,7 @@ def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
     return [cmd[i + 1] for i, a in enumerate(cmd[:-1]) if a == flag]
 
 
-def _run_endpoints(run: dict[str, Any], tls_name: str = "dash") -> ZenohOptions | None:
+def _run_endpoints(run: dict[str, Any], tls_name: str = "dash", where: str = "run.json") -> ZenohOptions | None:
     """How the run's processes meet: a router they are clients of, else every endpoint they listen on.
 
     A run over TLS (``run.json``'s ``tls``) is joined with certificate ``tls_name`` of its TLS directory.
@@ -99,7 +99,7 @@ def _run_endpoints(run: dict[str, Any], tls_name: str = "dash") -> ZenohOptions 
     if isinstance(ports, list) and ports and all(isinstance(p, int) for p in ports):
         tls = run.get("tls")
         if isinstance(tls, dict) and isinstance(tls.get("dir"), str):
-            options = tls_dir_options(tls["dir"], tls_name)
+            options = tls_dir_options(tls["dir"], tls_name, f"{where}: the run is over TLS; its tls.dir")
             return ZenohOptions(connect=tuple(f"tls/127.0.0.1:{p}" for p in ports), **options)
         return ZenohOptions(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports))
     commands = run.get("commands")
@@ -148,7 +148,7 @@ def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash
     names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls", "tls_dir")
     flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
-    found = _run_endpoints(run, tls_name) if run else None
+    found = _run_endpoints(run, tls_name, f"{Path(args.run_dir) / 'run.json'}") if run else None
     opts = options_from_args(args, env, tls_name) if flags or from_env or found is None else found
     return Target(swarm, key, spec_path, robots, opts)
 
