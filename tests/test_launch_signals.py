@@ -121,3 +121,19 @@ def test_an_error_in_the_launcher_stops_the_robots_and_writes_the_report(tmp_pat
     assert summary["ended_by"].startswith("error: supervisor exited with code -9")
     assert summary["stopped_by"]["robot-0"] != "" and summary["stopped_by"]["robot-1"] != ""
     assert "report_error" in summary  # a killed supervisor writes no report: said, not hidden
+
+
+def test_a_run_that_ends_by_its_duration_writes_the_same_report_not_interrupted(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    launcher = _up(run_dir, duration=3)
+    run = None
+    try:
+        run = _running(run_dir, launcher)
+        err = _ended(run_dir, launcher, run)
+    finally:
+        _cleanup(launcher, run)
+    assert launcher.returncode == 0, (launcher.returncode, err)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["interrupted"] is False and summary["ended_by"] == "duration"
+    after = json.loads((run_dir / "run.json").read_text())
+    assert after["ended_by"] == "duration" and after["summary"] == str(run_dir / "summary.json")
