@@ -17,9 +17,10 @@ SIGTERM or SIGHUP (under :func:`signals_cancel`, which ``swarmrt up`` uses), or
 an exception -- every process it started is stopped that way, and the summary
 is written to ``summary.json`` in the run directory, with ``ended_by`` (the
 duration, the signal's name, ``cancelled`` or the error) and ``interrupted``;
-``run.json`` gets the same two fields and each process's end.  Only a SIGKILL
-of the launcher itself leaves its processes running (they are in sessions of
-their own, so a Ctrl-C at the terminal reaches the launcher alone).
+``run.json`` gets the same two fields and how each process was stopped.  What
+cannot be caught -- a SIGKILL of the launcher, a crash of its interpreter --
+leaves its processes running (they are in sessions of their own, so that a
+Ctrl-C at the terminal reaches the launcher alone, which then stops them).
 
 Process faults (``swarmrt inject kill|stop|cont|restart``) are carried out by
 the launcher on its own pids: the tool drops a request file in the run's
