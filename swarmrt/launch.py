@@ -89,9 +89,22 @@ class UpOptions:
     tls_dir: str = ""
 
 
-def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
-    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it."""
-    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")):
+def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0, sent: signal.Signals | None = None) -> str:
+    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it.
+
+    ``sent``: that step was taken already (e.g. every robot was sent SIGINT at once): wait for it,
+    then go on from the next step.  Sending it again would not be the same: a robot takes a
+    second signal as "stop now, skip the clean stop" (:mod:`robots.startup`).
+    """
+    ladder = [(signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")]
+    if sent is not None:
+        at = [sig for sig, _ in ladder].index(sent)
+        try:
+            p.wait(timeout=grace)
+            return ladder[at][1]
+        except subprocess.TimeoutExpired:
+            ladder = ladder[at + 1 :]
+    for sig, name in ladder:
         if p.poll() is not None:
             return "exited"
         try:
@@ -434,13 +447,15 @@ class Swarm:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.procs[n].pid, signal.SIGCONT)
         self.frozen.clear()
-        for _n, p in robots:
-            if p.poll() is None:
+        interrupted: set[str] = set()
+        for n, p in robots:
+            if p.poll() is None and n not in self.stopped_by:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(p.pid, signal.SIGINT)
+                    interrupted.add(n)
         for n, p in robots:
             if n not in self.stopped_by:
-                self.stopped_by[n] = stop_process(p)
+                self.stopped_by[n] = stop_process(p, sent=signal.SIGINT if n in interrupted else None)
         world = self.procs.get("world")
         if world is not None and "world" not in self.stopped_by:
             self.stopped_by["world"] = stop_process(world, grace=5.0)

@@ -95,6 +95,9 @@ def test_a_signal_to_the_launcher_stops_every_child_and_writes_the_report(tmp_pa
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["ended_by"] == sig.name
     assert set(summary["stopped_by"]) == {"supervisor", "robot-0", "robot-1"}
+    for robot in ("robot-0", "robot-1"):  # one SIGINT each, and each stopped cleanly by it
+        assert summary["stopped_by"][robot] == "SIGINT", summary["stopped_by"]
+        assert "while stopping" not in (run_dir / f"{robot}.log").read_text()
     assert (run_dir / "report.json").exists()  # the supervisor was stopped, not orphaned: it wrote its report
     assert summary["rounds_completed"] >= 0 and "report_error" not in summary
     after = json.loads((run_dir / "run.json").read_text())
