@@ -386,38 +386,48 @@ def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]], dict[in
     results: dict[int, dict[str, Any]] = {}
     errors: dict[int, str] = {}
 
+    # Waiting is on events, not on Thread.join: a Ctrl-C that interrupts join() on Python 3.11 can mark
+    # the thread joined as stopped while it still runs (bpo-45274), and the process would then exit
+    # under the swarm that thread is stopping, leaving its processes behind.
+    done = [threading.Event() for _ in swarms]
+
     def go(i: int) -> None:
         try:
             results[i] = swarms[i].run()
         except SwarmError as e:
             errors[i] = str(e)
+        finally:
+            done[i].set()
 
     threads = [threading.Thread(target=go, args=(i,)) for i in range(len(swarms))]
+    started: list[threading.Event] = []
     try:
-        for t in threads:
+        for t, ev in zip(threads, done, strict=True):
             t.start()
-        for t in threads:
-            while t.is_alive():
-                t.join(0.2)
+            started.append(ev)
+        for ev in done:
+            while not ev.wait(0.2):
+                pass
     except KeyboardInterrupt as e:
         name = signal.Signals(e.signum).name if isinstance(e, _StopSignal) else "SIGINT"
         for s in swarms:
             s.cancel(name)
-        _join_all([t for t in threads if t.ident is not None])
+        _wait_all(started)
         raise
     return results, errors
 
 
-def _join_all(threads: list[Any]) -> None:
-    """Wait for every thread, through further Ctrl-Cs: each swarm's stop is bounded (SIGKILL after grace)."""
-    pending = list(threads)
+def _wait_all(events: list[Any]) -> None:
+    """Wait until every event is set, through further Ctrl-Cs: each swarm's stop is bounded (SIGKILL after grace)."""
+    pending = list(events)
     while pending:
         try:
-            for t in pending:
-                t.join()
+            for ev in pending:
+                while not ev.wait(0.2):
+                    pass
         except KeyboardInterrupt:
             pass
-        pending = [t for t in pending if t.is_alive()]
+        pending = [ev for ev in pending if not ev.is_set()]
 
 
 # Table I of the paper (ms, mean ± delta), and the transitions of the two designs that correspond to its rows.

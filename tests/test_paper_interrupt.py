@@ -123,7 +123,7 @@ def test_ctrl_c_while_the_swarms_run_stops_them_all_and_says_so_in_one_line(tmp_
     ], err
     assert _left(runs) == []
     for run in runs:
-        assert "summary" in run, run
+        assert "summary" in run, f"{run['swarm']}: its launcher thread never finished"
         summary = json.loads(Path(run["summary"]).read_text())
         assert summary["interrupted"] is True and summary["ended_by"] == name, summary["ended_by"]
     assert not any("result:" in line for line in paper.out), paper.out[-5:]
