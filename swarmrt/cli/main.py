@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 import warnings
@@ -280,12 +281,68 @@ def cmd_csp(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Stages:
+    """Which stage of ``swarmrt paper`` runs now and which are done: an interrupted run says how far it got."""
+
+    def __init__(self) -> None:
+        self.done: list[str] = []
+        self.now = ""
+
+    def begin(self, stage: str) -> None:
+        if self.now:
+            self.done.append(self.now)
+        self.now = stage
+
+    def line(self, signame: str) -> str:
+        done = f"; done before it: {', '.join(self.done)}" if self.done else ""
+        return f"interrupted by {signame}: swarmrt paper stopped during {self.now or 'start-up'}{done}; no result"
+
+
+class _StopSignal(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, treated as Ctrl-C is: the swarms are stopped, the run says how far it got."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stop(signum: int, _frame: object) -> None:
+    raise _StopSignal(signum)
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
-    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates."""
-    verified = _paper_verify() if not args.skip_verify else 0
+    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates.
+
+    Ctrl-C (SIGTERM, SIGHUP) at any stage stops the swarms that run (every process by pid, each
+    swarm's summary written), prints one line naming the stage and those done, and exits 128 + the
+    signal (130 for Ctrl-C).
+    """
+    stages = _Stages()
+    old = {sig: signal.signal(sig, _raise_stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _paper(args, stages)
+    except KeyboardInterrupt as e:
+        signum = e.signum if isinstance(e, _StopSignal) else int(signal.SIGINT)
+        sys.stdout.flush()
+        print(stages.line(signal.Signals(signum).name), file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _paper(args: argparse.Namespace, stages: _Stages) -> int:
+    verified = 0
+    if not args.skip_verify:
+        stages.begin("the model checks")
+        verified = _paper_verify()
     print()
+    stages.begin("the experiment (four swarms over Zenoh)")
     ran = _paper_experiment(args)
-    mission = _paper_mission(args) if args.world_duration > 0 else 0
+    mission = 0
+    if args.world_duration > 0:
+        stages.begin("the mission in the world (four swarms)")
+        mission = _paper_mission(args)
     if verified or ran or mission:
         print("result: NOT as in the paper")
         return 1
@@ -359,7 +416,7 @@ PAPER_RUNS = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in
 
 def _four_swarms(
     args: argparse.Namespace, duration: float, *, world: bool
-) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]] | None, dict[int, str]]:
+) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]], dict[int, str]]:
     """Flawed and corrected x simulation and physical, side by side; their summaries by index into the runs."""
     from swarmrt.runtime.launch import Swarm, UpOptions
 
@@ -384,34 +441,55 @@ def _four_swarms(
     return PAPER_RUNS, results, errors
 
 
-def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]] | None, dict[int, str]]:
-    """Run swarms at once, one thread each; Ctrl-C stops them all (then None)."""
+def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+    """Run swarms at once, one thread each; Ctrl-C stops them all, then goes on up (KeyboardInterrupt)."""
     import threading
 
     results: dict[int, dict[str, Any]] = {}
     errors: dict[int, str] = {}
+
+    # Waiting is on events, not on Thread.join: a Ctrl-C that interrupts join() on Python 3.11 can mark
+    # the thread joined as stopped while it still runs (bpo-45274), and the process would then exit
+    # under the swarm that thread is stopping, leaving its processes behind.
+    done = [threading.Event() for _ in swarms]
 
     def go(i: int) -> None:
         try:
             results[i] = swarms[i].run()
         except SwarmError as e:
             errors[i] = str(e)
+        finally:
+            done[i].set()
 
     threads = [threading.Thread(target=go, args=(i,)) for i in range(len(swarms))]
-    for t in threads:
-        t.start()
+    started: list[threading.Event] = []
     try:
-        for t in threads:
-            while t.is_alive():
-                t.join(0.2)
-    except KeyboardInterrupt:
-        print("interrupted: stopping the swarms", flush=True)
+        for t, ev in zip(threads, done, strict=True):
+            t.start()
+            started.append(ev)
+        for ev in done:
+            while not ev.wait(0.2):
+                pass
+    except KeyboardInterrupt as e:
+        name = signal.Signals(e.signum).name if isinstance(e, _StopSignal) else "SIGINT"
         for s in swarms:
-            s.cancel()
-        for t in threads:
-            t.join()
-        return None, errors
+            s.cancel(name)
+        _wait_all(started)
+        raise
     return results, errors
+
+
+def _wait_all(events: list[Any]) -> None:
+    """Wait until every event is set, through further Ctrl-Cs: each swarm's stop is bounded (SIGKILL after grace)."""
+    pending = list(events)
+    while pending:
+        try:
+            for ev in pending:
+                while not ev.wait(0.2):
+                    pass
+        except KeyboardInterrupt:
+            pass
+        pending = [ev for ev in pending if not ev.is_set()]
 
 
 # Table I of the paper (ms, mean ± delta), and the transitions of the two designs that correspond to its rows.
@@ -442,8 +520,6 @@ def _paper_mission(args: argparse.Namespace) -> int:
     print(f"\n== the mission in the world: a pymunk world server, a supervisor and {args.robots} robots per swarm,")
     print(f"   {secs:g} s per run, seed {args.seed}: search, identify, converge and push the object into the goal")
     runs, results, errors = _four_swarms(args, secs, world=True)
-    if results is None:
-        return 1
     head = f"{'design':<16} {'substrate':<11} {'episodes':>8} {'s/episode':>9}"
     print(head + f" {'illegal meta-states':>20} {'disagreements':>13}")
     for i, (spec, sub) in enumerate(runs):
@@ -492,8 +568,6 @@ def _paper_experiment(args: argparse.Namespace) -> int:
     print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
     print(f"   {args.duration:g} s per run, seed {args.seed}; the four swarms run side by side")
     runs, results, errors = _four_swarms(args, args.duration, world=False)
-    if results is None:
-        return 1
     header = f"{'design':<16} {'substrate':<11} {'rounds':>6} {'illegal meta-states':>20} {'disagreements':>13}"
     print(header + f" {'msgs sent':>9} {'rejected':>8}")
     for i, (spec, sub) in enumerate(runs):
@@ -555,7 +629,7 @@ def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]]) -> N
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
+    from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated, signals_cancel
 
     opts = UpOptions(
         spec=args.spec,
@@ -575,13 +649,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         stall_s=args.stall_s,
         world=args.world,
         record_video=args.record_video or "",
+        tls_dir=args.tls_dir or "",
     )
     swarm = Swarm(opts)
     for line in swarm.warnings:
         print(f"swarmrt: warning: {line}", file=sys.stderr, flush=True)
-    summary = swarm.run()
+    with signals_cancel(swarm):  # Ctrl-C, SIGTERM, SIGHUP: stop every process, write the summary, then exit
+        summary = swarm.run()
+    signum = _signal_number(summary["ended_by"])
     if summary["interrupted"]:
-        print("interrupted: the swarm was stopped early", file=sys.stderr)
+        why = f"by {summary['ended_by']}" if signum else f"({summary['ended_by']})"
+        print(
+            f"interrupted {why}: the swarm was stopped early; its summary is in {swarm.run_dir / 'summary.json'}",
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "robot_stats"}, indent=2))
     else:
@@ -604,8 +685,20 @@ def cmd_up(args: argparse.Namespace) -> int:
             print(f"  episodes completed       {w.get('episodes', w.get('error', '?'))}")
         if summary.get("video"):
             print(f"  video                    {summary['video']}")
+        if summary.get("tls"):
+            print(f"  links                    mutual TLS, certificates in {summary['tls']['dir']}")
         print(f"  run directory            {summary['run_dir']}")
-    return 1 if safety_violated(summary) else 0
+    if safety_violated(summary):
+        return 1
+    return 128 + signum if signum else 0
+
+
+def _signal_number(name: str) -> int:
+    """The number of the signal called ``name`` (e.g. ``SIGTERM``: 15); 0 if it names none."""
+    try:
+        return int(signal.Signals[name]) if name.startswith("SIG") else 0
+    except KeyError:
+        return 0
 
 
 def cmd_snapshot(args: argparse.Namespace) -> int:
@@ -647,6 +740,12 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
     p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="multi-host: a zenohd router endpoint")
+    p.add_argument(
+        "--tls-dir",
+        metavar="DIR",
+        help="mutual TLS on every link, with the CA and per-process certificates of `swarmrt certs --out DIR "
+        "--hosts supervisor,robot-0,...` (default: plain TCP, authenticated but readable)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

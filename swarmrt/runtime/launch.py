@@ -12,6 +12,16 @@ Stopping escalates by pid: SIGINT, then SIGTERM, then SIGKILL.  The supervisor
 is stopped last so that it sees every robot's last transition; its report,
 together with the robots' counters, makes the summary.
 
+However the launcher's run ends -- its duration, :meth:`Swarm.cancel`, Ctrl-C,
+SIGTERM or SIGHUP (under :func:`signals_cancel`, which ``swarmrt up`` uses), or
+an exception -- every process it started is stopped that way, and the summary
+is written to ``summary.json`` in the run directory, with ``ended_by`` (the
+duration, the signal's name, ``cancelled`` or the error) and ``interrupted``;
+``run.json`` gets the same two fields and how each process was stopped.  What
+cannot be caught -- a SIGKILL of the launcher, a crash of its interpreter --
+leaves its processes running (they are in sessions of their own, so that a
+Ctrl-C at the terminal reaches the launcher alone, which then stops them).
+
 Process faults (``swarmrt inject kill|stop|cont|restart``) are carried out by
 the launcher on its own pids: the tool drops a request file in the run's
 ``control/`` directory, the launcher's loop (every 0.2 s) performs it, writes
@@ -30,6 +40,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -43,7 +54,9 @@ from swarmrt.runtime.timings import untimed_warning
 from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh
 from swarmrt.wire.messages import generate_key, write_key
 
-__all__ = ["Swarm", "UpOptions", "stop_process"]
+__all__ = ["STOP_SIGNALS", "Swarm", "UpOptions", "signals_cancel", "stop_process"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @dataclass
@@ -72,11 +85,27 @@ class UpOptions:
     # order (supervisor, world if any, robots); empty: every process on loopback, started as is
     hosts: list[str] = field(default_factory=list)
     wrap: list[list[str]] = field(default_factory=list)
+    # TLS on every link (peer mesh or router): a directory of `swarmrt certs` with ca.crt and a
+    # certificate per process (supervisor, world, robot-0..K-1); empty: plain TCP
+    tls_dir: str = ""
 
 
-def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
-    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it."""
-    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")):
+def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0, sent: signal.Signals | None = None) -> str:
+    """Stop ``p`` by pid: SIGINT, then SIGTERM, then SIGKILL; returns the signal that did it.
+
+    ``sent``: that step was taken already (e.g. every robot was sent SIGINT at once): wait for it,
+    then go on from the next step.  Sending it again would not be the same: a robot takes a
+    second signal as "stop now, skip the clean stop" (:mod:`robots.startup`).
+    """
+    ladder = [(signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")]
+    if sent is not None:
+        at = [sig for sig, _ in ladder].index(sent)
+        try:
+            p.wait(timeout=grace)
+            return ladder[at][1]
+        except subprocess.TimeoutExpired:
+            ladder = ladder[at + 1 :]
+    for sig, name in ladder:
         if p.poll() is not None:
             return "exited"
         try:
@@ -123,6 +152,7 @@ class Swarm:
             if v and len(v) != n:
                 raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
         self.profile = profile
+        self.tls: dict[str, Any] = self._tls_settings() if opts.tls_dir else {}
         stamp = time.strftime("%Y%m%d-%H%M%S")
         derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
         self.swarm = opts.swarm or derived
@@ -137,6 +167,7 @@ class Swarm:
         self.stopped_by: dict[str, str] = {}
         self.cancelled = threading.Event()  # set by cancel() (e.g. on Ctrl-C): run() stops early
         self.interrupted = False
+        self.ended_by = ""  # why run() ended: "duration", a signal's name, "cancelled" or "error: ..."
         self.frozen: set[str] = set()  # SIGSTOPped, not yet continued
         self.exits: list[dict[str, Any]] = []  # robots that ended while the swarm ran, not by our hand
         self.process_faults: list[dict[str, Any]] = []
@@ -144,16 +175,53 @@ class Swarm:
 
     # ------------------------------------------------------------------ commands
 
+    def process_names(self) -> list[str]:
+        """Every process's name, in mesh order: the supervisor, the world server (with ``world``), the robots."""
+        return ["supervisor", *(["world"] if self.opts.world else []), *(f"robot-{i}" for i in range(self.k))]
+
+    def _tls_settings(self) -> dict[str, Any]:
+        """What run.json records of the TLS set-up (paths, never key material), checked before any process starts.
+
+        Every process needs ``<name>.crt``/``.key`` of the directory (it listens and connects, so
+        it shows its certificate as a TLS server and, mutual TLS, as a client); a missing one is
+        one line naming it and the ``swarmrt certs`` command that makes them all.
+        """
+        tls_dir = Path(self.opts.tls_dir).resolve()
+        plain = [ep for ep in self.opts.zenoh_connect if not ep.startswith(("tls/", "quic/"))]
+        if plain:
+            raise UsageError(f"--tls-dir with --zenoh-connect {plain[0]}: the router's endpoint must be tls/ too")
+        names = self.process_names()
+        make = f"swarmrt certs --out {self.opts.tls_dir} --hosts {','.join(names)}"
+        if not tls_dir.is_dir():
+            raise UsageError(f"--tls-dir {self.opts.tls_dir}: no such directory; make it with: {make}")
+        for file in ["ca.crt", *(f"{n}{ext}" for n in names for ext in (".crt", ".key"))]:
+            if not (tls_dir / file).is_file():
+                raise UsageError(f"--tls-dir {self.opts.tls_dir}: no {file} there; make them with: {make}")
+        return {
+            "dir": str(tls_dir),
+            "protocol": "tls",
+            "root_ca": str(tls_dir / "ca.crt"),
+            "certificates": {n: str(tls_dir / f"{n}.crt") for n in names},
+            "private_keys": {n: str(tls_dir / f"{n}.key") for n in names},  # paths only
+            "mtls": True,
+            "verify_name_on_connect": True,
+        }
+
     def _zenoh_args(self, index: int) -> list[str]:
         o = self.opts
+        tls = ["--zenoh-tls-dir", self.tls["dir"], "--zenoh-tls-name", self.process_names()[index]] if self.tls else []
         if o.zenoh_connect:
-            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect)]
+            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect), *tls]
         assert self.ports is not None
         opts = mesh(self.ports, self.opts.hosts)[index]  # one link per pair of processes
-        args = ["--zenoh-mode", "peer", "--zenoh-listen", opts.listen[0]]
+
+        def link(ep: str) -> str:  # the same mesh, each link a TLS link
+            return "tls/" + ep.partition("/")[2] if self.tls else ep
+
+        args = ["--zenoh-mode", "peer", "--zenoh-listen", link(opts.listen[0])]
         if opts.connect:
-            args += ["--zenoh-connect", ",".join(opts.connect)]
-        return args
+            args += ["--zenoh-connect", ",".join(map(link, opts.connect))]
+        return args + tls
 
     def supervisor_cmd(self) -> list[str]:
         o = self.opts
@@ -227,11 +295,12 @@ class Swarm:
         self.control_dir.mkdir(exist_ok=True)
         self._write_run_json()
 
-    def _write_run_json(self) -> None:
+    def _write_run_json(self, ended: dict[str, Any] | None = None) -> None:
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(
             json.dumps(
                 {
+                    **(ended or {}),
                     "design": self.design,
                     "spec": self.spec_path,
                     "substrate": self.opts.substrate,
@@ -244,6 +313,7 @@ class Swarm:
                     "pids": {n: p.pid for n, p in self.procs.items()},
                     "launcher_pid": os.getpid(),
                     "control": str(self.control_dir),
+                    "tls": self.tls or None,
                 },
                 indent=2,
             )
@@ -253,7 +323,7 @@ class Swarm:
     def wait_started(self, timeout: float = 30.0) -> None:
         """Until the FSMs' start time has passed (and no process died on the way)."""
         deadline = time.monotonic() + timeout
-        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline:
+        while time.time_ns() < self.start_at_ns and time.monotonic() < deadline and not self.cancelled.is_set():
             self.check_alive()
             time.sleep(0.05)
 
@@ -384,13 +454,15 @@ class Swarm:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.procs[n].pid, signal.SIGCONT)
         self.frozen.clear()
-        for _n, p in robots:
-            if p.poll() is None:
+        interrupted: set[str] = set()
+        for n, p in robots:
+            if p.poll() is None and n not in self.stopped_by:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(p.pid, signal.SIGINT)
+                    interrupted.add(n)
         for n, p in robots:
             if n not in self.stopped_by:
-                self.stopped_by[n] = stop_process(p)
+                self.stopped_by[n] = stop_process(p, sent=signal.SIGINT if n in interrupted else None)
         world = self.procs.get("world")
         if world is not None and "world" not in self.stopped_by:
             self.stopped_by["world"] = stop_process(world, grace=5.0)
@@ -402,12 +474,19 @@ class Swarm:
             f.close()
         self.logs.clear()
 
-    def cancel(self) -> None:
-        """Make :meth:`run` stop the swarm now (thread-safe)."""
+    def cancel(self, reason: str = "cancelled") -> None:
+        """Make :meth:`run` stop the swarm now (thread-safe; a signal handler may call it); the first reason stays."""
+        if not self.ended_by:
+            self.ended_by = reason
         self.cancelled.set()
 
     def run(self) -> dict[str, Any]:
-        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise."""
+        """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise.
+
+        The processes are stopped and the summary written (:meth:`finish`) on every way out,
+        an exception included (which then propagates).
+        """
+        failure: BaseException | None = None
         try:
             self.start()
             self.wait_started()
@@ -417,22 +496,60 @@ class Swarm:
                 self.serve_control()
                 self.cancelled.wait(min(0.2, max(0.0, deadline - time.monotonic())))
         except KeyboardInterrupt:
-            self.interrupted = True
+            self.cancel("SIGINT")
+        except BaseException as e:
+            failure = e
+            raise
         finally:
-            self.stop()
-        self.interrupted |= self.cancelled.is_set()
-        return self.summary()
+            try:
+                self.stop()
+            finally:
+                summary = self.finish(failure)
+        return summary
+
+    def finish(self, failure: BaseException | None = None) -> dict[str, Any]:
+        """After :meth:`stop`: write ``summary.json`` and ``run.json``'s end, return the summary.
+
+        A run that ended early (cancelled, a signal, ``failure``) is ``interrupted`` and
+        summarised from whatever the supervisor reported (nothing, if it wrote no report);
+        a run that went its whole duration without the supervisor's report raises, as before.
+        """
+        if failure is not None and not self.ended_by:
+            self.ended_by = f"error: {failure}" if str(failure) else f"error: {type(failure).__name__}"
+        self.interrupted |= self.cancelled.is_set() or failure is not None
+        if not self.ended_by:
+            self.ended_by = "duration"
+        try:
+            summary = self.summary()
+            missing = ""
+        except UsageError as e:
+            summary = self.summary(require_report=False)
+            missing = str(e)
+            summary["report_error"] = missing
+        summary["ended_by"] = self.ended_by
+        path = self.run_dir / "summary.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(summary, indent=2))
+        os.replace(tmp, path)
+        ended = {"ended_by": self.ended_by, "interrupted": self.interrupted, "summary": str(path)}
+        ended["stopped_by"] = dict(self.stopped_by)
+        self._write_run_json(ended)
+        if missing and not self.interrupted:
+            raise UsageError(missing)
+        return summary
 
     # ------------------------------------------------------------------ the report
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self, *, require_report: bool = True) -> dict[str, Any]:
         report_path = self.run_dir / "report.json"
         try:
             report: dict[str, Any] = json.loads(report_path.read_text())
         except (OSError, ValueError):
-            raise UsageError(
-                f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
-            ) from None
+            if require_report:
+                raise UsageError(
+                    f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
+                ) from None
+            report = {}
         sent = rejected = 0
         robot_stats = []
         for path in sorted(self.run_dir.glob("robot-*.json")):
@@ -481,9 +598,31 @@ class Swarm:
             "exits": list(self.exits),
             "process_faults": list(self.process_faults),
             "interrupted": self.interrupted,
+            "ended_by": self.ended_by,
+            "tls": self.tls or None,
             "world": world,
             "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
         }
+
+
+@contextlib.contextmanager
+def signals_cancel(swarm: Swarm) -> Iterator[None]:
+    """While inside, SIGINT, SIGTERM and SIGHUP cancel ``swarm`` (by name) instead of ending the process.
+
+    So :meth:`Swarm.run` goes on to stop every process and write the summary.  A signal that
+    comes while the swarm stops changes nothing: stopping is bounded already (SIGKILL after the
+    grace periods).  For the main thread only (Python delivers signals there).
+    """
+
+    def on_signal(signum: int, _frame: object) -> None:
+        swarm.cancel(signal.Signals(signum).name)
+
+    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def safety_violated(summary: dict[str, Any]) -> bool:
