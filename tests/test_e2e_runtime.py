@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.transport import keys
@@ -96,7 +97,14 @@ def test_master_killed_mid_round_rejoins_and_resyncs_without_a_safety_violation(
         time.sleep(14)
     finally:
         s.stop()
-    summary = s.summary()
+    summary = s.finish()
+    # the killed incarnation's recording is finished after the run: the stock MCAP reader opens it, every record kept
+    killed_log = s.run_dir / f"robot-{killed}.mcap"
+    assert any(line.startswith(str(killed_log)) for line in summary["recovered_recordings"]), summary
+    with open(killed_log, "rb") as f:
+        stock = [m.log_time for _, _, m in make_reader(f).iter_messages()]
+    assert len(stock) == len(read_records(killed_log))
+    assert stock
     assert summary["crashes"] >= 1, summary
     assert summary["rejoins"] >= 1, summary
     assert summary["resyncs"] >= 1, summary

@@ -519,6 +519,7 @@ class Swarm:
         self.interrupted |= self.cancelled.is_set() or failure is not None
         if not self.ended_by:
             self.ended_by = "duration"
+        recovered = self.recover_recordings()
         try:
             summary = self.summary()
             missing = ""
@@ -527,6 +528,8 @@ class Swarm:
             missing = str(e)
             summary["report_error"] = missing
         summary["ended_by"] = self.ended_by
+        if recovered:
+            summary["recovered_recordings"] = recovered
         path = self.run_dir / "summary.json"
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(summary, indent=2))
@@ -537,6 +540,27 @@ class Swarm:
         if missing and not self.interrupted:
             raise UsageError(missing)
         return summary
+
+    def recover_recordings(self) -> list[str]:
+        """Finish the MCAP file of every process that died (:mod:`swarmrt.runtime.recover`), one line each.
+
+        A process killed with SIGKILL (``swarmrt inject kill``, a crash) leaves a recording without its
+        summary and footer, which the stock MCAP readers and Foxglove refuse; after the run every such
+        file is rewritten whole, its original kept beside it.  A file that cannot be finished is named
+        with the reason, and the run's report goes on.
+        """
+        from swarmrt.runtime.recover import recover
+
+        out: list[str] = []
+        for path in sorted(self.run_dir.glob("*.mcap")):
+            try:
+                r = recover(path)
+            except UsageError as e:
+                out.append(f"{path.name}: not finished: {e}")
+                continue
+            if not r.finished:
+                out.append(r.describe())
+        return out
 
     # ------------------------------------------------------------------ the report
 
