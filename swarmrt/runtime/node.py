@@ -186,6 +186,9 @@ class RobotNode:
         self._booted = False
         self._await_timer: Handle | None = None
         self._boot_effects: tuple[Any, ...] = ()
+        # Optional observer of every received message that the substrate lets through (the simulator's trace):
+        # when it arrived, when it becomes visible, and whether a stall held it.  It changes nothing.
+        self.tap: Sink | None = None
 
     def _hlc_wall(self) -> int:
         return self.clock.wall_ns() + self.skew_ns
@@ -338,7 +341,20 @@ class RobotNode:
         now = self.clock.now()
         link = self.links.setdefault(env.sender, [0, 0, 0, 0.0])
         geometry = self.env.geometry(env.sender, self.me)
+        held = self.substrate.stats.held
         at = self.substrate.arrival(env.sender, len(frame), now, geometry)
+        if at is not None and self.tap is not None:
+            self.tap(
+                {
+                    "robot": self.me,
+                    "sender": env.sender,
+                    "msg": env.kind.name,
+                    "channel": env.body.get("channel") if env.kind is MsgKind.PLAIN else None,
+                    "at": at,
+                    "delay": at - now,
+                    "held": self.substrate.stats.held > held,
+                }
+            )
         if at is None:
             self.stats["lost"] += 1
             link[1] += 1

@@ -25,7 +25,11 @@ A run's :attr:`SimResult.events` is its full event log (every transition of
 every robot, every fault carried out, every verdict), in order, on virtual time;
 :meth:`SimResult.digest` hashes it.  The same seed, scenario and code give the
 same digest, whatever the process's hash seed: a failing run replays from its
-seed (and the git commit, which the callers record).
+seed (and the git commit, which the callers record).  ``trace=True`` adds a
+``deliver`` event for every received message the substrate lets through (when it
+was received, when it becomes visible, whether a WiFi stall held it): what
+:mod:`swarmrt.lab.race` needs to say why a race happened.  It is off by default,
+so the digests of untraced runs are what they were.
 
 With the world, the server draws a robot's camera frame only while that robot is
 looking (:meth:`robots.world_env.WorldEnvironment.looking`: it is in a state whose
@@ -125,6 +129,7 @@ class Sim(LocalSwarm):
         world: bool = False,
         window_ns: int = 5_000_000,
         stall_ns: int = 10_000_000_000,
+        trace: bool = False,
     ) -> None:
         super().__init__(
             spec,
@@ -138,6 +143,7 @@ class Sim(LocalSwarm):
             stall_ns=stall_ns,
         )
         self.world = world
+        self.trace = trace
         self.events: list[dict[str, Any]] = []
         self._seen_records = 0
         self._seen_verdicts = 0
@@ -208,11 +214,18 @@ class Sim(LocalSwarm):
     def boot(self, robot: int, environment: Environment | None = None) -> RobotNode:
         env = environment or self._environment(robot)
         node = super().boot(robot, env)
+        if self.trace:
+            node.tap = self._delivered
         attach = getattr(env, "attach", None)
         if attach is not None:
             attach(node)  # the world environment drives the robot once its node is up
         self._log("boot", robot=robot, restarts=node.restarts)
         return node
+
+    def _delivered(self, d: dict[str, Any]) -> None:
+        """A received message the substrate let through (``trace=True``): its arrival, delay and stall."""
+        at = round(float(d["at"]) - self.t0, 9)
+        self._log("deliver", **{**d, "at": at, "delay": round(float(d["delay"]), 9)})
 
     def crash(self, robot: int) -> None:
         if self.nodes[robot] is None:
