@@ -1,0 +1,199 @@
+"""The paper's three empirical claims, judged from the incidences we measured.
+
+The paper (Results and Discussion) claims that
+
+1. the flawed design reaches illegal meta-states on both substrates;
+2. it does so more often on the physical substrate than in simulation;
+3. the corrected design never does.
+
+Evidence comes from several *sources*, each a count of trials (runs or
+episodes) with an illegal meta-state per design x substrate: the race
+``model`` (:mod:`swarmrt.lab.race`), the ``abstract`` environment in the
+simulator, the pymunk ``world`` in the simulator (the mission itself) and
+``live`` swarms of real processes.  The checker's verdicts (the flawed design
+violates ``one-path-finder``; the corrected one is clean) are what the method
+guarantees and are judged as claims 1 and 3 of the ``checker`` source.
+
+:func:`judge` is pure: per claim and per source it says ``holds``, ``does not
+hold`` or ``not shown``, by rules fixed here, before any number is seen:
+
+* claim 1 holds in a source where the flawed design had an illegal trial on
+  both substrates; with none on a substrate it is *not shown* there (absence in
+  n trials is not proof of absence);
+* claim 2 holds where physical's Wilson 95 % interval lies wholly above
+  simulation's, does not hold where it lies wholly below (reversed), and is not
+  shown where they overlap;
+* claim 3 holds where the corrected design had no illegal trial on either
+  substrate (with trials on both), does not hold where it had one.
+
+Overall, a claim does not hold if any source contradicts it; otherwise it holds
+if some source shows it, and the verdict names the sources that do and those
+that do not; otherwise it is not shown.  :func:`render` prints the lines that
+``swarmrt paper`` shows; the word "as in the paper" is only ever printed for a
+claim that holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+from swarmrt.lab.stats import wilson
+
+__all__ = ["CLAIMS", "Cell", "ClaimVerdict", "Verdict", "judge", "render", "summary_line"]
+
+SOURCES = ("checker", "model", "abstract", "world", "live")  # from the method to the running robots
+SUBSTRATES = ("simulation", "physical")
+
+CLAIMS = {
+    1: "the flawed design reaches illegal meta-states on both substrates",
+    2: "it does so more often on the physical substrate than in simulation",
+    3: "the corrected design never does",
+}
+
+
+class Verdict(Enum):
+    HOLDS = "holds"
+    FAILS = "does not hold"
+    NOT_SHOWN = "not shown"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Trials with an illegal meta-state out of ``n``, for one source x design x substrate."""
+
+    source: str
+    design: str  # "flawed" or "corrected"
+    substrate: str
+    hits: int
+    n: int
+    unit: str = "runs"  # what a trial is: "runs", "episodes", "k" (checker)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.hits <= self.n:
+            raise ValueError(f"Cell: expected 0 <= hits <= n, found hits={self.hits!r}, n={self.n!r}")
+        if self.design not in ("flawed", "corrected"):
+            raise ValueError(f"Cell.design: expected 'flawed' or 'corrected', found {self.design!r}")
+
+    @property
+    def interval(self) -> tuple[float, float, float]:
+        return wilson(self.hits, self.n)
+
+    def text(self) -> str:
+        if self.source == "checker":
+            found = "an illegal meta-state is reachable" if self.hits else "no illegal meta-state is reachable"
+            return f"every interleaving, so every substrate's timing: {found}"
+        p, lo, hi = self.interval
+        share = f"{100 * p:.1f} %, CI {100 * lo:.1f}-{100 * hi:.1f} %"
+        return f"{self.substrate} {self.hits}/{self.n} {self.unit} ({share})"
+
+
+@dataclass(frozen=True)
+class SourceVerdict:
+    source: str
+    verdict: Verdict
+    evidence: str
+
+
+@dataclass(frozen=True)
+class ClaimVerdict:
+    claim: int
+    text: str
+    verdict: Verdict
+    sources: tuple[SourceVerdict, ...]
+
+    @property
+    def showing(self) -> tuple[str, ...]:
+        return tuple(s.source for s in self.sources if s.verdict is Verdict.HOLDS)
+
+    @property
+    def contradicting(self) -> tuple[str, ...]:
+        return tuple(s.source for s in self.sources if s.verdict is Verdict.FAILS)
+
+    @property
+    def silent(self) -> tuple[str, ...]:
+        return tuple(s.source for s in self.sources if s.verdict is Verdict.NOT_SHOWN)
+
+
+def _cells(cells: Sequence[Cell], source: str, design: str) -> dict[str, Cell]:
+    return {c.substrate: c for c in cells if c.source == source and c.design == design and c.n > 0}
+
+
+def _claim1(by: dict[str, Cell]) -> Verdict:
+    return Verdict.HOLDS if all(by[s].hits > 0 for s in SUBSTRATES) else Verdict.NOT_SHOWN
+
+
+def _claim2(by: dict[str, Cell]) -> Verdict:
+    _, sim_lo, sim_hi = by["simulation"].interval
+    _, phys_lo, phys_hi = by["physical"].interval
+    if phys_lo > sim_hi:
+        return Verdict.HOLDS
+    if phys_hi < sim_lo:
+        return Verdict.FAILS
+    return Verdict.NOT_SHOWN
+
+
+def _claim3(by: dict[str, Cell]) -> Verdict:
+    return Verdict.FAILS if any(by[s].hits > 0 for s in SUBSTRATES) else Verdict.HOLDS
+
+
+def judge(cells: Sequence[Cell]) -> tuple[ClaimVerdict, ...]:
+    """Per claim, per source with data on both substrates, the verdict and its evidence line; then overall."""
+    out = []
+    for claim, rule, design in ((1, _claim1, "flawed"), (2, _claim2, "flawed"), (3, _claim3, "corrected")):
+        per: list[SourceVerdict] = []
+        for source in SOURCES:
+            if claim == 2 and source == "checker":
+                continue  # the checker says whether, never how often
+            by = _cells(cells, source, design)
+            if not all(s in by for s in SUBSTRATES):
+                continue
+            texts = [by["simulation"].text()] if source == "checker" else [by[s].text() for s in SUBSTRATES]
+            evidence = "; ".join(texts)
+            per.append(SourceVerdict(source, rule(by), evidence))
+        if any(s.verdict is Verdict.FAILS for s in per):
+            overall = Verdict.FAILS
+        elif any(s.verdict is Verdict.HOLDS for s in per):
+            overall = Verdict.HOLDS
+        else:
+            overall = Verdict.NOT_SHOWN
+        out.append(ClaimVerdict(claim, CLAIMS[claim], overall, tuple(per)))
+    return tuple(out)
+
+
+def _names(sources: Sequence[str]) -> str:
+    return ", ".join(sources)
+
+
+def render(verdicts: Sequence[ClaimVerdict]) -> list[str]:
+    """The lines ``swarmrt paper`` prints: each claim, its verdict, and one evidence line per source."""
+    lines = []
+    for v in verdicts:
+        head = f"claim {v.claim}, {v.text}: {v.verdict.value}"
+        if v.verdict is Verdict.HOLDS:
+            head += f" (shown by: {_names(v.showing)}"
+            head += f"; not shown by: {_names(v.silent)})" if v.silent else ")"
+        elif v.verdict is Verdict.FAILS:
+            head += f" (contradicted by: {_names(v.contradicting)})"
+        lines.append(head)
+        for s in v.sources:
+            lines.append(f"   {s.source:<9} {s.verdict.value:<14} {s.evidence}")
+        if not v.sources:
+            lines.append("   (no source measured both substrates)")
+    return lines
+
+
+def summary_line(verdicts: Sequence[ClaimVerdict]) -> str:
+    """One sentence: which claims are as in the paper, which are not, which were not shown."""
+    held = [str(v.claim) for v in verdicts if v.verdict is Verdict.HOLDS]
+    failed = [str(v.claim) for v in verdicts if v.verdict is Verdict.FAILS]
+    silent = [str(v.claim) for v in verdicts if v.verdict is Verdict.NOT_SHOWN]
+    parts = []
+    if held:
+        parts.append(f"claim{'s' if len(held) > 1 else ''} {' and '.join(held)} as in the paper")
+    if failed:
+        parts.append(f"claim{'s' if len(failed) > 1 else ''} {' and '.join(failed)} not as in the paper")
+    if silent:
+        parts.append(f"claim{'s' if len(silent) > 1 else ''} {' and '.join(silent)} not shown by these runs")
+    return "; ".join(parts)
