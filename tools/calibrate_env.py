@@ -16,8 +16,8 @@ pymunk world, in the deterministic simulator (``Sim(world=True)``), per substrat
   one is delivered).
 
 It writes ``swarmrt/runtime/profiles/world_env.yaml`` (``--out`` to write
-elsewhere): per substrate the fitted ``locate``, ``transported`` and
-``object_gap_ms`` (mean and standard deviation, ms, as the environment's
+elsewhere): per substrate the fitted ``locate``, ``transported``,
+``object_gap_ms`` and the detect / reject weights (mean and standard deviation, ms, as the environment's
 lognormals take them), what they were fitted from, the race counts, and where
 it all came from (this command, the seeds, the git commit).  Nothing is tuned:
 the numbers are the sample moments.
@@ -81,6 +81,7 @@ def search(spec: Spec, substrate: str, seeds: range, duration: float) -> dict[st
     missed = 0
     same_frame = 0
     pairs = 0
+    outcomes = {"detect": 0, "reject": 0}
     for seed in seeds:
         r = Sim(spec, profile, seed=seed, world=True).play(None, duration)
         first: dict[int, float] = {}
@@ -88,8 +89,10 @@ def search(spec: Spec, substrate: str, seeds: range, duration: float) -> dict[st
         for e in sorted((e for e in r.events if e["kind"] == "transition"), key=lambda e: e["t"]):
             if e["label"] == "locate":
                 locate_at[e["robot"]] = e["t"]
-            elif e["dst"] == "found" and e["robot"] not in first:
-                first[e["robot"]] = locate_at[e["robot"]]
+            elif e["label"] in outcomes:
+                outcomes[e["label"]] += 1
+                if e["dst"] == "found" and e["robot"] not in first:
+                    first[e["robot"]] = locate_at[e["robot"]]
         missed += r.robots - len(first)
         times = sorted(first.values())
         found.extend(t * 1000.0 for t in times)
@@ -104,6 +107,7 @@ def search(spec: Spec, substrate: str, seeds: range, duration: float) -> dict[st
         "not_found_within_s": {"count": missed, "duration_s": duration},
         "time_to_find": _moments(found),
         "difference_between_robots": {**_moments(diffs), "same_camera_frame": same_frame, "pairs": pairs},
+        "identifications": outcomes,
     }
 
 
@@ -193,7 +197,12 @@ def main(argv: list[str] | None = None) -> int:
             "transported": _pair(run["transported"]),
             "object_gap_ms": _pair(run["object_gap"]),
         }
-        doc[sub] = {"env": {k: v for k, v in env.items() if v is not None}, "search": found, "mission": run}
+        ids = found["identifications"]
+        total = ids["detect"] + ids["reject"]
+        calibrated: dict[str, Any] = {k: v for k, v in env.items() if v is not None}
+        if total:  # a sighting is the target or a decoy: the share of identifications that find the target
+            calibrated["weights"] = {k: round(ids[k] / total, 3) for k in ("detect", "reject")}
+        doc[sub] = {"env": calibrated, "search": found, "mission": run}
     cmd = " ".join(["python", "tools/calibrate_env.py", *(argv if argv is not None else sys.argv[1:])])
     doc["source"] = {
         "command": cmd,
