@@ -217,27 +217,40 @@ def cmd_csp(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates."""
-    verified = _paper_verify() if not args.skip_verify else 0
+    """The paper's experiment end to end: verify, repair, verify again, then run both designs on both substrates.
+
+    The paper's empirical claims are judged one by one from what was measured (swarmrt.lab.claims); the
+    exit code is what the method guarantees: the flawed design's illegal meta-state is found in the model,
+    and the corrected design reaches none, in the model or in any run.
+    """
+    from swarmrt.lab.claims import Cell
+    from swarmrt.lab.paper_evidence import model_cells, print_claims, world_cells
+
+    evidence: list[Cell] = []
+    verified = _paper_verify(evidence) if not args.skip_verify else 0
     print()
-    ran = _paper_experiment(args)
-    mission = _paper_mission(args) if args.world_duration > 0 else 0
-    if verified or ran or mission:
-        print("result: NOT as in the paper")
+    ran = _paper_experiment(args, evidence)
+    mission = _paper_mission(args, evidence) if args.world_duration > 0 else 0
+    world = 0
+    if args.world_trials > 0:
+        world_found = world_cells(args.world_trials, args.world_duration or 90.0, args.seed, args.robots)
+        evidence.extend(world_found)
+        world = int(any(c.design == "corrected" and c.hits for c in world_found))
+    evidence.extend(model_cells(args.robots))
+    print_claims(evidence)
+    if verified or ran or mission or world:
+        print("result: NOT what the method guarantees (see above)")
         return 1
     if args.skip_verify:
-        print("result: as in the paper in the running swarms (the model checks were skipped): the flawed design")
-        print("        reaches an illegal meta-state, the corrected one never does")
+        print("result: the corrected design reached no illegal meta-state in any run above (model checks skipped)")
     else:
-        print("result: as in the paper: the flawed design reaches an illegal meta-state (two path finders), in the")
-        print("        model and in the running swarm; the corrected design never does, under csp semantics for")
-        print("        every k, under async faults, and over Zenoh on both emulated substrates")
-    if args.world_duration > 0:
-        print("        the corrected swarm also carries out the whole mission in the world without one")
+        print("result: what the method guarantees holds: the model checker finds the flawed design's illegal")
+        print("        meta-state (two path finders) and none in the corrected design, for every k and under async")
+        print("        faults; the corrected design reached none in any run above")
     return 0
 
 
-def _paper_verify() -> int:
+def _paper_verify(evidence: list[Any]) -> int:
     from swarmrt.verify.asynccheck import check_async
     from swarmrt.verify.asyncsem import AsyncOptions
     from swarmrt.verify.checker import check
@@ -281,6 +294,12 @@ def _paper_verify() -> int:
         search = "complete" if r.extra["complete"] else "bounded"
         print(f"{k:>3} {options.describe():<52} {r.states:>8} {search:>10}  {bad}")
     after = check(fixed.spec)
+    from swarmrt.lab.claims import Cell
+
+    found = int(before.violations.get("one-path-finder") is not None)
+    for sub in ("simulation", "physical"):  # the checker covers every interleaving, so every substrate's timing
+        evidence.append(Cell("checker", "flawed", sub, found, 1, "k"))
+        evidence.append(Cell("checker", "corrected", sub, int(not (after.clean and async_clean)), 1, "k"))
     if before.violations.get("one-path-finder") is None or not after.clean or not async_clean:
         print("verification: NOT as in the paper")
         return 1
@@ -371,7 +390,7 @@ def _pooled(stats: list[dict[str, Any]]) -> tuple[int, float, float] | None:
     return n, mean, (ss / (n - 1)) ** 0.5 if n > 1 else 0.0
 
 
-def _paper_mission(args: argparse.Namespace) -> int:
+def _paper_mission(args: argparse.Namespace, evidence: list[Any]) -> int:
     """The whole mission in the pymunk world: both designs x both substrates, four swarms at once."""
 
     secs = args.world_duration
@@ -411,6 +430,7 @@ def _paper_mission(args: argparse.Namespace) -> int:
     print("recordings (MCAP per process, world.json, report.json):")
     for _, r in sorted(results.items()):
         print(f"   {r['run_dir']}/")
+    _live_cells(evidence, "world-live", runs, results)
     if errors or len(results) != len(runs):
         return 1
     clean = all(results[i]["illegal_meta_states"] == 0 and results[i]["consensus_disagreements"] == 0 for i in (2, 3))
@@ -422,7 +442,16 @@ def _paper_mission(args: argparse.Namespace) -> int:
     return 0 if clean and moved else 1
 
 
-def _paper_experiment(args: argparse.Namespace) -> int:
+def _live_cells(evidence: list[Any], source: str, runs: list[tuple[Path, str]], results: dict[int, Any]) -> None:
+    from swarmrt.lab.claims import Cell
+    from swarmrt.lab.paper_evidence import design_of
+
+    for i, (spec, sub) in enumerate(runs):
+        if i in results:
+            evidence.append(Cell(source, design_of(spec.stem), sub, int(results[i]["illegal_meta_states"] > 0), 1))
+
+
+def _paper_experiment(args: argparse.Namespace, evidence: list[Any]) -> int:
     """Both designs x both substrates, as real processes over Zenoh on loopback (four swarms at once)."""
 
     print(f"== the experiment: {args.robots} robot processes per swarm over Zenoh (peer mode on loopback),")
@@ -448,11 +477,12 @@ def _paper_experiment(args: argparse.Namespace) -> int:
     print("recordings (MCAP, one per process; open them in Foxglove):")
     for _, r in sorted(results.items()):
         print(f"   {r['run_dir']}/  ({len(r['recordings'])} files, report.json)")
+    _live_cells(evidence, "live", runs, results)
     if args.campaign:
-        _paper_campaign(args, runs)
+        _paper_campaign(args, runs, evidence)
     if errors or len(results) != len(runs):
         return 1
-    flawed_bad = results[1]["illegal_meta_states"] > 0  # physical
+    flawed_bad = results[1]["illegal_meta_states"] > 0  # physical: evidence for claim 1, not a guarantee
     corrected_ok = all(
         results[i]["illegal_meta_states"] == 0
         and results[i]["consensus_disagreements"] == 0
@@ -463,10 +493,10 @@ def _paper_experiment(args: argparse.Namespace) -> int:
         print("experiment: the flawed design showed no illegal meta-state on the physical substrate this time")
     if not corrected_ok:
         print("experiment: the corrected design was not clean, or completed no round")
-    return 0 if flawed_bad and corrected_ok else 1
+    return 0 if corrected_ok else 1
 
 
-def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]]) -> None:
+def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]], evidence: list[Any]) -> None:
     """How often the race shows: the same robot code in the deterministic simulator, over many seeds."""
     from swarmrt.runtime.substrate import load_profile
     from swarmrt.sim.localswarm import LocalSwarm
@@ -488,6 +518,10 @@ def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]]) -> N
             episodes += summary["illegal_meta_states"]
             rounds += summary["rounds_completed"]
         print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {episodes:>16} {rounds:>7}")
+        from swarmrt.lab.claims import Cell
+        from swarmrt.lab.paper_evidence import design_of
+
+        evidence.append(Cell("abstract", design_of(spec.name), sub, hit, n))
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -673,6 +707,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--campaign", type=_count, default=40, help="seeds per design x substrate in the simulator (40)")
     p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
     p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
+    p.add_argument(
+        "--world-trials",
+        type=_count,
+        default=6,
+        help="seeds per design x substrate of the mission in the simulator's world (default 6; 0: skip)",
+    )
     p.add_argument(
         "--world-duration",
         type=float,
