@@ -94,3 +94,19 @@ def test_as_in_the_paper_is_never_said_of_a_claim_that_does_not_hold() -> None:
             if v.verdict is not Verdict.HOLDS:
                 assert f"claim {v.claim} as in the paper" not in line
                 assert not any(f"claims {a} and {v.claim} as" in line for a in "123")
+
+
+def test_swarmrt_paper_prints_both_readings(capsys: pytest.CaptureFixture[str]) -> None:
+    from swarmrt.lab.paper_evidence import print_claims
+
+    per_object = [*cells("abstract/object", "flawed", (60, 200), (120, 200))]
+    verdicts = print_claims([*MEASURED, *per_object])
+    out = capsys.readouterr().out.splitlines()
+    assert [v.verdict for v in verdicts] == [Verdict.HOLDS, Verdict.FAILS, Verdict.HOLDS]
+    assert "claims: claims 1 and 3 as in the paper; claim 2 not as in the paper" in out
+    second = out.index("   finders for one object, at once or one after the other")
+    rest = out[second + 1 :]
+    assert rest[0].startswith("   claim 1, the flawed design reaches illegal meta-states on both substrates: holds")
+    two = next(line for line in rest if line.startswith("   claim 2"))
+    assert two.endswith("than in simulation: holds (shown by: abstract)")
+    assert not any(line.startswith("   claim 3") for line in rest)

@@ -141,3 +141,25 @@ def test_model_for_reads_the_profile_and_the_environment() -> None:
     assert m.detect == (1588.60, 1390.80) and m.path_finding == (116.10, 56.50)
     assert math.isclose(m.p_detect, 0.75)
     assert m.take_ms == pytest.approx(79.0 + 4.0)
+
+
+def test_two_finders_for_one_object_include_every_race() -> None:
+    m = model_for(FLAWED, load_profile("physical", FLAWED), EnvModel())
+    instant, n = episode_race_probability(m, 4000, seed=5)
+    per_object, _ = episode_race_probability(m, 4000, seed=5, per_object=True)
+    assert instant < per_object <= n
+
+
+def test_a_local_swarm_run_reads_the_same_as_the_simulator() -> None:
+    from swarmrt.lab.paper_evidence import object_hit
+    from swarmrt.lab.race import double_finder
+    from swarmrt.sim.localswarm import LocalSwarm
+
+    profile = load_profile("physical", FLAWED)
+    for seed in (2, 15):
+        swarm = LocalSwarm(FLAWED, profile, seed=seed)
+        swarm.start()
+        swarm.run_for(12.0)
+        swarm.finish()
+        r = Sim(FLAWED, profile, seed=seed).play(None, 12.0)
+        assert object_hit(swarm) == any(double_finder(e) for e in episodes(r.events))

@@ -498,6 +498,8 @@ def _paper_experiment(args: argparse.Namespace, evidence: list[Any]) -> int:
 
 def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]], evidence: list[Any]) -> None:
     """How often the race shows: the same robot code in the deterministic simulator, over many seeds."""
+    from swarmrt.lab.claims import Cell
+    from swarmrt.lab.paper_evidence import PER_OBJECT, design_of, object_hit
     from swarmrt.runtime.substrate import load_profile
     from swarmrt.sim.localswarm import LocalSwarm
 
@@ -508,20 +510,20 @@ def _paper_campaign(args: argparse.Namespace, runs: list[tuple[Path, str]], evid
     for path, sub in runs:
         spec = load_spec(path)
         profile = load_profile(sub, spec)
-        hit = episodes = rounds = 0
+        hit = episodes = rounds = objects = 0
         for seed in range(1, n + 1):
             sim = LocalSwarm(spec, profile, robots=args.robots, seed=seed)
             sim.start()
             sim.run_for(args.duration)
             summary = sim.finish()
             hit += summary["illegal_meta_states"] > 0
+            objects += object_hit(sim)
             episodes += summary["illegal_meta_states"]
             rounds += summary["rounds_completed"]
         print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {episodes:>16} {rounds:>7}")
-        from swarmrt.lab.claims import Cell
-        from swarmrt.lab.paper_evidence import design_of
-
         evidence.append(Cell("abstract", design_of(spec.name), sub, hit, n))
+        if design_of(spec.name) == "flawed":
+            evidence.append(Cell("abstract" + PER_OBJECT, "flawed", sub, objects, n))
 
 
 def cmd_up(args: argparse.Namespace) -> int:

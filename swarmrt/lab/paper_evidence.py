@@ -17,16 +17,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
 
 from swarmrt.core.errors import SpecError
 from swarmrt.core.spec import load_spec
 from swarmrt.lab.claims import Cell, ClaimVerdict, judge, render, summary_line
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
-from swarmrt.lab.race import episode_race_probability
+from swarmrt.lab.race import double_finder, episode_race_probability, episodes, transition_events
 from swarmrt.lab.race_check import model_for
 from swarmrt.runtime.substrate import load_profile
 
-__all__ = ["design_of", "model_cells", "print_claims", "world_cells"]
+__all__ = ["PER_OBJECT", "design_of", "model_cells", "object_hit", "print_claims", "world_cells"]
+
+PER_OBJECT = "/object"  # a source's cells under the reading "two path finders for one object"
 
 SUBSTRATES = ("simulation", "physical")
 
@@ -34,6 +38,11 @@ SUBSTRATES = ("simulation", "physical")
 def design_of(name: str) -> str:
     """``flawed`` or ``corrected`` for a spec name or file stem of the paper's designs."""
     return "corrected" if "corrected" in name else "flawed"
+
+
+def object_hit(swarm: Any) -> bool:
+    """Did a finished :class:`~swarmrt.sim.localswarm.LocalSwarm` run have two path finders for one object?"""
+    return any(double_finder(e) for e in episodes(transition_events(swarm.records, swarm.config.start_at_ns)))
 
 
 def world_cells(trials: int, duration: float, seed: int, robots: int) -> list[Cell]:
@@ -49,16 +58,20 @@ def world_cells(trials: int, duration: float, seed: int, robots: int) -> list[Ce
         spec = load_spec(path)
         for sub in SUBSTRATES:
             profile = load_profile(sub, spec)
-            hits = episodes = 0
+            hits = objects = delivered = 0
             for s in range(seed, seed + trials):
                 r = Sim(spec, profile, robots=robots, seed=s, world=True).play(None, duration)
                 hits += r.summary.get("illegal_meta_states", 0) > 0
-                episodes += sum(1 for e in r.events if e["kind"] == "transition" and e["label"] == "transported")
+                delivered += sum(1 for e in r.events if e["kind"] == "transition" and e["label"] == "transported")
+                if design_of(spec.name) == "flawed":
+                    objects += any(double_finder(e) for e in episodes(r.events))
             cell = Cell("world", design_of(spec.name), sub, hits, trials)
             _, lo, hi = cell.interval
             iv = f"{100 * lo:.0f}-{100 * hi:.0f} %"
-            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {iv:>15} {episodes // robots:>8}")
+            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {iv:>15} {delivered // robots:>8}")
             cells.append(cell)
+            if design_of(spec.name) == "flawed":
+                cells.append(Cell("world" + PER_OBJECT, "flawed", sub, objects, trials))
     print(f"   ({time.perf_counter() - t0:.0f} s; an interval this wide tells apart only large differences)")
     return cells
 
@@ -81,20 +94,31 @@ def model_cells(robots: int, n: int = 20000) -> list[Cell]:
         env = calibrated_env(sub)
         model = model_for(spec, load_profile(sub, spec), env, robots)
         hits, total = episode_race_probability(model, n)
+        double, _ = episode_race_probability(model, n, per_object=True)
         cells.append(Cell("model", "flawed", sub, hits, total, "episodes"))
+        cells.append(Cell("model" + PER_OBJECT, "flawed", sub, double, total, "episodes"))
         loc = model.sighting
         print(
             f"   {sub:<11} sighting {loc[0]:.0f} ± {loc[1]:.0f} ms, identification {model.detect[0]:g} ± "
-            f"{model.detect[1]:g} ms, path finding {model.path_finding[0]:g} ms: {100 * hits / total:.2f} % of episodes"
+            f"{model.detect[1]:g} ms, path finding {model.path_finding[0]:g} ms: two path finding at once in "
+            f"{100 * hits / total:.2f} % of episodes, two path finders for the object in {100 * double / total:.2f} %"
         )
     return cells
 
 
 def print_claims(cells: Sequence[Cell]) -> tuple[ClaimVerdict, ...]:
     """The paper's three claims with their verdicts and evidence; returns the verdicts."""
-    verdicts = judge(cells)
-    print("\n== the paper's claims, judged from every source above (swarmrt.lab.claims)")
+    verdicts = judge([c for c in cells if not c.source.endswith(PER_OBJECT)])
+    print("\n== the paper's claims, judged from every source above (swarmrt.lab.claims); an illegal meta-state")
+    print("   is the checker's: two robots path finding at the same instant")
     for line in render(verdicts):
         print(line)
     print(f"claims: {summary_line(verdicts)}")
+    per_object = [replace(c, source=c.source.removesuffix(PER_OBJECT)) for c in cells if c.source.endswith(PER_OBJECT)]
+    if per_object:
+        print("\n   the same flawed runs, read as the paper's sentence also allows (\"if two or more robots")
+        print('   simultaneously detect an object, the swarm enters an illegal meta-state"): two robots became path')
+        print("   finders for one object, at once or one after the other")
+        for line in render([v for v in judge(per_object) if v.claim in (1, 2)]):
+            print(f"   {line}")
     return verdicts

@@ -52,12 +52,14 @@ __all__ = [
     "Receipt",
     "Summary",
     "claim2_crossover_ms",
+    "double_finder",
     "episode_race_probability",
     "episodes",
     "lognormal_params",
     "pair_race_normal",
     "race_once",
     "summarise",
+    "transition_events",
 ]
 
 _NORMAL = NormalDist()
@@ -249,6 +251,29 @@ def episodes(
     return out
 
 
+def double_finder(ep: Episode) -> bool:
+    """Two robots became path finders for one object: a race, or a second finder after the first had sent.
+
+    The checker's invariant (``one-path-finder``) counts only the first, the instant two robots are
+    path finding together; the paper's wording ("if two or more robots simultaneously detect an
+    object, the swarm enters an illegal meta-state") also fits the second, where the swarm ends up
+    with two path finders -- and two paths -- for one object.
+    """
+    return ep.kind in ("illegal", "near-miss")
+
+
+def transition_events(records: Iterable[Mapping[str, Any]], wall0_ns: int) -> list[dict[str, Any]]:
+    """A node's transition records (with ``wall_ns``) as event-log transitions (``t`` in seconds from ``wall0_ns``)."""
+    return [
+        {
+            "kind": "transition",
+            "t": (int(r["wall_ns"]) - wall0_ns) / 1e9,
+            **{k: v for k, v in r.items() if k != "wall_ns"},
+        }
+        for r in records
+    ]
+
+
 def _overlap(spans: list[tuple[float, float]]) -> bool:
     """Do any two of the half-open intervals [start, end) overlap?"""
     spans = sorted(spans)
@@ -333,13 +358,14 @@ class RaceModel:
         return _draw(rng, *self.sighting)
 
 
-def race_once(model: RaceModel, rng: random.Random) -> bool:
+def race_once(model: RaceModel, rng: random.Random, per_object: bool = False) -> bool:
     """One Monte-Carlo episode: do two path finders' windows overlap?
 
     Every robot sights the object and identifies it; the first to detect computes a path; every
     robot that sighted the object before that path reached it identifies on, and if it detects it
     becomes a path finder too (the flawed design).  A race is any two path-finding windows
-    ``[T, T + PF)`` that overlap.
+    ``[T, T + PF)`` that overlap; ``per_object`` counts instead any second path finder for the
+    object, overlapping or not (:func:`double_finder`).
     """
     sights = [model.sight(rng) for _ in range(model.robots)]
     decided: list[tuple[float, float]] = []  # (T, L) of every robot that detects
@@ -356,13 +382,15 @@ def race_once(model: RaceModel, rng: random.Random) -> bool:
     for t, sight in decided[1:]:
         if sight < first + model.take_ms:
             spans.append((t, t + _draw(rng, *model.path_finding)))
-    return _overlap(spans)
+    return len(spans) > 1 if per_object else _overlap(spans)
 
 
-def episode_race_probability(model: RaceModel, n: int = 20000, seed: int = 1) -> tuple[int, int]:
+def episode_race_probability(
+    model: RaceModel, n: int = 20000, seed: int = 1, per_object: bool = False
+) -> tuple[int, int]:
     """(episodes with a race, episodes) over ``n`` Monte-Carlo episodes (:func:`race_once`), seeded."""
     rng = random.Random(f"race/{seed}")
-    hits = sum(race_once(model, rng) for _ in range(n))
+    hits = sum(race_once(model, rng, per_object) for _ in range(n))
     return hits, n
 
 
