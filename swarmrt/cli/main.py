@@ -224,7 +224,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     and the corrected design reaches none, in the model or in any run.
     """
     from swarmrt.lab.claims import Cell
-    from swarmrt.lab.paper_evidence import model_cells, print_claims, world_cells
+    from swarmrt.lab.paper_evidence import calibrated_cells, model_cells, print_claims, world_cells
 
     evidence: list[Cell] = []
     verified = _paper_verify(evidence) if not args.skip_verify else 0
@@ -236,6 +236,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         world_found = world_cells(args.world_trials, args.world_duration or 90.0, args.seed, args.robots)
         evidence.extend(world_found)
         world = int(any(c.design == "corrected" and c.hits for c in world_found))
+    evidence.extend(calibrated_cells(args.campaign, args.world_duration or 90.0, args.robots))
     evidence.extend(model_cells(args.robots))
     print_claims(evidence)
     if verified or ran or mission or world:

@@ -9,7 +9,7 @@ The paper (Results and Discussion) claims that
 Evidence comes from several *sources*, each a count of trials (runs or
 episodes) with an illegal meta-state per design x substrate: the race
 ``model`` (:mod:`swarmrt.lab.race`), the ``abstract`` environment in the
-simulator, ``live`` swarms of real processes (abstract environment), the
+simulator (as shipped, and ``calibrated`` from the world), ``live`` swarms of real processes (abstract environment), the
 pymunk ``world`` in the simulator (the mission itself) and ``world-live``
 swarms of real processes with a world server.  The checker's verdicts (the flawed design
 violates ``one-path-finder``; the corrected one is clean) are what the method
@@ -44,7 +44,15 @@ from swarmrt.lab.stats import wilson
 
 __all__ = ["CLAIMS", "Cell", "ClaimVerdict", "Verdict", "judge", "render", "summary_line"]
 
-SOURCES = ("checker", "model", "abstract", "live", "world", "world-live")  # from the method to the running robots
+SOURCES = (
+    "checker",
+    "model",
+    "abstract",
+    "calibrated",
+    "live",
+    "world",
+    "world-live",
+)  # from the method to the running robots
 SUBSTRATES = ("simulation", "physical")
 
 CLAIMS = {

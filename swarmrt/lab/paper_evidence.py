@@ -28,7 +28,15 @@ from swarmrt.lab.race import double_finder, episode_race_probability, episodes, 
 from swarmrt.lab.race_check import model_for
 from swarmrt.runtime.substrate import load_profile
 
-__all__ = ["PER_OBJECT", "design_of", "model_cells", "object_hit", "print_claims", "world_cells"]
+__all__ = [
+    "PER_OBJECT",
+    "calibrated_cells",
+    "design_of",
+    "model_cells",
+    "object_hit",
+    "print_claims",
+    "world_cells",
+]
 
 PER_OBJECT = "/object"  # a source's cells under the reading "two path finders for one object"
 
@@ -73,6 +81,39 @@ def world_cells(trials: int, duration: float, seed: int, robots: int) -> list[Ce
             if design_of(spec.name) == "flawed":
                 cells.append(Cell("world" + PER_OBJECT, "flawed", sub, objects, trials))
     print(f"   ({time.perf_counter() - t0:.0f} s; an interval this wide tells apart only large differences)")
+    return cells
+
+
+def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
+    """The abstract environment with the world's timing (no physics), both designs x both substrates."""
+    from swarmrt.runtime.calibration import calibrated_env
+    from swarmrt.sim.engine import Sim
+
+    try:
+        envs = {sub: calibrated_env(sub) for sub in SUBSTRATES}
+    except SpecError as e:
+        print(f"\n== the calibrated abstract environment: skipped ({e})")
+        return []
+    print("\n== how often, in the abstract environment calibrated from the world (sightings, detect share,")
+    print(f"   transport and object gaps as the world measured them): seeds 1..{trials}, {duration:g} s each")
+    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15}")
+    cells = []
+    for path in (PAPER_FLAWED, PAPER_CORRECTED):
+        spec = load_spec(path)
+        for sub in SUBSTRATES:
+            profile = load_profile(sub, spec)
+            hits = objects = 0
+            for s in range(1, trials + 1):
+                r = Sim(spec, profile, robots=robots, seed=s, env=envs[sub]).play(None, duration)
+                hits += r.summary.get("illegal_meta_states", 0) > 0
+                if design_of(spec.name) == "flawed":
+                    objects += any(double_finder(e) for e in episodes(r.events))
+            cell = Cell("calibrated", design_of(spec.name), sub, hits, trials)
+            _, lo, hi = cell.interval
+            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {f'{100 * lo:.0f}-{100 * hi:.0f} %':>15}")
+            cells.append(cell)
+            if design_of(spec.name) == "flawed":
+                cells.append(Cell("calibrated" + PER_OBJECT, "flawed", sub, objects, trials))
     return cells
 
 
