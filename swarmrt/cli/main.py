@@ -713,8 +713,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--world-trials",
         type=_count,
-        default=6,
-        help="seeds per design x substrate of the mission in the simulator's world (default 6; 0: skip)",
+        default=4,
+        help="seeds per design x substrate of the mission in the simulator's world (default 4; 0: skip)",
     )
     p.add_argument(
         "--world-duration",
