@@ -17,7 +17,7 @@ pymunk world, in the deterministic simulator (``Sim(world=True)``), per substrat
 
 It writes ``swarmrt/runtime/profiles/world_env.yaml`` (``--out`` to write
 elsewhere): per substrate the fitted ``locate``, ``transported``,
-``object_gap_ms`` and the detect / reject weights (mean and standard deviation, ms, as the environment's
+``object_gap_ms`` (mean and standard deviation, ms, as the environment's
 lognormals take them), what they were fitted from, the race counts, and where
 it all came from (this command, the seeds, the git commit).  Nothing is tuned:
 the numbers are the sample moments.
@@ -53,6 +53,14 @@ transitions:
   - {from: idle, event: locate, to: detection}
   - {from: detection, event: detect, to: found}
   - {from: detection, event: reject, to: idle}
+# identifying takes what Table I says, so a decoy seen on the way costs its real time
+timing:
+  simulation:
+    "detection->found": [0.07, 0.02]
+    "detection->idle": [129.04, 2.99]
+  physical:
+    "detection->found": [1588.60, 1390.80]
+    "detection->idle": [1698.10, 1414.00]
 """
 
 OUT = Path(__file__).resolve().parents[1] / "swarmrt" / "runtime" / "profiles" / "world_env.yaml"
@@ -200,8 +208,11 @@ def main(argv: list[str] | None = None) -> int:
         ids = found["identifications"]
         total = ids["detect"] + ids["reject"]
         calibrated: dict[str, Any] = {k: v for k, v in env.items() if v is not None}
-        if total:  # a sighting is the target or a decoy: the share of identifications that find the target
-            calibrated["weights"] = {k: round(ids[k] / total, 3) for k in ("detect", "reject")}
+        # The time to find is to the first sighting of the *target*: the decoys seen and rejected on the way are
+        # in it.  So in the calibrated abstract environment every sighting is the target (a reject there would
+        # drop the robot from this object, which a decoy does not do in the world).
+        calibrated["weights"] = {"detect": 1.0, "reject": 0.0}
+        found["identifications"]["target_share"] = round(ids["detect"] / total, 3) if total else None
         doc[sub] = {"env": calibrated, "search": found, "mission": run}
     cmd = " ".join(["python", "tools/calibrate_env.py", *(argv if argv is not None else sys.argv[1:])])
     doc["source"] = {
