@@ -192,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     flawed = load_spec(PAPER_FLAWED)
     searcher = parse_spec(SEARCH_SPEC, file="<search-only>")
     doc: dict[str, Any] = {}
+    commit = _commit()  # before the runs: the code they ran
     t0 = time.perf_counter()
     for sub in args.substrates.split(","):
         t = time.perf_counter()
@@ -218,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     doc["source"] = {
         "command": cmd,
         "seeds": f"1..{args.seeds}",
-        "commit": _commit(),
+        "commit": commit,
         "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d"),
         "wall_s": round(time.perf_counter() - t0),
     }
