@@ -94,12 +94,15 @@ def main() -> int:
                     "n": got.episodes,
                 }
             )
-            ax.errorbar([max(s, 1.0)], [est], yerr=[[est - lo], [hi - est]], fmt="o", color=c, capsize=3)
-    ax.plot([], [], "o", color="grey", label="simulator, first object, 95 % interval")
+            if got.illegal:
+                ax.errorbar([max(s, 1.0)], [est], yerr=[[est - lo], [hi - est]], fmt="o", color=c, capsize=3)
+            else:  # none seen: the interval's upper end, as a bound
+                ax.plot([max(s, 1.0)], [hi], "v", color=c)
+    ax.plot([], [], "o", color="grey", label="simulator, first object, 95 % interval (v: none seen, upper end)")
     x = claim2_crossover_ms(0.02, 31.16, 1390.8, 116.1)
     if x is not None:
         ax.axvline(x, color="grey", ls="--", lw=1)
-        ax.text(x * 1.1, 0.9, f"closed-form crossover\n{x:.0f} ms: above it\nphysical races more", fontsize=7)
+        ax.text(x * 1.1, 2e-3, f"closed-form crossover\n{x:.0f} ms: above it\nphysical races more", fontsize=7)
     try:
         for sub in ("simulation", "physical"):
             loc = calibrated_env(sub).duration_ms("locate")
@@ -116,9 +119,10 @@ def main() -> int:
     ax.set_xscale("log")
     ax.set_xlabel("spread of the robots' sightings (std of each robot's delay, ms; 0 drawn at 1)")
     ax.set_ylabel("share of objects")
-    ax.set_ylim(0, 1)
+    ax.set_yscale("log")
+    ax.set_ylim(5e-4, 1.2)
     ax.set_title("The flawed design's race against the sighting spread (Table I timing)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="lower left")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out)
     with args.out.with_suffix(".csv").open("w", newline="") as f:
