@@ -231,15 +231,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     print()
     ran = _paper_experiment(args, evidence)
     mission = _paper_mission(args, evidence) if args.world_duration > 0 else 0
-    world = 0
     if args.world_trials > 0:
-        world_found = world_cells(args.world_trials, args.world_duration or 90.0, args.seed, args.robots)
-        evidence.extend(world_found)
-        world = int(any(c.design == "corrected" and c.hits for c in world_found))
+        evidence.extend(world_cells(args.world_trials, args.world_duration or 90.0, args.seed, args.robots))
     evidence.extend(calibrated_cells(args.campaign, args.world_duration or 90.0, args.robots))
     evidence.extend(model_cells(args.robots))
     print_claims(evidence)
-    if verified or ran or mission or world:
+    dirty = any(c.design == "corrected" and c.source != "checker" and c.hits for c in evidence)  # any run at all
+    if verified or ran or mission or dirty:
         print("result: NOT what the method guarantees (see above)")
         return 1
     if args.skip_verify:
