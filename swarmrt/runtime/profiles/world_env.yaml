@@ -4,8 +4,8 @@
 simulation:
   env:
     locate:
-    - 7627.5
-    - 9028.5
+    - 7995.7
+    - 10099.9
     transported:
     - 24873.9
     - 9695.5
@@ -13,8 +13,8 @@ simulation:
     - 27717.1
     - 9724.2
     weights:
-      detect: 0.523
-      reject: 0.477
+      detect: 1.0
+      reject: 0.0
   search:
     robots_searching: 48
     not_found_within_s:
@@ -22,23 +22,24 @@ simulation:
       duration_s: 90.0
     time_to_find:
       n: 46
-      mean_ms: 7627.5
-      std_ms: 9028.5
-      median_ms: 2483.3
-      q1_ms: 816.7
-      q3_ms: 12241.7
+      mean_ms: 7995.7
+      std_ms: 10099.9
+      median_ms: 2383.3
+      q1_ms: 675.0
+      q3_ms: 11816.7
     difference_between_robots:
       n: 44
-      mean_ms: 10068.2
-      std_ms: 9105.0
-      median_ms: 8583.3
-      q1_ms: 1258.3
-      q3_ms: 15975.0
+      mean_ms: 10749.2
+      std_ms: 9956.8
+      median_ms: 9083.3
+      q1_ms: 1233.3
+      q3_ms: 18166.7
       same_camera_frame: 1
       pairs: 44
     identifications:
       detect: 46
-      reject: 42
+      reject: 44
+      target_share: 0.511
   mission:
     runs: 16
     runs_with_illegal: 2
@@ -84,8 +85,8 @@ simulation:
 physical:
   env:
     locate:
-    - 7627.5
-    - 9028.5
+    - 8692.0
+    - 9833.6
     transported:
     - 19402.4
     - 6579.4
@@ -93,8 +94,8 @@ physical:
     - 23033.3
     - 6355.8
     weights:
-      detect: 0.523
-      reject: 0.477
+      detect: 1.0
+      reject: 0.0
   search:
     robots_searching: 48
     not_found_within_s:
@@ -102,23 +103,24 @@ physical:
       duration_s: 90.0
     time_to_find:
       n: 46
-      mean_ms: 7627.5
-      std_ms: 9028.5
-      median_ms: 2483.3
-      q1_ms: 816.7
-      q3_ms: 12241.7
+      mean_ms: 8692.0
+      std_ms: 9833.6
+      median_ms: 4933.3
+      q1_ms: 1508.3
+      q3_ms: 13400.0
     difference_between_robots:
       n: 44
-      mean_ms: 10068.2
-      std_ms: 9105.0
-      median_ms: 8583.3
-      q1_ms: 1258.3
-      q3_ms: 15975.0
+      mean_ms: 10974.2
+      std_ms: 10237.6
+      median_ms: 8650.0
+      q1_ms: 2583.3
+      q3_ms: 16433.3
       same_camera_frame: 1
       pairs: 44
     identifications:
       detect: 46
       reject: 42
+      target_share: 0.523
   mission:
     runs: 16
     runs_with_illegal: 0
@@ -164,6 +166,6 @@ physical:
 source:
   command: python tools/calibrate_env.py --seeds 16 --duration 90 --search-duration 90
   seeds: 1..16
-  commit: 39d24d67f30ce65d5e508d6b2ba900d6caaa5509+dirty
+  commit: 30788f90961e3bff66262b62251c462f14ce0160
   date: '2026-12-22'
-  wall_s: 883
+  wall_s: 409
