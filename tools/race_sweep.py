@@ -104,16 +104,11 @@ def main() -> int:
         ax.axvline(x, color="grey", ls="--", lw=1)
         ax.text(x * 1.1, 2e-3, f"closed-form crossover\n{x:.0f} ms: above it\nphysical races more", fontsize=7)
     try:
-        for sub in ("simulation", "physical"):
-            loc = calibrated_env(sub).duration_ms("locate")
-            ax.axvline(loc[1], color=COLOURS[sub], ls="-.", lw=1)
-            ax.text(
-                loc[1] * 0.45,
-                0.55 if sub == "simulation" else 0.45,
-                f"world ({sub}):\nsightings ± {loc[1] / 1000:.1f} s",
-                fontsize=7,
-                color=COLOURS[sub],
-            )
+        spreads = {sub: calibrated_env(sub).duration_ms("locate")[1] for sub in ("simulation", "physical")}
+        for sub, sd in spreads.items():
+            ax.axvline(sd, color=COLOURS[sub], ls="-.", lw=1)
+        text = "\n".join(f"{sub}: ± {sd / 1000:.1f} s" for sub, sd in spreads.items())
+        ax.text(min(spreads.values()) * 0.9, 0.02, f"the world's sightings\n{text}", fontsize=7, ha="right")
     except SwarmError as e:  # no calibration file: the figure is still worth drawing
         print(f"no calibrated operating point: {e}")
     ax.set_xscale("log")
