@@ -32,9 +32,9 @@ def test_what_main_measured() -> None:
     verdicts = judge(MEASURED)
     assert [v.verdict for v in verdicts] == [Verdict.HOLDS, Verdict.FAILS, Verdict.HOLDS]
     one, two, three = verdicts
-    assert one.showing == ("checker", "abstract") and one.silent == ("world",)
+    assert one.showing == ("abstract",) and one.silent == ("world",) and one.predicting == ("checker",)
     assert two.contradicting == ("abstract",) and two.silent == ("world",)
-    assert three.showing == ("checker", "abstract")
+    assert three.showing == ("abstract",) and three.predicting == ("checker",)
 
 
 def test_claim_2_needs_intervals_that_do_not_overlap() -> None:
@@ -46,7 +46,14 @@ def test_claim_2_needs_intervals_that_do_not_overlap() -> None:
 def test_one_contradiction_outweighs_any_support() -> None:
     cs = [*cells("model", "flawed", (10, 1000), (300, 1000)), *cells("world", "flawed", (30, 100), (5, 100))]
     (two,) = [v for v in judge(cs) if v.claim == 2]
-    assert two.verdict is Verdict.FAILS and two.showing == ("model",) and two.contradicting == ("world",)
+    assert two.verdict is Verdict.FAILS and two.predicting == ("model",) and two.contradicting == ("world",)
+
+
+def test_a_prediction_alone_never_makes_a_claim_hold() -> None:
+    cs = [*cells("model", "flawed", (10, 1000), (300, 1000)), *cells("world", "flawed", (1, 40), (2, 40))]
+    verdicts = {v.claim: v for v in judge(cs)}
+    assert verdicts[2].verdict is Verdict.NOT_SHOWN and verdicts[2].predicting == ("model",)
+    assert judge(cells("checker", "flawed", (1, 1), (1, 1), "k"))[0].verdict is Verdict.NOT_SHOWN
 
 
 def test_zero_is_not_shown_for_claim_1_and_a_hit_refutes_claim_3() -> None:
@@ -70,14 +77,14 @@ def test_the_printed_lines() -> None:
     lines = render(judge(MEASURED))
     assert lines[0] == (
         "claim 1, the flawed design reaches illegal meta-states on both substrates: holds "
-        "(shown by: checker, abstract; not shown by: world)"
+        "(shown by: abstract; not shown by: world; predicted by: checker)"
     )
     assert lines[1] == (
-        "   checker   holds          "
+        "   checker    predicts holds         "
         "every interleaving, so every substrate's timing: an illegal meta-state is reachable"
     )
-    assert "   abstract  holds          simulation 86/200 runs (43.0 %, CI 36.3-49.9 %); physical 40/200" in lines[2]
-    assert lines[3].startswith("   world     not shown      simulation 4/60 runs (6.7 %, CI 2.6-15.9 %); physical 0/60")
+    assert "   abstract   measured holds         simulation 86/200 runs (43.0 %, CI 36.3-49.9 %); physical" in lines[2]
+    assert lines[3].startswith("   world      measured not shown     simulation 4/60 runs (6.7 %, CI 2.6-15.9 %); phys")
     two = next(i for i, line in enumerate(lines) if line.startswith("claim 2"))
     assert lines[two] == (
         "claim 2, it does so more often on the physical substrate than in simulation: does not hold "

@@ -705,7 +705,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--seed", type=int, default=15, help="seed of every run (default 15: the race shows 0.87 s into the run)"
     )
-    p.add_argument("--campaign", type=_count, default=40, help="seeds per design x substrate in the simulator (40)")
+    p.add_argument(
+        "--campaign",
+        type=_count,
+        default=100,
+        help="seeds per design x substrate in the simulator (100: enough to tell 40 %% from 15 %%)",
+    )
     p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
     p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
     p.add_argument(

@@ -27,9 +27,12 @@ hold`` or ``not shown``, by rules fixed here, before any number is seen:
 * claim 3 holds where the corrected design had no illegal trial on either
   substrate (with trials on both), does not hold where it had one.
 
-Overall, a claim does not hold if any source contradicts it; otherwise it holds
-if some source shows it, and the verdict names the sources that do and those
-that do not; otherwise it is not shown.  :func:`render` prints the lines that
+The claims are empirical, so only measurements decide them: the ``checker`` and
+the ``model`` are printed beside them as what was predicted, never as evidence
+that a claim holds.  Overall, a claim does not hold if any measurement
+contradicts it; otherwise it holds if some measurement shows it, and the
+verdict names the measurements that do and those that do not (and the
+predictions that agree); otherwise it is not shown.  :func:`render` prints the lines that
 ``swarmrt paper`` shows; the word "as in the paper" is only ever printed for a
 claim that holds.
 """
@@ -44,15 +47,8 @@ from swarmrt.lab.stats import wilson
 
 __all__ = ["CLAIMS", "Cell", "ClaimVerdict", "Verdict", "judge", "render", "summary_line"]
 
-SOURCES = (
-    "checker",
-    "model",
-    "abstract",
-    "calibrated",
-    "live",
-    "world",
-    "world-live",
-)  # from the method to the running robots
+SOURCES = ("checker", "model", "abstract", "calibrated", "live", "world", "world-live")  # from the method to the robots
+PREDICTIONS = ("checker", "model")  # what the method and the race model predict; the rest are measurements
 SUBSTRATES = ("simulation", "physical")
 
 CLAIMS = {
@@ -112,17 +108,26 @@ class ClaimVerdict:
     verdict: Verdict
     sources: tuple[SourceVerdict, ...]
 
+    def _measured(self, verdict: Verdict) -> tuple[str, ...]:
+        return tuple(s.source for s in self.sources if s.verdict is verdict and s.source not in PREDICTIONS)
+
     @property
     def showing(self) -> tuple[str, ...]:
-        return tuple(s.source for s in self.sources if s.verdict is Verdict.HOLDS)
+        """The measurements that show the claim."""
+        return self._measured(Verdict.HOLDS)
 
     @property
     def contradicting(self) -> tuple[str, ...]:
-        return tuple(s.source for s in self.sources if s.verdict is Verdict.FAILS)
+        return self._measured(Verdict.FAILS)
 
     @property
     def silent(self) -> tuple[str, ...]:
-        return tuple(s.source for s in self.sources if s.verdict is Verdict.NOT_SHOWN)
+        return self._measured(Verdict.NOT_SHOWN)
+
+    @property
+    def predicting(self) -> tuple[str, ...]:
+        """The predictions (checker, model) that agree with the claim."""
+        return tuple(s.source for s in self.sources if s.verdict is Verdict.HOLDS and s.source in PREDICTIONS)
 
 
 def _cells(cells: Sequence[Cell], source: str, design: str) -> dict[str, Cell]:
@@ -161,9 +166,10 @@ def judge(cells: Sequence[Cell]) -> tuple[ClaimVerdict, ...]:
             texts = [by["simulation"].text()] if source == "checker" else [by[s].text() for s in SUBSTRATES]
             evidence = "; ".join(texts)
             per.append(SourceVerdict(source, rule(by), evidence))
-        if any(s.verdict is Verdict.FAILS for s in per):
+        measured = [s for s in per if s.source not in PREDICTIONS]
+        if any(s.verdict is Verdict.FAILS for s in measured):
             overall = Verdict.FAILS
-        elif any(s.verdict is Verdict.HOLDS for s in per):
+        elif any(s.verdict is Verdict.HOLDS for s in measured):
             overall = Verdict.HOLDS
         else:
             overall = Verdict.NOT_SHOWN
@@ -179,15 +185,20 @@ def render(verdicts: Sequence[ClaimVerdict]) -> list[str]:
     """The lines ``swarmrt paper`` prints: each claim, its verdict, and one evidence line per source."""
     lines = []
     for v in verdicts:
-        head = f"claim {v.claim}, {v.text}: {v.verdict.value}"
+        notes = []
         if v.verdict is Verdict.HOLDS:
-            head += f" (shown by: {_names(v.showing)}"
-            head += f"; not shown by: {_names(v.silent)})" if v.silent else ")"
+            notes.append(f"shown by: {_names(v.showing)}")
+            if v.silent:
+                notes.append(f"not shown by: {_names(v.silent)}")
         elif v.verdict is Verdict.FAILS:
-            head += f" (contradicted by: {_names(v.contradicting)})"
-        lines.append(head)
+            notes.append(f"contradicted by: {_names(v.contradicting)}")
+        if v.predicting:
+            notes.append(f"predicted by: {_names(v.predicting)}")
+        head = f"claim {v.claim}, {v.text}: {v.verdict.value}"
+        lines.append(head + (f" ({'; '.join(notes)})" if notes else ""))
         for s in v.sources:
-            lines.append(f"   {s.source:<9} {s.verdict.value:<14} {s.evidence}")
+            kind = "predicts" if s.source in PREDICTIONS else "measured"
+            lines.append(f"   {s.source:<10} {kind:<8} {s.verdict.value:<13} {s.evidence}")
         if not v.sources:
             lines.append("   (no source measured both substrates)")
     return lines
