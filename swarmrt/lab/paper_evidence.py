@@ -94,8 +94,8 @@ def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
     except SpecError as e:
         print(f"\n== the calibrated abstract environment: skipped ({e})")
         return []
-    print("\n== how often, in the abstract environment calibrated from the world (sightings, detect share,")
-    print(f"   transport and object gaps as the world measured them): seeds 1..{trials}, {duration:g} s each")
+    print("\n== how often, in the abstract environment calibrated from the world (sightings, transport and")
+    print(f"   object gaps as the world measured them): seeds 1..{trials}, {duration:g} s each")
     print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15}")
     cells = []
     for path in (PAPER_FLAWED, PAPER_CORRECTED):
@@ -128,8 +128,8 @@ def model_cells(robots: int, n: int = 20000) -> list[Cell]:
         return []
     spec = load_spec(PAPER_FLAWED)
     print("\n== the race model (swarmrt.lab.race): one object, every robot searching; a race when a second robot")
-    print("   decides while the first computes its path; sightings, detect share and transport from the world")
-    print(f"   calibration ({source.get('command')}, commit {str(source.get('commit'))[:12]})")
+    print("   decides while the first computes its path; the sightings from the world calibration")
+    print(f"   ({source.get('command')}, commit {str(source.get('commit'))[:12]})")
     cells = []
     for sub in SUBSTRATES:
         env = calibrated_env(sub)
