@@ -69,7 +69,10 @@ def check_start_at(start_at_ns: int, now_ns: int) -> int:
 
 
 class Interrupted(BaseException):
-    """A stop signal that ends the process where it is (not an ``Exception``: no handler on the way keeps it)."""
+    """A stop signal that ends the process where it is (not an ``Exception``: no handler on the way keeps it).
+
+    ``signum`` is the signal received; the process exits with 128 + ``signum``.
+    """
 
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
@@ -77,6 +80,7 @@ class Interrupted(BaseException):
 
     @property
     def name(self) -> str:
+        """The signal's name (``SIGTERM``), for the line that says why the robot stopped."""
         return signal.Signals(self.signum).name
 
 
@@ -94,6 +98,7 @@ class StopSignals:
         return "starting" if self._stop is None else "running"
 
     def install(self) -> None:
+        """Take over the three signals; call it first, so that no phase of start-up is left unguarded."""
         for sig in SIGNALS:
             signal.signal(sig, self._on_signal)
 

@@ -59,6 +59,8 @@ CLAIMS = {
 
 
 class Verdict(Enum):
+    """What the evidence says of a claim, overall or from one source."""
+
     HOLDS = "holds"
     FAILS = "does not hold"
     NOT_SHOWN = "not shown"
@@ -71,7 +73,7 @@ class Cell:
     source: str
     design: str  # "flawed" or "corrected"
     substrate: str
-    hits: int
+    hits: int  # trials with an illegal meta-state
     n: int
     unit: str = "runs"  # what a trial is: "runs", "episodes", "k" (checker)
 
@@ -83,9 +85,11 @@ class Cell:
 
     @property
     def interval(self) -> tuple[float, float, float]:
+        """``(share, low, high)``: ``hits / n`` and its Wilson 95 % interval, which claim 2 compares."""
         return wilson(self.hits, self.n)
 
     def text(self) -> str:
+        """This cell as evidence: the count and its interval (for the checker, whether it is reachable at all)."""
         if self.source == "checker":
             found = "an illegal meta-state is reachable" if self.hits else "no illegal meta-state is reachable"
             return f"every interleaving, so every substrate's timing: {found}"
@@ -96,17 +100,21 @@ class Cell:
 
 @dataclass(frozen=True)
 class SourceVerdict:
-    source: str
-    verdict: Verdict
-    evidence: str
+    """What one source says of one claim."""
+
+    source: str  # one of SOURCES
+    verdict: Verdict  # by the claim's rule, applied to this source's cells
+    evidence: str  # its cells' counts and intervals, the line printed under the claim
 
 
 @dataclass(frozen=True)
 class ClaimVerdict:
-    claim: int
-    text: str
-    verdict: Verdict
-    sources: tuple[SourceVerdict, ...]
+    """One claim's overall verdict, from the measurements, and each source's verdict behind it."""
+
+    claim: int  # 1, 2 or 3: the key in CLAIMS
+    text: str  # the claim as the paper words it
+    verdict: Verdict  # overall: decided by the measurements only, never by the predictions
+    sources: tuple[SourceVerdict, ...]  # sources with data on both substrates, in SOURCES order (claim 2: no checker)
 
     def _measured(self, verdict: Verdict) -> tuple[str, ...]:
         return tuple(s.source for s in self.sources if s.verdict is verdict and s.source not in PREDICTIONS)
@@ -118,10 +126,12 @@ class ClaimVerdict:
 
     @property
     def contradicting(self) -> tuple[str, ...]:
+        """The measurements that contradict the claim; any one of them makes it not hold."""
         return self._measured(Verdict.FAILS)
 
     @property
     def silent(self) -> tuple[str, ...]:
+        """The measurements that neither show nor contradict the claim."""
         return self._measured(Verdict.NOT_SHOWN)
 
     @property

@@ -84,7 +84,7 @@ class Contender:
     """A robot that was identifying the object while the leader computed its path."""
 
     robot: int
-    located: float
+    located: float  # L: when it began identifying (sighted the object), seconds since the run started
     decided: float  # when its identification ended
     outcome: str  # "detect" or "reject" (or "open": still identifying when the run ended)
     margin_s: float  # decided - the leader's send: < 0 means inside the window (a race)
@@ -98,23 +98,27 @@ class Episode:
     located: float  # L of the leader
     decided: float  # T of the leader (entered the window state)
     sent: float | None  # the leader left the window state (sent its path); None if the run ended first
-    contenders: tuple[Contender, ...]
-    receipts: tuple[Receipt, ...]
+    contenders: tuple[Contender, ...]  # the robots identifying while the leader computed its path
+    receipts: tuple[Receipt, ...]  # one per other robot, once the path was sent (empty if it never was)
     kind: str  # "illegal", "near-miss" or "clean"
 
     @property
     def detection_s(self) -> float:
+        """The leader's identification time, ``D``."""
         return self.decided - self.located
 
     @property
     def window_s(self) -> float | None:
+        """The leader's path-finding time, ``PF``: the window a second decision races (None: never sent)."""
         return None if self.sent is None else self.sent - self.decided
 
     @property
     def racers(self) -> tuple[Contender, ...]:
+        """The contenders that decided ``detect`` inside the leader's window."""
         return tuple(c for c in self.contenders if c.outcome == "detect" and c.margin_s < 0)
 
     def as_dict(self) -> dict[str, Any]:
+        """This episode as plain data (contenders and receipts as dicts), for a JSON report."""
         return {
             "leader": self.leader,
             "located": self.located,
@@ -289,15 +293,16 @@ def _overlap(spans: list[tuple[float, float]]) -> bool:
 class Summary:
     """Episodes of many runs, counted."""
 
-    episodes: int
-    illegal: int
-    near_miss: int
+    episodes: int  # every episode, each one leader's decision
+    illegal: int  # episodes with two path-finding windows overlapping (the illegal meta-state)
+    near_miss: int  # episodes with a second path finder only after the leader had sent its path
     contended: int  # episodes with any contender (a second robot identifying during the window)
     sighting_gaps_s: tuple[float, ...] = field(default=())  # |L_j - L_leader| of every contender
     margins_s: tuple[float, ...] = field(default=())  # of every near miss
 
 
 def summarise(eps: Iterable[Episode]) -> Summary:
+    """Count episodes, of one run or many, by kind, and keep the sighting gaps and near-miss margins."""
     eps = list(eps)
     gaps = tuple(abs(c.located - e.located) for e in eps for c in e.contenders)
     margins = tuple(c.margin_s for e in eps for c in e.contenders if c.outcome == "detect" and c.margin_s >= 0)
@@ -343,16 +348,17 @@ class RaceModel:
     follows the path and takes no part.
     """
 
-    robots: int
+    robots: int  # how many robots search for the object
     sighting: tuple[float, float]
     detect: tuple[float, float]
-    path_finding: tuple[float, float]
+    path_finding: tuple[float, float]  # PF: the time from deciding to sending the path
     p_detect: float = 1.0
     reject: tuple[float, float] = (0.0, 0.0)
     take_ms: float = 0.0
     sighting_samples: tuple[float, ...] = ()
 
     def sight(self, rng: random.Random) -> float:
+        """One robot's sighting delay in ms: a measured one resampled if there are any, else a lognormal draw."""
         if self.sighting_samples:
             return rng.choice(self.sighting_samples)
         return _draw(rng, *self.sighting)

@@ -51,6 +51,7 @@ def model_for(spec: Spec, profile: Profile, env: EnvModel, robots: int | None = 
 
 
 def with_sighting(env: EnvModel, mean_ms: float, std_ms: float) -> EnvModel:
+    """``env`` with its sighting (``locate``) delay replaced, so a sweep can vary the robots' sighting spread."""
     return replace(env, events={**env.events, "locate": (mean_ms, std_ms)})
 
 
@@ -93,19 +94,21 @@ def measure(
 class Point:
     """One grid point: what the simulator counted, what the model predicts."""
 
-    substrate: str
-    sighting_std_ms: float
-    detect_std_ms: float
-    episodes: int
-    illegal: int
-    model_p: float
+    substrate: str  # the profile's substrate
+    sighting_std_ms: float  # the spread of the robots' sighting delays
+    detect_std_ms: float  # the spread of the flawed design's identification time
+    episodes: int  # episodes the simulator counted
+    illegal: int  # of them, those with two path finders' windows overlapping
+    model_p: float  # the model's probability that an episode is illegal
 
     @property
     def sim_p(self) -> float:
+        """The simulator's share of illegal episodes (0 without episodes), to set beside ``model_p``."""
         return self.illegal / self.episodes if self.episodes else 0.0
 
     @property
     def sim_ci(self) -> tuple[float, float]:
+        """The Wilson 95 % interval of ``sim_p``: where the model's prediction should fall."""
         _, lo, hi = wilson(self.illegal, self.episodes)
         return lo, hi
 
