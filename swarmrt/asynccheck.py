@@ -182,6 +182,8 @@ def describe_step(step: AsyncStep) -> str:
         return d.label
     if step.kind == "path":
         return "sends its path"
+    if step.kind == "release":
+        return "releases its round"
     if step.kind == "send" and isinstance(d, Transition):
         return f"{d.label}!" + (f" to {step.other}" if step.other >= 0 else "")
     if step.kind in ("deliver", "dup"):

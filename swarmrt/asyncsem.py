@@ -10,7 +10,7 @@ in force, the fault budgets used, and a ghost record of each round's master.
 Nondeterministic choices, one step each:
 
 * a robot fires an internal event, sends on a plain channel, or (as master)
-  sends its path;
+  sends its path, or releases the round it holds (held rounds);
 * a message is delivered: the oldest of a link, or any with ``reorder``; with
   ``dup`` a copy may stay behind; with ``loss`` any message may vanish;
 * a timer of a robot expires (timers may expire at any time: the core ignores
@@ -307,7 +307,8 @@ INPUTS_CACHED = 200_000  # (core, input) pairs whose outcome is kept (likewise)
 
 
 class AsyncStep(NamedTuple):
-    kind: str  # event, send, path, deliver, dup, lose, timeout, crash, restart, partition, heal, suspect, trust, faults
+    kind: str  # event, send, path, release, deliver, dup, lose, timeout, crash, restart, partition, heal, suspect,
+    # trust, faults
     robot: int  # the actor (-1 for the network)
     other: int = -1  # the sender of a delivered message, the receiver of a unicast send
     detail: Hashable = None  # the transition, the message, the timer, the partition mask
@@ -641,6 +642,9 @@ class AsyncSystem:
         if ex.can_send_path(slot):
             robot, eff = ex.path_ready(slot, i)
             yield self._commit(g, AsyncStep("path", i), i, robot, eff)
+        if ex.can_release(slot):
+            robot, eff = ex.release(slot)
+            yield self._commit(g, AsyncStep("release", i), i, robot, eff)
         for t in ex.plain_sends(slot):
             targets: Sequence[int | None] = (
                 [None] if self.spec.channels[t.label].value == "broadcast" else [j for j in range(k) if j != i]

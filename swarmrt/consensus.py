@@ -67,6 +67,33 @@ robot that forgot its promises could promise twice and elect two masters; the
 Followers take the path only from the master's ``PATH`` (or from a peer's
 ``STATUS`` relaying it), so every follower follows its round's master.
 
+Held rounds (``hold``: a critical section)
+------------------------------------------
+When what the master wins is held for a while (a dock it charges at: the states
+after the decision are still ones the invariant counts), a round that ended with
+the ``PATH`` would let a robot that never heard of it, or restarted and forgot
+it, start the next round and win it while the first master still holds.  With
+``hold`` the round lasts until its master releases it::
+
+    MASTER ── path_ready: PATH to all ──▶ HOLDING ── release: STATUS to all ──▶ round + 1, IDLE
+    WAITING ── PATH from the master ──▶ FOLLOWING ── the release (or any STATUS of a later round) ──▶ round + 1
+
+The master's record says it holds (it led the round it is in: ``led == round``);
+the release is a ``STATUS`` to all (the round complete, its master and path), and
+every robot that misses it learns it by asking, as for any completed round.  A
+follower's record keeps the round's promises until the release.  No robot leaves
+a round before its master released it (a completion starts at the master, a
+``STATUS`` relays one, and traffic of a later round comes from a robot that
+completed it), so within a round Paxos elects one master and across rounds the
+next is elected only once the holder let go: at most one holder at any time.  A
+robot that restarts starts again in its FSM's initial state with its record: a
+holder is then out of what it held and releases the round at once (record first,
+then the ``STATUS``); any other robot resynchronises from a majority, and learns
+that the round is held (its master, from a majority's ``STATUS``; the path, from
+the holder, who answers a ``RESYNC`` of its round with its ``PATH``) before a
+trigger of its can decide anything: a claim in a held round can only elect the
+holder again (the promises of that round are durable), and the claimant follows.
+
 Why it is live
 --------------
 Messages are retransmitted on timer expiry until answered (a retransmitted
@@ -144,6 +171,8 @@ class Phase(enum.IntEnum):
     PROPOSING = 3  # candidate, phase 2
     MASTER = 4  # decided master: computing the path
     RESYNCING = 5  # restarted: asking the swarm where it is
+    HOLDING = 6  # held rounds: the master sent its path and still holds the round, until it releases it
+    FOLLOWING = 7  # held rounds: a follower has the master's path and waits for the release
 
 
 class Role(enum.IntEnum):
@@ -151,6 +180,7 @@ class Role(enum.IntEnum):
     FOLLOWER = 2  # this robot follows ``master``'s path (``path`` set)
     LOST = 3  # this candidate will not be master: wait for the path
     JOINED = 4  # a round is running: a robot that is free should wait for its path
+    RELEASED = 5  # held rounds: the master released the round (it is complete here)
 
 
 class Timer(enum.IntEnum):
@@ -265,31 +295,42 @@ class Core:
     last: tuple[int, int, Hashable] | None = None  # (round, master, path) of the last completed round
     heard: frozenset[int] = frozenset()  # RESYNCING: who answered
     variant: Variant = field(default=Variant.CORRECT, compare=False)
+    hold: bool = field(default=False, compare=False)  # held rounds: a round lasts until its master releases it
 
     # ------------------------------------------------------------------ inputs
 
     @staticmethod
     def restart(
-        me: int, k: int, durable: Durable, variant: Variant = Variant.CORRECT
+        me: int, k: int, durable: Durable, variant: Variant = Variant.CORRECT, hold: bool = False
     ) -> tuple[Core, tuple[Effect, ...]]:
-        """The robot came back: keep the durable record, ask the swarm where it is."""
+        """The robot came back: keep the durable record, ask the swarm where it is.
+
+        With held rounds a master that still held its round (its record says it led the
+        round it is in) restarts in its FSM's initial state, out of what it held: it
+        releases the round first, in its record and to every robot.
+        """
         kept = (
             Durable(round=durable.round, led=durable.led, path=durable.path) if variant is Variant.AMNESIA else durable
         )
+        effects: tuple[Effect, ...] = ()
+        if hold and kept.led >= 0 and kept.led == kept.round:
+            kept = Durable(round=kept.led + 1, led=kept.led, path=kept.path)
+            release = Msg(Kind.STATUS, me, -1, kept.round, last_round=kept.led, last_master=me, path=kept.path)
+            effects = (Persist(kept), Send(release))
         # A master that sent round ``led``'s path has completed that round: resume after it, with its
         # path at hand for whoever still waits on it (the PATH it sent may never have arrived).
         start = max(kept.round, kept.led + 1)
         last = (kept.led, me, kept.path) if kept.led >= 0 and kept.led == start - 1 else None
-        core = Core(me=me, k=k, durable=kept, round=start, phase=Phase.RESYNCING, last=last, variant=variant)
+        core = Core(me=me, k=k, durable=kept, round=start, phase=Phase.RESYNCING, last=last, variant=variant, hold=hold)
         if kept.round == start and kept.promised is not None and _owner(kept.promised, start, k) == me:
             # We were a candidate and our ballot is the highest we know: others may defer to it and
             # wait on us, so stand again once resynchronised (unless the round turns out to be over).
             core = replace(core, candidate=True)
-        return core, (Send(Msg(Kind.RESYNC, me, -1, core.round, restarted=True)), SetTimer(Timer.RESYNC))
+        return core, (*effects, Send(Msg(Kind.RESYNC, me, -1, core.round, restarted=True)), SetTimer(Timer.RESYNC))
 
     def trigger(self) -> tuple[Core, tuple[Effect, ...]]:
         """This robot wants to find the path of the current round."""
-        if self.candidate or self.phase in (Phase.MASTER,):
+        if self.candidate or self.phase in (Phase.MASTER, Phase.HOLDING):
             return self, ()
         if self.phase is Phase.RESYNCING:
             return replace(self, candidate=True), ()
@@ -323,7 +364,7 @@ class Core:
                 if j != self.me and j not in self.votes
             )
             return self, (*sends, SetTimer(Timer.RETRY))
-        if timer is Timer.WAIT and self.phase is Phase.WAITING:
+        if timer is Timer.WAIT and self.phase in (Phase.WAITING, Phase.FOLLOWING):
             lookup = Msg(Kind.RESYNC, self.me, -1, self.round, master=self.master)  # tell what we know, too
             return self, (Send(lookup), SetTimer(Timer.WAIT))
         if timer is Timer.RESYNC and self.phase is Phase.RESYNCING:
@@ -340,13 +381,35 @@ class Core:
         return replace(self, down=self.down - {peer}), ()
 
     def path_ready(self, path: Hashable) -> tuple[Core, tuple[Effect, ...]]:
-        """The master computed its path: send it, and the round is complete here."""
+        """The master computed its path: send it, and the round is complete here.
+
+        With held rounds the round goes on: the master holds it (its record says it led
+        it, in the round it is in) until :meth:`release`.
+        """
         if self.phase is not Phase.MASTER:
             return self, ()
+        if self.hold:
+            durable = replace(self._durable_round(), led=self.round, path=path)
+            holding = replace(self, durable=durable, phase=Phase.HOLDING)
+            return holding, (Persist(durable), Send(Msg(Kind.PATH, self.me, -1, self.round, master=self.me, path=path)))
         # the next round's record, fresh, as a follower's (:meth:`_followed`): this round is over
         durable = Durable(round=self.round + 1, led=self.round, path=path)
         done = self._complete(self.me, path, durable)
         return done, (Persist(durable), Send(Msg(Kind.PATH, self.me, -1, self.round, master=self.me, path=path)))
+
+    def release(self) -> tuple[Core, tuple[Effect, ...]]:
+        """Held rounds: the master leaves what it held; the round is complete here, and it tells every robot.
+
+        The release is a ``STATUS`` to all: the round, complete, its master and path.  A
+        robot that misses it learns it by asking (``RESYNC``), as for any completed round.
+        """
+        if self.phase is not Phase.HOLDING:
+            return self, ()
+        path = self.durable.path
+        durable = Durable(round=self.round + 1, led=self.round, path=path)
+        done = self._complete(self.me, path, durable)
+        release = Msg(Kind.STATUS, self.me, -1, done.round, last_round=self.round, last_master=self.me, path=path)
+        return done, (Persist(durable), Send(release))
 
     # ------------------------------------------------------------------ queries
 
@@ -373,11 +436,11 @@ class Core:
         if self.phase is Phase.RESYNCING:
             return False
         if msg.kind is Kind.DECIDE:
-            return self.master >= 0 or self.phase is Phase.MASTER
+            return self.master >= 0 or self.phase in (Phase.MASTER, Phase.HOLDING)
         if msg.kind is Kind.PATH:
-            return msg.src != msg.master or self.phase is Phase.MASTER
+            return msg.src != msg.master or self.phase in (Phase.MASTER, Phase.HOLDING, Phase.FOLLOWING)
         # ACK, ACCEPTED, NACK answer one of our ballots
-        if self.phase is Phase.MASTER:
+        if self.phase in (Phase.MASTER, Phase.HOLDING):
             return True  # the round is ours: no ballot of it matters again
         if self.phase is Phase.WAITING:
             # Every ballot we had in this round is at most our promise (it was promised when
@@ -399,7 +462,14 @@ class Core:
     @property
     def in_round(self) -> bool:
         """A round is running here and this robot has not finished it."""
-        return self.phase in (Phase.WAITING, Phase.PREPARING, Phase.PROPOSING, Phase.MASTER)
+        return self.phase in (
+            Phase.WAITING,
+            Phase.PREPARING,
+            Phase.PROPOSING,
+            Phase.MASTER,
+            Phase.HOLDING,
+            Phase.FOLLOWING,
+        )
 
     def queue(self) -> tuple[int, ...]:
         return queue(self.round, self.k)
@@ -579,13 +649,20 @@ class Core:
         return core, tuple(effects)
 
     def _on_decide(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.master >= 0 or self.phase is Phase.MASTER:
+        if self.master >= 0 or self.phase in (Phase.MASTER, Phase.HOLDING):
             return self, ()
         return self._decided(msg.master, announce=False)
 
     def _on_path(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if msg.src != msg.master or self.phase is Phase.MASTER:
+        if msg.src != msg.master or self.phase in (Phase.MASTER, Phase.HOLDING, Phase.FOLLOWING):
             return self, ()
+        if self.hold:  # the round goes on until its master releases it
+            core = self._standing_down(phase=Phase.FOLLOWING, master=msg.master, waiting_on=msg.master)
+            return core, (
+                SetTimer(Timer.RETRY, on=False),
+                SetTimer(Timer.WAIT),
+                Decision(Role.FOLLOWER, self.round, msg.master, msg.path),
+            )
         return self._follow(msg.master, msg.path)
 
     def _followed(self) -> Durable:
@@ -599,13 +676,15 @@ class Core:
         return Durable(round=self.round + 1, led=self.durable.led, path=self.durable.path)
 
     def _follow(self, master: int, path: Hashable) -> tuple[Core, tuple[Effect, ...]]:
+        """The round is complete here as a follower's (with held rounds: released by its master)."""
         durable = self._followed()
         done = self._complete(master, path, durable)
+        role = Role.RELEASED if self.hold else Role.FOLLOWER
         return done, (
             Persist(durable),
             SetTimer(Timer.RETRY, on=False),
             SetTimer(Timer.WAIT, on=False),
-            Decision(Role.FOLLOWER, self.round, master, path),
+            Decision(role, self.round, master, path),
         )
 
     def _complete(self, master: int, path: Hashable, durable: Durable) -> Core:
@@ -617,6 +696,7 @@ class Core:
             down=self.down,
             last=(self.round, master, path),
             variant=self.variant,
+            hold=self.hold,
         )
 
     def _status(self, to: int) -> Msg:
@@ -633,14 +713,14 @@ class Core:
         )
 
     def _on_status(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase is Phase.MASTER:
+        if self.phase in (Phase.MASTER, Phase.HOLDING):
             return self, ()
         core: Core = self
         effects: list[Effect] = []
         resyncing = core.phase is Phase.RESYNCING
         if msg.last_round >= core.round and msg.last_master >= 0:
             # the swarm completed our round, or a later one, without us: that outcome is ours
-            if core.phase in (Phase.WAITING, Phase.PREPARING, Phase.PROPOSING):
+            if core.phase in (Phase.WAITING, Phase.PREPARING, Phase.PROPOSING, Phase.FOLLOWING):
                 core, more = replace(core, round=msg.last_round)._follow(msg.last_master, msg.path)
                 effects.extend(more)
             else:
@@ -718,8 +798,12 @@ class Core:
         core: Core = self
         effects: tuple[Effect, ...] = ()
         learn = msg.round == self.round and msg.master >= 0 and self.master < 0 and not msg.restarted
-        if learn and self.phase not in (Phase.RESYNCING, Phase.MASTER):
+        if learn and self.phase not in (Phase.RESYNCING, Phase.MASTER, Phase.HOLDING):
             core, effects = self._decided(msg.master, announce=False)
+        if core.phase is Phase.HOLDING and msg.round == core.round:
+            # a robot of our held round asks: it may have missed the path, which only we may give
+            path = Msg(Kind.PATH, core.me, msg.src, core.round, master=core.me, path=core.durable.path)
+            effects = (*effects, Send(path))
         if msg.restarted or core.round > msg.round or (core.round == msg.round and core.master >= 0):
             return core, (*effects, Send(core._status(msg.src)))
         return core, effects
@@ -732,10 +816,13 @@ class Core:
 
     def _behind(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
         """Traffic of a later round: our round completed without us.  Catch up, then handle it."""
-        if self.phase is Phase.MASTER:
+        if self.phase in (Phase.MASTER, Phase.HOLDING):
             return self, ()
+        first: tuple[Effect, ...] = ()
+        if self.phase is Phase.FOLLOWING:  # a later round: ours was released
+            first = (Decision(Role.RELEASED, self.round, self.master),)
         core, more = self._moved_on(msg.round).receive(msg)
-        return core, (SetTimer(Timer.RETRY, on=False), *more)
+        return core, (SetTimer(Timer.RETRY, on=False), *first, *more)
 
 
 def _owner(ballot: Ballot, round_: int, k: int) -> int:

@@ -15,6 +15,18 @@ How the FSM and the consensus core meet (the spec's ``consensus:`` block):
 * a master in the winner state sends its path with :meth:`Executor.path_ready`;
 * a robot that enters a join state while the core waits in a round joins it.
 
+With a ``release`` channel in the block (held rounds: the winner's successor states
+are still ones the invariant counts) the round lasts until the master releases it:
+
+* a master that holds the round and stands where the FSM sends on ``release``
+  releases it with :meth:`Executor.release` (the core's :meth:`Core.release`), along
+  that send;
+* the core's ``RELEASED`` moves a follower along its ``receive`` of the path (if it
+  never got it) and then along its ``receive`` of ``release``.
+
+The release channel is the consensus's, as the sync and the path are: no plain
+message travels on it, so no stale one can free a robot of a later round.
+
 Transitions on channels the block does not own are plain messages: a send puts
 one message per receiver in flight, a receive consumes one.
 """
@@ -67,7 +79,10 @@ class Executor:
         self.idx = {s: i for i, s in enumerate(spec.states)}
         cons = spec.consensus
         self.cons = cons
-        owned = {cons.sync, cons.path} if cons else set()
+        owned = {cons.sync, cons.path, *((cons.release,) if cons.release else ())} if cons else set()
+        self.hold = bool(cons and cons.release)
+        self.release_sends: dict[int, Transition] = {}  # state -> its send of the release (the first)
+        self.release_receives: dict[int, Transition] = {}  # state -> its receive of the release (the first)
         self.owned = owned
         self.events: list[list[Transition]] = [[] for _ in spec.states]
         self.sends: list[list[Transition]] = [[] for _ in spec.states]
@@ -77,6 +92,9 @@ class Executor:
             if t.action is Action.EVENT:
                 self.events[s].append(t)
             elif t.label in owned:
+                if cons and t.label == cons.release:
+                    table = self.release_sends if t.action is Action.SEND else self.release_receives
+                    table.setdefault(s, t)
                 continue
             elif t.action is Action.SEND:
                 self.sends[s].append(t)
@@ -93,13 +111,13 @@ class Executor:
     # ------------------------------------------------------------------ life cycle
 
     def start(self, me: int) -> Robot:
-        core = Core(me=me, k=self.k, variant=self.variant) if self.cons else None
+        core = Core(me=me, k=self.k, variant=self.variant, hold=self.hold) if self.cons else None
         return Robot(self.idx[self.spec.initial], core)
 
     def restart(self, me: int, durable: Durable) -> Out:
         if not self.cons:
             return Robot(self.idx[self.spec.initial], None), ()
-        core, effects = Core.restart(me, self.k, durable, self.variant)
+        core, effects = Core.restart(me, self.k, durable, self.variant, self.hold)
         return Robot(self.idx[self.spec.initial], core), effects
 
     # ------------------------------------------------------------------ what a robot can do by itself
@@ -109,6 +127,13 @@ class Executor:
 
     def can_send_path(self, robot: Robot) -> bool:
         return bool(self.cons and robot.state == self.winner and robot.core and robot.core.phase is Phase.MASTER)
+
+    def can_release(self, robot: Robot) -> bool:
+        """The master holds its round and stands where the FSM sends the release."""
+        return bool(robot.state in self.release_sends and robot.core and robot.core.phase is Phase.HOLDING)
+
+    def release_send(self, robot: Robot) -> Transition:
+        return self.release_sends[robot.state]
 
     def plain_sends(self, robot: Robot) -> list[Transition]:
         return self.sends[robot.state]
@@ -154,6 +179,15 @@ class Executor:
         moved = Moved(self.cons.winner, self.spec.states[self.leads_to], f"{self.cons.path}!", round_)
         robot, more = self._apply(Robot(self.leads_to, core), out)
         return robot, (moved, *more)
+
+    def release(self, robot: Robot) -> Out:
+        """Held rounds: the master leaves what it held and tells every robot, along the FSM's send of the release."""
+        assert self.cons and robot.core and self.can_release(robot)
+        t = self.release_sends[robot.state]
+        round_ = robot.core.round
+        core, out = robot.core.release()
+        robot, more = self._apply(Robot(self.idx[t.dst], core), out)
+        return robot, (Moved(t.src, t.dst, f"{t.label}!", round_), *more)
 
     def deliver(self, robot: Robot, msg: Msg) -> Out:
         """A consensus message arrived."""
@@ -219,6 +253,14 @@ class Executor:
                 moves.append(m)
             if robot.state == self.follower:
                 robot, m = self._move(robot, self.follows_to, f"{path}?", d.round)
+                moves.append(m)
+        elif d.role is Role.RELEASED:
+            if robot.state == self.follower:  # the path never came: the release says where it led
+                robot, m = self._move(robot, self.follows_to, f"{path}?", d.round)
+                moves.append(m)
+            t = self.release_receives.get(robot.state)
+            if t is not None:
+                robot, m = self._move(robot, self.idx[t.dst], f"{t.label}?", d.round)
                 moves.append(m)
         return robot, moves
 

@@ -535,6 +535,9 @@ class RobotNode:
         if self.ex.can_send_path(robot):
             t = self._winner_send()
             self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._path_ready(gen))
+        if self.ex.can_release(robot):
+            t = self.ex.release_send(robot)
+            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._release(gen))
         sends = self.ex.plain_sends(robot)
         if sends:  # one send at a time
             send = sends[0]
@@ -584,6 +587,11 @@ class RobotNode:
         assert self.robot.core is not None
         path = self.env.path_for(self.robot.core.round, self.me)
         self._step(self.ex.path_ready(self.robot, path), master=self.me, path=path)
+
+    def _release(self, gen: int) -> None:
+        if self.stopped or gen != self.gen or not self.ex.can_release(self.robot):
+            return
+        self._step(self.ex.release(self.robot), master=self.me)
 
     def _send_plain(self, gen: int, t: Transition) -> None:
         if self.stopped or gen != self.gen:

@@ -414,6 +414,8 @@ def _rewrite(spec: Spec, report: TriggerReport) -> tuple[Spec, tuple[str, ...]]:
             f"{spec.source}: no state receives on {path!r}, so there is nowhere a follower could go "
             "once the winner's message arrives"
         )
+    release, hold_notes = _release(spec, report, winner, sends[0].dst, joins)
+    notes += hold_notes
     consensus = _fresh("consensus", spec.states)
     follower = _fresh(f"awaiting_{path}", [*spec.states, consensus])
     sync = _fresh("sync", [*spec.channels, *spec.events])
@@ -455,7 +457,7 @@ def _rewrite(spec: Spec, report: TriggerReport) -> tuple[Spec, tuple[str, ...]]:
     timing, timing_notes = _retime(spec, replaced)
     notes += timing_notes
     block = ConsensusBlock(
-        trigger=report.event, state=consensus, sync=sync, winner=winner, follower=follower, path=path
+        trigger=report.event, state=consensus, sync=sync, winner=winner, follower=follower, path=path, release=release
     )
     fixed = dataclasses.replace(
         spec,
@@ -468,6 +470,93 @@ def _rewrite(spec: Spec, report: TriggerReport) -> tuple[Spec, tuple[str, ...]]:
         source=f"<repair of {spec.source}>",
     )
     return fixed, tuple(notes)
+
+
+def _release(
+    spec: Spec, report: TriggerReport, winner: str, leads_to: str, joins: Sequence[Transition]
+) -> tuple[str, list[str]]:
+    """The channel that ends a held round ("" when the round ends with the path), and notes.
+
+    When the winner's message on the path leads it to a state the broken invariant
+    still counts, the illegal states extend past the decision: the winner holds
+    something (a dock, a role) for a while, and a round that ended with the path would
+    let a robot that forgot it, or never heard it, decide again while the winner still
+    holds it.  The round must then last until the winner leaves: its release is the
+    message it sends on its way out that the followers wait for, where the path led
+    them.  Repair refuses where that message cannot be found, or does not end the stay.
+    """
+    inv = next(i for i in spec.invariants if i.name == report.invariant)
+    of = set(inv.of)
+    if leads_to not in of:
+        return "", []
+    where = (
+        f"{spec.source}: after the decision the winner goes from {winner!r} to {leads_to!r}, still in {_states(inv.of)}"
+    )
+    path = joins[0].label
+    waits = {t.dst for t in joins}
+    # Where the winner may go, by its own moves, until it sends what the followers wait for.
+    candidates = [
+        c
+        for c in spec.channels
+        if c != path and any(t.action is Action.RECEIVE and t.label == c and t.src in waits for t in spec.transitions)
+    ]
+    stay: set[str] = set()
+    todo = [leads_to]
+    ends: list[Transition] = []
+    while todo:
+        s = todo.pop()
+        if s in stay:
+            continue
+        stay.add(s)
+        for t in spec.outgoing(s):
+            if t.action is Action.SEND and t.label in candidates:
+                ends.append(t)
+            else:
+                todo.append(t.dst)
+    if not ends:
+        followers = _states(sorted(waits))
+        raise RepairError(
+            f"{where}: consensus must hold until the winner leaves them, but the winner sends nothing on the way "
+            f"that the followers wait for in {followers}; a release message the others must see is needed "
+            "(e.g. a broadcast the winner sends when it leaves, received where the path led the followers)"
+        )
+    channels = list(dict.fromkeys(t.label for t in ends))
+    if len(channels) > 1:
+        raise RepairError(
+            f"{where}: the winner may leave by sending on {', '.join(repr(c) for c in channels)}; a held round "
+            "needs one release channel"
+        )
+    release = channels[0]
+    if spec.channels[release] is not ChannelKind.BROADCAST:
+        raise RepairError(
+            f"{where}: the winner leaves by sending on the unicast channel {release!r}; every follower must see "
+            f"the release, so {release!r} must be broadcast"
+        )
+    triggers = {t.src for t in report.transitions}
+    joined = {t.src for t in joins}
+    again = sorted(stay & (triggers | joined | {winner}))
+    if again:
+        raise RepairError(
+            f"{where}: before it sends {release!r} the winner can reach {_states(again)}, where it could claim "
+            "or join a round again while it still holds this one"
+        )
+    inside = sorted({t.dst for t in ends if t.dst in of})
+    if inside:
+        raise RepairError(
+            f"{where}: its send of {release!r} leads to {_states(inside)}, still in {_states(inv.of)}: the release "
+            "would not end the stay"
+        )
+    others = sorted({t.src for t in spec.transitions if t.label == release and t.action is Action.SEND} - stay)
+    if others:
+        raise RepairError(
+            f"{where}: {release!r} is also sent from {_states(others)}, outside the winner's stay; the release "
+            "channel must be the winner's alone"
+        )
+    note = (
+        f"the winner's {path} leads to {leads_to}, still in {_states(inv.of)}: the round is held until the winner "
+        f"sends {release} ({', '.join(f'{t.src} -> {t.dst}' for t in ends)}), the release every follower waits for"
+    )
+    return release, [note]
 
 
 def _retime(
@@ -562,6 +651,7 @@ def _reload(spec: Spec) -> Spec:
 # --------------------------------------------------------------------------- writing YAML
 
 _CONSENSUS_KEYS = ("trigger", "state", "sync", "winner", "follower", "path")
+_CONSENSUS_OPTIONAL = ("release",)
 _PLAIN = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
 
 
@@ -611,10 +701,16 @@ def _reading(spec: Spec, t: Transition, events: Mapping[str, str], channels: Map
             return f"{prefix} : joins the round as a follower"
     if cons and t.label == cons.path:
         what = cons.path.replace("_", " ")
+        if t.action is Action.SEND and t.src == cons.winner and cons.release:
+            return f"{prefix} : the leader sends the {what} and holds the round until it sends {cons.release}"
         if t.action is Action.SEND and t.src == cons.winner:
             return f"{prefix} : the leader sends the {what}; the queue's head moves on"
         if t.action is Action.RECEIVE and t.src == cons.follower:
             return f"{prefix} : the leader's {what} arrives"
+    if cons and t.label == cons.release:
+        if t.action is Action.SEND:
+            return f"{prefix} : the leader releases the round; every other robot receives"
+        return f"{prefix} : the leader's release arrives"
     if t.action is Action.SEND:
         return f"{prefix} : {'every other robot receives' if broadcast else 'exactly one robot receives'}"
     return f"{prefix} : {'from a broadcast' if broadcast else 'from one sender'}"
@@ -657,7 +753,21 @@ def to_yaml(spec: Spec) -> str:
             "# Consensus on the circular priority queue (Alg. 2): a robot that fires the trigger is a",
             "# candidate; the head of the queue syncs and becomes the winner, every other robot follows",
             "# and waits for the winner's message on the path channel; the head moves on with it.",
-            "consensus: {" + ", ".join(f"{key}: {_scalar(getattr(cons, key))}" for key in _CONSENSUS_KEYS) + "}",
+            *(
+                [
+                    f"# Held rounds: the round lasts until the winner sends {cons.release}, which every follower",
+                    "# waits for where the path led it; a robot that restarts learns from the swarm what is held.",
+                ]
+                if cons.release
+                else []
+            ),
+            "consensus: {"
+            + ", ".join(
+                f"{key}: {_scalar(getattr(cons, key))}"
+                for key in (*_CONSENSUS_KEYS, *_CONSENSUS_OPTIONAL)
+                if getattr(cons, key)
+            )
+            + "}",
         ]
     if spec.timing:
         out.append('# Substrate profiles in milliseconds, as [mean, delta] per transition "from->to".')

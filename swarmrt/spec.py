@@ -101,6 +101,12 @@ class ConsensusBlock:
     semantics (and at run time) :mod:`swarmrt.consensus` decides instead, and its
     decisions assign the roles: master -> ``winner``, everyone else ->
     ``follower``, then along ``follower``'s receive of ``path``.
+
+    ``release`` (optional) makes the rounds *held*: the winner's message on ``path``
+    does not end the round, its send on ``release`` does, and every other robot
+    leaves where the path led it by its receive of ``release`` (a critical section:
+    the states after the decision are still ones the invariant counts).  Empty: the
+    round ends with the path (a one-shot role, the paper's design).
     """
 
     trigger: str
@@ -109,6 +115,7 @@ class ConsensusBlock:
     winner: str
     follower: str
     path: str
+    release: str = ""
 
     def is_queued_sync(self, t: Transition) -> bool:
         """A send of the sync from the candidate state: only the queue's top candidate may (csp)."""
@@ -478,6 +485,7 @@ def _timing(
 
 
 _CONSENSUS_KEYS = ("trigger", "state", "sync", "winner", "follower", "path")
+_CONSENSUS_OPTIONAL = ("release",)
 
 
 def _consensus(
@@ -486,9 +494,10 @@ def _consensus(
     base = "consensus"
     _expect(doc, base, raw, dict, "a mapping with " + ", ".join(_CONSENSUS_KEYS))
     assert isinstance(raw, dict)
+    known = (*_CONSENSUS_KEYS, *_CONSENSUS_OPTIONAL)
     for key in raw:
-        if key not in _CONSENSUS_KEYS:
-            raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: {', '.join(_CONSENSUS_KEYS)})")
+        if key not in known:
+            raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: {', '.join(known)})")
     for key in _CONSENSUS_KEYS:
         if key not in raw:
             raise doc.error(base, f"missing key {key!r}")
@@ -499,7 +508,14 @@ def _consensus(
         _known(doc, f"{base}.{key}", raw[key], list(channels), "channel")
         if channels[raw[key]] is not ChannelKind.BROADCAST:
             raise doc.error(f"{base}.{key}", f"the consensus channel {raw[key]!r} must be broadcast")
-    block = ConsensusBlock(**{key: raw[key] for key in _CONSENSUS_KEYS})
+    if "release" in raw:
+        _name(doc, f"{base}.release", raw["release"], "a name")
+        _known(doc, f"{base}.release", raw["release"], list(channels), "channel")
+        if channels[raw["release"]] is not ChannelKind.BROADCAST:
+            raise doc.error(f"{base}.release", f"the consensus channel {raw['release']!r} must be broadcast")
+        if raw["release"] in (raw["sync"], raw["path"]):
+            raise doc.error(f"{base}.release", f"expected a channel of its own, found {raw['release']!r} (used twice)")
+    block = ConsensusBlock(**{key: raw[key] for key in (*_CONSENSUS_KEYS, *_CONSENSUS_OPTIONAL) if key in raw})
 
     def need(action: Action, src: str, label: str, dst: str | None, key: str, what: str) -> None:
         if not any(
@@ -535,6 +551,8 @@ def _consensus(
         "path",
         f"{{from: {block.follower}, receive: {block.path}, ...}}",
     )
+    if block.release and not any(t.action is Action.SEND and t.label == block.release for t in transitions):
+        raise doc.error(f"{base}.release", f"expected a transition {{send: {block.release}, ...}}, found none")
     return block
 
 
