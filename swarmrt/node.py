@@ -622,7 +622,7 @@ class RobotNode:
                 decision = e
             elif isinstance(e, Moved):
                 m, p = master, path
-                if decision is not None and decision.role is Role.FOLLOWER:
+                if decision is not None and decision.role in (Role.FOLLOWER, Role.RELEASED):
                     m, p = decision.master, decision.path
                 self._publish(e, m, p)
                 self.env.moved(e.dst, m, p)
