@@ -9,7 +9,12 @@
   perfect failure detector and with the late one (each robot notices a crash when it likes);
 * k=4 with message pools, bounded at ``K4_BOUND`` states (``K4_VARIANTS``): the corrected
   protocol safe as far as the search goes, and each deliberately broken one caught within the
-  same bound (one master per round violated), so that bound is not vacuous.
+  same bound (one master per round violated), so that bound is not vacuous;
+* the gallery (``robots/specs/examples``): each design repairs to its committed file, clean
+  under csp semantics for every k (the cutoff), and the repaired file safe with message pools,
+  one crash and restart and one partition at k=2 and k=3, each search bounded at
+  ``GALLERY_BOUND`` states to fit CI (the README gives the complete k=2 searches); the designs
+  repair cannot repair soundly are refused, with the reason.
 
 Exits 1 when a verdict is not the expected one.
 """
@@ -25,6 +30,8 @@ from swarmrt.asynccheck import check_async
 from swarmrt.asyncsem import ONE_MASTER, AsyncOptions
 from swarmrt.checker import check
 from swarmrt.consensus import Variant
+from swarmrt.cutoff import cutoff
+from swarmrt.repair import RepairError, repair, to_yaml
 from swarmrt.spec import load_spec
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
@@ -72,6 +79,54 @@ def _pooled_k4(variant: str) -> tuple[str, bool]:
     return f"{who} pooled k=4: {r.states:>7} states (bounded, {r.seconds:.1f} s, variant {variant})  {verdict}", good
 
 
+EXAMPLES = SPECS / "examples"
+GALLERY_BOUND = 20_000
+
+
+def _gallery_names() -> tuple[list[str], list[str]]:
+    """The designs with a repaired file, and those without (repair must refuse them)."""
+    designs = sorted(p.stem for p in EXAMPLES.glob("*.yaml") if not p.name.endswith(".repaired.yaml"))
+    repaired = [n for n in designs if (EXAMPLES / f"{n}.repaired.yaml").exists()]
+    return repaired, [n for n in designs if n not in repaired]
+
+
+def _gallery_repair(name: str) -> tuple[str, bool]:
+    try:
+        result = repair(load_spec(EXAMPLES / f"{name}.yaml"))
+    except RepairError as exc:
+        return f"gallery {name:<16} repair REFUSED: {exc}", False
+    same = to_yaml(result.spec) == (EXAMPLES / f"{name}.repaired.yaml").read_text(encoding="utf-8")
+    every = cutoff(result.spec)
+    settled = all(v.all_k for v in every.verdicts if not v.verdict.startswith("livelock"))
+    held = result.spec.consensus.release if result.spec.consensus else ""
+    good = result.clean and same and settled
+    how = f"held until {held}" if held else "one-shot"
+    verdict = "clean for k=2..6, invariants and deadlock for every k" if result.clean and settled else "NOT CLEAN"
+    return f"gallery {name:<16} csp: repaired ({how}), {verdict}{'' if same else ', NOT THE COMMITTED FILE'}", good
+
+
+def _gallery_refused(name: str) -> tuple[str, bool]:
+    try:
+        repair(load_spec(EXAMPLES / f"{name}.yaml"))
+    except RepairError as exc:
+        reason = str(exc).split(": ", 1)[-1]
+        return f"gallery {name:<16} repair refuses: {reason}", True
+    return f"gallery {name:<16} repair DID NOT REFUSE", False
+
+
+def _gallery_async(job: tuple[str, int]) -> tuple[str, bool]:
+    name, k = job
+    spec = load_spec(EXAMPLES / f"{name}.repaired.yaml")
+    options = AsyncOptions(pool=True, crash=1, partition=1, max_states=GALLERY_BOUND)
+    r = check_async(spec, robots=k, options=options)
+    search = "complete" if r.extra["complete"] else "bounded"
+    line = (
+        f"gallery {name:<16} pooled k={k}: {r.states:>7} states ({search}, {r.seconds:.1f} s, crash 1, partition 1, "
+        f"{options.rounds} rounds)  {'safe' if r.clean else 'NOT SAFE'}"
+    )
+    return line, r.clean
+
+
 def main() -> int:
     flawed = load_spec(SPECS / "paper_flawed.yaml")
     corrected = load_spec(SPECS / "paper_corrected.yaml")
@@ -101,6 +156,13 @@ def main() -> int:
             print(line)
             ok &= good
         for line, good in workers.map(_pooled_k4, K4_VARIANTS):
+            print(line)
+            ok &= good
+        repaired, refused = _gallery_names()
+        for line, good in [*map(_gallery_repair, repaired), *map(_gallery_refused, refused)]:
+            print(line)
+            ok &= good
+        for line, good in workers.map(_gallery_async, [(n, k) for n in repaired for k in (2, 3)]):
             print(line)
             ok &= good
     print("verdicts as expected" if ok else "UNEXPECTED VERDICTS")
