@@ -114,8 +114,9 @@ def _dock() -> Spec:
 
 def test_repaired_dock_is_safe_with_a_crash_at_k2() -> None:
     """The defect: with the round ended by the winner's "taken", a restarted robot claimed the held dock."""
-    r = check_async(_dock(), robots=2, options=AsyncOptions(pool=True, crash=1))
+    r = check_async(_dock(), robots=2, options=AsyncOptions(pool=True, crash=1, max_lag=3))
     assert r.clean, render_result(r)
+    assert r.extra["complete"]  # no bound cut anything: every run of two robots, two rounds and a crash
     print(f"dock k=2 pooled crash 1: {r.states} states, {r.seconds:.1f} s")
 
 
