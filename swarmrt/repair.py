@@ -32,6 +32,17 @@ re-verifies.  A timing entry follows its transition when only the target changed
 (the trigger's time is the time to reach the decision point) and is dropped when
 the transition was replaced by another event: nothing is split or guessed.
 
+When the winner's message on the path leads it to a state the broken invariant
+still counts (a robot that claims a dock, announces it, then charges there), the
+illegal states extend past the decision: a round that ended with the announcement
+would let a robot that missed it, or restarted and forgot it, win the next round
+while the winner still holds the dock.  The block then names a ``release``
+(:func:`_release`): the channel the winner sends on when it leaves and the
+followers wait for where the path led them.  The round is held until the winner
+sends it (:mod:`swarmrt.consensus`, held rounds), and repair refuses, naming the
+states, where no such message exists, where the winner could claim or join a round
+again before sending it, or where the release leads back into the illegal states.
+
 :func:`to_yaml` writes a spec back as a document :func:`~swarmrt.spec.parse_spec`
 loads to an equal spec, and :func:`corrected_equations` prints the repaired robot
 in the paper's names.
