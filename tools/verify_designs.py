@@ -13,14 +13,17 @@
 * the gallery (``robots/specs/examples``): each design repairs to its committed file, clean
   under csp semantics for every k (the cutoff), and the repaired file safe with message pools,
   one crash and restart and one partition at k=2 and k=3, each search bounded at
-  ``GALLERY_BOUND`` states to fit CI (the README gives the complete k=2 searches); the designs
-  repair cannot repair soundly are refused, with the reason.
+  ``GALLERY_BOUND`` states to fit CI (the README gives the complete k=2 searches), and the dock
+  with its round ended by the winner's announcement (no release) caught at k=2 within the same
+  bound, so that bound is not vacuous; the designs repair cannot repair soundly are refused, with
+  the reason.
 
 Exits 1 when a verdict is not the expected one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -127,6 +130,18 @@ def _gallery_async(job: tuple[str, int]) -> tuple[str, bool]:
     return line, r.clean
 
 
+def _gallery_one_shot_dock(k: int) -> tuple[str, bool]:
+    """The repaired dock with the round ended by the winner's announcement: two holders, caught."""
+    spec = load_spec(EXAMPLES / "charging_dock.repaired.yaml")
+    assert spec.consensus is not None
+    one_shot = dataclasses.replace(spec, consensus=dataclasses.replace(spec.consensus, release=""))
+    options = AsyncOptions(pool=True, crash=1, partition=1, max_states=GALLERY_BOUND)
+    r = check_async(one_shot, robots=k, options=options)
+    caught = r.violations.get("one-at-the-dock") is not None
+    verdict = "caught: one-at-the-dock" if caught else "NOT CAUGHT"
+    return f"one-shot charging_dock  pooled k={k}: {r.states:>7} states (bounded, {r.seconds:.1f} s)  {verdict}", caught
+
+
 def main() -> int:
     flawed = load_spec(SPECS / "paper_flawed.yaml")
     corrected = load_spec(SPECS / "paper_corrected.yaml")
@@ -163,6 +178,9 @@ def main() -> int:
             print(line)
             ok &= good
         for line, good in workers.map(_gallery_async, [(n, k) for n in repaired for k in (2, 3)]):
+            print(line)
+            ok &= good
+        for line, good in workers.map(_gallery_one_shot_dock, [2]):
             print(line)
             ok &= good
     print("verdicts as expected" if ok else "UNEXPECTED VERDICTS")
