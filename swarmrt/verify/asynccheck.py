@@ -185,6 +185,8 @@ def describe_step(step: AsyncStep, *, path: str = "path") -> str:
         return d.label
     if step.kind == "path":
         return f"sends its {path}"
+    if step.kind == "release":
+        return "releases its round"
     if step.kind == "send" and isinstance(d, Transition):
         return f"{d.label}!" + (f" to {step.other}" if step.other >= 0 else "")
     if step.kind in ("deliver", "dup"):
