@@ -150,7 +150,8 @@ def test_quick_runs_csp_only_and_the_rows_say_async_was_not_run() -> None:
     ]
     assert all(r.seconds == 1.0 for r in cert.rows if r.ran)  # the injected clock, one tick per check
     assert not cert.failed
-    assert "violation:one-at-the-gate hold for every k" in cert.rows[2].note
+    assert "no violation of one-at-the-gate, for every k" in cert.rows[2].note
+    assert "no deadlock" in cert.rows[2].note
     assert "async semantics at k=2 not checked (--quick skips async semantics)" in cert.summary()
 
 
@@ -300,3 +301,11 @@ def test_repair_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert zero.returncode == 2
     assert "--max-states" in zero.stderr
     assert "expected a number >= 1" in zero.stderr
+
+
+def test_a_search_a_bound_of_the_semantics_cut_is_bounded_and_says_by_what() -> None:
+    """A finished graph whose runs max_lag cut is not a complete search: the row names the bound."""
+    row = Verified("async", "2", "x", Search.BOUNDED, 100, 1.0, budget=20_000, cut="max_lag cut 733 step(s)")
+    assert row.verdict() == "no violation within the bounds (max_lag cut 733 step(s))"
+    assert "clean" not in row.verdict()
+    assert "complete" not in Certificate("d", (row,)).summary()

@@ -89,6 +89,7 @@ class Verified:
     liveness: bool = True  # whether deadlock and livelock were judged (not with message pools)
     budget: int = 0  # the state budget that cut a bounded search
     note: str = ""  # an argument's statement, or why a check was not run
+    cut: str = ""  # a bounded search: the bounds of the semantics that cut it (besides the state budget)
     result: CheckResult | None = field(default=None, compare=False, repr=False)  # for the counterexample
 
     def __post_init__(self) -> None:
@@ -113,6 +114,8 @@ class Verified:
             return f"not run: {self.note}"
         if self.failed:
             return "FAILS: " + ", ".join(self.failed)
+        if self.search is Search.BOUNDED and self.cut:
+            return f"no violation within the bounds ({self.cut})"
         if self.search is Search.BOUNDED:
             return f"no violation within {self.budget:,} states"
         if self.search is Search.ARGUMENT:
@@ -181,7 +184,7 @@ class Certificate:
             if r in clean:
                 continue
             if r.search is Search.ARGUMENT:
-                parts.append(f"under {r.semantics} semantics {r.note}")
+                parts.append(f"under {r.semantics} semantics: {r.note}")
             elif not r.ran:
                 parts.append(f"{r.semantics} semantics at {_k(r)} not checked ({r.note})")
             else:
@@ -193,6 +196,8 @@ class Certificate:
 
 
 def _found(r: Verified) -> str:
+    if r.search is Search.BOUNDED and r.cut:
+        return f"no violation at {_k(r)} within the bounds of the search ({r.cut})"
     if r.search is Search.BOUNDED:
         return f"no violation within {r.budget:,} states at {_k(r)} (a bounded search)"
     if r.liveness:
@@ -218,6 +223,12 @@ def _csp_row(spec: Spec, k: int, clock: Callable[[], float]) -> Verified:
     return Verified("csp", str(k), "none", Search.COMPLETE, result.states, clock() - start, failed, result=result)
 
 
+def _none_of(verdict: str) -> str:
+    """A clean verdict in words: "no deadlock", "no violation of one-path-finder", "no livelock"."""
+    kind, _, name = verdict.partition(":")
+    return f"no violation of {name}" if kind == "violation" else f"no {kind}"
+
+
 def _cutoff_row(spec: Spec, upto: int, clock: Callable[[], float]) -> Verified:
     start = clock()
     cut = cutoff(spec, exact_up_to=upto)
@@ -229,9 +240,9 @@ def _cutoff_row(spec: Spec, upto: int, clock: Callable[[], float]) -> Verified:
     if bad:  # no timeline to show for an argument: its statements and reasons are the evidence
         note = "; ".join(f"{v.verdict} {v.statement} ({v.reason})" for v in bad)
     else:
-        note = f"{', '.join(everywhere) or 'nothing'} {'holds' if len(everywhere) == 1 else 'hold'} for every k"
+        note = f"{' and '.join(_none_of(v) for v in everywhere) or 'nothing settled'}, for every k"
         if only:
-            note += f"; {', '.join(only)} checked for k <= {cut.exact_up_to} only"
+            note += f"; {' and '.join(_none_of(v) for v in only)} checked for k <= {cut.exact_up_to} only"
     return Verified(
         "csp",
         "every k",
@@ -250,7 +261,13 @@ def _async_row(spec: Spec, k: int, budget: int, clock: Callable[[], float], prog
     result = check_async(spec, robots=k, options=options, progress=progress)
     seconds = clock() - start
     failed = tuple(n for n, bad in result.verdicts().items() if bad)
-    done = bool(result.extra.get("complete"))  # what the search reached decides the row, not what was asked
+    # what the search reached decides the row, not what was asked: a graph it finished but whose runs a bound of
+    # the semantics cut (max_lag, channel_bound) is bounded too, and says by what
+    pruned = dict(result.extra.get("pruned", {}))
+    cut = ", ".join(f"{why} cut {n:,} step(s)" for why, n in sorted(pruned.items()))
+    if cut and result.extra.get("complete"):
+        cut = f"all {result.states:,} states within them; {cut}"
+    done = bool(result.extra.get("complete")) and not pruned
     return Verified(
         "async",
         str(k),
@@ -262,6 +279,7 @@ def _async_row(spec: Spec, k: int, budget: int, clock: Callable[[], float], prog
         liveness=bool(result.extra.get("liveness_judged")),
         budget=0 if done else budget,
         result=result,
+        cut=cut,
     )
 
 
