@@ -21,16 +21,19 @@ line, the key path and the bad value.  Nothing here does I/O except
 from __future__ import annotations
 
 import enum
+import itertools
+import math
+import os
 import re
+import stat
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from swarmrt.errors import SpecError
+from swarmrt.yamlsafe import MAX_BYTES, Document, show
 
 __all__ = [
     "Action",
@@ -187,7 +190,12 @@ def _replace(spec: Spec, **changes: Any) -> Spec:
 
 # --------------------------------------------------------------------------- loading
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# States, events, channels and profiles become identifiers in CSPm and Promela: no newline may end one.
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+MAX_NAME = 64
+MAX_LABEL = 100  # the spec's and the invariants' names
+MAX_ROBOTS = 1000  # far beyond what a search can explore; bounds what a typo can ask for
+MAX_AT_MOST = 1_000_000
 _TOP_KEYS = {
     "name",
     "robots",
@@ -204,47 +212,14 @@ _TOP_KEYS = {
 _REQUIRED = ("name", "robots", "initial", "states", "transitions")
 
 
-class _Doc:
-    """A YAML document as plain values, remembering the line of every key path."""
+# The bounded reader of :mod:`swarmrt.yamlsafe`, under the name the profile loader imports.
+_Doc = Document
 
-    def __init__(self, text: str, file: str) -> None:
-        self.file = file
-        self.lines: dict[str, int] = {}
-        try:
-            node = yaml.compose(text, Loader=yaml.SafeLoader)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = mark.line + 1 if mark is not None else None
-            problem = getattr(exc, "problem", None) or str(exc)
-            raise SpecError(f"not valid YAML: {problem}", file=file, line=line) from None
-        if node is None:
-            raise SpecError("the document is empty; expected a mapping with keys " + ", ".join(_REQUIRED), file=file)
-        self.value = self._build(node, "")
 
-    def _build(self, node: yaml.Node, path: str) -> Any:
-        self.lines.setdefault(path, node.start_mark.line + 1)
-        if isinstance(node, yaml.MappingNode):
-            out: dict[Any, Any] = {}
-            for knode, vnode in node.value:
-                key = self._build(knode, path)
-                sub = f"{path}.{key}" if path else str(key)
-                if key in out:
-                    raise self.error(sub, f"duplicate key {key!r}")
-                self.lines[sub] = knode.start_mark.line + 1
-                out[key] = self._build(vnode, sub)
-            return out
-        if isinstance(node, yaml.SequenceNode):
-            return [self._build(v, f"{path}[{i}]") for i, v in enumerate(node.value)]
-        constructor = yaml.SafeLoader("")
-        return constructor.construct_object(node, deep=True)
-
-    def error(self, path: str, message: str) -> SpecError:
-        line = self.lines.get(path)
-        probe = path
-        while line is None and probe:
-            probe = re.sub(r"(\.[^.\[\]]*|\[\d+\])$", "", probe)
-            line = self.lines.get(probe)
-        return SpecError(message, file=self.file, path=path, line=line)
+def _key(key: object) -> str:
+    """A key as it appears in a key path: cut short, so a long bad key does not fill the error line."""
+    text = str(key)
+    return text if len(text) <= 40 else text[:40] + "..."
 
 
 def _type_name(value: object) -> str:
@@ -264,68 +239,113 @@ def _expect(doc: _Doc, path: str, value: object, kind: type | tuple[type, ...], 
         isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,))
     )
     if not ok:
-        raise doc.error(path, f"expected {what}, found {_type_name(value)} {value!r}")
+        raise doc.error(path, f"expected {what}, found {_type_name(value)} {show(value)}")
 
 
 def _name(doc: _Doc, path: str, value: object, what: str) -> str:
     _expect(doc, path, value, str, what)
     assert isinstance(value, str)
-    if not _NAME.match(value):
-        raise doc.error(path, f"expected {what} made of letters, digits and '_', found {value!r}")
+    if len(value) > MAX_NAME or not _NAME.fullmatch(value):
+        raise doc.error(path, f"expected {what} of at most {MAX_NAME} letters, digits and '_', found {show(value)}")
     return value
 
 
-def _known(doc: _Doc, path: str, value: str, known: Sequence[str], what: str) -> None:
+def _label(doc: _Doc, path: str, value: object, what: str) -> str:
+    """A free-text name (the spec's, an invariant's): any text the exporters can write back, of bounded length.
+
+    Unlike state, event and channel names these never become identifiers, and
+    :func:`swarmrt.repair.to_yaml` round-trips any of them (escaped), so only the
+    length is bounded here (lone surrogates never get past the reader).
+    """
+    _expect(doc, path, value, str, what)
+    assert isinstance(value, str)
+    if len(value) > MAX_LABEL:
+        raise doc.error(path, f"expected {what} of at most {MAX_LABEL} characters, found {show(value)}")
+    return value
+
+
+def _some(names: Iterable[str]) -> str:
+    """The first few of ``names`` for an error line, and how many there are in all."""
+    listed = list(itertools.islice(names, 9))
+    if not listed:
+        return "none"
+    if len(listed) <= 8:
+        return ", ".join(listed)
+    return ", ".join(listed[:8]) + ", ..."
+
+
+def _known(doc: _Doc, path: str, value: str, known: Mapping[str, Any], what: str) -> None:
+    """``value`` must be a key of ``known`` (a dict, so that the check is O(1) and the listing ordered)."""
     if value not in known:
-        raise doc.error(path, f"unknown {what} {value!r} (declared: {', '.join(known) or 'none'})")
+        raise doc.error(path, f"unknown {what} {show(value)} (declared: {_some(known)})")
 
 
 def load_spec(path: str | Path) -> Spec:
     """Read and validate the spec at ``path``."""
-    p = Path(path)
+    return parse_spec(read_text(path), file=str(path))
+
+
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of a document at ``path``, read no further than :data:`MAX_BYTES` (+1, to tell)."""
+    p, name = Path(path), str(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise SpecError("not a regular file", file=name)
+            data = f.read(MAX_BYTES + 1)
     except FileNotFoundError:
-        raise SpecError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"cannot read: {exc}", file=str(path)) from None
-    return parse_spec(text, file=str(path))
+        raise SpecError("no such file", file=name) from None
+    except OSError as exc:
+        raise SpecError(f"cannot read: {exc.strerror or exc}", file=name) from None
+    if len(data) > MAX_BYTES:
+        raise SpecError(f"the document is more than {MAX_BYTES} bytes; at most {MAX_BYTES} are allowed", file=name)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise SpecError(
+            f"not UTF-8 text: byte {data[exc.start]:#04x} cannot start a character", file=name, line=line
+        ) from None
 
 
 def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
     """Validate a spec document given as text."""
     doc = _Doc(text, file)
     raw = doc.value
+    if raw is None:
+        raise doc.error("", "the document is empty; expected a mapping with keys " + ", ".join(_REQUIRED))
     if not isinstance(raw, dict):
         raise doc.error("", f"expected a mapping at the top level, found {_type_name(raw)}")
     for key in raw:
         if key not in _TOP_KEYS:
-            raise doc.error(str(key), f"unknown key {key!r} (known: {', '.join(sorted(_TOP_KEYS))})")
+            raise doc.error(str(key), f"unknown key {show(key)} (known: {', '.join(sorted(_TOP_KEYS))})")
     for key in _REQUIRED:
         if key not in raw:
             raise doc.error("", f"missing key {key!r}")
 
-    _expect(doc, "name", raw["name"], str, "a string")
-    name: str = raw["name"]
+    name = _label(doc, "name", raw["name"], "a design name")
     _expect(doc, "robots", raw["robots"], int, "an integer")
     robots: int = raw["robots"]
     if robots < 1:
         raise doc.error("robots", f"expected at least 1 robot, found {robots!r}")
+    if robots > MAX_ROBOTS:
+        raise doc.error("robots", f"expected at most {MAX_ROBOTS} robots, found {show(robots)}")
     description = raw.get("description", "")
     _expect(doc, "description", description, str, "a string")
 
     _expect(doc, "states", raw["states"], list, "a list of state names")
-    states: list[str] = []
+    declared: dict[str, None] = {}
     for i, s in enumerate(raw["states"]):
         sname = _name(doc, f"states[{i}]", s, "a state name")
-        if sname in states:
+        if sname in declared:
             raise doc.error(f"states[{i}]", f"duplicate state {sname!r}")
-        states.append(sname)
+        declared[sname] = None
+    states = list(declared)
     if not states:
         raise doc.error("states", "expected at least one state, found an empty list")
 
     initial = _name(doc, "initial", raw["initial"], "a state name")
-    _known(doc, "initial", initial, states, "state")
+    _known(doc, "initial", initial, declared, "state")
 
     channels: dict[str, ChannelKind] = {}
     raw_channels = raw.get("channels", {})
@@ -335,12 +355,12 @@ def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
         _name(doc, cpath, cname, "a channel name")
         kinds = [k.value for k in ChannelKind]
         if kind not in kinds:
-            raise doc.error(cpath, f"expected channel kind {' or '.join(kinds)}, found {kind!r}")
+            raise doc.error(cpath, f"expected channel kind {' or '.join(kinds)}, found {show(kind)}")
         channels[cname] = ChannelKind(kind)
 
-    transitions = _transitions(doc, raw["transitions"], states, channels)
+    transitions = _transitions(doc, raw["transitions"], declared, channels)
     labels = {t.label for t in transitions if t.action is not Action.RECEIVE}
-    invariants = _invariants(doc, raw.get("invariants", []), states)
+    invariants = _invariants(doc, raw.get("invariants", []), declared)
 
     raw_progress = raw.get("progress", [])
     _expect(doc, "progress", raw_progress, list, "a list of event or channel names")
@@ -350,11 +370,11 @@ def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
         _expect(doc, lpath, label, str, "an event or channel name")
         if label not in labels:
             known = sorted(labels)
-            raise doc.error(lpath, f"unknown event or channel {label!r} (the transitions use: {', '.join(known)})")
+            raise doc.error(lpath, f"unknown event or channel {show(label)} (the transitions use: {_some(known)})")
         progress.append(label)
 
-    timing = _timing(doc, raw.get("timing", {}), states, transitions)
-    consensus = _consensus(doc, raw["consensus"], states, channels, transitions) if "consensus" in raw else None
+    timing = _timing(doc, raw.get("timing", {}), declared, transitions)
+    consensus = _consensus(doc, raw["consensus"], declared, channels, transitions) if "consensus" in raw else None
 
     spec = Spec(
         name=name,
@@ -370,21 +390,32 @@ def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
         source=file,
         consensus=consensus,
     )
-    for state in unreachable_states(spec):
-        warnings.warn(f"{file}: state {state!r} is unreachable from {initial!r}", SpecWarning, stacklevel=2)
+    lonely = unreachable_states(spec)
+    if len(lonely) == 1:
+        warnings.warn(f"{file}: state {lonely[0]!r} is unreachable from {initial!r}", SpecWarning, stacklevel=2)
+    elif lonely:
+        some = _some(repr(s) for s in lonely)
+        warnings.warn(
+            f"{file}: {len(lonely)} states are unreachable from {initial!r}: {some}", SpecWarning, stacklevel=2
+        )
     return spec
 
 
-def _transitions(doc: _Doc, raw: object, states: list[str], channels: dict[str, ChannelKind]) -> list[Transition]:
+def _transitions(
+    doc: _Doc, raw: object, states: Mapping[str, None], channels: dict[str, ChannelKind]
+) -> list[Transition]:
     _expect(doc, "transitions", raw, list, "a list of transitions")
     assert isinstance(raw, list)
     out: list[Transition] = []
+    seen: dict[tuple[str, Action, str, str], int] = {}  # each row's first index: the duplicate check is linear
     for i, row in enumerate(raw):
         base = f"transitions[{i}]"
         _expect(doc, base, row, dict, "a mapping with from, to and one of event/send/receive")
         for key in row:
             if key not in ("from", "to", "event", "send", "receive", "label"):
-                raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: from, to, event, send, receive, label)")
+                raise doc.error(
+                    f"{base}.{_key(key)}", f"unknown key {show(key)} (known: from, to, event, send, receive, label)"
+                )
         for key in ("from", "to"):
             if key not in row:
                 raise doc.error(base, f"missing key {key!r}")
@@ -398,79 +429,80 @@ def _transitions(doc: _Doc, raw: object, states: list[str], channels: dict[str, 
         apath = f"{base}.{action.value}"
         label = _name(doc, apath, row[action.value], "an event name" if action is Action.EVENT else "a channel name")
         if action is not Action.EVENT:
-            _known(doc, apath, label, list(channels), "channel")
+            _known(doc, apath, label, channels, "channel")
         elif label in channels:
             raise doc.error(apath, f"event {label!r} has the name of a channel; give it another name")
         t = Transition(src=row["from"], action=action, label=label, dst=row["to"], index=i)
-        for other in out:
-            if (other.src, other.action, other.label, other.dst) == (t.src, t.action, t.label, t.dst):
-                raise doc.error(base, f"duplicate of transitions[{other.index}] ({t.src} --{t.describe()}--> {t.dst})")
+        first = seen.setdefault((t.src, t.action, t.label, t.dst), i)
+        if first != i:
+            raise doc.error(base, f"duplicate of transitions[{first}] ({t.src} --{t.describe()}--> {t.dst})")
         out.append(t)
     return out
 
 
-def _invariants(doc: _Doc, raw: object, states: list[str]) -> list[Invariant]:
+def _invariants(doc: _Doc, raw: object, states: Mapping[str, None]) -> list[Invariant]:
     _expect(doc, "invariants", raw, list, "a list of invariants")
     assert isinstance(raw, list)
     out: list[Invariant] = []
+    names: set[str] = set()
     for i, row in enumerate(raw):
         base = f"invariants[{i}]"
         _expect(doc, base, row, dict, "a mapping with name, at_most and of")
         for key in row:
             if key not in ("name", "at_most", "of"):
-                raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: name, at_most, of)")
+                raise doc.error(f"{base}.{_key(key)}", f"unknown key {show(key)} (known: name, at_most, of)")
         for key in ("name", "at_most", "of"):
             if key not in row:
                 raise doc.error(base, f"missing key {key!r}")
-        _expect(doc, f"{base}.name", row["name"], str, "a string")
-        if any(inv.name == row["name"] for inv in out):
-            raise doc.error(f"{base}.name", f"duplicate invariant name {row['name']!r}")
+        iname = _label(doc, f"{base}.name", row["name"], "an invariant name")
+        if iname in names:
+            raise doc.error(f"{base}.name", f"duplicate invariant name {iname!r}")
+        names.add(iname)
         _expect(doc, f"{base}.at_most", row["at_most"], int, "an integer")
-        if row["at_most"] < 0:
-            raise doc.error(f"{base}.at_most", f"expected a count >= 0, found {row['at_most']!r}")
+        if not 0 <= row["at_most"] <= MAX_AT_MOST:
+            raise doc.error(f"{base}.at_most", f"expected a count from 0 to {MAX_AT_MOST}, found {row['at_most']!r}")
         _expect(doc, f"{base}.of", row["of"], list, "a list of state names")
-        of: list[str] = []
+        of: dict[str, None] = {}
         for j, s in enumerate(row["of"]):
             spath = f"{base}.of[{j}]"
             _name(doc, spath, s, "a state name")
             _known(doc, spath, s, states, "state")
-            if s not in of:
-                of.append(s)
+            of[s] = None
         if not of:
             raise doc.error(f"{base}.of", "expected at least one state, found an empty list")
-        out.append(Invariant(name=row["name"], at_most=row["at_most"], of=tuple(of)))
+        out.append(Invariant(name=iname, at_most=row["at_most"], of=tuple(of)))
     return out
 
 
 def _timing(
-    doc: _Doc, raw: object, states: list[str], transitions: list[Transition]
+    doc: _Doc, raw: object, states: Mapping[str, None], transitions: list[Transition]
 ) -> dict[str, dict[str, tuple[float, float]]]:
     _expect(doc, "timing", raw, dict, "a mapping of profile name to transition timings")
     assert isinstance(raw, dict)
     pairs = {(t.src, t.dst) for t in transitions}
     out: dict[str, dict[str, tuple[float, float]]] = {}
     for profile, table in raw.items():
-        ppath = f"timing.{profile}"
+        ppath = f"timing.{_key(profile)}"
         _name(doc, ppath, profile, "a profile name")
         _expect(doc, ppath, table, dict, 'a mapping of "from->to" to [mean_ms, delta_ms]')
         entries: dict[str, tuple[float, float]] = {}
         for key, value in table.items():
-            kpath = f"{ppath}.{key}"
+            kpath = f"{ppath}.{_key(key)}"
             _expect(doc, kpath, key, str, 'a key "from->to"')
             parts = key.split("->")
             if len(parts) != 2:
-                raise doc.error(kpath, f'expected a key "from->to", found {key!r}')
+                raise doc.error(kpath, f'expected a key "from->to", found {show(key)}')
             src, dst = (p.strip() for p in parts)
             _known(doc, kpath, src, states, "state")
             _known(doc, kpath, dst, states, "state")
             if (src, dst) not in pairs:
                 raise doc.error(kpath, f"no transition from {src!r} to {dst!r} in this spec")
             if not (isinstance(value, list) and len(value) == 2):
-                raise doc.error(kpath, f"expected [mean_ms, delta_ms], found {value!r}")
+                raise doc.error(kpath, f"expected [mean_ms, delta_ms], found {show(value)}")
             nums = []
             for j, v in enumerate(value):
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or v != v or v == float("inf"):
-                    raise doc.error(f"{kpath}[{j}]", f"expected a finite number >= 0, found {v!r}")
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < math.inf:
+                    raise doc.error(f"{kpath}[{j}]", f"expected a finite number >= 0, found {show(v)}")
                 nums.append(float(v))
             entries[f"{src}->{dst}"] = (nums[0], nums[1])
         out[profile] = entries
@@ -481,14 +513,18 @@ _CONSENSUS_KEYS = ("trigger", "state", "sync", "winner", "follower", "path")
 
 
 def _consensus(
-    doc: _Doc, raw: object, states: list[str], channels: dict[str, ChannelKind], transitions: list[Transition]
+    doc: _Doc,
+    raw: object,
+    states: Mapping[str, None],
+    channels: dict[str, ChannelKind],
+    transitions: list[Transition],
 ) -> ConsensusBlock:
     base = "consensus"
     _expect(doc, base, raw, dict, "a mapping with " + ", ".join(_CONSENSUS_KEYS))
     assert isinstance(raw, dict)
     for key in raw:
         if key not in _CONSENSUS_KEYS:
-            raise doc.error(f"{base}.{key}", f"unknown key {key!r} (known: {', '.join(_CONSENSUS_KEYS)})")
+            raise doc.error(f"{base}.{_key(key)}", f"unknown key {show(key)} (known: {', '.join(_CONSENSUS_KEYS)})")
     for key in _CONSENSUS_KEYS:
         if key not in raw:
             raise doc.error(base, f"missing key {key!r}")
@@ -496,7 +532,7 @@ def _consensus(
     for key in ("state", "winner", "follower"):
         _known(doc, f"{base}.{key}", raw[key], states, "state")
     for key in ("sync", "path"):
-        _known(doc, f"{base}.{key}", raw[key], list(channels), "channel")
+        _known(doc, f"{base}.{key}", raw[key], channels, "channel")
         if channels[raw[key]] is not ChannelKind.BROADCAST:
             raise doc.error(f"{base}.{key}", f"the consensus channel {raw[key]!r} must be broadcast")
     block = ConsensusBlock(**{key: raw[key] for key in _CONSENSUS_KEYS})
@@ -540,12 +576,15 @@ def _consensus(
 
 def unreachable_states(spec: Spec) -> list[str]:
     """States no local path of the robot reaches from the initial state."""
+    succ: dict[str, list[str]] = {}
+    for t in spec.transitions:  # one pass: Spec.outgoing per state would be quadratic
+        succ.setdefault(t.src, []).append(t.dst)
     seen = {spec.initial}
     frontier = [spec.initial]
     while frontier:
         s = frontier.pop()
-        for t in spec.outgoing(s):
-            if t.dst not in seen:
-                seen.add(t.dst)
-                frontier.append(t.dst)
+        for dst in succ.get(s, ()):
+            if dst not in seen:
+                seen.add(dst)
+                frontier.append(dst)
     return [s for s in spec.states if s not in seen]
