@@ -40,6 +40,7 @@ from typing import Any
 
 import msgpack
 
+from swarmrt import argtypes
 from swarmrt.clock import WallClock
 from swarmrt.consensus import Variant
 from swarmrt.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
@@ -168,40 +169,55 @@ def _fsync_dir(directory: Path) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m robots", description="Run one robot of a swarm over Zenoh.")
-    p.add_argument("--id", type=int, required=True, help="this robot's id, 0..K-1")
+    p = argtypes.Parser(prog="python -m robots", description="Run one robot of a swarm over Zenoh.")
+    p.add_argument("--id", type=argtypes.robot_id, required=True, help="this robot's id, 0..K-1")
     p.add_argument("--spec", required=True, help="the robot FSM (YAML)")
-    p.add_argument("--robots", type=int, help="swarm size K (default: the spec's robots)")
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size K (default: the spec's robots)")
     p.add_argument("--substrate", default="physical", help="simulation, physical, or a profile file")
     p.add_argument("--sub", action="append", default=[], metavar="KEY=VALUE", help="override a substrate setting")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="override the environment")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--swarm", default="swarm", help="swarm id (the key prefix swarm/<id>/)")
+    p.add_argument("--seed", type=argtypes.seed, default=1)
+    p.add_argument("--swarm", type=argtypes.swarm_name, default="swarm", help="swarm id (the key prefix swarm/<id>/)")
     p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
-    p.add_argument("--run-dir", default=".", help="where the log, the durable record and the stats go")
-    p.add_argument("--start-at", type=int, default=0, help="wall time (ns since epoch) at which the FSM starts")
+    p.add_argument(
+        "--run-dir",
+        type=argtypes.output_dir,
+        default=".",
+        help="where the log, the durable record and the stats go",
+    )
+    p.add_argument(
+        "--start-at",
+        type=argtypes.count(argtypes.MAX_SEED),
+        default=0,
+        help="wall time (ns since epoch) at which the FSM starts",
+    )
     p.add_argument("--variant", default="correct", choices=[v.value for v in Variant])
     p.add_argument(
         "--pulse-ms",
-        type=float,
+        type=argtypes.milliseconds(),
         default=20.0,
         help="while no transition is published, send a CLOCK pulse (the supervisor's watermark) this often (0: none)",
     )
     p.add_argument(
         "--await-supervisor",
-        type=float,
+        type=argtypes.seconds(),
         default=0.0,
         metavar="S",
         help="publish the boot and start the FSM only once the supervisor is seen, waiting at most S seconds",
     )
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until signalled)")
+    p.add_argument(
+        "--duration",
+        type=argtypes.seconds(),
+        default=0.0,
+        help="stop after this many seconds (0: run until signalled)",
+    )
     p.add_argument(
         "--fsync",
         action="store_true",
         help="fsync the log and the durable record at every write: survive power loss, not only a killed process",
     )
     p.add_argument("--world", action="store_true", help="live in the world server's arena (python -m world)")
-    p.add_argument("--log-level", default="WARNING")
+    p.add_argument("--log-level", type=argtypes.log_level, default="WARNING")
     add_cli_flags(p)
     return p
 

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarmrt import argtypes
 from swarmrt.errors import UsageError
 
 __all__ = ["CertSet", "generate", "main", "parser"]
@@ -174,12 +175,18 @@ def generate(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argtypes.Parser(
         prog="swarmrt certs", description="Make a private CA and a TLS certificate per host (for Zenoh tls/ links)."
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="where ca.crt, ca.key, <host>.crt, <host>.key go")
+    p.add_argument(
+        "--out",
+        type=argtypes.output_dir,
+        required=True,
+        metavar="DIR",
+        help="where ca.crt, ca.key, <host>.crt, <host>.key go",
+    )
     p.add_argument("--hosts", required=True, metavar="H1,H2,...", help="host names, e.g. router,robot-0,robot-1")
-    p.add_argument("--days", type=int, default=365, help="validity in days (default 365)")
+    p.add_argument("--days", type=argtypes.positive(36_500), default=365, help="validity in days (default 365)")
     p.add_argument("--force", action="store_true", help="replace existing files, the CA included")
     return p
 

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from swarmrt import argtypes
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.progress import Reporter, peak_memory
 from swarmrt.spec import Spec, SpecWarning, load_spec
@@ -45,38 +46,12 @@ PROCESSES = {
 PROGRESS_S = 10.0  # seconds between two progress lines of a search on a terminal
 
 
-def _count(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, found {value!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, found {n}")
-    return n
-
-
-def _seconds(value: str) -> float:
-    try:
-        s = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {value!r}") from None
-    if not s >= 0 or s == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, found {value}")
-    return s
-
-
-def _positive(value: str) -> int:
-    n = _count(value)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, found {n}")
-    return n
-
-
-def _robots(value: str) -> int:
-    k = _count(value)
-    if k < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1 robot, found {k}")
-    return k
+# The value types of this program's flags (shared with every other program: see swarmrt.argtypes).
+_count = argtypes.count()
+_seconds = argtypes.seconds()
+_positive = argtypes.positive()
+_robots = argtypes.robots
+MAX_JOBS = 256  # worker processes: far more than the cores of any machine this runs on
 
 
 def _load(args: argparse.Namespace) -> Spec:
@@ -548,25 +523,42 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _variants() -> tuple[str, ...]:
+    from swarmrt.consensus import Variant
+
+    return tuple(v.value for v in Variant)
+
+
 def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--substrate", default="physical", help="simulation, physical (default), or a profile file")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds the swarm runs (default 20)")
-    p.add_argument("--seed", type=int, default=1, help="seeds every random choice of the run (default 1)")
+    p.add_argument("--duration", type=_seconds, default=20.0, help="seconds the swarm runs (default 20)")
+    p.add_argument("--seed", type=argtypes.seed, default=1, help="seeds every random choice of the run (default 1)")
     p.add_argument("--sub", action="append", default=[], metavar="KEY=VALUE", help="override a substrate setting")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="override the environment")
     p.add_argument(
-        "--variant", default="correct", help="consensus variant (a deliberately broken one, to see it caught)"
+        "--variant",
+        default="correct",
+        choices=_variants(),
+        help="consensus variant (a deliberately broken one, to see it caught)",
     )
-    p.add_argument("--swarm", help="swarm id (default: derived from design, substrate, seed)")
-    p.add_argument("--run-dir", help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)")
-    p.add_argument("--window-ms", type=float, default=5.0, help="the supervisor's HLC reorder window")
+    p.add_argument("--swarm", type=argtypes.swarm_name, help="swarm id (default: derived from design, substrate, seed)")
+    p.add_argument(
+        "--run-dir",
+        type=argtypes.output_dir,
+        help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)",
+    )
+    p.add_argument("--window-ms", type=argtypes.milliseconds(), default=5.0, help="the supervisor's HLC reorder window")
     p.add_argument(
         "--hold-ms",
-        type=float,
+        type=argtypes.milliseconds(),
         default=2000.0,
         help="the supervisor waits for every live robot's stream (its CLOCK pulses) this long at most (0: not)",
     )
-    p.add_argument("--stall-s", type=float, help="the supervisor's stall threshold (default 10 s; 60 s with --world)")
+    p.add_argument(
+        "--stall-s",
+        type=argtypes.seconds(strict=True),
+        help="the supervisor's stall threshold (default 10 s; 60 s with --world)",
+    )
     p.add_argument("--world", action="store_true", help="run the pymunk world server: the whole mission")
     p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
@@ -576,7 +568,7 @@ def _add_up_flags(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from swarmrt.asyncsem import DETECTORS
 
-    parser = argparse.ArgumentParser(prog="swarmrt", description="Correct-by-design robot swarms.")
+    parser = argtypes.Parser(prog="swarmrt", description="Correct-by-design robot swarms.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("check", help="explore the k-robot meta-state graph and report the verdicts")
@@ -641,7 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument(
         "--jobs",
         "-j",
-        type=_positive,
+        type=argtypes.positive(MAX_JOBS),
         metavar="N",
         help="with --pool and --crash: one search per way of sharing out the crashes among the robots, "
         "N at a time in separate processes (see swarmrt.shares; --max-states then bounds each)",
@@ -649,7 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument(
         "--variant",
         default="correct",
-        choices=("correct", "ack-twice", "amnesia", "ignore-accepted", "minority"),
+        choices=_variants(),
         help="run a deliberately broken consensus protocol, to see it caught",
     )
     p.set_defaults(handler=cmd_check)
@@ -668,16 +660,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_csp)
 
     p = sub.add_parser("paper", help="run the paper's experiment end to end (the README's main job)")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds per run (default 20)")
+    p.add_argument("--duration", type=argtypes.seconds(strict=True), default=20.0, help="seconds per run (default 20)")
     p.add_argument(
-        "--seed", type=int, default=15, help="seed of every run (default 15: the race shows 0.87 s into the run)"
+        "--seed",
+        type=argtypes.seed,
+        default=15,
+        help="seed of every run (default 15: the race shows 0.87 s into the run)",
     )
     p.add_argument("--campaign", type=_count, default=40, help="seeds per design x substrate in the simulator (40)")
     p.add_argument("--robots", "-k", type=_robots, default=3, help="robots per swarm (default 3, as in the paper)")
     p.add_argument("--skip-verify", action="store_true", help="only run the swarms")
     p.add_argument(
         "--world-duration",
-        type=float,
+        type=_seconds,
         default=90.0,
         help="seconds per mission in the world (default 90: an episode takes 30-50 s on 2 busy cores; 0: skip)",
     )
@@ -698,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")
     p.add_argument("--robots", "-k", type=_robots, default=3)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=argtypes.seed, default=1)
     p.add_argument("--substrate", choices=("simulation", "physical"), default="simulation")
     p.set_defaults(handler=cmd_snapshot)
     return parser

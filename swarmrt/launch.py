@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import signal
@@ -34,13 +35,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from swarmrt import argtypes
 from swarmrt.consensus import Variant
 from swarmrt.environment import EnvModel, parse_env_overrides
 from swarmrt.errors import UsageError
 from swarmrt.messages import generate_key, write_key
 from swarmrt.spec import load_spec
 from swarmrt.substrate import load_profile
-from swarmrt.zenoh_transport import free_tcp_ports, mesh
+from swarmrt.zenoh_transport import free_tcp_ports, mesh, parse_endpoints
 
 __all__ = ["Swarm", "UpOptions", "stop_process"]
 
@@ -71,6 +73,18 @@ class UpOptions:
     # order (supervisor, world if any, robots); empty: every process on loopback, started as is
     hosts: list[str] = field(default_factory=list)
     wrap: list[list[str]] = field(default_factory=list)
+
+
+def derived_swarm(design: str, substrate: str, seed: int, pid: int) -> str:
+    """A swarm id from the run's design, substrate, seed and pid, valid for :func:`swarmrt.argtypes.swarm_name`.
+
+    Every process of the swarm gets it as ``--swarm``, so it must pass that check
+    whatever the spec's free-text name: unsafe characters become ``-`` and the
+    design part is cut so that the whole id stays within the bound.
+    """
+    suffix = f"-{seed}-{pid}"
+    head = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{design}-{Path(substrate).stem}").lstrip(".-")
+    return (head[: argtypes.MAX_NAME - len(suffix)] or "swarm") + suffix
 
 
 def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0) -> str:
@@ -110,21 +124,32 @@ class Swarm:
             raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")
         if opts.record_video and not opts.world:
             raise UsageError("--record-video needs --world (the video is the world seen from above)")
-        if opts.duration < 0:
-            raise UsageError(f"--duration {opts.duration:g}: must be >= 0 seconds")
+        if not 0 <= opts.duration < math.inf:
+            raise UsageError(f"--duration {opts.duration:g}: must be a finite number of seconds >= 0")
+        if opts.stall_s is not None and not 0 < opts.stall_s < math.inf:
+            raise UsageError(f"--stall-s {opts.stall_s:g}: must be a finite number of seconds > 0")
+        if opts.zenoh_mode not in ("", "peer", "client"):
+            raise UsageError(f"--zenoh-mode {opts.zenoh_mode!r}: expected peer or client")
+        for value in opts.zenoh_connect:  # the processes would each refuse it, after starting
+            parse_endpoints(value, "--zenoh-connect", listen=False)
+        if opts.zenoh_mode == "client" and not opts.zenoh_connect:
+            # without a router to connect to, the processes would join the loopback mesh as peers instead
+            raise UsageError("--zenoh-mode client needs --zenoh-connect ENDPOINT, a Zenoh router's (tcp/HOST:7447)")
         for flag, ms in (("--window-ms", opts.window_ms), ("--hold-ms", opts.hold_ms)):
-            if not ms >= 0:
-                raise UsageError(f"{flag} {ms:g}: must be >= 0 milliseconds")
+            if not 0 <= ms < math.inf:
+                raise UsageError(f"{flag} {ms:g}: must be a finite number of milliseconds >= 0")
         n = self.k + (2 if opts.world else 1)
         for what, v in (("hosts", opts.hosts), ("wrap", opts.wrap)):
             if v and len(v) != n:
                 raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
         self.profile = profile
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        derived = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{spec.name}-{Path(opts.substrate).stem}-{opts.seed}-{os.getpid()}")
-        self.swarm = opts.swarm or derived
+        self.swarm = opts.swarm or derived_swarm(spec.name, opts.substrate, opts.seed, os.getpid())
         self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UsageError(f"--run-dir {str(self.run_dir)!r}: cannot create it ({e.strerror})") from None
         self.key_file = self.run_dir / "swarm.key"
         write_key(self.key_file, generate_key())
         self.ports = ports

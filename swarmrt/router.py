@@ -33,8 +33,9 @@ from typing import Any
 
 import zenoh
 
+from swarmrt import argtypes
 from swarmrt.errors import UsageError
-from swarmrt.zenoh_transport import parse_endpoints, zenoh_message
+from swarmrt.zenoh_transport import MAX_LEASE_MS, parse_endpoints, zenoh_message
 
 __all__ = ["DEFAULT_LISTEN", "insert_entries", "main", "parser", "router_config", "tls_config_entries"]
 
@@ -118,7 +119,7 @@ def router_config(
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argtypes.Parser(
         prog="swarmrt router", description="Run a Zenoh router (the local stand-in for zenohd) until signalled."
     )
     p.add_argument(
@@ -131,7 +132,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tls-cert", metavar="FILE", help="the router's certificate, for tls/ endpoints")
     p.add_argument("--tls-key", metavar="FILE", help="the router's private key, for tls/ endpoints")
     p.add_argument("--mtls", action="store_true", help="demand a client certificate signed by --tls-root-ca")
-    p.add_argument("--lease-ms", type=int, default=1000, help="link lease in ms (default 1000, as the clients')")
+    p.add_argument(
+        "--lease-ms",
+        type=argtypes.count(MAX_LEASE_MS),
+        default=1000,
+        help="link lease in ms (default 1000, as the clients')",
+    )
     return p
 
 

@@ -31,6 +31,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from swarmrt import argtypes
 from swarmrt.clock import WallClock
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.hlc import HlcClock
@@ -204,25 +205,34 @@ class Supervisor:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt supervise", description="Check a running swarm live.")
+    p = argtypes.Parser(prog="swarmrt supervise", description="Check a running swarm live.")
     p.add_argument("--spec", required=True)
-    p.add_argument("--robots", type=int, help="swarm size K (default: the spec's robots)")
-    p.add_argument("--swarm", default="swarm")
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size K (default: the spec's robots)")
+    p.add_argument("--swarm", type=argtypes.swarm_name, default="swarm")
     p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
-    p.add_argument("--run-dir", default=".")
-    p.add_argument("--window-ms", type=float, default=5.0, help="HLC reorder window")
+    p.add_argument("--run-dir", type=argtypes.output_dir, default=".")
+    p.add_argument("--window-ms", type=argtypes.milliseconds(), default=5.0, help="HLC reorder window")
     p.add_argument(
         "--hold-ms",
-        type=float,
+        type=argtypes.milliseconds(),
         default=2000.0,
         help="hold a transition until every live robot's stream has passed it (their CLOCK pulses), "
         "for at most this long (0: the window alone)",
     )
-    p.add_argument("--stall-s", type=float, default=10.0, help="no progress for this long while robots live: stall")
-    p.add_argument("--grace-s", type=float, default=2.0, help="how long a deferred consensus check may wait")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until signalled)")
+    p.add_argument(
+        "--stall-s",
+        type=argtypes.seconds(strict=True),
+        default=10.0,
+        help="no progress for this long while robots live: stall",
+    )
+    p.add_argument(
+        "--grace-s", type=argtypes.seconds(), default=2.0, help="how long a deferred consensus check may wait"
+    )
+    p.add_argument(
+        "--duration", type=argtypes.seconds(), default=0.0, help="stop after this many seconds (0: until signalled)"
+    )
     p.add_argument("--quiet", action="store_true", help="do not print verdicts")
-    p.add_argument("--log-level", default="WARNING")
+    p.add_argument("--log-level", type=argtypes.log_level, default="WARNING")
     add_cli_flags(p)
     return p
 
@@ -242,7 +252,10 @@ def run(args: argparse.Namespace) -> int:
     k = args.robots or spec.robots
     key = load_key(args.key_file, os.environ)
     run_dir = Path(args.run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--run-dir {argtypes.quote(args.run_dir)}: cannot create it ({e.strerror})") from None
     for flag, value in (("--window-ms", args.window_ms), ("--hold-ms", args.hold_ms)):
         if not value >= 0:
             raise UsageError(f"{flag} {value}: must be a number of milliseconds >= 0")

@@ -41,6 +41,8 @@ MAX_INT_DIGITS = 18
 SHOW = 60  # characters of a bad value an error line quotes
 
 _Loader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_RESERVED = frozenset({"yes", "no", "true", "false", "on", "off", "null"})  # YAML 1.1 booleans and null
 _SURROGATE = re.compile(r"[\ud800-\udfff]")
 _CORE = "tag:yaml.org,2002:"
 _INT = "tag:yaml.org,2002:int"
@@ -115,11 +117,14 @@ class Document:
         stack: list[list[Any]] = []
         root: Any = None
         done = False
+        scalar, mapping, sequence = yaml.ScalarEvent, yaml.MappingStartEvent, yaml.SequenceStartEvent
+        ends = (yaml.MappingEndEvent, yaml.SequenceEndEvent)
+        get = loader.get_event
         while not done:
-            event = loader.get_event()
-            if isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-                frame = stack.pop()
-                value = frame[0]
+            event = get()
+            kind = type(event)
+            if kind in ends:
+                value = stack.pop()[0]
                 if not stack:
                     root, done = value, True
                 else:
@@ -128,33 +133,35 @@ class Document:
             nodes += 1
             if nodes > MAX_NODES:
                 raise self._fail(event, f"the document has more than {MAX_NODES} nodes")
-            if isinstance(event, yaml.AliasEvent):
+            if kind is yaml.AliasEvent:
                 raise self._fail(event, f"aliases (*{_cut(str(event.anchor))}) are not allowed in this document")
-            anchor = getattr(event, "anchor", None)
-            if anchor is not None:
-                raise self._fail(event, f"anchors (&{_cut(anchor)}) are not allowed in this document")
-            tag = getattr(event, "tag", None)
-            if tag not in (None, "!"):
+            if event.anchor is not None:
+                raise self._fail(event, f"anchors (&{_cut(event.anchor)}) are not allowed in this document")
+            tag = event.tag
+            if tag is not None and tag != "!":
                 short = "!!" + tag[len(_CORE) :] if tag.startswith(_CORE) else tag
                 raise self._fail(event, f"tags ({_cut(short)}) are not allowed in this document")
             path = self._path_for(stack)
-            self.lines.setdefault(path, event.start_mark.line + 1)
-            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
-                if len(stack) >= MAX_DEPTH:
-                    raise self._fail(event, f"nested more than {MAX_DEPTH} levels deep")
-                if stack and stack[-1][2] is _KEY:
-                    raise self._fail(event, "a key must be a plain scalar, found a collection")
-                container: Any = {} if isinstance(event, yaml.MappingStartEvent) else []
-                stack.append([container, path, _KEY if isinstance(container, dict) else None, None])
-                continue
-            if isinstance(event, yaml.ScalarEvent):
+            if path not in self.lines:
+                self.lines[path] = event.start_mark.line + 1
+            if kind is scalar:
                 value = self._scalar(event, loader)
                 if not stack:
                     root, done = value, True
                 else:
                     self._place(stack[-1], value, event)
                 continue
-            raise self._fail(event, f"unexpected {type(event).__name__}")  # pragma: no cover - the parser's grammar
+            if kind is mapping or kind is sequence:
+                if len(stack) >= MAX_DEPTH:
+                    raise self._fail(event, f"nested more than {MAX_DEPTH} levels deep")
+                if stack and stack[-1][2] is _KEY:
+                    raise self._fail(event, "a key must be a plain scalar, found a collection")
+                if kind is mapping:
+                    stack.append([{}, path, _KEY, None])
+                else:
+                    stack.append([[], path, None, None])
+                continue
+            raise self._fail(event, f"unexpected {kind.__name__}")  # pragma: no cover - the parser's grammar
         loader.get_event()  # DocumentEnd
         if not loader.check_event(yaml.StreamEndEvent):
             event = loader.get_event()
@@ -194,6 +201,8 @@ class Document:
             raise self._fail(event, f"a value of {len(text)} characters; at most {MAX_SCALAR} are allowed")
         if (bad := _SURROGATE.search(text)) is not None:  # "\udc80" escaped: no encoding can write it back
             raise self._fail(event, f"a lone surrogate character {bad.group()!r} in {show(text)}")
+        if not event.implicit[0] or (_WORD.fullmatch(text) and text.lower() not in _RESERVED):
+            return text  # quoted, or a plain word that resolves to nothing else: the common case, kept fast
         tag: str = loader.resolve(yaml.ScalarNode, text, event.implicit)
         if tag == _MERGE:
             raise self._fail(event, "the merge key << is not allowed in this document")
@@ -232,7 +241,10 @@ _KEY: Any = _KeyMarker()
 
 
 def _key_text(key: object) -> str:
+    """A key as a key path shows it: on one line, cut short."""
     text = str(key)
+    if not text.isprintable():
+        text = repr(text)
     return text if len(text) <= SHOW else text[:SHOW] + "..."
 
 

@@ -39,6 +39,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 
+from swarmrt import argtypes
 from swarmrt.campaign import (
     DESIGNS,
     ENGINES,
@@ -73,21 +74,39 @@ _XLABELS = {
 }
 
 
+MAX_JOBS = 256  # worker processes
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argtypes.Parser(
         prog="swarmrt campaign",
         description="Seeded trials per design x substrate: Table I and the incidence of illegal meta-states.",
     )
     p.add_argument("--designs", default=",".join(DESIGNS), help="comma-separated: flawed, corrected or spec files")
     p.add_argument("--substrates", default=",".join(SUBSTRATES), help="comma-separated: simulation, physical")
-    p.add_argument("--trials", type=int, default=40, help="trials (seeds) per cell (default 40)")
-    p.add_argument("--engine", default="sim", help="sim (deterministic simulator, default) or live (real processes)")
-    p.add_argument("--duration", type=float, default=30.0, help="seconds of swarm time per trial (default 30)")
+    p.add_argument("--trials", type=argtypes.positive(), default=40, help="trials (seeds) per cell (default 40)")
+    p.add_argument(
+        "--engine",
+        default="sim",
+        choices=ENGINES,
+        help="sim (deterministic simulator, default) or live (real processes)",
+    )
+    p.add_argument(
+        "--duration",
+        type=argtypes.seconds(strict=True),
+        default=30.0,
+        help="seconds of swarm time per trial (default 30)",
+    )
     p.add_argument("--world", action="store_true", help="run the pymunk world too (much slower)")
     p.add_argument("--sweep", default="", help="comma-separated: dt, latency (sim engine)")
-    p.add_argument("--seed", type=int, default=1, help="the first trial seed (default 1)")
-    p.add_argument("--out", help="output directory (default campaign/<stamp>)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for the sim engine (default 1)")
+    p.add_argument("--seed", type=argtypes.seed, default=1, help="the first trial seed (default 1)")
+    p.add_argument("--out", type=argtypes.output_dir, help="output directory (default campaign/<stamp>)")
+    p.add_argument(
+        "--jobs",
+        type=argtypes.positive(MAX_JOBS),
+        default=1,
+        help="worker processes for the sim engine (default 1)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -345,6 +364,10 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     papers = _paper(designs)
     papers = {label: papers[d] for label, d in zip(labels, designs, strict=True)}
     out = Path(ns.out) if ns.out else Path("campaign") / time.strftime("%Y%m%d-%H%M%S")
+    try:  # before the trials, so that a directory that cannot be made costs no results
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {argtypes.quote(str(out))}: cannot create it ({e.strerror})") from None
     t0 = time.perf_counter()
     results = run_all(tasks, ns.jobs, ns.quiet)
     wall = time.perf_counter() - t0

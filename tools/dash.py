@@ -39,6 +39,7 @@ from typing import Any
 from rich.console import Console
 from rich.live import Live
 
+from swarmrt import argtypes
 from swarmrt.dashboard import Model, render
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.messages import MsgKind, Opener, Rejected, load_key
@@ -60,16 +61,28 @@ REFRESH_HZ = 4.0
 Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
 
 
+MAX_WIDTH = 10_000  # columns of a rendered frame
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
+    p = argtypes.Parser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
     p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
-    p.add_argument("--swarm", metavar="ID", help="the swarm id (default: the run's)")
+    p.add_argument("--swarm", type=argtypes.swarm_name, metavar="ID", help="the swarm id (default: the run's)")
     p.add_argument("--key-file", metavar="KEY", help="the swarm key (hex); default: the run's, else $SWARMRT_KEY")
     p.add_argument("--spec", metavar="SPEC", help="the design (default: the run's)")
-    p.add_argument("--robots", type=int, metavar="K", help="swarm size (default: the run's, else the spec's)")
+    p.add_argument(
+        "--robots", type=argtypes.robots, metavar="K", help="swarm size (default: the run's, else the spec's)"
+    )
     p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
-    p.add_argument("--wait", type=float, default=2.0, metavar="S", help="with --once: listen this long first")
-    p.add_argument("--width", type=int, metavar="N", help="with --once: the frame's width (default: the terminal's)")
+    p.add_argument(
+        "--wait", type=argtypes.seconds(), default=2.0, metavar="S", help="with --once: listen this long first"
+    )
+    p.add_argument(
+        "--width",
+        type=argtypes.positive(MAX_WIDTH),
+        metavar="N",
+        help="with --once: the frame's width (default: the terminal's)",
+    )
     add_cli_flags(p)
     return p
 

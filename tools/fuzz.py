@@ -25,6 +25,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from swarmrt import argtypes
 from swarmrt.consensus import Variant
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, seeds_of, shrink, summary_line, to_yaml
@@ -37,23 +38,38 @@ __all__ = ["main", "parser"]
 DEFAULT_SPEC = "robots/specs/paper_corrected.yaml"
 
 
+MAX_JOBS = 256  # worker processes
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt fuzz", description="Nemesis fuzzing in the deterministic simulator.")
-    p.add_argument("--seeds", type=int, default=100, help="how many seeds (default 100)")
-    p.add_argument("--start", type=int, default=1, help="the first seed (default 1)")
+    p = argtypes.Parser(prog="swarmrt fuzz", description="Nemesis fuzzing in the deterministic simulator.")
+    p.add_argument("--seeds", type=argtypes.positive(), default=100, help="how many seeds (default 100)")
+    p.add_argument("--start", type=argtypes.seed, default=1, help="the first seed (default 1)")
     p.add_argument("--faults", default=",".join(FAULTS), help=f"comma-separated (default {','.join(FAULTS)})")
-    p.add_argument("--variant", default="correct", help="the consensus protocol: correct or a broken variant")
+    p.add_argument(
+        "--variant",
+        default="correct",
+        choices=[v.value for v in Variant],
+        help="the consensus protocol: correct or a broken variant",
+    )
     p.add_argument("--spec", default=DEFAULT_SPEC, help="the design (default the corrected paper design)")
     p.add_argument("--substrate", default="physical", help="simulation, physical or a profile file")
-    p.add_argument("--robots", type=int, help="swarm size (default the spec's)")
-    p.add_argument("--duration", type=float, default=30.0, help="virtual seconds per seed (default 30)")
-    p.add_argument("--fair-at", type=float, default=18.0, help="faults end by then (default 18 s)")
-    p.add_argument("--live-s", type=float, default=12.0, help="progress must come this soon after (default 12 s)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size (default the spec's)")
+    p.add_argument(
+        "--duration", type=argtypes.seconds(strict=True), default=30.0, help="virtual seconds per seed (default 30)"
+    )
+    p.add_argument("--fair-at", type=argtypes.seconds(), default=18.0, help="faults end by then (default 18 s)")
+    p.add_argument(
+        "--live-s",
+        type=argtypes.seconds(strict=True),
+        default=12.0,
+        help="progress must come this soon after (default 12 s)",
+    )
+    p.add_argument("--jobs", type=argtypes.positive(MAX_JOBS), default=1, help="worker processes (default 1)")
     p.add_argument("--replay", metavar="FILE", help="run one scenario file (e.g. a shrunk schedule) instead")
-    p.add_argument("--shrink-budget", type=int, default=150, help="runs allowed to shrink a failure")
-    p.add_argument("--stop-after", type=int, default=1, help="stop after this many failures (0: never)")
-    p.add_argument("--out", default="fuzz-failures", help="where shrunk schedules go")
+    p.add_argument("--shrink-budget", type=argtypes.count(), default=150, help="runs allowed to shrink a failure")
+    p.add_argument("--stop-after", type=argtypes.count(), default=1, help="stop after this many failures (0: never)")
+    p.add_argument("--out", type=argtypes.output_dir, help="where shrunk schedules go (default fuzz-failures)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -186,7 +202,7 @@ def run(ns: argparse.Namespace) -> int:
             return run_seed(spec, profile, seed, cfg, variant=variant, robots=ns.robots, scenario=sc)
 
         small, used = shrink(first, rerun, budget=ns.shrink_budget)
-        out = Path(ns.out)
+        out = Path(ns.out or "fuzz-failures")
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"{variant.value}-seed-{seed}.yaml"
         text = to_yaml(small, ns.spec, ns.substrate, seed, cfg.duration, variant.value)

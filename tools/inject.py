@@ -37,8 +37,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from swarmrt import argtypes
 from swarmrt.errors import SwarmError, UsageError
-from swarmrt.faults import Fault, FaultError, Heal, command, parse_delay, parse_groups, parse_prob, parse_robots
+from swarmrt.faults import ID_RE, Fault, FaultError, Heal, command, parse_delay, parse_groups, parse_prob, parse_robots
 from swarmrt.hlc import HlcClock
 from swarmrt.messages import BROADCAST, OPERATOR, MsgKind, Opener, Rejected, Sealer
 from swarmrt.transport import Transport, keys
@@ -192,20 +193,41 @@ def request_process_fault(run_dir: Path, action: str, robot: int, timeout: float
 # --------------------------------------------------------------------------- the command line
 
 
+def _fault_id(value: str) -> str:
+    """A fault id (as :class:`swarmrt.faults.Fault` checks it): it names the fault in ``heal ID``."""
+    if not ID_RE.fullmatch(value):
+        raise argparse.ArgumentTypeError(f"expected a fault id like op-1a2b3c, found {argtypes.quote(value)}")
+    return value
+
+
+fault_id = argtypes.typed("name", _fault_id)
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argtypes.Parser(
         prog="swarmrt inject",
         description="Inject a fault into a running swarm (see `swarmrt scenario` for whole timelines).",
     )
     p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
-    p.add_argument("--swarm", help="the swarm id (default: the run's)")
+    p.add_argument("--swarm", type=argtypes.swarm_name, help="the swarm id (default: the run's)")
     p.add_argument("--key-file", help="the swarm key (default: the run's, else $SWARMRT_KEY)")
     p.add_argument("--spec", help="the robot FSM (default: the run's)")
-    p.add_argument("--robots", type=int, help="swarm size (default: the run's, else the spec's)")
-    p.add_argument("--for", dest="for_s", type=float, metavar="S", help="the fault ends by itself after S seconds")
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size (default: the run's, else the spec's)")
+    p.add_argument(
+        "--for",
+        dest="for_s",
+        type=argtypes.seconds(strict=True),
+        metavar="S",
+        help="the fault ends by itself after S seconds",
+    )
     p.add_argument("--only", dest="only", metavar="ROBOTS", help="only the links of these robots, e.g. 0,2")
-    p.add_argument("--id", dest="fid", help="the fault's id (default: a fresh one); `heal ID` ends it")
-    p.add_argument("--timeout", type=float, default=CONFIRM_S, help="how long to wait for the robots' confirmation")
+    p.add_argument("--id", dest="fid", type=fault_id, help="the fault's id (default: a fresh one); `heal ID` ends it")
+    p.add_argument(
+        "--timeout",
+        type=argtypes.seconds(strict=True, maximum=3600),
+        default=CONFIRM_S,
+        help="how long to wait for the robots' confirmation",
+    )
     add_cli_flags(p)
     p.add_argument(
         "fault", choices=(*PROCESS, "partition", "heal", "loss", "delay", "dup", "reorder", "skew", "pause-world")

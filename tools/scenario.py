@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarmrt import argtypes
 from swarmrt.errors import SwarmError, UsageError
 from swarmrt.faults import Fault, Heal
 from swarmrt.launch import Swarm, UpOptions, safety_violated
@@ -68,16 +69,20 @@ class Played:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
+    from swarmrt.consensus import Variant
+
+    p = argtypes.Parser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
     p.add_argument("file", help="the scenario (YAML), e.g. tools/faults/partition-isolates-master.yaml")
     p.add_argument("--spec", help="the robot FSM (default: the scenario's)")
-    p.add_argument("--robots", type=int)
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size (default: the scenario's)")
     p.add_argument("--substrate", help="simulation, physical or a profile file (default: the scenario's)")
-    p.add_argument("--duration", type=float, help="seconds the swarm runs (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="the swarm's seed (default: the scenario's)")
-    p.add_argument("--variant", help="the consensus variant (default: correct)")
+    p.add_argument(
+        "--duration", type=argtypes.seconds(strict=True), help="seconds the swarm runs (default: the scenario's)"
+    )
+    p.add_argument("--seed", type=argtypes.seed, help="the swarm's seed (default: the scenario's)")
+    p.add_argument("--variant", choices=[v.value for v in Variant], help="the consensus variant (default: correct)")
     p.add_argument("--world", action="store_true", default=None, help="run in the pymunk world")
-    p.add_argument("--run-dir", help="where the run goes (default: runs/<stamp>-<swarm>)")
+    p.add_argument("--run-dir", type=argtypes.output_dir, help="where the run goes (default: runs/<stamp>-<swarm>)")
     p.add_argument("--quiet", action="store_true", help="print only the final judgement")
     return p
 

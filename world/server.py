@@ -392,18 +392,26 @@ class WorldServer:
 
 
 def parser() -> argparse.ArgumentParser:
+    from swarmrt import argtypes
     from swarmrt.zenoh_transport import add_cli_flags
 
-    p = argparse.ArgumentParser(prog="python -m world", description="Run the arena's physics server over Zenoh.")
-    p.add_argument("--robots", type=int, required=True, help="how many robots (K)")
-    p.add_argument("--substrate", default="simulation", help="simulation (differential drive) or physical (omni)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--swarm", default="swarm", help="swarm id (the key prefix swarm/<id>/)")
+    p = argtypes.Parser(prog="python -m world", description="Run the arena's physics server over Zenoh.")
+    p.add_argument("--robots", type=argtypes.robots, required=True, help=f"how many robots (K, at most {MAX_ROBOTS})")
+    p.add_argument(
+        "--substrate",
+        default="simulation",
+        choices=("simulation", "physical"),
+        help="simulation (differential drive) or physical (omni)",
+    )
+    p.add_argument("--seed", type=argtypes.seed, default=1)
+    p.add_argument("--swarm", type=argtypes.swarm_name, default="swarm", help="swarm id (the key prefix swarm/<id>/)")
     p.add_argument("--key-file", help="the swarm key (hex); default: $SWARMRT_KEY")
-    p.add_argument("--run-dir", default=".", help="where world.json goes")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: until signalled)")
+    p.add_argument("--run-dir", type=argtypes.output_dir, default=".", help="where world.json goes")
+    p.add_argument(
+        "--duration", type=argtypes.seconds(), default=0.0, help="stop after this many seconds (0: until signalled)"
+    )
     p.add_argument("--record-video", metavar="FILE", help="write an MP4 of the top-down view")
-    p.add_argument("--log-level", default="WARNING")
+    p.add_argument("--log-level", type=argtypes.log_level, default="WARNING")
     add_cli_flags(p)
     return p
 
