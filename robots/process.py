@@ -228,7 +228,7 @@ def main(argv: list[str]) -> int:
     try:
         return run(args)
     except SwarmError as e:
-        print(f"robot {args.id}: error: {e}", file=sys.stderr)
+        print(f"robot {args.id}: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
 
 

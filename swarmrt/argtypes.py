@@ -40,6 +40,7 @@ __all__ = [
     "count",
     "log_level",
     "milliseconds",
+    "one_line",
     "output_dir",
     "positive",
     "quote",
@@ -58,6 +59,8 @@ MAX_SEED = 2**63 - 1
 MAX_NAME = 64
 MAX_LINE = 300  # characters of a usage error line
 SHOW = 40  # characters of a bad value an error quotes
+LONG_WORD = 80  # a longer word of an error line is cut to SHOW characters
+MAX_ERROR = 600  # characters of an error line, after the cuts
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 
@@ -250,6 +253,20 @@ typed("name", swarm_name)
 typed("dir", output_dir)
 
 
+def one_line(error: object) -> str:
+    """An error message as one line of bounded length: every long word (a 5,000-character path) cut short.
+
+    The programs print a :class:`~swarmrt.errors.SwarmError` through this, so a
+    bad value quoted whole by whatever refused it still yields one short line,
+    with the words around it (what was expected, where) intact.
+    """
+    words = []
+    for word in str(error).split():
+        words.append(word if len(word) <= LONG_WORD else f"{word[:SHOW]}...({len(word)} characters)")
+    line = " ".join(words)
+    return line if len(line) <= MAX_ERROR else line[:MAX_ERROR] + "..."
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line (cut short) and a hint, with exit code 2.
 
@@ -259,7 +276,7 @@ class Parser(argparse.ArgumentParser):
     """
 
     def error(self, message: str) -> NoReturn:
-        line = " ".join(message.split())
+        line = one_line(message)
         if len(line) > MAX_LINE:
             line = line[:MAX_LINE] + "..."
         self.exit(2, f"{self.prog}: error: {line}\n  (see `{self.prog} --help`)\n")

@@ -24,6 +24,7 @@ This module prints nothing; the command line is :mod:`tools.campaign`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -87,11 +88,12 @@ def design_path(name: str) -> Path:
     if name in DESIGNS:
         return SPECS_DIR / f"paper_{name}.yaml"
     candidate = SPECS_DIR / f"paper_{name}.yaml"
-    if candidate.is_file():
-        return candidate
     path = Path(name)
-    if path.suffix in (".yaml", ".yml") and path.is_file():
-        return path
+    with contextlib.suppress(OSError):  # a name too long for the file system is no design either
+        if candidate.is_file():
+            return candidate
+        if path.suffix in (".yaml", ".yml") and path.is_file():
+            return path
     raise UsageError(f"unknown design {name!r}: expected {' or '.join(DESIGNS)}, or a spec YAML file")
 
 

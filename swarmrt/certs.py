@@ -196,7 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         certs = generate(args.out, args.hosts, days=args.days, force=args.force)
     except UsageError as exc:
-        print(f"swarmrt certs: error: {exc}", file=sys.stderr)
+        print(f"swarmrt certs: error: {argtypes.one_line(exc)}", file=sys.stderr)
         return 2
     print(f"CA: {certs.ca_cert}")
     for host, (cert, key) in certs.hosts.items():

@@ -716,7 +716,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = handler(args)
         except SwarmError as exc:
             _flush(caught)
-            print(f"swarmrt: error: {exc}", file=sys.stderr)
+            print(f"swarmrt: error: {argtypes.one_line(exc)}", file=sys.stderr)
             return 2
         except BrokenPipeError:
             return 1

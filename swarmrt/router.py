@@ -186,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             session, listen = _open(args)
         except UsageError as exc:
-            print(f"swarmrt router: error: {exc}", file=sys.stderr)
+            print(f"swarmrt router: error: {argtypes.one_line(exc)}", file=sys.stderr)
             return 2
         try:
             mode = " (mutual TLS)" if args.mtls else ""

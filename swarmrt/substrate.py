@@ -474,7 +474,7 @@ def load_profile(name_or_path: str, spec: Spec, overrides: Sequence[str] = ()) -
     builtin = name_or_path in BUILTIN_PROFILES
     path = builtin_profile_path(name_or_path) if builtin else Path(name_or_path)
     file = str(path)
-    if not builtin and not path.exists() and len(path.parts) == 1 and path.suffix not in (".yaml", ".yml"):
+    if not builtin and not _exists(path) and len(path.parts) == 1 and path.suffix not in (".yaml", ".yml"):
         raise UsageError(
             f"unknown profile {name_or_path!r}: expected {' or '.join(BUILTIN_PROFILES)}, or a profile YAML file"
         )
@@ -486,6 +486,14 @@ def load_profile(name_or_path: str, spec: Spec, overrides: Sequence[str] = ()) -
         raise SpecError(f"cannot read the profile: {exc}", file=file) from None
     profile = _parse_profile(_Doc(text, file), spec, default_name=name_or_path if builtin else path.stem)
     return _apply_overrides(profile, spec, overrides)
+
+
+def _exists(path: Path) -> bool:
+    """``path.exists()``, False for a name the file system refuses (too long): the read then says why."""
+    try:
+        return path.exists()
+    except OSError:
+        return False
 
 
 def _parse_profile(doc: _Doc, spec: Spec, default_name: str) -> Profile:

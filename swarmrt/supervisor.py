@@ -243,7 +243,7 @@ def main(argv: list[str]) -> int:
     try:
         return run(args)
     except SwarmError as e:
-        print(f"supervisor: error: {e}", file=sys.stderr)
+        print(f"supervisor: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
 
 

@@ -122,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return run(ns, args)
     except SwarmError as e:
-        print(f"swarmrt campaign: error: {e}", file=sys.stderr)
+        print(f"swarmrt campaign: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
 
 

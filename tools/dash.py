@@ -364,7 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 dash.live()
     except SwarmError as e:
-        print(f"dash: error: {e}", file=sys.stderr)
+        print(f"dash: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -95,7 +95,7 @@ def main(argv: list[str]) -> int:
     try:
         return run(ns)
     except SwarmError as e:
-        print(f"swarmrt fuzz: error: {e}", file=sys.stderr)
+        print(f"swarmrt fuzz: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
 
 

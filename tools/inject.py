@@ -291,7 +291,7 @@ def main(argv: list[str]) -> int:
     try:
         return run(ns)
     except (SwarmError, FaultError) as e:
-        print(f"swarmrt inject: error: {e}", file=sys.stderr)
+        print(f"swarmrt inject: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
 
 

@@ -320,5 +320,5 @@ def main(argv: list[str]) -> int:
             print(f"{sc.name}: exit {code}")
         return code
     except SwarmError as e:
-        print(f"swarmrt scenario: error: {e}", file=sys.stderr)
+        print(f"swarmrt scenario: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2

@@ -476,6 +476,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str]) -> int:
+    from swarmrt import argtypes
+
     args = parser().parse_args(argv)
     try:
         level = str(args.log_level).upper()
@@ -484,7 +486,7 @@ def main(argv: list[str]) -> int:
         logging.basicConfig(level=level, format="world %(levelname)s %(message)s")
         return run(args)
     except SwarmError as e:
-        print(f"world: error: {e}", file=sys.stderr)
+        print(f"world: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
