@@ -35,7 +35,7 @@ import zenoh
 
 from swarmrt import argtypes
 from swarmrt.errors import UsageError
-from swarmrt.zenoh_transport import MAX_LEASE_MS, parse_endpoints, zenoh_message
+from swarmrt.zenoh_transport import parse_endpoints, zenoh_message
 
 __all__ = ["DEFAULT_LISTEN", "insert_entries", "main", "parser", "router_config", "tls_config_entries"]
 
@@ -116,6 +116,9 @@ def router_config(
         *tls,
     ]
     return insert_entries(zenoh.Config(), entries)
+
+
+MAX_LEASE_MS = 3_600_000  # an hour: a lease beyond that never notices a dead link
 
 
 def parser() -> argparse.ArgumentParser:

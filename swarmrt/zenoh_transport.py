@@ -83,7 +83,6 @@ from typing import Any
 
 import zenoh
 
-from swarmrt import argtypes
 from swarmrt.errors import UsageError
 from swarmrt.transport import PresenceHandler, SampleHandler
 
@@ -384,28 +383,18 @@ def _check_endpoint(ep: Any, where: str, *, listen: bool) -> str:
     return ep
 
 
-MAX_LEASE_MS = 3_600_000  # an hour: a lease beyond that never notices a dead link
-
-
 def add_cli_flags(parser: argparse.ArgumentParser) -> None:
     """Add ``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms`` and the
     ``--zenoh-tls-*`` flags (they win over env)."""
     group = parser.add_argument_group("zenoh", "how this process joins the Zenoh network (default: env, then peer)")
-    group.add_argument(
-        "--zenoh-mode", metavar="MODE", type=argtypes.choice("peer", "client"), help=f"peer or client (env {ENV_MODE})"
-    )
+    group.add_argument("--zenoh-mode", metavar="MODE", help=f"peer or client (env {ENV_MODE})")
     group.add_argument(
         "--zenoh-connect", metavar="ENDPOINTS", help=f"comma-separated, e.g. tcp/10.0.0.1:7447 (env {ENV_CONNECT})"
     )
     group.add_argument(
         "--zenoh-listen", metavar="ENDPOINTS", help=f"comma-separated, e.g. tcp/127.0.0.1:7447 (env {ENV_LISTEN})"
     )
-    group.add_argument(
-        "--zenoh-lease-ms",
-        metavar="MS",
-        type=argtypes.count(MAX_LEASE_MS),
-        help=f"link lease in ms (env {ENV_LEASE_MS}; default 1000)",
-    )
+    group.add_argument("--zenoh-lease-ms", metavar="MS", help=f"link lease in ms (env {ENV_LEASE_MS}; default 1000)")
     group.add_argument(
         "--zenoh-tls-root-ca",
         metavar="FILE",

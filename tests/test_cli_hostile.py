@@ -31,27 +31,24 @@ SCENARIO = str(sorted((ROOT / "tools" / "faults").glob("*.yaml"))[0])
 MAX_LINE = 400
 
 # Free text: each is checked where it is used (a file that must exist or be written, endpoints, KEY=VALUE lists).
+ZENOH = {"zenoh_mode", "zenoh_connect", "zenoh_listen", "zenoh_lease_ms", "zenoh_tls_root_ca", "zenoh_tls_cert"}
+ZENOH |= {"zenoh_tls_key"}  # swarmrt.zenoh_transport checks these, from the flags or the environment alike
 FREE_TEXT = {
     "check": {"spec"},
     "repair": {"spec", "output"},
     "csp": {"spec", "cspm", "promela"},
     "up": {"spec", "substrate", "sub", "env", "record_video", "zenoh_connect"},
     "snapshot": {"output"},
-    "supervise": {"spec", "key_file", "zenoh_connect", "zenoh_listen", "zenoh_tls_root_ca", "zenoh_tls_cert"}
-    | {"zenoh_tls_key"},
+    "supervise": {"spec", "key_file", *ZENOH},
     "router": {"listen", "tls_root_ca", "tls_cert", "tls_key"},
     "certs": {"hosts"},
-    "dash": {"run_dir", "key_file", "spec", "zenoh_connect", "zenoh_listen", "zenoh_tls_root_ca", "zenoh_tls_cert"}
-    | {"zenoh_tls_key"},
-    "inject": {"run_dir", "key_file", "spec", "only", "args", "zenoh_connect", "zenoh_listen", "zenoh_tls_root_ca"}
-    | {"zenoh_tls_cert", "zenoh_tls_key"},
+    "dash": {"run_dir", "key_file", "spec", *ZENOH},
+    "inject": {"run_dir", "key_file", "spec", "only", "args", *ZENOH},
     "scenario": {"file", "spec", "substrate"},
     "fuzz": {"faults", "spec", "substrate", "replay"},
     "campaign": {"designs", "substrates", "sweep"},
-    "robots": {"spec", "substrate", "sub", "env", "key_file", "zenoh_connect", "zenoh_listen", "zenoh_tls_root_ca"}
-    | {"zenoh_tls_cert", "zenoh_tls_key"},
-    "world": {"key_file", "record_video", "zenoh_connect", "zenoh_listen", "zenoh_tls_root_ca", "zenoh_tls_cert"}
-    | {"zenoh_tls_key"},
+    "robots": {"spec", "substrate", "sub", "env", "key_file", *ZENOH},
+    "world": {"key_file", "record_video", *ZENOH},
 }
 
 HOSTILE: dict[str, list[str]] = {
@@ -273,6 +270,7 @@ def test_client_mode_without_a_router_is_a_usage_error(tmp_path: Path) -> None:
 
 # An output file may be called anything ("nan", "-"): these are the names that cannot be written.
 OUT_FILES = {"": "/dev/null/x", "x" * 300: "x" * 300, "/": "/", "9" * 5000: "9" * 5000}
+KEY = "hostile.key"  # a valid swarm key, written into the test's working directory
 FREE_VALUES = ["", "nan", "-", "/proc/x/y", "\udcff", "x" * 300, "/dev/null", "/", "a=b=c", "9" * 5000]
 
 # Free-text flags, each in a command that refuses the bad value before any process or network starts.
@@ -287,6 +285,9 @@ FREE_RUNS: list[tuple[str, Callable[[str], list[str]]]] = [
     ("up", lambda v: ["--spec", FLAWED, "--zenoh-connect", v]),
     ("supervise", lambda v: ["--spec", v]),
     ("supervise", lambda v: ["--spec", FLAWED, "--key-file", v]),
+    ("supervise", lambda v: ["--spec", FLAWED, "--key-file", KEY, "--run-dir", ".", "--zenoh-mode", v]),
+    ("supervise", lambda v: ["--spec", FLAWED, "--key-file", KEY, "--run-dir", ".", "--zenoh-lease-ms", v]),
+    ("supervise", lambda v: ["--spec", FLAWED, "--key-file", KEY, "--run-dir", ".", "--zenoh-connect", v + ",x"]),
     ("robots", lambda v: ["--id", "0", "--spec", v]),
     ("robots", lambda v: ["--id", "0", "--spec", FLAWED, "--substrate", v]),
     ("robots", lambda v: ["--id", "0", "--spec", FLAWED, "--sub", v]),
@@ -314,8 +315,11 @@ FREE_RUNS: list[tuple[str, Callable[[str], list[str]]]] = [
 def test_free_text_flags_refuse_hostile_values_in_one_line(
     name: str, argv_of: Callable[[str], list[str]], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
+    from swarmrt.messages import generate_key, write_key
+
     monkeypatch.chdir(tmp_path)  # whatever a program writes by default lands here
     monkeypatch.delenv("SWARMRT_KEY", raising=False)
+    write_key(tmp_path / KEY, generate_key())
     problems = []
     for value in FREE_VALUES:
         try:
