@@ -223,7 +223,10 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as exc:  # a usage error: the line is printed, main returns its code
+        return argtypes.exit_code(exc)
     logging.basicConfig(level=args.log_level.upper(), format=f"robot {args.id} %(levelname)s %(message)s")
     try:
         return run(args)

@@ -89,7 +89,7 @@ def _whole(value: str, what: str) -> int:
     """The whole number ``value`` spells; one of more than 19 digits comes back as +-10**20 (out of every range)."""
     text = value.strip()
     if not re.fullmatch(r"[+-]?[0-9]+", text):
-        _fail(f"expected {what}, found {quote(value)}")
+        _fail(f"expected {what}")
     if len(text.lstrip("+-")) > 19:  # int() of 5,000 digits raises; no bound here is that large
         return -(10**20) if text.startswith("-") else 10**20
     return int(text)
@@ -101,7 +101,7 @@ def count(maximum: int = MAX_COUNT) -> Callable[[str], int]:
     def parse(value: str) -> int:
         n = _whole(value, "a whole number")
         if not 0 <= n <= maximum:
-            _fail(f"expected a whole number from 0 to {maximum}, found {quote(value)}")
+            _fail(f"expected a whole number from 0 to {maximum}")
         return n
 
     parse.__name__ = "count"
@@ -114,7 +114,7 @@ def positive(maximum: int = MAX_COUNT) -> Callable[[str], int]:
     def parse(value: str) -> int:
         n = _whole(value, "a whole number")
         if not 1 <= n <= maximum:
-            _fail(f"expected a whole number from 1 to {maximum}, found {quote(value)}")
+            _fail(f"expected a whole number from 1 to {maximum}")
         return n
 
     parse.__name__ = "positive"
@@ -125,12 +125,12 @@ def _number(value: str, unit: str, *, strict: bool, maximum: float) -> float:
     try:
         x = float(value)
     except ValueError:
-        _fail(f"expected a number of {unit}, found {quote(value)}")
+        _fail(f"expected a number of {unit}")
     low = "> 0" if strict else ">= 0"
     if not math.isfinite(x) or x < 0 or (strict and x == 0):
-        _fail(f"expected a number of {unit} {low}, found {_short(value)}")
+        _fail(f"expected a number of {unit} {low}")
     if x > maximum:
-        _fail(f"expected at most {maximum:g} {unit}, found {_short(value)}")
+        _fail(f"expected at most {maximum:g} {unit}")
     return x
 
 
@@ -164,9 +164,9 @@ def robots(value: str) -> int:
     """A swarm size: 1 to :data:`MAX_ROBOTS` (commands that need two say so themselves)."""
     k = _whole(value, "a number of robots")
     if k < 1:
-        _fail(f"expected at least 1 robot, found {quote(value)}")
+        _fail("expected at least 1 robot")
     if k > MAX_ROBOTS:
-        _fail(f"expected at most {MAX_ROBOTS} robots, found {quote(value)}")
+        _fail(f"expected at most {MAX_ROBOTS} robots")
     return k
 
 
@@ -174,7 +174,7 @@ def robot_id(value: str) -> int:
     """A robot's id: 0 to :data:`MAX_ROBOTS` - 1 (the swarm's own size is checked once it is known)."""
     i = _whole(value, "a robot id")
     if not 0 <= i < MAX_ROBOTS:
-        _fail(f"expected a robot id from 0 to {MAX_ROBOTS - 1}, found {quote(value)}")
+        _fail(f"expected a robot id from 0 to {MAX_ROBOTS - 1}")
     return i
 
 
@@ -182,7 +182,7 @@ def seed(value: str) -> int:
     """A seed: a whole number from 0 to 2**63 - 1 (every generator of the project takes it)."""
     s = _whole(value, "a whole number as the seed")
     if not 0 <= s <= MAX_SEED:
-        _fail(f"expected a seed from 0 to {MAX_SEED}, found {quote(value)}")
+        _fail(f"expected a seed from 0 to {MAX_SEED}")
     return s
 
 
@@ -193,7 +193,7 @@ def choice(*words: str) -> Callable[[str], str]:
     def parse(value: str) -> str:
         word = table.get(value.strip().lower())
         if word is None:
-            _fail(f"expected {', '.join(words[:-1])} or {words[-1]}, found {quote(value)}")
+            _fail(f"expected {', '.join(words[:-1])} or {words[-1]}")
         return word
 
     parse.__name__ = "choice"
@@ -208,8 +208,7 @@ def swarm_name(value: str) -> str:
     """A swarm id: it is a chunk of every Zenoh key (``swarm/<id>/...``) and part of a directory name."""
     if not value or len(value) > MAX_NAME or not _NAME.fullmatch(value):
         _fail(
-            f"expected a swarm id of 1 to {MAX_NAME} letters, digits, '_', '-' and '.' "
-            f"(not starting with '.' or '-'), found {quote(value)}"
+            f"expected a swarm id of 1 to {MAX_NAME} letters, digits, '_', '-' and '.' (not starting with '.' or '-')"
         )
     return value
 
@@ -222,7 +221,7 @@ def output_dir(value: str) -> str:
     system fails here, as a usage error, and not after processes started.
     """
     if not value or "\0" in value:
-        _fail(f"expected a directory, found {quote(value)}")
+        _fail("expected a directory")
     path = Path(value)
     created: list[Path] = []
     try:
@@ -231,14 +230,14 @@ def output_dir(value: str) -> str:
             p.mkdir()
             created.append(p)
         if not path.is_dir():
-            _fail(f"{quote(value)} is not a directory")
+            _fail("not a directory")
         probe = path / f".swarmrt-probe-{os.getpid()}"
         probe.touch()
         probe.unlink()
     except OSError as exc:
-        _fail(f"cannot write to the directory {quote(value)}: {exc.strerror or exc}")
+        _fail(f"cannot write to this directory: {exc.strerror or exc}")
     except ValueError as exc:  # e.g. an embedded NUL that os refuses
-        _fail(f"cannot use the directory {quote(value)}: {exc}")
+        _fail(f"cannot use this directory: {exc}")
     finally:
         for p in reversed(created):
             with contextlib.suppress(OSError):
@@ -267,16 +266,52 @@ def one_line(error: object) -> str:
     return line if len(line) <= MAX_ERROR else line[:MAX_ERROR] + "..."
 
 
+def shown(value: str) -> str:
+    """A value as an error line leads with it: a number as typed (``-3``), anything else quoted (``'x'``)."""
+    text = value.strip()
+    try:
+        float(text)
+    except ValueError:
+        return quote(value)
+    return text if len(text) <= SHOW and text.isascii() and text.isprintable() else quote(value)
+
+
+def _name_of(action: argparse.Action) -> str:
+    return "/".join(action.option_strings) or str(action.metavar or action.dest)
+
+
+def exit_code(exc: SystemExit) -> int:
+    """The exit code a :class:`SystemExit` of argparse carries (2: a usage error, 0: ``--help``)."""
+    return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+
+
 class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line (cut short) and a hint, with exit code 2.
+    """An ``ArgumentParser`` whose usage errors are one line, ``prog: error: --flag VALUE: why (see --help)``.
 
     argparse prints the whole usage block before its error; with a dozen flags
     that buries the one line that matters, and an invalid choice of 10 MB is
-    echoed whole.
+    echoed whole.  Here the line leads with the flag and a short quote of the
+    value, as every other error of the project does (``--duration -3: ...``).
     """
+
+    def __init__(self, *args: Any, who: str | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.who = who or self.prog  # how the program's error lines name it (the world server: "world")
+
+    def _get_value(self, action: argparse.Action, arg_string: str) -> Any:
+        try:
+            return super()._get_value(action, arg_string)
+        except argparse.ArgumentError as exc:
+            raise argparse.ArgumentError(None, f"{_name_of(action)} {shown(arg_string)}: {exc.message}") from None
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        if action.choices is not None and value not in action.choices:
+            known = ", ".join(map(str, action.choices))
+            shown_value = shown(value) if isinstance(value, str) else repr(value)
+            raise argparse.ArgumentError(None, f"{_name_of(action)} {shown_value}: expected one of {known}")
 
     def error(self, message: str) -> NoReturn:
         line = one_line(message)
         if len(line) > MAX_LINE:
             line = line[:MAX_LINE] + "..."
-        self.exit(2, f"{self.prog}: error: {line}\n  (see `{self.prog} --help`)\n")
+        self.exit(2, f"{self.who}: error: {line} (see `{self.prog} --help`)\n")

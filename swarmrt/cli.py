@@ -709,12 +709,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             return program(argv[1:])
         except SystemExit as exc:  # a usage error (2) or --help (0): main(argv) returns the code, as documented
-            return _code(exc)
+            return argtypes.exit_code(exc)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:
-        return _code(exc)
+        return argtypes.exit_code(exc)
     handler: Handler = args.handler
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SpecWarning)
@@ -728,10 +728,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
     _flush(caught)
     return code
-
-
-def _code(exc: SystemExit) -> int:
-    return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
 
 
 def _flush(caught: list[warnings.WarningMessage]) -> None:

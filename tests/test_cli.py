@@ -198,7 +198,7 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     quiet = swarmrt(*small, "--no-covering")  # stderr is no terminal here: no progress unless asked
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
     bad = swarmrt(*small, "--progress", "-1")
-    assert bad.returncode == 2 and "--progress: expected a number of seconds >= 0, found -1" in bad.stderr
+    assert bad.returncode == 2 and "--progress -1: expected a number of seconds >= 0" in bad.stderr
     # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress
     cmd = [sys.executable, "-m", "swarmrt", "check", str(corrected), "--semantics", "async", "-k", "3"]
     cmd += ["--rounds", "1", "--pool", "--crash", "1", "--progress", "0.2"]

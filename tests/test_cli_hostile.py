@@ -151,17 +151,18 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> tuple[int | None
     return None, err.getvalue()
 
 
-def _one_line_and_hint(prog: str, stderr: str, needle: str) -> str | None:
-    """None if ``stderr`` is one error line naming ``needle`` and the hint; else what is wrong."""
+def _one_line_and_hint(parser: argparse.ArgumentParser, stderr: str, needle: str) -> str | None:
+    """None if ``stderr`` is one error line naming ``needle``, with the hint at its end; else what is wrong."""
+    prog, who = parser.prog, getattr(parser, "who", parser.prog)
     lines = stderr.splitlines()
-    if len(lines) != 2:
+    if len(lines) != 1:
         return f"{len(lines)} lines: {stderr[:300]!r}"
-    if not lines[0].startswith(f"{prog}: error: ") or needle not in lines[0]:
+    if ": error: " not in lines[0] or needle not in lines[0]:
         return f"not an error line naming {needle}: {lines[0][:300]!r}"
     if len(lines[0]) > MAX_LINE:
         return f"an error line of {len(lines[0])} characters"
-    if lines[1] != f"  (see `{prog} --help`)":
-        return f"no hint: {lines[1][:200]!r}"
+    if not lines[0].startswith(f"{who}: error: ") or not lines[0].endswith(f" (see `{prog} --help`)"):
+        return f"no hint: {lines[0][-80:]!r}"
     return None
 
 
@@ -192,8 +193,8 @@ def test_hostile_values_of_every_flag_are_refused_in_one_line(tmp_path: Path) ->
                     continue
                 problems.append(f"{name} {label} {value[:20]!r}: accepted")
                 continue
-            needle = f"argument {'/'.join(action.option_strings) or action.dest}"
-            why = _one_line_and_hint(parser.prog, stderr, needle) if code == 2 else f"exit {code}"
+            needle = "/".join(action.option_strings) or str(action.metavar or action.dest)
+            why = _one_line_and_hint(parser, stderr, needle) if code == 2 else f"exit {code}"
             if why:
                 problems.append(f"{name} {label} {value[:20]!r}: {why}")
     assert not problems, f"{len(problems)} problems, e.g.\n" + "\n".join(problems[:25])
@@ -255,7 +256,7 @@ DEFECTS = [
 def test_the_reported_bad_invocations_are_usage_errors(name: str, argv: list[str], flag: str) -> None:
     code, stderr = _run(name, argv)
     assert code == 2, stderr
-    assert _one_line_and_hint(PROGRAMS[name][0].prog, stderr, flag) is None, stderr
+    assert _one_line_and_hint(PROGRAMS[name][0], stderr, flag) is None, stderr
 
 
 def test_client_mode_without_a_router_is_a_usage_error(tmp_path: Path) -> None:

@@ -196,7 +196,9 @@ def request_process_fault(run_dir: Path, action: str, robot: int, timeout: float
 def _fault_id(value: str) -> str:
     """A fault id (as :class:`swarmrt.faults.Fault` checks it): it names the fault in ``heal ID``."""
     if not ID_RE.fullmatch(value):
-        raise argparse.ArgumentTypeError(f"expected a fault id like op-1a2b3c, found {argtypes.quote(value)}")
+        raise argparse.ArgumentTypeError(
+            "expected a fault id like op-1a2b3c (letters, digits, '_', '.', ':', '-'; at most 64)"
+        )
     return value
 
 

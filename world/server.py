@@ -395,7 +395,7 @@ def parser() -> argparse.ArgumentParser:
     from swarmrt import argtypes
     from swarmrt.zenoh_transport import add_cli_flags
 
-    p = argtypes.Parser(prog="python -m world", description="Run the arena's physics server over Zenoh.")
+    p = argtypes.Parser(prog="python -m world", who="world", description="Run the arena's physics server over Zenoh.")
     p.add_argument("--robots", type=argtypes.robots, required=True, help=f"how many robots (K, at most {MAX_ROBOTS})")
     p.add_argument(
         "--substrate",
@@ -478,7 +478,10 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str]) -> int:
     from swarmrt import argtypes
 
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except SystemExit as exc:  # a usage error: the line is printed, main returns its code
+        return argtypes.exit_code(exc)
     try:
         level = str(args.log_level).upper()
         if not isinstance(logging.getLevelName(level), int):
