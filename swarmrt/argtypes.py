@@ -59,7 +59,8 @@ MAX_SEED = 2**63 - 1
 MAX_NAME = 64
 MAX_LINE = 300  # characters of a usage error line
 SHOW = 40  # characters of a bad value an error quotes
-LONG_WORD = 80  # a longer word of an error line is cut to SHOW characters
+LONG_WORD = 200  # a longer word of an error line (a file's path may be long) is cut to KEEP characters
+KEEP = 120
 MAX_ERROR = 600  # characters of an error line, after the cuts
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -261,7 +262,7 @@ def one_line(error: object) -> str:
     """
     words = []
     for word in str(error).split():
-        words.append(word if len(word) <= LONG_WORD else f"{word[:SHOW]}...({len(word)} characters)")
+        words.append(word if len(word) <= LONG_WORD else f"{word[:KEEP]}...({len(word)} characters)")
     line = " ".join(words)
     return line if len(line) <= MAX_ERROR else line[:MAX_ERROR] + "..."
 

@@ -689,6 +689,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("router", help="a Zenoh router, for swarms across machines (see its --help)")
     sub.add_parser("certs", help="a CA and a TLS certificate per host, for tls/ endpoints (see its --help)")
     sub.add_parser("dash", help="the live terminal dashboard of a running swarm (see its --help)")
+    sub.add_parser("inject", help="inject a fault into a running swarm (see its --help)")
+    sub.add_parser("scenario", help="run a swarm under a fault scenario file (see its --help)")
+    sub.add_parser("fuzz", help="nemesis fuzzing in the deterministic simulator (see its --help)")
+    sub.add_parser("campaign", help="seeded trials per design x substrate: Table I and the incidence (see its --help)")
 
     p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")

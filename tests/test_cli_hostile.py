@@ -352,3 +352,31 @@ def test_a_sample_as_real_processes(argv: list[str]) -> None:
     assert "Traceback" not in out.stderr
     lines = out.stderr.splitlines()
     assert 1 <= len(lines) <= 2 and "error:" in lines[0] and len(lines[0]) <= MAX_LINE, out.stderr
+
+
+def test_every_program_is_a_subcommand_of_swarmrt() -> None:
+    """The error for an unknown command lists the parser's subcommands: that list must hold every program."""
+    (sub,) = [a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert set(cli.PROCESSES) <= set(sub.choices)
+    code, stderr = _run("check", [])  # any program will do: the top-level parser answers first
+    assert code == 2 and "spec" in stderr
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert cli.main(["nope"]) == 2
+    assert all(name in err.getvalue() for name in cli.PROCESSES), err.getvalue()
+
+
+def test_the_directory_probe_leaves_nothing_behind(tmp_path: Path) -> None:
+    """--run-dir a/b/c is checked by making it, then removed again: parsing has no lasting effect."""
+    assert argtypes.output_dir(str(tmp_path / "a" / "b" / "c")) == str(tmp_path / "a" / "b" / "c")
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(argparse.ArgumentTypeError, match="cannot write"):
+        argtypes.output_dir(str(tmp_path / "file" / "sub"))
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]
+
+
+def test_error_lines_cut_long_words_and_keep_the_rest() -> None:
+    line = argtypes.one_line(f"key file '{'9' * 5000}': no such file\nsecond line")
+    assert line.startswith("key file '999") and line.endswith("(5003 characters) no such file second line")
+    assert len(line) < 200
