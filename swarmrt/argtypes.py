@@ -14,8 +14,9 @@ the value, before anything starts:
 * :func:`swarm_name` -- a swarm id: a Zenoh key chunk and a file name;
 * :func:`output_dir` -- a directory that exists or can be created, and written.
 
-:class:`Parser` prints a usage error as one line plus a hint, never the whole
-usage block, and cuts a long quoted value short.
+:class:`Parser` prints a usage error as one line that leads with the flag and
+the value and ends with a hint (``(see `prog --help`)``), never the whole usage
+block; :func:`one_line` keeps any error line short however long the bad value.
 """
 
 from __future__ import annotations
