@@ -380,3 +380,25 @@ def test_error_lines_cut_long_words_and_keep_the_rest() -> None:
     line = argtypes.one_line(f"key file '{'9' * 5000}': no such file\nsecond line")
     assert line.startswith("key file '999") and line.endswith("(5003 characters) no such file second line")
     assert len(line) < 200
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("duration: 28", "duration: abc", "swarm.duration"),
+        ("duration: 28", "duration: .nan", "swarm.duration"),
+        ("seed: 16", "seed: x", "swarm.seed"),
+        ("robots: 3", "robots: 2.5", "swarm.robots"),
+    ],
+)
+def test_a_scenario_files_swarm_values_are_checked_too(tmp_path: Path, old: str, new: str, key: str) -> None:
+    """The flags are typed; the scenario's own swarm block fills what they leave out and went to float()/int()."""
+    text = (ROOT / "tools" / "faults" / "hlc-skew.yaml").read_text(encoding="utf-8")
+    assert old in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace(old, new).replace("robots/specs/", f"{ROOT}/robots/specs/"), encoding="utf-8")
+    code, stderr = _run("scenario", [str(bad), "--run-dir", str(tmp_path / "run")])
+    assert code == 2, stderr
+    (line,) = stderr.splitlines()
+    assert line.startswith(f"swarmrt scenario: error: {bad}: {key}: expected"), line
+    assert not (tmp_path / "run").exists()

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +43,7 @@ from swarmrt.monitor import DISAGREEMENTS
 from swarmrt.scenario import Action, Scenario, Timeline, load_scenario
 from swarmrt.spec import load_spec
 from swarmrt.transport import keys
+from swarmrt.yamlsafe import show
 from swarmrt.zenoh_transport import ZenohOptions, ZenohTransport
 from tools.inject import RESEND_S, Injector
 
@@ -101,14 +104,39 @@ def options(sc: Scenario, ns: argparse.Namespace) -> UpOptions:
     sub = sw.get("sub", [])
     if not isinstance(env, list) or not isinstance(sub, list):
         raise UsageError(f"{sc.path}: swarm.env and swarm.sub are lists of KEY=VALUE")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    # the flags were checked by their types; what comes from the file is checked here, naming its key
+    checks: dict[str, tuple[Callable[[Any], bool], str]] = {
+        "robots": (lambda v: v is None or (isinstance(v, int) and number(v) and v >= 1), "a number of robots >= 1"),
+        "substrate": (lambda v: isinstance(v, str) and bool(v), "a substrate name or profile file"),
+        "duration": (lambda v: number(v) and 0 < v < math.inf, "a finite number of seconds > 0"),
+        "seed": (lambda v: isinstance(v, int) and number(v) and 0 <= v <= argtypes.MAX_SEED, "a seed >= 0"),
+        "variant": (lambda v: isinstance(v, str), "a consensus variant"),
+        "world": (lambda v: isinstance(v, bool), "true or false"),
+    }
+    defaults: dict[str, Any] = {
+        "robots": None,
+        "substrate": "physical",
+        "duration": 30.0,
+        "seed": 1,
+        "variant": "correct",
+        "world": False,
+    }
+    values = {name: pick(name, default) for name, default in defaults.items()}
+    for name, (ok, what) in checks.items():
+        if not ok(values[name]):
+            raise UsageError(f"{sc.path}: swarm.{name}: expected {what}, found {show(values[name])}")
     return UpOptions(
         spec=spec,
-        robots=pick("robots", None),
-        substrate=str(pick("substrate", "physical")),
-        duration=float(pick("duration", 30.0)),
-        seed=int(pick("seed", 1)),
-        variant=str(pick("variant", "correct")),
-        world=bool(pick("world", False)),
+        robots=values["robots"],
+        substrate=values["substrate"],
+        duration=float(values["duration"]),
+        seed=values["seed"],
+        variant=values["variant"],
+        world=values["world"],
         env=[str(e) for e in env],
         sub=[str(s) for s in sub],
         run_dir=ns.run_dir or "",
