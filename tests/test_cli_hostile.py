@@ -166,6 +166,7 @@ def _one_line_and_hint(parser: argparse.ArgumentParser, stderr: str, needle: str
     return None
 
 
+@pytest.mark.timeout(120)  # about 5 s: 1,570 parses
 def test_hostile_values_of_every_flag_are_refused_in_one_line(tmp_path: Path) -> None:
     problems: list[str] = []
     swept = 0

@@ -203,6 +203,7 @@ def _outcome(load: Callable[[], object]) -> tuple[str, float]:
     return result, time.process_time() - t0
 
 
+@pytest.mark.timeout(300)  # about 10 s on two busy cores; the old loader did not finish in 900 s
 def test_ten_thousand_hostile_specs_give_one_short_line_each(tmp_path: Path) -> None:
     """In-process: 0 tracebacks, each load within CPU_S, each error one line of at most MAX_LINE characters."""
     file = tmp_path / "spec.yaml"
