@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from swarmrt.cli.main import main as swarmrt_main
+from swarmrt.cli.commands import main as swarmrt_main
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.lab.campaign import (

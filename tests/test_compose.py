@@ -14,7 +14,7 @@ import pytest
 import yaml
 import zenoh
 
-from swarmrt.cli.main import build_parser
+from swarmrt.cli.commands import build_parser
 from swarmrt.core.spec import load_spec
 from swarmrt.runtime.certs import CertSet, generate
 from swarmrt.runtime.launch import Swarm, UpOptions

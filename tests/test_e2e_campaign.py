@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt.cli.main import main as swarmrt_main
+from swarmrt.cli.commands import main as swarmrt_main
 from swarmrt.core.spec import load_spec
 from swarmrt.lab.campaign import design_path, live_trial, scaled_profile, sim_trial
 from swarmrt.lab.stats import Running, TrialResult, agree, incidence, timing_table

@@ -1,5 +1,5 @@
-"""The ``swarmrt`` command line: one program, one subcommand per job (see :mod:`swarmrt.cli.main`)."""
+"""The ``swarmrt`` command line: one program, one subcommand per job (see :mod:`swarmrt.cli.commands`)."""
 
-from swarmrt.cli.main import build_parser, main
+from swarmrt.cli.commands import build_parser, main
 
 __all__ = ["build_parser", "main"]

@@ -42,6 +42,7 @@ from typing import Any
 from rich.console import Console
 from rich.live import Live
 
+from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
@@ -66,19 +67,31 @@ PRESENCE_TIMEOUT_S = 3.0
 Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
 
 
+MAX_WIDTH = 10_000  # columns of a rendered frame
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
+    p = argtypes.Parser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
     p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
-    p.add_argument("--swarm", metavar="ID", help="the swarm id (default: the run's)")
+    p.add_argument("--swarm", type=argtypes.swarm_name, metavar="ID", help="the swarm id (default: the run's)")
     p.add_argument("--key-file", metavar="KEY", help="the swarm key (hex); default: the run's, else $SWARMRT_KEY")
     p.add_argument("--spec", metavar="SPEC", help="the design (default: the run's)")
-    p.add_argument("--robots", type=int, metavar="K", help="swarm size (default: the run's, else the spec's)")
+    p.add_argument(
+        "--robots", type=argtypes.robots, metavar="K", help="swarm size (default: the run's, else the spec's)"
+    )
     p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
-    p.add_argument("--wait", type=float, default=2.0, metavar="S", help="with --once: listen this long first")
-    p.add_argument("--width", type=int, metavar="N", help="with --once: the frame's width (default: the terminal's)")
+    p.add_argument(
+        "--wait", type=argtypes.seconds(), default=2.0, metavar="S", help="with --once: listen this long first"
+    )
+    p.add_argument(
+        "--width",
+        type=argtypes.positive(MAX_WIDTH),
+        metavar="N",
+        help="with --once: the frame's width (default: the terminal's)",
+    )
     p.add_argument(
         "--presence-timeout",
-        type=float,
+        type=argtypes.seconds(),
         default=PRESENCE_TIMEOUT_S,
         metavar="S",
         help="a robot whose sealed frames stop this long shows down even if a liveliness token for it remains",
@@ -389,7 +402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 dash.live()
     except SwarmError as e:
-        print(f"dash: error: {e}", file=sys.stderr)
+        print(f"dash: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

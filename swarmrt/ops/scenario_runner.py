@@ -24,18 +24,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.faults import Fault, Heal
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
+from swarmrt.core.yamlsafe import show
 from swarmrt.ops.inject import RESEND_S, Injector
 from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
 from swarmrt.runtime.monitor import DISAGREEMENTS
@@ -68,16 +72,20 @@ class Played:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
+    from swarmrt.core.consensus import Variant
+
+    p = argtypes.Parser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
     p.add_argument("file", help="the scenario (YAML), e.g. swarmrt/ops/scenarios/partition-isolates-master.yaml")
     p.add_argument("--spec", help="the robot FSM (default: the scenario's)")
-    p.add_argument("--robots", type=int)
+    p.add_argument("--robots", type=argtypes.robots, help="swarm size (default: the scenario's)")
     p.add_argument("--substrate", help="simulation, physical or a profile file (default: the scenario's)")
-    p.add_argument("--duration", type=float, help="seconds the swarm runs (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="the swarm's seed (default: the scenario's)")
-    p.add_argument("--variant", help="the consensus variant (default: correct)")
+    p.add_argument(
+        "--duration", type=argtypes.seconds(strict=True), help="seconds the swarm runs (default: the scenario's)"
+    )
+    p.add_argument("--seed", type=argtypes.seed, help="the swarm's seed (default: the scenario's)")
+    p.add_argument("--variant", choices=[v.value for v in Variant], help="the consensus variant (default: correct)")
     p.add_argument("--world", action="store_true", default=None, help="run in the pymunk world")
-    p.add_argument("--run-dir", help="where the run goes (default: runs/<stamp>-<swarm>)")
+    p.add_argument("--run-dir", type=argtypes.output_dir, help="where the run goes (default: runs/<stamp>-<swarm>)")
     p.add_argument("--quiet", action="store_true", help="print only the final judgement")
     return p
 
@@ -96,14 +104,39 @@ def options(sc: Scenario, ns: argparse.Namespace) -> UpOptions:
     sub = sw.get("sub", [])
     if not isinstance(env, list) or not isinstance(sub, list):
         raise UsageError(f"{sc.path}: swarm.env and swarm.sub are lists of KEY=VALUE")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    # the flags were checked by their types; what comes from the file is checked here, naming its key
+    checks: dict[str, tuple[Callable[[Any], bool], str]] = {
+        "robots": (lambda v: v is None or (isinstance(v, int) and number(v) and v >= 1), "a number of robots >= 1"),
+        "substrate": (lambda v: isinstance(v, str) and bool(v), "a substrate name or profile file"),
+        "duration": (lambda v: number(v) and 0 < v < math.inf, "a finite number of seconds > 0"),
+        "seed": (lambda v: isinstance(v, int) and number(v) and 0 <= v <= argtypes.MAX_SEED, "a seed >= 0"),
+        "variant": (lambda v: isinstance(v, str), "a consensus variant"),
+        "world": (lambda v: isinstance(v, bool), "true or false"),
+    }
+    defaults: dict[str, Any] = {
+        "robots": None,
+        "substrate": "physical",
+        "duration": 30.0,
+        "seed": 1,
+        "variant": "correct",
+        "world": False,
+    }
+    values = {name: pick(name, default) for name, default in defaults.items()}
+    for name, (ok, what) in checks.items():
+        if not ok(values[name]):
+            raise UsageError(f"{sc.path}: swarm.{name}: expected {what}, found {show(values[name])}")
     return UpOptions(
         spec=spec,
-        robots=pick("robots", None),
-        substrate=str(pick("substrate", "physical")),
-        duration=float(pick("duration", 30.0)),
-        seed=int(pick("seed", 1)),
-        variant=str(pick("variant", "correct")),
-        world=bool(pick("world", False)),
+        robots=values["robots"],
+        substrate=values["substrate"],
+        duration=float(values["duration"]),
+        seed=values["seed"],
+        variant=values["variant"],
+        world=values["world"],
         env=[str(e) for e in env],
         sub=[str(s) for s in sub],
         run_dir=ns.run_dir or "",
@@ -315,5 +348,5 @@ def main(argv: list[str]) -> int:
             print(f"{sc.name}: exit {code}")
         return code
     except SwarmError as e:
-        print(f"swarmrt scenario: error: {e}", file=sys.stderr)
+        print(f"swarmrt scenario: error: {argtypes.one_line(e)}", file=sys.stderr)
         return 2

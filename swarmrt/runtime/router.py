@@ -33,6 +33,7 @@ from typing import Any
 
 import zenoh
 
+from swarmrt.core import argtypes
 from swarmrt.core.errors import UsageError
 from swarmrt.runtime.zenoh_transport import parse_endpoints, zenoh_message
 
@@ -117,8 +118,11 @@ def router_config(
     return insert_entries(zenoh.Config(), entries)
 
 
+MAX_LEASE_MS = 3_600_000  # an hour: a lease beyond that never notices a dead link
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argtypes.Parser(
         prog="swarmrt router", description="Run a Zenoh router (the local stand-in for zenohd) until signalled."
     )
     p.add_argument(
@@ -131,7 +135,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tls-cert", metavar="FILE", help="the router's certificate, for tls/ endpoints")
     p.add_argument("--tls-key", metavar="FILE", help="the router's private key, for tls/ endpoints")
     p.add_argument("--mtls", action="store_true", help="demand a client certificate signed by --tls-root-ca")
-    p.add_argument("--lease-ms", type=int, default=1000, help="link lease in ms (default 1000, as the clients')")
+    p.add_argument(
+        "--lease-ms",
+        type=argtypes.count(MAX_LEASE_MS),
+        default=1000,
+        help="link lease in ms (default 1000, as the clients')",
+    )
     return p
 
 
@@ -180,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             session, listen = _open(args)
         except UsageError as exc:
-            print(f"swarmrt router: error: {exc}", file=sys.stderr)
+            print(f"swarmrt router: error: {argtypes.one_line(exc)}", file=sys.stderr)
             return 2
         try:
             mode = " (mutual TLS)" if args.mtls else ""

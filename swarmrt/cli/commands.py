@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import Spec, SpecWarning, load_spec
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
@@ -48,38 +49,12 @@ PROCESSES = {
 PROGRESS_S = 10.0  # seconds between two progress lines of a search on a terminal
 
 
-def _count(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, found {value!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, found {n}")
-    return n
-
-
-def _seconds(value: str) -> float:
-    try:
-        s = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {value!r}") from None
-    if not s >= 0 or s == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, found {value}")
-    return s
-
-
-def _positive(value: str) -> int:
-    n = _count(value)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, found {n}")
-    return n
-
-
-def _robots(value: str) -> int:
-    k = _count(value)
-    if k < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1 robot, found {k}")
-    return k
+# The value types of this program's flags (shared with every other program: see swarmrt.core.argtypes).
+_count = argtypes.count()
+_seconds = argtypes.seconds()
+_positive = argtypes.positive()
+_robots = argtypes.robots
+MAX_JOBS = 256  # worker processes: far more than the cores of any machine this runs on
 
 
 def _load(args: argparse.Namespace) -> Spec:
@@ -751,27 +726,42 @@ def cmd_recover(args: argparse.Namespace) -> int:
     for r in recover_all(args.paths):
         print(r.describe())
     return 0
+def _variants() -> tuple[str, ...]:
+    from swarmrt.core.consensus import Variant
+
+    return tuple(v.value for v in Variant)
 
 
 def _add_up_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--substrate", default="physical", help="simulation, physical (default), or a profile file")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds the swarm runs (default 20)")
-    p.add_argument("--seed", type=int, default=1, help="seeds every random choice of the run (default 1)")
+    p.add_argument("--duration", type=_seconds, default=20.0, help="seconds the swarm runs (default 20)")
+    p.add_argument("--seed", type=argtypes.seed, default=1, help="seeds every random choice of the run (default 1)")
     p.add_argument("--sub", action="append", default=[], metavar="KEY=VALUE", help="override a substrate setting")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="override the environment")
     p.add_argument(
-        "--variant", default="correct", help="consensus variant (a deliberately broken one, to see it caught)"
+        "--variant",
+        default="correct",
+        choices=_variants(),
+        help="consensus variant (a deliberately broken one, to see it caught)",
     )
-    p.add_argument("--swarm", help="swarm id (default: derived from design, substrate, seed)")
-    p.add_argument("--run-dir", help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)")
-    p.add_argument("--window-ms", type=float, default=5.0, help="the supervisor's HLC reorder window")
+    p.add_argument("--swarm", type=argtypes.swarm_name, help="swarm id (default: derived from design, substrate, seed)")
+    p.add_argument(
+        "--run-dir",
+        type=argtypes.output_dir,
+        help="where logs, recordings and the report go (default runs/<stamp>-<swarm>)",
+    )
+    p.add_argument("--window-ms", type=argtypes.milliseconds(), default=5.0, help="the supervisor's HLC reorder window")
     p.add_argument(
         "--hold-ms",
-        type=float,
+        type=argtypes.milliseconds(),
         default=2000.0,
         help="the supervisor waits for every live robot's stream (its CLOCK pulses) this long at most (0: not)",
     )
-    p.add_argument("--stall-s", type=float, help="the supervisor's stall threshold (default 10 s; 60 s with --world)")
+    p.add_argument(
+        "--stall-s",
+        type=argtypes.seconds(strict=True),
+        help="the supervisor's stall threshold (default 10 s; 60 s with --world)",
+    )
     p.add_argument("--world", action="store_true", help="run the pymunk world server: the whole mission")
     p.add_argument("--record-video", metavar="FILE.mp4", help="with --world: an MP4 of the arena from above")
     p.add_argument("--zenoh-mode", choices=("peer", "client"), help="multi-host: mode towards the router")
@@ -788,7 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
     from swarmrt.verify.asyncsem import DETECTORS
     from swarmrt.verify.certify import DEFAULT_MAX_STATES
 
-    parser = argparse.ArgumentParser(prog="swarmrt", description="Correct-by-design robot swarms.")
+    parser = argtypes.Parser(prog="swarmrt", description="Correct-by-design robot swarms.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("check", help="explore the k-robot meta-state graph and report the verdicts")
@@ -853,7 +843,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument(
         "--jobs",
         "-j",
-        type=_positive,
+        type=argtypes.positive(MAX_JOBS),
         metavar="N",
         help="with --pool and --crash: one search per way of sharing out the crashes among the robots, "
         "N at a time in separate processes (see swarmrt.verify.shares; --max-states then bounds each)",
@@ -861,7 +851,7 @@ def build_parser() -> argparse.ArgumentParser:
     net.add_argument(
         "--variant",
         default="correct",
-        choices=("correct", "ack-twice", "amnesia", "ignore-accepted", "minority"),
+        choices=_variants(),
         help="run a deliberately broken consensus protocol, to see it caught",
     )
     p.set_defaults(handler=cmd_check)
@@ -891,9 +881,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(handler=cmd_csp)
 
     p = sub.add_parser("paper", help="run the paper's experiment end to end (the README's main job)")
-    p.add_argument("--duration", type=float, default=20.0, help="seconds per run (default 20)")
+    p.add_argument("--duration", type=argtypes.seconds(strict=True), default=20.0, help="seconds per run (default 20)")
     p.add_argument(
-        "--seed", type=int, default=15, help="seed of every run (default 15: the race shows 0.87 s into the run)"
+        "--seed",
+        type=argtypes.seed,
+        default=15,
+        help="seed of every run (default 15: the race shows 0.87 s into the run)",
     )
     p.add_argument(
         "--campaign",
@@ -911,7 +904,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--world-duration",
-        type=float,
+        type=_seconds,
         default=90.0,
         help="seconds per mission in the world (default 90: an episode takes 30-50 s on 2 busy cores; 0: skip)",
     )
@@ -928,6 +921,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("router", help="a Zenoh router, for swarms across machines (see its --help)")
     sub.add_parser("certs", help="a CA and a TLS certificate per host, for tls/ endpoints (see its --help)")
     sub.add_parser("dash", help="the live terminal dashboard of a running swarm (see its --help)")
+    sub.add_parser("inject", help="inject a fault into a running swarm (see its --help)")
+    sub.add_parser("scenario", help="run a swarm under a fault scenario file (see its --help)")
+    sub.add_parser("fuzz", help="nemesis fuzzing in the deterministic simulator (see its --help)")
+    sub.add_parser("campaign", help="seeded trials per design x substrate: Table I and the incidence (see its --help)")
 
     p = sub.add_parser(
         "recover", help="finish the MCAP recordings of processes that died, so that every MCAP tool opens them"
@@ -938,7 +935,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")
     p.add_argument("--robots", "-k", type=_robots, default=3)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=argtypes.seed, default=1)
     p.add_argument("--substrate", choices=("simulation", "physical"), default="simulation")
     p.set_defaults(handler=cmd_snapshot)
     return parser
@@ -951,9 +948,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         module, function = PROCESSES[argv[0]]
         program: Callable[[list[str]], int] = getattr(importlib.import_module(module), function)
-        return program(argv[1:])
+        try:
+            return program(argv[1:])
+        except SystemExit as exc:  # a usage error (2) or --help (0): main(argv) returns the code, as documented
+            return argtypes.exit_code(exc)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return argtypes.exit_code(exc)
     handler: Handler = args.handler
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SpecWarning)
@@ -961,7 +964,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = handler(args)
         except SwarmError as exc:
             _flush(caught)
-            print(f"swarmrt: error: {exc}", file=sys.stderr)
+            print(f"swarmrt: error: {argtypes.one_line(exc)}", file=sys.stderr)
             return 2
         except BrokenPipeError:
             return 1
