@@ -63,6 +63,7 @@ from typing import Any
 import msgpack
 
 from swarmrt.core.errors import UsageError
+from swarmrt.core.transport import parse_robot_id
 from swarmrt.wire.messages import Rejected, SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
 from world.scene import Command, Pose
 
@@ -138,10 +139,10 @@ class wkeys:  # a namespace of key builders, relative to swarm/<id>/
 
     @staticmethod
     def robot_of(key: str) -> int | None:
-        """n in ``world/cmd/<n>`` or ``world/frame/<n>``, else None."""
+        """n in ``world/cmd/<n>`` or ``world/frame/<n>``, else None (strictly, as every key anyone may choose)."""
         parts = key.split("/")
-        if len(parts) == 3 and parts[0] == "world" and parts[1] in ("cmd", "frame") and parts[2].isdigit():
-            return int(parts[2])
+        if len(parts) == 3 and parts[0] == "world" and parts[1] in ("cmd", "frame"):
+            return parse_robot_id(parts[2])
         return None
 
 

@@ -35,7 +35,7 @@ import zenoh
 
 from swarmrt.core import argtypes
 from swarmrt.core.errors import UsageError
-from swarmrt.runtime.zenoh_transport import parse_endpoints, zenoh_message
+from swarmrt.runtime.zenoh_transport import RX_MAX_MESSAGE, parse_endpoints, zenoh_message
 
 __all__ = ["DEFAULT_LISTEN", "insert_entries", "main", "parser", "router_config", "tls_config_entries"]
 
@@ -104,7 +104,11 @@ def insert_entries(config: zenoh.Config, entries: Sequence[tuple[str, Any]]) -> 
 def router_config(
     listen: Sequence[str], tls: Sequence[tuple[str, Any]] = (), *, lease_ms: int = 1000, keep_alive: int = 4
 ) -> zenoh.Config:
-    """A router's session config: ``listen`` endpoints, no scouting, no gossip, the ``tls`` entries."""
+    """A router's session config: ``listen`` endpoints, no scouting, no gossip, the ``tls`` entries.
+
+    Like every swarmrt session it discards a message over ``RX_MAX_MESSAGE`` while it arrives, so a
+    client cannot make the router reassemble a huge frame (see :mod:`swarmrt.runtime.zenoh_transport`).
+    """
     entries: list[tuple[str, Any]] = [
         ("mode", "router"),
         ("listen/endpoints", list(listen)),
@@ -113,6 +117,7 @@ def router_config(
         ("scouting/gossip/enabled", False),
         ("transport/link/tx/lease", lease_ms),
         ("transport/link/tx/keep_alive", keep_alive),
+        ("transport/link/rx/max_message_size", RX_MAX_MESSAGE),
         *tls,
     ]
     return insert_entries(zenoh.Config(), entries)
