@@ -409,3 +409,8 @@ def test_a_scenario_files_swarm_values_are_checked_too(tmp_path: Path, old: str,
     (line,) = stderr.splitlines()
     assert line.startswith(f"swarmrt scenario: error: {bad}: {key}: expected"), line
     assert not (tmp_path / "run").exists()
+
+
+def test_a_prefix_of_a_flag_is_not_the_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["check", "robots/specs/paper_flawed.yaml", "--robot", "2"]) == 2
+    assert "--robot" in capsys.readouterr().err

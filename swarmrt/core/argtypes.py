@@ -293,10 +293,12 @@ class Parser(argparse.ArgumentParser):
     argparse prints the whole usage block before its error; with a dozen flags
     that buries the one line that matters, and an invalid choice of 10 MB is
     echoed whole.  Here the line leads with the flag and a short quote of the
-    value, as every other error of the project does (``--duration -3: ...``).
+    value, as every other error of the project does (``--duration -3: ...``).  A flag is
+    never taken from a prefix of its name: a mistyped flag is an error, not another flag.
     """
 
     def __init__(self, *args: Any, who: str | None = None, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)  # `--robot 3` is an error, not a silent `--robots 3`
         super().__init__(*args, **kwargs)
         self.who = who or self.prog  # how the program's error lines name it (the world server: "world")
 
