@@ -299,8 +299,8 @@ def test_repair_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert "nope.yaml" in missing.stderr
     zero = swarmrt("repair", GATE, "-o", tmp_path / "o.yaml", "--max-states", "0")
     assert zero.returncode == 2
-    assert "--max-states" in zero.stderr
-    assert "expected a number >= 1" in zero.stderr
+    assert "--max-states 0: expected a whole number from 1" in zero.stderr
+    assert zero.stderr.count("\n") == 1
 
 
 def test_a_search_a_bound_of_the_semantics_cut_is_bounded_and_says_by_what() -> None:

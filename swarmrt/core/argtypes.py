@@ -295,6 +295,9 @@ class Parser(argparse.ArgumentParser):
     echoed whole.  Here the line leads with the flag and a short quote of the
     value, as every other error of the project does (``--duration -3: ...``).  A flag is
     never taken from a prefix of its name: a mistyped flag is an error, not another flag.
+
+    ``args`` and ``kwargs`` are ``ArgumentParser``'s; ``who`` is how error lines name the program
+    (default: ``prog``).
     """
 
     def __init__(self, *args: Any, who: str | None = None, **kwargs: Any) -> None:
@@ -315,6 +318,7 @@ class Parser(argparse.ArgumentParser):
             raise argparse.ArgumentError(None, f"{_name_of(action)} {shown_value}: expected one of {known}")
 
     def error(self, message: str) -> NoReturn:
+        """Exit 2 with the usage error as one line and a hint to ``--help``, not the usage block."""
         line = one_line(message)
         if len(line) > MAX_LINE:
             line = line[:MAX_LINE] + "..."

@@ -67,7 +67,8 @@ def _line_of(text: str, index: int) -> int:
 class Document:
     """One YAML document as plain values (dict, list, str, int, float, bool, None).
 
-    ``lines`` maps each key path (``transitions[3].from``) to its 1-based line.
+    ``text`` is the document, ``file`` names it in error lines; ``lines`` maps each key path
+    (``transitions[3].from``) to its 1-based line.
     """
 
     def __init__(self, text: str, file: str) -> None:
