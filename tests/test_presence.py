@@ -376,9 +376,9 @@ def test_the_dashboard_counts_bad_keys_survives_raising_inputs_and_shows_a_silen
 @pytest.mark.parametrize(
     ("tool", "flag", "value", "says"),
     [
-        ("supervisor", "--presence-timeout-s", "-1", "--presence-timeout-s -1.0: must be a number of seconds >= 0"),
-        ("supervisor", "--presence-timeout-s", "nan", "--presence-timeout-s nan"),
-        ("robot", "--presence-timeout", "-1", "--presence-timeout -1.0: must be >= 0"),
+        ("supervisor", "--presence-timeout-s", "-1", "--presence-timeout-s -1: expected a number of seconds >= 0"),
+        ("supervisor", "--presence-timeout-s", "nan", "--presence-timeout-s nan: expected a number of seconds >= 0"),
+        ("robot", "--presence-timeout", "-1", "--presence-timeout -1: expected a number of seconds >= 0"),
         ("robot", "--presence-timeout", "0.5", "must be 0 or more than the heartbeat period (1 s)"),
         ("dash", "--presence-timeout", "inf", "--presence-timeout inf: expected a number of seconds >= 0"),
     ],
