@@ -394,12 +394,15 @@ def test_a_bad_presence_timeout_is_one_line_and_exit_2(
     key.write_text("ab" * 32)
     spec = str(SPECS / "paper_corrected.yaml")
     common = ["--spec", spec, "--key-file", str(key), flag, value]
-    if tool == "supervisor":
-        rc = supervisor.main([*common, "--run-dir", str(tmp_path)])
-    elif tool == "robot":
-        rc = process.main(["--id", "0", "--substrate", "physical", *common, "--run-dir", str(tmp_path)])
-    else:
-        rc = dash.main(["--swarm", "s", "--once", *common])
+    try:  # a program's parser may exit with the usage error's code, as the process would
+        if tool == "supervisor":
+            rc = supervisor.main([*common, "--run-dir", str(tmp_path)])
+        elif tool == "robot":
+            rc = process.main(["--id", "0", "--substrate", "physical", *common, "--run-dir", str(tmp_path)])
+        else:
+            rc = dash.main(["--swarm", "s", "--once", *common])
+    except SystemExit as exc:
+        rc = exc.code
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert says in err, err
