@@ -191,9 +191,9 @@ def test_robot_started_at_1_honours_sigterm(tmp_path: Path) -> None:
 
 @pytest.mark.e2e
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("after_s", [0.05, 0.4, 4.0])
+@pytest.mark.parametrize("after_s", [0.05, 0.15, 0.25, 0.4, 4.0])
 def test_robot_honours_sigterm_in_every_phase_of_start_up(tmp_path: Path, after_s: float) -> None:
-    """Importing (0.05 s), opening its session (0.4 s), waiting for the supervisor and its start (4 s)."""
+    """Importing (0.05-0.25 s: Zenoh's native module among them), opening its session (0.4 s), waiting (4 s)."""
     start_at = time.time_ns() + 60 * 10**9
     p = _robot(tmp_path, "--start-at", str(start_at), "--await-supervisor", "60")
     try:
