@@ -242,7 +242,7 @@ def _cutoff_row(spec: Spec, upto: int, clock: Callable[[], float]) -> Verified:
     else:
         note = f"{' and '.join(_none_of(v) for v in everywhere) or 'nothing settled'}, for every k"
         if only:
-            note += f"; {' and '.join(_none_of(v) for v in only)} checked for k <= {cut.exact_up_to} only"
+            note += f"; {' and '.join(_none_of(v) for v in only)} for k <= {cut.exact_up_to} (not settled beyond)"
     return Verified(
         "csp",
         "every k",
