@@ -2,8 +2,13 @@
 # calls the others and waits; the first helper to arrive tells it so (unicast) and
 # both lift.  A lift takes exactly two robots.  The race: two robots spot the crate
 # and both lead; each gets a helper, and four robots lift at once.  The leaders
-# enter {lifting} by a receive (the helper's "arrived"): Alg. 1 takes their last
-# internal event before it, lead, as the trigger.
+# enter {lifting} by a receive (the helper's "arrived") and the helpers by a send,
+# each right after a communication (the leader's own call, the helper's receipt of
+# it): no robot fired an internal event since its last communication, so there is
+# no trigger (Alg. 1 counts only the internal events since a robot's last
+# communication) and repair refuses, naming the invariant.  The design has a flaw
+# besides the race, too: a leader whose helpers gave up (too_late) waits in
+# waiting_helper until another robot arrives, and none may ever come.
 name: lift-pair
 robots: 4
 initial: idle
