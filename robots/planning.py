@@ -5,7 +5,7 @@ every robot of the swarm, a collision-free path to one point of a symmetric
 *approach pattern* around the object, on its far side from the goal zone
 (:func:`plan_paths`).  The paths travel in one message (:func:`path_to_wire`),
 so they are kept short: at most 40 waypoints each and within the message
-format's bound on a value (:data:`swarmrt.wire.messages.PATH_LEAVES_MAX` scalars,
+format's bound on a value (:data:`swarmrt.wire.PATH_LEAVES_MAX` scalars,
 4 arrays deep, which this format is).
 
 The occupancy grid is conservative: a cell is occupied when *any* point of it
@@ -29,7 +29,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from swarmrt.wire.messages import PATH_LEAVES_MAX
+from swarmrt.wire import PATH_LEAVES_MAX
 from world.scene import Pose, Scene, Thing, wrap_angle
 
 __all__ = [

@@ -57,7 +57,7 @@ from swarmrt.runtime.node import NodeConfig, RobotNode, Saved, next_epoch, saved
 from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
 from swarmrt.runtime.substrate import Substrate, load_profile
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
-from swarmrt.wire.messages import Opener, Sealer, load_key
+from swarmrt.wire import Opener, Sealer, load_key
 
 log = logging.getLogger("robots")
 

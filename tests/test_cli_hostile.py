@@ -319,7 +319,7 @@ FREE_RUNS: list[tuple[str, Callable[[str], list[str]]]] = [
 def test_free_text_flags_refuse_hostile_values_in_one_line(
     name: str, argv_of: Callable[[str], list[str]], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    from swarmrt.wire.messages import generate_key, write_key
+    from swarmrt.wire import generate_key, write_key
 
     monkeypatch.chdir(tmp_path)  # whatever a program writes by default lands here
     monkeypatch.delenv("SWARMRT_KEY", raising=False)

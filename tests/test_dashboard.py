@@ -16,12 +16,13 @@ from typing import Any
 import pytest
 from rich.console import Console
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.spec import Spec, load_spec
 from swarmrt.ops import dash
 from swarmrt.ops.dashboard import LinkCell, Model, Snapshot, WorldView, arena_map, render, sparkline
 from swarmrt.runtime.launch import Swarm, UpOptions
-from swarmrt.wire.messages import BROADCAST, OPERATOR, SUPERVISOR, Envelope, MsgKind, Opener, Sealer, generate_key
+from swarmrt.wire import BROADCAST, OPERATOR, SUPERVISOR, Envelope, Opener, Sealer, generate_key
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = ROOT / "robots" / "specs"
@@ -46,7 +47,7 @@ class Feed:
         self.states = [spec.initial] * k
         self.wall = int(T0 * 1e9)
 
-    def env(self, robot: int, kind: MsgKind, round_: int, body: dict[str, Any], receiver: int = BROADCAST) -> Envelope:
+    def env(self, robot: int, kind: Kind, round_: int, body: dict[str, Any], receiver: int = BROADCAST) -> Envelope:
         self.wall += 1000
         return self.opener.open(self.sealers[robot].seal(receiver, kind, round_, Hlc(self.wall, 0), body))
 
@@ -60,7 +61,7 @@ class Feed:
             "restarts": 0,
             "step": self.steps[robot],
         }
-        self.model.on_transition(self.env(robot, MsgKind.TRANSITION, round_, body), T0 + now)
+        self.model.on_transition(self.env(robot, Kind.TRANSITION, round_, body), T0 + now)
         self.steps[robot] += 1
         self.states[robot] = dst
 
@@ -91,7 +92,7 @@ class Feed:
             "links": links or [],
             "faults": faults or [],
         }
-        self.model.on_stats(self.env(robot, MsgKind.STATS, 0, body), T0 + now)
+        self.model.on_stats(self.env(robot, Kind.STATS, 0, body), T0 + now)
 
     def restart(self, robot: int) -> None:
         """A new incarnation of ``robot``: a new epoch, seqs from 1 again."""
@@ -99,12 +100,12 @@ class Feed:
 
     def command(self, body: dict[str, Any], now: float) -> None:
         self.wall += 1000
-        frame = self.operator.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(self.wall, 0), body)
+        frame = self.operator.seal(BROADCAST, Kind.FAULT, -1, Hlc(self.wall, 0), body)
         self.model.on_fault_command(self.opener.open(frame), T0 + now)
 
     def verdict(self, body: dict[str, Any], now: float) -> None:
         self.wall += 1000
-        frame = self.supervisor.seal(BROADCAST, MsgKind.VERDICT, body["round"], Hlc(self.wall, 0), body)
+        frame = self.supervisor.seal(BROADCAST, Kind.VERDICT, body["round"], Hlc(self.wall, 0), body)
         self.model.on_verdict(self.opener.open(frame).body, T0 + now)
 
     def snapshot(self, now: float) -> Snapshot:
@@ -189,7 +190,7 @@ def test_time_in_state_survives_pseudo_transitions_and_duplicates_are_ignored() 
     f.boot_all(0.0)
     f.move(0, "detection", "locate", 1.0)
     before = f.snapshot(3.0).robots[0]
-    stale = f.env(0, MsgKind.TRANSITION, 0, {**_body("idle", "detection", "locate"), "step": 1})
+    stale = f.env(0, Kind.TRANSITION, 0, {**_body("idle", "detection", "locate"), "step": 1})
     f.model.on_transition(stale, T0 + 2.5)  # the same step again: ignored
     after = f.snapshot(3.0).robots[0]
     assert before == after
@@ -326,8 +327,8 @@ def test_messages_are_counted_per_robot_and_drawn_as_sparklines() -> None:
     body = {"channel": "path", "data": 1}
     for s in range(6):
         for _ in range(s + 1):  # robot 0 broadcasts more and more
-            f.model.on_message(f.env(0, MsgKind.PLAIN, 0, body), T0 + s + 0.5)
-    f.model.on_message(f.env(1, MsgKind.PLAIN, 0, body, receiver=2), T0 + 5.5)
+            f.model.on_message(f.env(0, Kind.PLAIN, 0, body), T0 + s + 0.5)
+    f.model.on_message(f.env(1, Kind.PLAIN, 0, body, receiver=2), T0 + 5.5)
     snap = f.snapshot(5.9)
     assert [(r.msgs_in, r.msgs_out) for r in snap.robots] == [(0, 21), (21, 1), (22, 0)]
     assert snap.rates_out[0][-6:] == (1, 2, 3, 4, 5, 6)
@@ -464,8 +465,8 @@ def test_a_restart_starts_the_links_afresh_without_negative_values() -> None:
 def test_a_late_heartbeat_is_dropped() -> None:
     f = Feed(load_spec(CORRECTED))
     body = {"state": "idle", "restarts": 0, "step": 0, "sent": 0, "received": 0, "rejected": 0, "skew_ms": 0.0}
-    older = f.env(1, MsgKind.STATS, 0, {**body, "links": [[0, 5, 5, 0, 1.0]], "faults": []})
-    newer = f.env(1, MsgKind.STATS, 0, {**body, "links": [[0, 9, 5, 0, 1.0]], "faults": []})
+    older = f.env(1, Kind.STATS, 0, {**body, "links": [[0, 5, 5, 0, 1.0]], "faults": []})
+    newer = f.env(1, Kind.STATS, 0, {**body, "links": [[0, 9, 5, 0, 1.0]], "faults": []})
     f.model.on_stats(newer, T0 + 1.0)
     f.model.on_stats(older, T0 + 1.1)  # overtaken on the way: a lower seq, dropped
     assert counts(f.snapshot(1.2).link(0, 1)) == (9, 5, 0, 1.0)
@@ -485,7 +486,7 @@ def test_heartbeats_from_unknown_robots_and_links_from_unknown_senders_are_ignor
         "links": [[0, 5, 5, 0, 1.0]],
         "faults": [["f1", "loss 50% on all links", None]],
     }
-    stranger = wide.open(Sealer(f.key, SWARM, 5, 1).seal(BROADCAST, MsgKind.STATS, 0, Hlc(f.wall, 0), body))
+    stranger = wide.open(Sealer(f.key, SWARM, 5, 1).seal(BROADCAST, Kind.STATS, 0, Hlc(f.wall, 0), body))
     f.model.on_stats(stranger, T0 + 1.0)
     f.stats(0, 1.0, [[7, 5, 5, 0, 1.0], [0, 5, 5, 0, 1.0], [1, 4, 0, 0, 2.0]])  # from robot 7, from itself
     snap = f.snapshot(1.5)
@@ -648,8 +649,8 @@ def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Pa
     d = dash.Dash(dash.resolve(_args(run_dir=_run_dir(tmp_path, key)), {}))
     good = Sealer(key, SWARM, 0, time.time_ns())
     body = {"src": "idle", "dst": "idle", "label": "boot", "master": -1, "path": None, "restarts": 0, "step": 0}
-    frame = good.seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
-    forged = Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
+    frame = good.seal(BROADCAST, Kind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
+    forged = Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, Kind.TRANSITION, 0, Hlc(time.time_ns(), 0), body)
     stats = {
         "state": "idle",
         "restarts": 0,
@@ -661,13 +662,13 @@ def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Pa
         "links": [[1, 4, 1, 0, 2.0]],
         "faults": [["f1", "loss 20% on all links", None]],
     }
-    heartbeat = good.seal(BROADCAST, MsgKind.STATS, 0, Hlc(time.time_ns(), 0), stats)
+    heartbeat = good.seal(BROADCAST, Kind.STATS, 0, Hlc(time.time_ns(), 0), stats)
     operator = Sealer(key, SWARM, OPERATOR, time.time_ns())
-    command = operator.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(time.time_ns(), 0), {"action": "heal", "args": {}})
+    command = operator.seal(BROADCAST, Kind.FAULT, -1, Hlc(time.time_ns(), 0), {"action": "heal", "args": {}})
     d.put("state", frame)
     d.put("state", forged)
     d.put("stats", heartbeat)
-    d.put("stats", Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, MsgKind.STATS, 0, Hlc(1, 0), stats))
+    d.put("stats", Sealer(generate_key(), SWARM, 1, 1).seal(BROADCAST, Kind.STATS, 0, Hlc(1, 0), stats))
     d.put("fault", command)
     d.put("alive", ("robot/0/alive", True))
     for ch in "2p":

@@ -68,7 +68,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/verify/asyncsem.py",
         "swarmrt/verify/progress.py",
         "swarmrt/verify/repair.py",
-        "swarmrt/wire/messages.py",
         "world/server.py",
     }
 )

@@ -27,7 +27,7 @@ from swarmrt.ops.inject import Injector
 from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
 from swarmrt.runtime.monitor import DISAGREEMENTS
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
-from swarmrt.wire.messages import load_key
+from swarmrt.wire import load_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 

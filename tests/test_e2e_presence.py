@@ -26,11 +26,12 @@ from typing import Any
 
 import pytest
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.transport import keys
 from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports
-from swarmrt.wire.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Rejected, Sealer, generate_key, load_key
+from swarmrt.wire import BROADCAST, SUPERVISOR, Opener, Rejected, Sealer, generate_key, load_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
@@ -113,7 +114,7 @@ def test_forged_tokens_neither_end_nor_fool_the_supervisor_the_dashboard_or_the_
         def on_verdict(key: str, payload: bytes) -> None:
             with contextlib.suppress(Rejected):
                 env = opener.open(payload)
-                if env.sender == SUPERVISOR and env.kind is MsgKind.VERDICT:
+                if env.sender == SUPERVISOR and env.kind is Kind.VERDICT:
                     b = env.body
                     with lock:
                         verdicts.append((time.monotonic(), str(b["verdict"]), str(b["text"]), tuple(b["robots"])))
@@ -232,7 +233,7 @@ def test_oversized_frames_are_rejected_without_the_receiver_holding_them(tmp_pat
 
             def sent() -> bool:
                 assert sender is not None
-                frame = forged.seal(BROADCAST, MsgKind.PLAIN, 0, Hlc(time.time_ns(), 0), {"channel": "c", "data": 1})
+                frame = forged.seal(BROADCAST, Kind.PLAIN, 0, Hlc(time.time_ns(), 0), {"channel": "c", "data": 1})
                 sender.publish(keys.BCAST, frame)
                 return bad_macs() >= n
 

@@ -25,9 +25,10 @@ from typing import Any
 
 import pytest
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.transport import keys
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
-from swarmrt.wire.messages import MsgKind, Opener, Rejected, load_key
+from swarmrt.wire import Opener, Rejected, load_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -136,7 +137,7 @@ def test_a_restarted_robot_refuses_the_frames_captured_before_its_restart(tmp_pa
                 env = peek.open(payload)
             except Rejected:
                 return
-            if env.kind is MsgKind.STATS:
+            if env.kind is Kind.STATS:
                 with lock:
                     beats.append(dict(env.body))
 

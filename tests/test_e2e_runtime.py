@@ -13,12 +13,13 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.transport import keys
 from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.recording import read_records
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
-from swarmrt.wire.messages import BROADCAST, MsgKind, Sealer, generate_key
+from swarmrt.wire import BROADCAST, Sealer, generate_key
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
 
@@ -151,8 +152,8 @@ def test_forged_and_replayed_messages_are_rejected_and_the_run_is_unaffected(tmp
             }
             now = Hlc(time.time_ns(), 0)
             for _ in range(10):
-                bus.publish(keys.BCAST, forger.seal(BROADCAST, MsgKind.DECIDE, 0, now, body))
-                bus.publish(keys.state(1), forger.seal(BROADCAST, MsgKind.TRANSITION, 0, now, transition))
+                bus.publish(keys.BCAST, forger.seal(BROADCAST, Kind.DECIDE, 0, now, body))
+                bus.publish(keys.state(1), forger.seal(BROADCAST, Kind.TRANSITION, 0, now, transition))
             for frame in genuine[:3]:
                 bus.publish(keys.BCAST, frame)  # replays, with a valid MAC
             bus.publish(keys.msg(0), b"not an envelope")

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import UsageError
 from swarmrt.core.faults import (
     DUP_SPREAD_S,
@@ -41,7 +42,7 @@ from swarmrt.core.transport import MemoryTransport, keys
 from swarmrt.runtime.monitor import DISAGREEMENTS
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.sim.localswarm import LocalSwarm
-from swarmrt.wire.messages import BROADCAST, OPERATOR, Envelope, MsgKind, Opener, Sealer, generate_key
+from swarmrt.wire import BROADCAST, OPERATOR, Envelope, Opener, Sealer, generate_key
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 CORRECTED = load_spec(SPECS / "paper_corrected.yaml")
@@ -224,9 +225,9 @@ heals = st.builds(Heal, st.none() | fault_ids, st.none() | st.sampled_from(KINDS
 def over_the_wire(body: dict[str, Any]) -> dict[str, Any]:
     """The body as a robot sees it: sealed by the operator, opened by the strict decoder."""
     key = bytes(range(32))
-    frame = Sealer(key, "wire", OPERATOR, 1).seal(BROADCAST, MsgKind.FAULT, -1, Hlc(1, 0), body)
+    frame = Sealer(key, "wire", OPERATOR, 1).seal(BROADCAST, Kind.FAULT, -1, Hlc(1, 0), body)
     env = Opener(key, "wire", K).open(frame)
-    assert env.kind is MsgKind.FAULT
+    assert env.kind is Kind.FAULT
     assert env.sender == OPERATOR
     return env.body
 
@@ -753,7 +754,7 @@ class Rig:
 
     def seal(self, item: Fault | Heal | dict[str, Any], to: int = BROADCAST, sealer: Sealer | None = None) -> bytes:
         body = item if isinstance(item, dict) else command(item)
-        return (sealer or self.sealer).seal(to, MsgKind.FAULT, -1, Hlc(self.s.clock.wall_ns(), 0), body)
+        return (sealer or self.sealer).seal(to, Kind.FAULT, -1, Hlc(self.s.clock.wall_ns(), 0), body)
 
     def send(self, item: Fault | Heal | dict[str, Any], to: int = BROADCAST, sealer: Sealer | None = None) -> bytes:
         """Publish a fault command and let the robots take it in (at this instant)."""
@@ -784,7 +785,7 @@ class Rig:
         for key, frame in self.heartbeats:
             if key == keys.stats(robot):
                 env = opener.open(frame)
-                assert env.kind is MsgKind.STATS
+                assert env.kind is Kind.STATS
                 assert env.sender == robot
                 assert env.receiver == BROADCAST
                 out.append(env)

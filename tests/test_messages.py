@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from swarmrt.core.consensus import Kind, Msg
 from swarmrt.core.errors import UsageError
 from swarmrt.core.hlc import Hlc
-from swarmrt.wire.messages import (
+from swarmrt.wire import (
     BROADCAST,
     CONSENSUS_KINDS,
     KEY_BYTES,
@@ -30,7 +30,6 @@ from swarmrt.wire.messages import (
     SUPERVISOR,
     VERSION,
     Envelope,
-    MsgKind,
     Opener,
     Rejected,
     Sealer,
@@ -90,10 +89,10 @@ CONSENSUS_BODY: dict[str, Any] = {
     "last_master": -1,
     "restarted": False,
 }
-VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
+VALID_BODIES: dict[Kind, dict[str, Any]] = {
     **{k: CONSENSUS_BODY for k in CONSENSUS_KINDS},
-    MsgKind.PLAIN: {"channel": "c", "data": [1, 2, 3]},
-    MsgKind.TRANSITION: {
+    Kind.PLAIN: {"channel": "c", "data": [1, 2, 3]},
+    Kind.TRANSITION: {
         "src": "idle",
         "dst": "moving",
         "label": "go",
@@ -102,8 +101,8 @@ VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
         "restarts": 0,
         "step": 4,
     },
-    MsgKind.CLOCK: {"restarts": 2, "step": 9},
-    MsgKind.VERDICT: {
+    Kind.CLOCK: {"restarts": 2, "step": 9},
+    Kind.VERDICT: {
         "verdict": "ok",
         "text": "all good",
         "robots": [0, 1],
@@ -111,8 +110,8 @@ VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
         "start": [NOW, 0],
         "end": None,
     },
-    MsgKind.FAULT: {"action": "crash", "args": {"robot": 2, "after": 0.5, "why": "test", "hard": True, "x": None}},
-    MsgKind.STATS: {
+    Kind.FAULT: {"action": "crash", "args": {"robot": 2, "after": 0.5, "why": "test", "hard": True, "x": None}},
+    Kind.STATS: {
         "state": "idle",
         "restarts": 1,
         "step": 7,
@@ -125,18 +124,18 @@ VALID_BODIES: dict[MsgKind, dict[str, Any]] = {
     },
 }
 # (sender, receiver) that may carry each kind
-ROUTE: dict[MsgKind, tuple[int, int]] = {
+ROUTE: dict[Kind, tuple[int, int]] = {
     **{k: (1, BROADCAST) for k in CONSENSUS_KINDS},
-    MsgKind.PLAIN: (0, 2),
-    MsgKind.TRANSITION: (3, SUPERVISOR),
-    MsgKind.CLOCK: (1, SUPERVISOR),
-    MsgKind.VERDICT: (SUPERVISOR, BROADCAST),
-    MsgKind.FAULT: (OPERATOR, 4),
-    MsgKind.STATS: (2, BROADCAST),
+    Kind.PLAIN: (0, 2),
+    Kind.TRANSITION: (3, SUPERVISOR),
+    Kind.CLOCK: (1, SUPERVISOR),
+    Kind.VERDICT: (SUPERVISOR, BROADCAST),
+    Kind.FAULT: (OPERATOR, 4),
+    Kind.STATS: (2, BROADCAST),
 }
 
 
-def fields(of: MsgKind, /, **over: Any) -> list[Any]:
+def fields(of: Kind, /, **over: Any) -> list[Any]:
     """The wire fields of a valid frame of kind ``of``, with ``over`` replacing some."""
     sender, receiver = ROUTE[of]
     f: dict[str, Any] = {
@@ -181,7 +180,7 @@ COUNT = st.integers(0, INT64_MAX)
 PAIR = st.tuples(REF, REF)
 HLC_PAIR = st.tuples(COUNT, COUNT)
 
-BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
+BODIES: dict[Kind, st.SearchStrategy[dict[str, Any]]] = {
     **{
         k: st.fixed_dictionaries(
             {
@@ -196,8 +195,8 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
         )
         for k in CONSENSUS_KINDS
     },
-    MsgKind.PLAIN: st.fixed_dictionaries({"channel": NAMES, "data": PATHVALUES}),
-    MsgKind.TRANSITION: st.fixed_dictionaries(
+    Kind.PLAIN: st.fixed_dictionaries({"channel": NAMES, "data": PATHVALUES}),
+    Kind.TRANSITION: st.fixed_dictionaries(
         {
             "src": NAMES,
             "dst": NAMES,
@@ -208,8 +207,8 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             "step": COUNT,
         }
     ),
-    MsgKind.CLOCK: st.fixed_dictionaries({"restarts": COUNT, "step": COUNT}),
-    MsgKind.VERDICT: st.fixed_dictionaries(
+    Kind.CLOCK: st.fixed_dictionaries({"restarts": COUNT, "step": COUNT}),
+    Kind.VERDICT: st.fixed_dictionaries(
         {
             "verdict": NAMES,
             "text": st.text(max_size=300),
@@ -219,7 +218,7 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             "end": st.none() | HLC_PAIR,
         }
     ),
-    MsgKind.FAULT: st.fixed_dictionaries(
+    Kind.FAULT: st.fixed_dictionaries(
         {
             "action": NAMES,
             "args": st.dictionaries(
@@ -233,7 +232,7 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
             ),
         }
     ),
-    MsgKind.STATS: st.fixed_dictionaries(
+    Kind.STATS: st.fixed_dictionaries(
         {
             "state": NAMES,
             "restarts": COUNT,
@@ -252,15 +251,15 @@ BODIES: dict[MsgKind, st.SearchStrategy[dict[str, Any]]] = {
 
 
 @st.composite
-def envelopes(draw: st.DrawFn) -> tuple[MsgKind, int, int, int, Hlc, dict[str, Any]]:
-    kind = draw(st.sampled_from(list(MsgKind)))
-    if kind in CONSENSUS_KINDS or kind is MsgKind.PLAIN:
+def envelopes(draw: st.DrawFn) -> tuple[Kind, int, int, int, Hlc, dict[str, Any]]:
+    kind = draw(st.sampled_from(list(Kind)))
+    if kind in CONSENSUS_KINDS or kind is Kind.PLAIN:
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.integers(-1, ROBOTS - 1))
-    elif kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS):
+    elif kind in (Kind.TRANSITION, Kind.CLOCK, Kind.STATS):
         sender = draw(st.integers(0, ROBOTS - 1))
         receiver = draw(st.sampled_from([SUPERVISOR, BROADCAST]))
-    elif kind is MsgKind.VERDICT:
+    elif kind is Kind.VERDICT:
         sender = SUPERVISOR
         receiver = draw(st.integers(OPERATOR, ROBOTS - 1))
     else:
@@ -273,7 +272,7 @@ def envelopes(draw: st.DrawFn) -> tuple[MsgKind, int, int, int, Hlc, dict[str, A
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(envelopes(), st.integers(0, 2**64 - 1))
-def test_every_kind_round_trips(case: tuple[MsgKind, int, int, int, Hlc, dict[str, Any]], epoch: int) -> None:
+def test_every_kind_round_trips(case: tuple[Kind, int, int, int, Hlc, dict[str, Any]], epoch: int) -> None:
     kind, sender, receiver, rnd, hlc, body = case
     sealer = Sealer(KEY, SWARM, sender, epoch)
     frame = sealer.seal(receiver, kind, rnd, hlc, body)
@@ -288,7 +287,7 @@ def test_every_kind_round_trips(case: tuple[MsgKind, int, int, int, Hlc, dict[st
 def consensus_msgs(draw: st.DrawFn) -> Msg:
     src = draw(st.integers(0, ROBOTS - 1))
     return Msg(
-        kind=draw(st.sampled_from(list(Kind))),
+        kind=draw(st.sampled_from(sorted(CONSENSUS_KINDS))),
         src=src,
         dst=draw(st.sampled_from([-1, *range(ROBOTS)])),
         round=draw(st.integers(0, 10**9)),
@@ -309,7 +308,7 @@ def test_consensus_msgs_round_trip(msgs: list[Msg]) -> None:
     o = opener()
     for m in msgs:
         s = sealers.setdefault(m.src, Sealer(KEY, SWARM, m.src, EPOCH))
-        frame = s.seal(m.dst, MsgKind(int(m.kind)), m.round, Hlc(NOW, 0), consensus_body(m))
+        frame = s.seal(m.dst, m.kind, m.round, Hlc(NOW, 0), consensus_body(m))
         back = to_consensus(o.open(frame))
         assert back == m
         assert type(back.kind) is Kind
@@ -318,24 +317,40 @@ def test_consensus_msgs_round_trip(msgs: list[Msg]) -> None:
         hash(back)  # decoded paths are tuples: the message is hashable
 
 
-def test_msgkind_matches_the_consensus_kinds() -> None:
-    for k in Kind:
-        assert MsgKind(k.value).name == k.name
-    assert set(CONSENSUS_KINDS) == {MsgKind(k.value) for k in Kind}
-    assert (MsgKind.PLAIN, MsgKind.TRANSITION, MsgKind.VERDICT, MsgKind.FAULT) == (20, 30, 40, 50)
+def test_the_consensus_kinds_are_sync_to_status() -> None:
+    assert sorted(CONSENSUS_KINDS) == [Kind(v) for v in range(1, 10)]
+    assert [k.name for k in sorted(CONSENSUS_KINDS)] == [
+        "SYNC",
+        "ACK",
+        "NACK",
+        "ACCEPT",
+        "ACCEPTED",
+        "DECIDE",
+        "PATH",
+        "RESYNC",
+        "STATUS",
+    ]
+    assert set(Kind) - CONSENSUS_KINDS == {
+        Kind.PLAIN,
+        Kind.TRANSITION,
+        Kind.CLOCK,
+        Kind.STATS,
+        Kind.VERDICT,
+        Kind.FAULT,
+    }
+    assert (Kind.CLOCK, Kind.STATS) == (31, 35)
+    assert (Kind.PLAIN, Kind.TRANSITION, Kind.VERDICT, Kind.FAULT) == (20, 30, 40, 50)
 
 
 def test_to_consensus_refuses_other_kinds() -> None:
-    env = opener().open(
-        Sealer(KEY, SWARM, 0, EPOCH).seal(1, MsgKind.PLAIN, 0, Hlc(NOW, 0), VALID_BODIES[MsgKind.PLAIN])
-    )
+    env = opener().open(Sealer(KEY, SWARM, 0, EPOCH).seal(1, Kind.PLAIN, 0, Hlc(NOW, 0), VALID_BODIES[Kind.PLAIN]))
     with pytest.raises(ValueError, match="PLAIN"):
         to_consensus(env)
 
 
 def test_the_wire_format_is_the_documented_one() -> None:
-    frame = Sealer(KEY, SWARM, 1, EPOCH).seal(BROADCAST, MsgKind.SYNC, 3, Hlc(NOW, 0), CONSENSUS_BODY)
-    assert frame == raw_frame(fields(MsgKind.SYNC))
+    frame = Sealer(KEY, SWARM, 1, EPOCH).seal(BROADCAST, Kind.SYNC, 3, Hlc(NOW, 0), CONSENSUS_BODY)
+    assert frame == raw_frame(fields(Kind.SYNC))
     assert frame[:32] == hmac.new(KEY, b"swarmrt/1" + frame[32:], hashlib.sha256).digest()
     assert msgpack.unpackb(frame[32:])[0] == VERSION == 1
 
@@ -344,10 +359,10 @@ def test_seq_counts_from_one_and_a_refused_seal_does_not_use_one() -> None:
     s = Sealer(KEY, SWARM, 0, EPOCH)
     assert s.seq == 0
     o = opener()
-    assert o.open(s.seal(1, MsgKind.PLAIN, 0, Hlc(NOW, 0), VALID_BODIES[MsgKind.PLAIN])).seq == 1
+    assert o.open(s.seal(1, Kind.PLAIN, 0, Hlc(NOW, 0), VALID_BODIES[Kind.PLAIN])).seq == 1
     with pytest.raises(ValueError):
-        s.seal(1, MsgKind.PLAIN, 0, Hlc(NOW, 1), {"channel": ""})
-    assert o.open(s.seal(1, MsgKind.PLAIN, 0, Hlc(NOW, 2), VALID_BODIES[MsgKind.PLAIN])).seq == 2
+        s.seal(1, Kind.PLAIN, 0, Hlc(NOW, 1), {"channel": ""})
+    assert o.open(s.seal(1, Kind.PLAIN, 0, Hlc(NOW, 2), VALID_BODIES[Kind.PLAIN])).seq == 2
     assert s.seq == 2
 
 
@@ -357,34 +372,34 @@ def test_seq_counts_from_one_and_a_refused_seal_does_not_use_one() -> None:
 @pytest.mark.parametrize(
     ("kind", "body", "where"),
     [
-        (MsgKind.SYNC, {**CONSENSUS_BODY, "ballot": [0, True]}, "body.ballot[1]"),
-        (MsgKind.SYNC, {**CONSENSUS_BODY, "ballot": [0]}, "body.ballot"),
-        (MsgKind.ACK, {**CONSENSUS_BODY, "master": 1.0}, "body.master"),
-        (MsgKind.ACK, {**CONSENSUS_BODY, "master": -2}, "body.master"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": [[[[["deep"]]]]]}, "body.path[0][0][0][0]"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": [1, float("nan")]}, "body.path[1]"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": [1, {"a": 1}]}, "body.path[1]"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": "x" * 257}, "body.path"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": [2**63]}, "body.path[0]"),
-        (MsgKind.PATH, {**CONSENSUS_BODY, "path": [[0] * 100] * 41}, "body.path[40]"),
-        (MsgKind.STATUS, {**CONSENSUS_BODY, "restarted": 0}, "body.restarted"),
-        (MsgKind.STATUS, {k: v for k, v in CONSENSUS_BODY.items() if k != "master"}, "missing key 'master'"),
-        (MsgKind.STATUS, {**CONSENSUS_BODY, "extra": 1}, "unknown key 'extra'"),
-        (MsgKind.PLAIN, {"channel": "c" * 65, "data": None}, "body.channel"),
-        (MsgKind.TRANSITION, {**VALID_BODIES[MsgKind.TRANSITION], "step": -1}, "body.step"),
-        (MsgKind.TRANSITION, {**VALID_BODIES[MsgKind.TRANSITION], "src": ""}, "body.src"),
-        (MsgKind.VERDICT, {**VALID_BODIES[MsgKind.VERDICT], "text": "t" * 2049}, "body.text"),
-        (MsgKind.VERDICT, {**VALID_BODIES[MsgKind.VERDICT], "robots": [0, -1]}, "body.robots[1]"),
-        (MsgKind.VERDICT, {**VALID_BODIES[MsgKind.VERDICT], "robots": list(range(257))}, "body.robots"),
-        (MsgKind.VERDICT, {**VALID_BODIES[MsgKind.VERDICT], "end": [1, 2, 3]}, "body.end"),
-        (MsgKind.FAULT, {"action": "a", "args": {"k": [1]}}, "body.args.k"),
-        (MsgKind.FAULT, {"action": "a", "args": {f"k{i}": i for i in range(33)}}, "body.args"),
-        (MsgKind.FAULT, {"action": "a", "args": {"k": "\ud800"}}, "body.args.k"),
-        (MsgKind.FAULT, {"action": "a", "args": {1: 1}}, "body.args key 1"),
-        (MsgKind.FAULT, ["action", "a"], "body"),
+        (Kind.SYNC, {**CONSENSUS_BODY, "ballot": [0, True]}, "body.ballot[1]"),
+        (Kind.SYNC, {**CONSENSUS_BODY, "ballot": [0]}, "body.ballot"),
+        (Kind.ACK, {**CONSENSUS_BODY, "master": 1.0}, "body.master"),
+        (Kind.ACK, {**CONSENSUS_BODY, "master": -2}, "body.master"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": [[[[["deep"]]]]]}, "body.path[0][0][0][0]"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": [1, float("nan")]}, "body.path[1]"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": [1, {"a": 1}]}, "body.path[1]"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": "x" * 257}, "body.path"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": [2**63]}, "body.path[0]"),
+        (Kind.PATH, {**CONSENSUS_BODY, "path": [[0] * 100] * 41}, "body.path[40]"),
+        (Kind.STATUS, {**CONSENSUS_BODY, "restarted": 0}, "body.restarted"),
+        (Kind.STATUS, {k: v for k, v in CONSENSUS_BODY.items() if k != "master"}, "missing key 'master'"),
+        (Kind.STATUS, {**CONSENSUS_BODY, "extra": 1}, "unknown key 'extra'"),
+        (Kind.PLAIN, {"channel": "c" * 65, "data": None}, "body.channel"),
+        (Kind.TRANSITION, {**VALID_BODIES[Kind.TRANSITION], "step": -1}, "body.step"),
+        (Kind.TRANSITION, {**VALID_BODIES[Kind.TRANSITION], "src": ""}, "body.src"),
+        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "text": "t" * 2049}, "body.text"),
+        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "robots": [0, -1]}, "body.robots[1]"),
+        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "robots": list(range(257))}, "body.robots"),
+        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "end": [1, 2, 3]}, "body.end"),
+        (Kind.FAULT, {"action": "a", "args": {"k": [1]}}, "body.args.k"),
+        (Kind.FAULT, {"action": "a", "args": {f"k{i}": i for i in range(33)}}, "body.args"),
+        (Kind.FAULT, {"action": "a", "args": {"k": "\ud800"}}, "body.args.k"),
+        (Kind.FAULT, {"action": "a", "args": {1: 1}}, "body.args key 1"),
+        (Kind.FAULT, ["action", "a"], "body"),
     ],
 )
-def test_sealer_refuses_a_bad_body_naming_the_key_path(kind: MsgKind, body: Any, where: str) -> None:
+def test_sealer_refuses_a_bad_body_naming_the_key_path(kind: Kind, body: Any, where: str) -> None:
     sender = ROUTE[kind][0]
     receiver = ROUTE[kind][1]
     with pytest.raises(ValueError) as info:
@@ -396,22 +411,22 @@ def test_sealer_refuses_bad_routes_ids_and_sizes() -> None:
     robot, sup = Sealer(KEY, SWARM, 0, EPOCH), Sealer(KEY, SWARM, SUPERVISOR, EPOCH)
     hlc = Hlc(NOW, 0)
     with pytest.raises(ValueError, match="may not send VERDICT"):
-        robot.seal(BROADCAST, MsgKind.VERDICT, 0, hlc, VALID_BODIES[MsgKind.VERDICT])
+        robot.seal(BROADCAST, Kind.VERDICT, 0, hlc, VALID_BODIES[Kind.VERDICT])
     with pytest.raises(ValueError, match="may not send SYNC"):
-        sup.seal(BROADCAST, MsgKind.SYNC, 0, hlc, CONSENSUS_BODY)
+        sup.seal(BROADCAST, Kind.SYNC, 0, hlc, CONSENSUS_BODY)
     with pytest.raises(ValueError, match="receiver"):
-        robot.seal(1, MsgKind.TRANSITION, 0, hlc, VALID_BODIES[MsgKind.TRANSITION])
+        robot.seal(1, Kind.TRANSITION, 0, hlc, VALID_BODIES[Kind.TRANSITION])
     with pytest.raises(ValueError, match="receiver"):
-        robot.seal(-4, MsgKind.PLAIN, 0, hlc, VALID_BODIES[MsgKind.PLAIN])
+        robot.seal(-4, Kind.PLAIN, 0, hlc, VALID_BODIES[Kind.PLAIN])
     with pytest.raises(ValueError, match="kind"):
         robot.seal(1, 10, 0, hlc, CONSENSUS_BODY)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="round"):
-        robot.seal(1, MsgKind.SYNC, -2, hlc, CONSENSUS_BODY)
+        robot.seal(1, Kind.SYNC, -2, hlc, CONSENSUS_BODY)
     with pytest.raises(ValueError, match="hlc"):
-        robot.seal(1, MsgKind.SYNC, 0, Hlc(-1, 0), CONSENSUS_BODY)
+        robot.seal(1, Kind.SYNC, 0, Hlc(-1, 0), CONSENSUS_BODY)
     big = {"channel": "c", "data": [["x" * 256] * 64] * 4}  # 256 strings of 256 chars: more than MAX_FRAME
     with pytest.raises(ValueError, match="MAX_FRAME"):
-        robot.seal(1, MsgKind.PLAIN, 0, hlc, big)
+        robot.seal(1, Kind.PLAIN, 0, hlc, big)
     with pytest.raises(ValueError, match="sender"):
         Sealer(KEY, SWARM, BROADCAST, EPOCH)
     with pytest.raises(ValueError, match="epoch"):
@@ -440,10 +455,10 @@ def test_oversize_and_short() -> None:
 
 def test_bad_mac_for_another_key_and_for_any_altered_byte() -> None:
     o = opener()
-    good = raw_frame(fields(MsgKind.SYNC))
-    assert reason(o, raw_frame(fields(MsgKind.SYNC), key=OTHER_KEY)) == "bad-mac"
+    good = raw_frame(fields(Kind.SYNC))
+    assert reason(o, raw_frame(fields(Kind.SYNC), key=OTHER_KEY)) == "bad-mac"
     other_sealer = Sealer(OTHER_KEY, SWARM, 1, EPOCH)
-    assert reason(o, other_sealer.seal(BROADCAST, MsgKind.SYNC, 3, Hlc(NOW, 0), CONSENSUS_BODY)) == "bad-mac"
+    assert reason(o, other_sealer.seal(BROADCAST, Kind.SYNC, 3, Hlc(NOW, 0), CONSENSUS_BODY)) == "bad-mac"
     for i in range(len(good)):
         altered = bytearray(good)
         altered[i] ^= 0x40
@@ -464,25 +479,25 @@ def test_bad_mac_for_another_key_and_for_any_altered_byte() -> None:
         b"\xdf\xff\xff\xff\xff",  # the same for a map
         b"\xdb\xff\xff\xff\xff",  # and a str
         b"\xa2\xff\xfe",  # invalid UTF-8
-        msgpack.packb(fields(MsgKind.SYNC)) + b"\x00",  # trailing data
+        msgpack.packb(fields(Kind.SYNC)) + b"\x00",  # trailing data
         msgpack.packb({"version": 1}),
         msgpack.packb(7),
         msgpack.packb([]),
-        msgpack.packb(fields(MsgKind.SYNC)[:-1]),
-        msgpack.packb([*fields(MsgKind.SYNC), None]),
-        msgpack.packb(fields(MsgKind.SYNC, version=True)),
-        msgpack.packb(fields(MsgKind.SYNC, sender=True)),
-        msgpack.packb(fields(MsgKind.SYNC, kind=1.0)),
-        msgpack.packb(fields(MsgKind.SYNC, swarm=SWARM.encode()), use_bin_type=True),
-        msgpack.packb(fields(MsgKind.SYNC, body=[["ballot", [0, 0]]])),
-        msgpack.packb(fields(MsgKind.SYNC, seq=0)),
-        msgpack.packb(fields(MsgKind.SYNC, epoch=-1)),
-        msgpack.packb(fields(MsgKind.SYNC, round=-2)),
-        msgpack.packb(fields(MsgKind.SYNC, wall=2**63)),
-        msgpack.packb(fields(MsgKind.SYNC, receiver=msgpack.Timestamp(0, 0))),
-        msgpack.packb(fields(MsgKind.SYNC, body={"ballot": msgpack.ExtType(3, b"x")})),
-        b"\x9b" + b"".join(msgpack.packb(x) for x in fields(MsgKind.SYNC)[:10]) + b"\x82\xa1a\x01\xa1a\x02",  # dup key
-        b"\x9b" + b"".join(msgpack.packb(x) for x in fields(MsgKind.SYNC)[:10]) + b"\x81\x01\x02",  # an int map key
+        msgpack.packb(fields(Kind.SYNC)[:-1]),
+        msgpack.packb([*fields(Kind.SYNC), None]),
+        msgpack.packb(fields(Kind.SYNC, version=True)),
+        msgpack.packb(fields(Kind.SYNC, sender=True)),
+        msgpack.packb(fields(Kind.SYNC, kind=1.0)),
+        msgpack.packb(fields(Kind.SYNC, swarm=SWARM.encode()), use_bin_type=True),
+        msgpack.packb(fields(Kind.SYNC, body=[["ballot", [0, 0]]])),
+        msgpack.packb(fields(Kind.SYNC, seq=0)),
+        msgpack.packb(fields(Kind.SYNC, epoch=-1)),
+        msgpack.packb(fields(Kind.SYNC, round=-2)),
+        msgpack.packb(fields(Kind.SYNC, wall=2**63)),
+        msgpack.packb(fields(Kind.SYNC, receiver=msgpack.Timestamp(0, 0))),
+        msgpack.packb(fields(Kind.SYNC, body={"ballot": msgpack.ExtType(3, b"x")})),
+        b"\x9b" + b"".join(msgpack.packb(x) for x in fields(Kind.SYNC)[:10]) + b"\x82\xa1a\x01\xa1a\x02",  # dup key
+        b"\x9b" + b"".join(msgpack.packb(x) for x in fields(Kind.SYNC)[:10]) + b"\x81\x01\x02",  # an int map key
     ],
 )
 def test_malformed(payload: bytes) -> None:
@@ -492,50 +507,50 @@ def test_malformed(payload: bytes) -> None:
 
 def test_bad_version_wrong_swarm_and_unknown_kind() -> None:
     o = opener()
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, version=2))) == "bad-version"
+    assert reason(o, raw_frame(fields(Kind.SYNC, version=2))) == "bad-version"
     assert reason(o, raw_frame([0, "anything"])) == "bad-version"  # another version may have other fields
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, swarm="other-swarm"))) == "wrong-swarm"
+    assert reason(o, raw_frame(fields(Kind.SYNC, swarm="other-swarm"))) == "wrong-swarm"
     for kind in (0, 10, 21, 255, 2**64 - 1, -7):
-        assert reason(o, raw_frame(fields(MsgKind.SYNC, kind=kind))) == "unknown-kind"
+        assert reason(o, raw_frame(fields(Kind.SYNC, kind=kind))) == "unknown-kind"
 
 
 def test_bad_sender_and_bad_receiver() -> None:
     o = opener()
     for sender in (ROBOTS, 99, BROADCAST, -4, INT64_MIN):
-        assert reason(o, raw_frame(fields(MsgKind.SYNC, sender=sender))) == "bad-sender"
-    assert reason(o, raw_frame(fields(MsgKind.VERDICT, sender=0))) == "bad-sender"
-    assert reason(o, raw_frame(fields(MsgKind.FAULT, sender=2))) == "bad-sender"
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, sender=SUPERVISOR))) == "bad-sender"
+        assert reason(o, raw_frame(fields(Kind.SYNC, sender=sender))) == "bad-sender"
+    assert reason(o, raw_frame(fields(Kind.VERDICT, sender=0))) == "bad-sender"
+    assert reason(o, raw_frame(fields(Kind.FAULT, sender=2))) == "bad-sender"
+    assert reason(o, raw_frame(fields(Kind.SYNC, sender=SUPERVISOR))) == "bad-sender"
     for receiver in (ROBOTS, 1000, -4, 2**64 - 1):
-        assert reason(o, raw_frame(fields(MsgKind.SYNC, receiver=receiver))) == "bad-receiver"
-    assert reason(o, raw_frame(fields(MsgKind.TRANSITION, receiver=0))) == "bad-receiver"
-    assert reason(o, raw_frame(fields(MsgKind.CLOCK, receiver=0))) == "bad-receiver"
-    assert reason(o, raw_frame(fields(MsgKind.CLOCK, sender=SUPERVISOR))) == "bad-sender"
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, receiver=SUPERVISOR))) == "bad-receiver"
+        assert reason(o, raw_frame(fields(Kind.SYNC, receiver=receiver))) == "bad-receiver"
+    assert reason(o, raw_frame(fields(Kind.TRANSITION, receiver=0))) == "bad-receiver"
+    assert reason(o, raw_frame(fields(Kind.CLOCK, receiver=0))) == "bad-receiver"
+    assert reason(o, raw_frame(fields(Kind.CLOCK, sender=SUPERVISOR))) == "bad-sender"
+    assert reason(o, raw_frame(fields(Kind.SYNC, receiver=SUPERVISOR))) == "bad-receiver"
     assert o.accepted == 0
 
 
-BAD_BODIES: list[tuple[MsgKind, dict[str, Any]]] = [
-    (MsgKind.SYNC, {**CONSENSUS_BODY, "ballot": [0, True]}),
-    (MsgKind.SYNC, {**CONSENSUS_BODY, "ballot": [0, 0, 0]}),
-    (MsgKind.ACK, {**CONSENSUS_BODY, "restarted": 1}),
-    (MsgKind.PATH, {**CONSENSUS_BODY, "path": [[[[[1]]]]]}),
-    (MsgKind.PATH, {**CONSENSUS_BODY, "path": float("inf")}),
-    (MsgKind.PATH, {**CONSENSUS_BODY, "path": [2**64 - 1]}),
-    (MsgKind.PATH, {**CONSENSUS_BODY, "path": [[0] * 100] * 41}),
-    (MsgKind.PATH, {**CONSENSUS_BODY, "path": {"a": 1}}),
-    (MsgKind.STATUS, {k: v for k, v in CONSENSUS_BODY.items() if k != "last_round"}),
-    (MsgKind.STATUS, {**CONSENSUS_BODY, "more": None}),
-    (MsgKind.PLAIN, {"channel": 3, "data": None}),
-    (MsgKind.TRANSITION, {**VALID_BODIES[MsgKind.TRANSITION], "restarts": -1}),
-    (MsgKind.VERDICT, {**VALID_BODIES[MsgKind.VERDICT], "start": [-1, 0]}),
-    (MsgKind.FAULT, {"action": "a", "args": {"k": float("nan")}}),
-    (MsgKind.FAULT, {"action": "x" * 65, "args": {}}),
+BAD_BODIES: list[tuple[Kind, dict[str, Any]]] = [
+    (Kind.SYNC, {**CONSENSUS_BODY, "ballot": [0, True]}),
+    (Kind.SYNC, {**CONSENSUS_BODY, "ballot": [0, 0, 0]}),
+    (Kind.ACK, {**CONSENSUS_BODY, "restarted": 1}),
+    (Kind.PATH, {**CONSENSUS_BODY, "path": [[[[[1]]]]]}),
+    (Kind.PATH, {**CONSENSUS_BODY, "path": float("inf")}),
+    (Kind.PATH, {**CONSENSUS_BODY, "path": [2**64 - 1]}),
+    (Kind.PATH, {**CONSENSUS_BODY, "path": [[0] * 100] * 41}),
+    (Kind.PATH, {**CONSENSUS_BODY, "path": {"a": 1}}),
+    (Kind.STATUS, {k: v for k, v in CONSENSUS_BODY.items() if k != "last_round"}),
+    (Kind.STATUS, {**CONSENSUS_BODY, "more": None}),
+    (Kind.PLAIN, {"channel": 3, "data": None}),
+    (Kind.TRANSITION, {**VALID_BODIES[Kind.TRANSITION], "restarts": -1}),
+    (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "start": [-1, 0]}),
+    (Kind.FAULT, {"action": "a", "args": {"k": float("nan")}}),
+    (Kind.FAULT, {"action": "x" * 65, "args": {}}),
 ]
 
 
 @pytest.mark.parametrize(("kind", "body"), BAD_BODIES)
-def test_bad_body(kind: MsgKind, body: dict[str, Any]) -> None:
+def test_bad_body(kind: Kind, body: dict[str, Any]) -> None:
     o = opener()
     with pytest.raises(Rejected) as info:
         o.open(raw_frame(fields(kind, body=body)))
@@ -546,7 +561,7 @@ def test_bad_body(kind: MsgKind, body: dict[str, Any]) -> None:
 
 def test_replay_of_the_same_frame() -> None:
     o = opener()
-    frame = raw_frame(fields(MsgKind.SYNC))
+    frame = raw_frame(fields(Kind.SYNC))
     assert o.open(frame).seq == 1
     assert reason(o, frame) == "replay"
     assert reason(o, frame) == "replay"
@@ -558,7 +573,7 @@ def test_sliding_window_accepts_out_of_order_and_rejects_old_seqs() -> None:
     o = opener(window=8)
 
     def seq(n: int) -> bytes:
-        return raw_frame(fields(MsgKind.SYNC, seq=n))
+        return raw_frame(fields(Kind.SYNC, seq=n))
 
     o.open(seq(10))
     o.open(seq(5))  # late but inside the window (10-5 < 8)
@@ -576,20 +591,20 @@ def test_sliding_window_accepts_out_of_order_and_rejects_old_seqs() -> None:
 
 def test_window_is_per_sender() -> None:
     o = opener()
-    o.open(raw_frame(fields(MsgKind.SYNC, sender=1, seq=1)))
-    o.open(raw_frame(fields(MsgKind.SYNC, sender=2, seq=1)))
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, sender=2, seq=1, round=9))) == "replay"
+    o.open(raw_frame(fields(Kind.SYNC, sender=1, seq=1)))
+    o.open(raw_frame(fields(Kind.SYNC, sender=2, seq=1)))
+    assert reason(o, raw_frame(fields(Kind.SYNC, sender=2, seq=1, round=9))) == "replay"
 
 
 def test_a_restarted_sender_is_accepted_and_its_old_incarnation_is_stale() -> None:
     o = opener()
     old = Sealer(KEY, SWARM, 1, EPOCH)
-    frames = [old.seal(BROADCAST, MsgKind.SYNC, 0, Hlc(NOW, i), CONSENSUS_BODY) for i in range(3)]
+    frames = [old.seal(BROADCAST, Kind.SYNC, 0, Hlc(NOW, i), CONSENSUS_BODY) for i in range(3)]
     o.open(frames[0])
     o.open(frames[1])
     new = Sealer(KEY, SWARM, 1, EPOCH + 10**9)  # restarted: a higher epoch, seq from 1 again
-    assert o.open(new.seal(BROADCAST, MsgKind.RESYNC, 0, Hlc(NOW, 5), {**CONSENSUS_BODY, "restarted": True})).seq == 1
-    assert o.open(new.seal(BROADCAST, MsgKind.SYNC, 0, Hlc(NOW, 6), CONSENSUS_BODY)).seq == 2
+    assert o.open(new.seal(BROADCAST, Kind.RESYNC, 0, Hlc(NOW, 5), {**CONSENSUS_BODY, "restarted": True})).seq == 1
+    assert o.open(new.seal(BROADCAST, Kind.SYNC, 0, Hlc(NOW, 6), CONSENSUS_BODY)).seq == 2
     assert reason(o, frames[2]) == "stale-epoch"  # a late frame of the previous incarnation
     assert reason(o, frames[0]) == "stale-epoch"
     assert o.accepted == 4
@@ -598,21 +613,21 @@ def test_a_restarted_sender_is_accepted_and_its_old_incarnation_is_stale() -> No
 def test_future_timestamp_and_that_a_rejected_frame_is_not_recorded() -> None:
     skew = 1_000_000
     o = opener(now_ns=lambda: NOW, max_skew_ns=skew)
-    assert o.open(raw_frame(fields(MsgKind.SYNC, seq=1, wall=NOW + skew))).seq == 1  # at the bound
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, seq=2, wall=NOW + skew + 1))) == "future-timestamp"
-    assert o.open(raw_frame(fields(MsgKind.SYNC, seq=2, wall=NOW))).seq == 2  # seq 2 was not used up
+    assert o.open(raw_frame(fields(Kind.SYNC, seq=1, wall=NOW + skew))).seq == 1  # at the bound
+    assert reason(o, raw_frame(fields(Kind.SYNC, seq=2, wall=NOW + skew + 1))) == "future-timestamp"
+    assert o.open(raw_frame(fields(Kind.SYNC, seq=2, wall=NOW))).seq == 2  # seq 2 was not used up
     # a future frame of a higher epoch does not reset the sender's window either
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, epoch=EPOCH + 1, wall=NOW + 2 * skew))) == "future-timestamp"
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, seq=2, wall=NOW))) == "replay"
+    assert reason(o, raw_frame(fields(Kind.SYNC, epoch=EPOCH + 1, wall=NOW + 2 * skew))) == "future-timestamp"
+    assert reason(o, raw_frame(fields(Kind.SYNC, seq=2, wall=NOW))) == "replay"
     # a malformed frame never reaches the window
-    assert reason(o, raw_frame(fields(MsgKind.SYNC, seq=3, body={}))) == "bad-body"
-    assert o.open(raw_frame(fields(MsgKind.SYNC, seq=3))).seq == 3
+    assert reason(o, raw_frame(fields(Kind.SYNC, seq=3, body={}))) == "bad-body"
+    assert o.open(raw_frame(fields(Kind.SYNC, seq=3))).seq == 3
     # without now_ns there is no clock check
-    assert opener().open(raw_frame(fields(MsgKind.SYNC, wall=INT64_MAX))).hlc == Hlc(INT64_MAX, 0)
+    assert opener().open(raw_frame(fields(Kind.SYNC, wall=INT64_MAX))).hlc == Hlc(INT64_MAX, 0)
 
 
 def test_every_reason_is_documented_and_a_bad_reason_is_a_bug() -> None:
-    import swarmrt.wire.messages as m
+    import swarmrt.wire as m
 
     assert m.__doc__ is not None
     for r in REASONS:
@@ -623,8 +638,8 @@ def test_every_reason_is_documented_and_a_bad_reason_is_a_bug() -> None:
 
 def test_opener_accepts_bytearray_and_memoryview_and_refuses_other_types() -> None:
     o = opener()
-    assert o.open(bytearray(raw_frame(fields(MsgKind.SYNC, seq=1)))).seq == 1  # type: ignore[arg-type]
-    assert o.open(memoryview(raw_frame(fields(MsgKind.SYNC, seq=2)))).seq == 2  # type: ignore[arg-type]
+    assert o.open(bytearray(raw_frame(fields(Kind.SYNC, seq=1)))).seq == 1  # type: ignore[arg-type]
+    assert o.open(memoryview(raw_frame(fields(Kind.SYNC, seq=2)))).seq == 2  # type: ignore[arg-type]
     assert reason(o, "text") == "malformed"  # type: ignore[arg-type]
 
 
@@ -769,7 +784,7 @@ BAD_BY_CHECK["faults"] = [
     {"f": "t"},
     None,
 ]
-CHECK_OF: dict[MsgKind, dict[str, str]] = {
+CHECK_OF: dict[Kind, dict[str, str]] = {
     **{
         k: {
             "ballot": "pair",
@@ -782,8 +797,8 @@ CHECK_OF: dict[MsgKind, dict[str, str]] = {
         }
         for k in CONSENSUS_KINDS
     },
-    MsgKind.PLAIN: {"channel": "name", "data": "path"},
-    MsgKind.TRANSITION: {
+    Kind.PLAIN: {"channel": "name", "data": "path"},
+    Kind.TRANSITION: {
         "src": "name",
         "dst": "name",
         "label": "name",
@@ -792,8 +807,8 @@ CHECK_OF: dict[MsgKind, dict[str, str]] = {
         "restarts": "count",
         "step": "count",
     },
-    MsgKind.CLOCK: {"restarts": "count", "step": "count"},
-    MsgKind.VERDICT: {
+    Kind.CLOCK: {"restarts": "count", "step": "count"},
+    Kind.VERDICT: {
         "verdict": "name",
         "text": "text",
         "robots": "robots",
@@ -801,8 +816,8 @@ CHECK_OF: dict[MsgKind, dict[str, str]] = {
         "start": "hlc",
         "end": "opt_hlc",
     },
-    MsgKind.FAULT: {"action": "name", "args": "args"},
-    MsgKind.STATS: {
+    Kind.FAULT: {"action": "name", "args": "args"},
+    Kind.STATS: {
         "state": "name",
         "restarts": "count",
         "step": "count",
@@ -922,8 +937,8 @@ class Fuzzer:
     def sealed_random_bytes(self) -> bytes:
         return raw_payload(self.rng.randbytes(self.rng.randint(1, 200)))
 
-    def _base(self) -> tuple[MsgKind, list[Any]]:
-        kind = self.rng.choice(list(MsgKind))
+    def _base(self) -> tuple[Kind, list[Any]]:
+        kind = self.rng.choice(list(Kind))
         # the current epoch and a fresh seq: only the mutation may make these frames fail
         f = fields(kind, epoch=EPOCH + 1, seq=self.rng.randint(10**6, 10**9), round=self.rng.randint(-1, 50))
         f[10] = dict(f[10])
@@ -947,8 +962,8 @@ class Fuzzer:
             elif r < 0.88 and isinstance(f[10], dict):  # an unknown key
                 f[10][rng.choice(["extra", "Ballot", "", "master ", "x" * 64])] = rng.choice([0, None, "v"])
             elif r < 0.94:  # a route that kind may not take
-                group = "robot" if kind not in (MsgKind.VERDICT, MsgKind.FAULT) else kind.name.lower()
-                to_supervisor = kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS)
+                group = "robot" if kind not in (Kind.VERDICT, Kind.FAULT) else kind.name.lower()
+                to_supervisor = kind in (Kind.TRANSITION, Kind.CLOCK, Kind.STATS)
                 if to_supervisor or (group == "robot" and rng.random() < 0.5):
                     f[3] = rng.choice([0, 4, OPERATOR] if to_supervisor else [SUPERVISOR, OPERATOR])
                 else:
@@ -992,7 +1007,7 @@ class Fuzzer:
         return self.rng.choice(self.stale)
 
     def future(self) -> bytes:
-        kind = self.rng.choice(list(MsgKind))
+        kind = self.rng.choice(list(Kind))
         wall = NOW + 5_000_000_000 + self.rng.randint(1, 10**15)
         return raw_frame(fields(kind, epoch=EPOCH + 1, seq=self.rng.randint(10**6, 10**9), wall=wall))
 
@@ -1001,13 +1016,13 @@ def test_fuzz_100k_malformed_or_forged_frames_never_crash_and_never_pass() -> No
     o = opener(now_ns=lambda: NOW)
     valid: list[bytes] = []
     stale: list[bytes] = []
-    for kind in MsgKind:  # every sender is seen at EPOCH + 1; frames of EPOCH are stale
+    for kind in Kind:  # every sender is seen at EPOCH + 1; frames of EPOCH are stale
         for _ in range(2):
             valid.append(raw_frame(fields(kind, epoch=EPOCH + 1, seq=len(valid) + 1)))
             stale.append(raw_frame(fields(kind, epoch=EPOCH, seq=len(valid))))
     for robot in range(ROBOTS):
-        valid.append(raw_frame(fields(MsgKind.PLAIN, sender=robot, epoch=EPOCH + 1, seq=len(valid) + 1)))
-        stale.append(raw_frame(fields(MsgKind.PLAIN, sender=robot, epoch=EPOCH, seq=1)))
+        valid.append(raw_frame(fields(Kind.PLAIN, sender=robot, epoch=EPOCH + 1, seq=len(valid) + 1)))
+        stale.append(raw_frame(fields(Kind.PLAIN, sender=robot, epoch=EPOCH, seq=1)))
     for f in valid:
         o.open(f)
     accepted = o.accepted
@@ -1026,7 +1041,7 @@ def test_fuzz_100k_malformed_or_forged_frames_never_crash_and_never_pass() -> No
     assert sum(o.rejected.values()) == n
     assert set(o.rejected) == set(REASONS), o.rejected  # every check was exercised
     # the opener still works and remembers what it accepted
-    assert o.open(raw_frame(fields(MsgKind.SYNC, epoch=EPOCH + 1, seq=10**10))).seq == 10**10
+    assert o.open(raw_frame(fields(Kind.SYNC, epoch=EPOCH + 1, seq=10**10))).seq == 10**10
     assert reason(o, valid[0]) == "replay"
 
 

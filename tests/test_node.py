@@ -11,11 +11,12 @@ from pathlib import Path
 
 import pytest
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import MemoryTransport, keys
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.sim.localswarm import LocalSwarm
-from swarmrt.wire.messages import BROADCAST, MsgKind, Sealer, generate_key
+from swarmrt.wire import BROADCAST, Sealer, generate_key
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 FLAWED = load_spec(SPECS / "paper_flawed.yaml")
@@ -116,7 +117,7 @@ def test_forged_and_replayed_messages_are_rejected_and_counted():
         genuine = list(captured[:5])
         assert len(genuine) == 5
         for i in range(20):
-            intruder.publish(keys.BCAST, wrong.seal(BROADCAST, MsgKind.DECIDE, 0, Hlc(s.clock.wall_ns(), i), body))
+            intruder.publish(keys.BCAST, wrong.seal(BROADCAST, Kind.DECIDE, 0, Hlc(s.clock.wall_ns(), i), body))
         for frame in genuine:
             intruder.publish(keys.BCAST, frame)  # replays of genuine frames
         intruder.publish(keys.msg(0), b"\x00garbage")
@@ -163,11 +164,11 @@ def test_environment_overrides_change_the_model_and_name_bad_values():
 
 def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_it_has_nothing_to_publish(caplog):
     from swarmrt.runtime.node import NodeConfig
-    from swarmrt.wire.messages import Opener
+    from swarmrt.wire import Opener
 
     config = NodeConfig(pulse_s=0.025, await_supervisor_s=5.0)
     s = LocalSwarm(CORRECTED, load_profile("physical", CORRECTED), seed=4, config=config)
-    frames: list[tuple[float, int, MsgKind, tuple[int, int], dict]] = []
+    frames: list[tuple[float, int, Kind, tuple[int, int], dict]] = []
     opener = Opener(s.key, s.swarm, s.k)
 
     def seen(key, payload):
@@ -183,21 +184,21 @@ def test_a_robot_waits_for_the_supervisor_then_boots_and_pulses_its_clock_while_
     s.run_for(4.0)
     for r in range(s.k):
         mine = [f for f in frames if f[1] == r]
-        assert mine[0][2] is MsgKind.TRANSITION
+        assert mine[0][2] is Kind.TRANSITION
         assert mine[0][4]["label"] == "boot"
         assert mine[0][0] >= 1.0
         # one ordered stream: HLCs never go back, and a pulse's step counts the transitions before it
         assert all(a[3] <= b[3] for a, b in itertools.pairwise(mine))
         steps = 0
         for _, _, kind, _, body in mine:
-            if kind is MsgKind.CLOCK:
+            if kind is Kind.CLOCK:
                 assert body["step"] == steps
             else:
                 steps += 1
         # never two pulse periods without a frame, and pulses only where there was nothing else to send
         times = [f[0] for f in mine]
         assert max(b - a for a, b in itertools.pairwise(times)) <= 2 * 0.025 + 1e-9
-        assert sum(f[2] is MsgKind.CLOCK for f in mine) <= 4.0 / 0.025 + 1
+        assert sum(f[2] is Kind.CLOCK for f in mine) <= 4.0 / 0.025 + 1
     summary = s.finish()
     assert summary["rounds_completed"] >= 1
     assert summary["illegal_meta_states"] == 0

@@ -1,6 +1,6 @@
 """The envelope's fast checks against its reference checks: same frames, same envelopes, same refusals.
 
-:class:`swarmrt.wire.messages.Sealer` and :class:`swarmrt.wire.messages.Opener` take a fast path for the kinds on
+:class:`swarmrt.wire.Sealer` and :class:`swarmrt.wire.Opener` take a fast path for the kinds on
 a consensus round's path and fall back to the reference checks for anything the fast path is not sure
 of.  These tests drive both with near-valid input (boundary values, wrong types that look right, int and
 str subclasses, lists for tuples, non-ASCII text, reordered, missing and extra keys, deep and long paths)
@@ -20,14 +20,14 @@ from typing import Any
 import msgpack
 import pytest
 
+from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
-from swarmrt.wire.messages import (
+from swarmrt.wire import (
     BROADCAST,
     CONSENSUS_KINDS,
     OPERATOR,
     SUPERVISOR,
     Envelope,
-    MsgKind,
     Opener,
     Rejected,
     Sealer,
@@ -43,7 +43,7 @@ INT64_MIN, INT64_MAX, U64_MAX = -(2**63), 2**63 - 1, 2**64 - 1
 
 
 class RefSealer(Sealer):
-    def seal(self, receiver: int, kind: MsgKind, round: int, hlc: Hlc, body: Any) -> bytes:
+    def seal(self, receiver: int, kind: Kind, round: int, hlc: Hlc, body: Any) -> bytes:
         return self._seal(receiver, kind, round, hlc, body)
 
 
@@ -135,7 +135,7 @@ def pair(rng: random.Random, lo: int) -> Any:
     return rng.choice([(lo - 1, 0), (0, lo - 1), (0,), (0, 0, 0), (True, 0), (0, 1.0), (INT64_MAX + 1, 0), "00", None])
 
 
-def body_of(kind: MsgKind, rng: random.Random) -> Any:
+def body_of(kind: Kind, rng: random.Random) -> Any:
     if kind in CONSENSUS_KINDS:
         body: dict[str, Any] = {
             "ballot": pair(rng, -1),
@@ -147,7 +147,7 @@ def body_of(kind: MsgKind, rng: random.Random) -> Any:
             "restarted": rng.random() < 0.5,
         }
         refs, counts, names = ["master", "last_round", "last_master"], [], []
-    elif kind is MsgKind.TRANSITION:
+    elif kind is Kind.TRANSITION:
         body = {
             "src": rng.choice(["idle", "consensus"]),
             "dst": rng.choice(["path_finding", "idle"]),
@@ -158,10 +158,10 @@ def body_of(kind: MsgKind, rng: random.Random) -> Any:
             "step": rng.randint(0, 10**6),
         }
         refs, counts, names = ["master"], ["restarts", "step"], ["src", "dst", "label"]
-    elif kind is MsgKind.PLAIN:
+    elif kind is Kind.PLAIN:
         body = {"channel": rng.choice(["path", "c"]), "data": pathvalue(rng)}
         refs, counts, names = [], [], ["channel"]
-    elif kind is MsgKind.STATS:
+    elif kind is Kind.STATS:
         body = {
             "state": "idle",
             "restarts": 0,
@@ -174,7 +174,7 @@ def body_of(kind: MsgKind, rng: random.Random) -> Any:
             "faults": [],
         }
         refs, counts, names = [], ["step"], ["state"]
-    elif kind is MsgKind.VERDICT:
+    elif kind is Kind.VERDICT:
         body = {"verdict": "ok", "text": "t", "robots": [0], "round": 1, "start": [1, 0], "end": None}
         refs, counts, names = ["round"], [], ["verdict"]
     else:
@@ -206,13 +206,13 @@ def body_of(kind: MsgKind, rng: random.Random) -> Any:
     return body
 
 
-ROBOT_KINDS = [*CONSENSUS_KINDS, MsgKind.PLAIN, MsgKind.TRANSITION]
+ROBOT_KINDS = [*CONSENSUS_KINDS, Kind.PLAIN, Kind.TRANSITION]
 
 
 def case(rng: random.Random) -> tuple[int, Any, Any, Any, Any, Any]:
-    kind: Any = rng.choice(ROBOT_KINDS) if rng.random() < 0.85 else rng.choice(list(MsgKind))
+    kind: Any = rng.choice(ROBOT_KINDS) if rng.random() < 0.85 else rng.choice(list(Kind))
     sender = rng.randint(0, ROBOTS - 1) if rng.random() < 0.9 else rng.choice([SUPERVISOR, OPERATOR, ROBOTS])
-    if kind is MsgKind.TRANSITION or kind is MsgKind.STATS:
+    if kind is Kind.TRANSITION or kind is Kind.STATS:
         receiver: Any = rng.choice([SUPERVISOR, BROADCAST])
     else:
         receiver = rng.randint(-1, ROBOTS - 1)
@@ -228,7 +228,7 @@ def case(rng: random.Random) -> tuple[int, Any, Any, Any, Any, Any]:
         hlc = rng.choice([hlc, Hlc(NOW, 1.0), Hlc(MyInt(NOW), 0), Hlc(INT64_MAX, INT64_MAX), "hlc"])
     elif r < 0.12:
         kind = rng.choice([int(kind), Small.ONE, 99, True, "SYNC", None])
-    return sender, receiver, kind, rnd, hlc, body_of(kind if isinstance(kind, MsgKind) else MsgKind.SYNC, rng)
+    return sender, receiver, kind, rnd, hlc, body_of(kind if isinstance(kind, Kind) else Kind.SYNC, rng)
 
 
 # --------------------------------------------------------------------------- sealing
@@ -274,7 +274,7 @@ def test_a_sealed_frame_is_the_documented_bytes() -> None:
         "last_master": -1,
         "restarted": False,
     }
-    frame = s.seal(BROADCAST, MsgKind.ACCEPT, 2, Hlc(NOW, 3), body)
+    frame = s.seal(BROADCAST, Kind.ACCEPT, 2, Hlc(NOW, 3), body)
     payload = msgpack.packb([1, SWARM, 1, BROADCAST, 4, 2, EPOCH, 1, NOW, 3, body], use_bin_type=True)
     assert frame == hmac.new(KEY, b"swarmrt/1" + payload, hashlib.sha256).digest() + payload
 
@@ -369,7 +369,7 @@ def test_the_path_bounds_are_the_same(path: Any) -> None:
     }
     a, b = Sealer(KEY, SWARM, 1, EPOCH), RefSealer(KEY, SWARM, 1, EPOCH)
     hlc = Hlc(NOW, 0)
-    assert outcome_seal(a, 0, MsgKind.SYNC, 0, hlc, body) == outcome_seal(b, 0, MsgKind.SYNC, 0, hlc, body)
+    assert outcome_seal(a, 0, Kind.SYNC, 0, hlc, body) == outcome_seal(b, 0, Kind.SYNC, 0, hlc, body)
     frame = raw([1, SWARM, 1, 0, 1, 0, EPOCH, 1, NOW, 0, body])
     assert outcome_open(Opener(KEY, SWARM, ROBOTS), frame) == outcome_open(RefOpener(KEY, SWARM, ROBOTS), frame)
 
@@ -388,5 +388,5 @@ def test_the_path_bounds_are_the_same(path: Any) -> None:
 )
 def test_the_envelope_bounds_are_the_same(epoch: int, seq: int, wall: int, logical: int, rnd: int) -> None:
     body = {"channel": "c", "data": None}
-    frame = raw([1, SWARM, 1, 2, int(MsgKind.PLAIN), rnd, epoch, seq, wall, logical, body])
+    frame = raw([1, SWARM, 1, 2, int(Kind.PLAIN), rnd, epoch, seq, wall, logical, body])
     assert outcome_open(Opener(KEY, SWARM, ROBOTS), frame) == outcome_open(RefOpener(KEY, SWARM, ROBOTS), frame)

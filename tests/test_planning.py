@@ -26,8 +26,9 @@ from robots.planning import (
     scene_approach,
     smooth,
 )
+from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
-from swarmrt.wire.messages import PATH_LEAVES_MAX, MsgKind, Opener, Sealer, generate_key
+from swarmrt.wire import PATH_LEAVES_MAX, Opener, Sealer, generate_key
 from world.scene import DECOY_RGBS, ROBOT_RGB, TARGET_RGB, Pose, Scene, Thing, wrap_angle
 
 R = 0.12  # robot radius
@@ -361,7 +362,7 @@ def test_wire_round_trip_and_bounds() -> None:
     assert path_from_wire([[1, [[0, 1]]]]) == {1: [(0.0, 1.0)]}  # lists (and ints) are accepted too
     # the message layer accepts it as a value
     key = generate_key(random.Random(0))
-    frame = Sealer(key, "s", 0, 1).seal(-1, MsgKind.PLAIN, -1, Hlc(1, 0), {"channel": "path", "data": wire})
+    frame = Sealer(key, "s", 0, 1).seal(-1, Kind.PLAIN, -1, Hlc(1, 0), {"channel": "path", "data": wire})
     env = Opener(key, "s", 3).open(frame)
     assert path_from_wire(env.body["data"]) == path_from_wire(wire)
     with pytest.raises(ValueError):

@@ -283,11 +283,12 @@ def _local_with(config: Any) -> Any:
 
 def test_the_supervisor_survives_bad_keys_and_raising_inputs_and_needs_sealed_frames() -> None:
     from swarmrt.core.clock import WallClock
+    from swarmrt.core.consensus import Kind
     from swarmrt.core.hlc import Hlc
     from swarmrt.core.spec import load_spec
     from swarmrt.runtime.monitor import Monitor
     from swarmrt.runtime.supervisor import Supervisor
-    from swarmrt.wire.messages import BROADCAST, SUPERVISOR, MsgKind, Opener, Sealer, generate_key
+    from swarmrt.wire import BROADCAST, SUPERVISOR, Opener, Sealer, generate_key
 
     spec = load_spec(SPECS / "paper_corrected.yaml")
     bus, key, clock = MemoryBus(), generate_key(), WallClock()
@@ -314,7 +315,7 @@ def test_the_supervisor_survives_bad_keys_and_raising_inputs_and_needs_sealed_fr
     # robot 1's sealed frames make it count; when they stop, it is down although the token stays
     robot1 = Sealer(key, "s", 1, 7)
     robot = MemoryTransport(bus, "s")
-    pulse = robot1.seal(BROADCAST, MsgKind.CLOCK, 0, Hlc(clock.wall_ns(), 0), {"restarts": 0, "step": 0})
+    pulse = robot1.seal(BROADCAST, Kind.CLOCK, 0, Hlc(clock.wall_ns(), 0), {"restarts": 0, "step": 0})
     robot.publish(keys.state(1), pulse)
     clock.run(until=clock.now() + 0.2)
     assert sup.monitor.alive() == {1}
@@ -338,17 +339,18 @@ def test_the_dashboard_counts_bad_keys_survives_raising_inputs_and_shows_a_silen
 
     from rich.console import Console
 
+    from swarmrt.core.consensus import Kind
     from swarmrt.core.hlc import Hlc
     from swarmrt.ops import dash
     from swarmrt.ops.dashboard import render
     from swarmrt.runtime.zenoh_transport import ZenohOptions
-    from swarmrt.wire.messages import BROADCAST, MsgKind, Sealer, generate_key
+    from swarmrt.wire import BROADCAST, Sealer, generate_key
 
     key = generate_key()
     d = dash.Dash(dash.Target("s", key, str(SPECS / "paper_corrected.yaml"), 3, ZenohOptions(), 3.0))
     now = time.time()
     boot = {"src": "idle", "dst": "idle", "label": "boot", "master": -1, "path": None, "restarts": 0, "step": 0}
-    frame = Sealer(key, "s", 1, 5).seal(BROADCAST, MsgKind.TRANSITION, 0, Hlc(time.time_ns(), 0), boot)
+    frame = Sealer(key, "s", 1, 5).seal(BROADCAST, Kind.TRANSITION, 0, Hlc(time.time_ns(), 0), boot)
     for bad in ("robot/²/alive", "robot/99/alive", "robot/1/alive/x"):
         d.apply("alive", (bad, True), now)
     d.apply("alive", ("robot/2/alive", True), now)  # a token alone: robot 2 stays unknown

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from robots.process import FileStore
-from swarmrt.core.consensus import Durable
+from swarmrt.core.consensus import Durable, Kind
 from swarmrt.core.executor import Executor
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.spec import load_spec
@@ -21,7 +21,7 @@ from swarmrt.runtime.node import MemoryStore, Saved, next_epoch
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.verify.asyncsem import AsyncOptions, AsyncSystem, Down
-from swarmrt.wire.messages import BROADCAST, MsgKind, Opener, Rejected, Sealer, generate_key
+from swarmrt.wire import BROADCAST, Opener, Rejected, Sealer, generate_key
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
 CORRECTED = load_spec(SPECS / "paper_corrected.yaml")
@@ -32,7 +32,7 @@ PLAIN = {"channel": "c", "data": None}
 
 def frames(sender: int, walls: list[int], epoch: int = 7) -> list[bytes]:
     s = Sealer(KEY, SWARM, sender, epoch)
-    return [s.seal(BROADCAST, MsgKind.PLAIN, 0, Hlc(w, 0), PLAIN) for w in walls]
+    return [s.seal(BROADCAST, Kind.PLAIN, 0, Hlc(w, 0), PLAIN) for w in walls]
 
 
 class Horizon:

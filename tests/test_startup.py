@@ -20,7 +20,7 @@ from robots.startup import MAX_START_AGE_S, Interrupted, StopSignals, check_star
 from swarmrt.core.errors import UsageError
 from swarmrt.runtime.environment import AbstractEnvironment, EnvModel, ObjectSchedule
 from swarmrt.runtime.zenoh_transport import free_tcp_ports
-from swarmrt.wire.messages import generate_key, write_key
+from swarmrt.wire import generate_key, write_key
 
 ROOT = Path(__file__).resolve().parent.parent
 CORRECTED = str(ROOT / "robots" / "specs" / "paper_corrected.yaml")

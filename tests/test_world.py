@@ -20,9 +20,10 @@ import msgpack
 import pytest
 
 from swarmrt.core.clock import VirtualClock
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import UsageError
 from swarmrt.core.transport import MemoryBus, MemoryTransport
-from swarmrt.wire.messages import generate_key, write_key
+from swarmrt.wire import generate_key, write_key
 from world.protocol import (
     DOMAIN,
     MAX_JPEG,
@@ -756,7 +757,7 @@ def test_world_process_over_zenoh_moves_robot_0_and_streams_frames(tmp_path):
 def test_pause_world_hangs_physics_and_publications_then_resumes_without_catching_up():
     from swarmrt.core.hlc import Hlc
     from swarmrt.core.transport import keys
-    from swarmrt.wire.messages import BROADCAST, OPERATOR, MsgKind, Opener, Sealer
+    from swarmrt.wire import BROADCAST, OPERATOR, Opener, Sealer
 
     h = Harness()
     h.server.fault_opener = Opener(KEY, SWARM, 2, now_ns=lambda: 10**18)
@@ -768,7 +769,7 @@ def test_pause_world_hangs_physics_and_publications_then_resumes_without_catchin
 
     def fault(action: str, args: dict) -> None:
         body = {"action": action, "args": args}
-        h.robot_t.publish(keys.FAULT_WORLD, op.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(10**18, 0), body))
+        h.robot_t.publish(keys.FAULT_WORLD, op.seal(BROADCAST, Kind.FAULT, -1, Hlc(10**18, 0), body))
 
     fault("pause", {"for_s": 2.0})
     h.clock.advance(1.9)

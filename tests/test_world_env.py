@@ -9,7 +9,7 @@ from robots.world_env import IR_BEAM_HEIGHT, WorldEnvironment
 from swarmrt.core.clock import VirtualClock
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import MemoryBus, MemoryTransport
-from swarmrt.wire.messages import generate_key
+from swarmrt.wire import generate_key
 from world.render import encode_frame
 from world.scene import WorldConfig
 

@@ -4,9 +4,9 @@ Run by hand: ``python tools/bench_durable.py [--frames N] [--repeats R]``.
 
 Every figure is measured in this run, each row against the baseline row measured in the same run:
 
-``baseline``        :meth:`swarmrt.wire.messages.Opener.open` of N sealed SYNC frames, stamped 100 µs apart,
+``baseline``        :meth:`swarmrt.wire.Opener.open` of N sealed SYNC frames, stamped 100 µs apart,
                     with no horizon (as before a restart kept one);
-``horizon``         the same frames with :meth:`~swarmrt.wire.messages.Opener.resume` and its ``reserve`` saving
+``horizon``         the same frames with :meth:`~swarmrt.wire.Opener.resume` and its ``reserve`` saving
                     to a :class:`robots.process.FileStore` in a temporary directory, the robot's lease (0.5 s
                     of stamps per durable write);
 ``save per frame``  the same with a lease of 1 ns: a durable write before every accepted frame, what
@@ -34,10 +34,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from robots.process import FileStore  # noqa: E402 -- runnable as a script from a checkout
-from swarmrt.core.consensus import Durable  # noqa: E402
+from swarmrt.core.consensus import Durable, Kind  # noqa: E402
 from swarmrt.core.hlc import Hlc  # noqa: E402
 from swarmrt.runtime.node import NodeConfig, Saved  # noqa: E402
-from swarmrt.wire.messages import BROADCAST, MsgKind, Opener, Sealer, generate_key  # noqa: E402
+from swarmrt.wire import BROADCAST, Opener, Sealer, generate_key  # noqa: E402
 
 SWARM = "bench"
 BODY = {
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--frames and --repeats must be >= 1")
     key = generate_key(random.Random(1))
     sealer = Sealer(key, SWARM, 0, 1)
-    frames = [sealer.seal(BROADCAST, MsgKind.SYNC, 0, Hlc(T0 + i * STEP_NS, 0), BODY) for i in range(args.frames)]
+    frames = [sealer.seal(BROADCAST, Kind.SYNC, 0, Hlc(T0 + i * STEP_NS, 0), BODY) for i in range(args.frames)]
     lease = round(NodeConfig().horizon_lease_s * 1e9)
     rows: dict[str, list[tuple[float, int]]] = {"baseline": [], "horizon": [], "save per frame": [], "load": []}
     runs: dict[str, Callable[[Path], tuple[float, int]]] = {

@@ -71,12 +71,13 @@ from typing import IO, Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from swarmrt.core.consensus import Kind  # noqa: E402
 from swarmrt.core.hlc import HlcClock  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.core.transport import keys  # noqa: E402
 from swarmrt.runtime.launch import Swarm, UpOptions, stop_process  # noqa: E402
 from swarmrt.runtime.recording import TRANSITION_TOPIC, VERDICT_TOPIC, read_records  # noqa: E402
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
-from swarmrt.wire.messages import BROADCAST, MsgKind, Opener, Rejected, Sealer, load_key  # noqa: E402
+from swarmrt.wire import BROADCAST, Opener, Rejected, Sealer, load_key  # noqa: E402
 from tools.bench_zenoh import measure_round, measure_rtt, measure_sealed_rtt  # noqa: E402
 
 SPECS = ROOT / "robots" / "specs"
@@ -448,7 +449,7 @@ def bench_throughput(base: Path, quick: bool, window: int = 256) -> dict[str, An
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 if sent - answers.n < window:
-                    bus.publish(keys.msg(target), sealer.seal(target, MsgKind.RESYNC, 0, hlc.now(), RESYNC_BODY))
+                    bus.publish(keys.msg(target), sealer.seal(target, Kind.RESYNC, 0, hlc.now(), RESYNC_BODY))
                     sent += 1
                 else:
                     time.sleep(0.0005)
@@ -527,7 +528,7 @@ def bench_throughput(base: Path, quick: bool, window: int = 256) -> dict[str, An
 def in_process_open_rate(key: bytes, swarm: str, k: int, me: int, n: int = 20000) -> int:
     sealer = Sealer(key, swarm, me, time.time_ns())
     hlc = HlcClock(time.time_ns)
-    frames = [sealer.seal(0, MsgKind.RESYNC, 0, hlc.now(), RESYNC_BODY) for _ in range(n)]
+    frames = [sealer.seal(0, Kind.RESYNC, 0, hlc.now(), RESYNC_BODY) for _ in range(n)]
     opener = Opener(key, swarm, k, now_ns=time.time_ns)
     t = time.perf_counter()
     for f in frames:
@@ -612,7 +613,7 @@ def bench_supervisor_once(
                 "restarts": 0,
                 "step": steps[n],
             }
-            frame = sealers[n].seal(BROADCAST, MsgKind.TRANSITION, -1, clocks[n].now(), body)
+            frame = sealers[n].seal(BROADCAST, Kind.TRANSITION, -1, clocks[n].now(), body)
             bus.publish(keys.state(n), frame)
             steps[n] += 1
 

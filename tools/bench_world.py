@@ -41,7 +41,7 @@ from swarmrt.core.errors import UsageError  # noqa: E402
 from swarmrt.core.transport import MemoryBus, MemoryTransport  # noqa: E402
 from swarmrt.runtime.launch import stop_process  # noqa: E402
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport, free_tcp_ports  # noqa: E402
-from swarmrt.wire.messages import generate_key, write_key  # noqa: E402
+from swarmrt.wire import generate_key, write_key  # noqa: E402
 from world.protocol import WORLD, WorldOpener, WorldSealer, command_body, wkeys  # noqa: E402
 from world.render import encode_frame, render_camera, render_topdown  # noqa: E402
 from world.scene import Command, WorldConfig  # noqa: E402

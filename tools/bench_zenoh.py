@@ -14,9 +14,9 @@ hand-off and nothing else: no envelope, no protocol.
   then an end marker; the child replies with how many it received;
 * sealed round trip (``--sealed N``): the round trip again, but as two robots
   exchange protocol messages: this process seals a SYNC envelope
-  (:class:`swarmrt.wire.messages.Sealer`), the child runs a robot's event loop
+  (:class:`swarmrt.wire.Sealer`), the child runs a robot's event loop
   (:class:`swarmrt.core.clock.WallClock`, the handler posts to it), opens and checks
-  the frame (:class:`swarmrt.wire.messages.Opener`) and answers with a sealed ACK,
+  the frame (:class:`swarmrt.wire.Opener`) and answers with a sealed ACK,
   which this process opens.  Its excess over the raw round trip is what two
   message hops cost in the runtime's own code and hand-offs, without a protocol
   step, a durable write or a transition: the floor under a consensus round,
@@ -52,9 +52,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from swarmrt.core.clock import WallClock  # noqa: E402 -- runnable as a script
+from swarmrt.core.consensus import Kind  # noqa: E402
 from swarmrt.core.hlc import HlcClock  # noqa: E402
 from swarmrt.runtime.zenoh_transport import ZenohTransport, free_tcp_ports, mesh  # noqa: E402
-from swarmrt.wire.messages import KEY_ENV, MsgKind, Opener, Rejected, Sealer, generate_key, load_key  # noqa: E402
+from swarmrt.wire import KEY_ENV, Opener, Rejected, Sealer, generate_key, load_key  # noqa: E402
 
 PING, PONG, FLOOD, DONE, QUIT, ECHO_ALIVE = (
     "bench/ping",
@@ -222,11 +223,11 @@ def measure_sealed_rtt(n: int = 2000, warmup: int = 200, time_limit: float = 60.
         samples: list[float] = []
         for i in range(warmup + n + 200):  # the first ones also wait for the child's subscription
             start = time.perf_counter_ns()
-            pair.t.publish(PING, sealer.seal(1, MsgKind.SYNC, i, hlc.now(), SEALED_BODY))
+            pair.t.publish(PING, sealer.seal(1, Kind.SYNC, i, hlc.now(), SEALED_BODY))
             try:
                 while True:
                     env = opener.open(pair.pongs.get(timeout=pair.left(2.0 if samples else 0.05)))
-                    if env.kind is MsgKind.ACK and env.round == i:
+                    if env.kind is Kind.ACK and env.round == i:
                         break
             except queue.Empty:
                 continue
@@ -239,7 +240,7 @@ def measure_sealed_rtt(n: int = 2000, warmup: int = 200, time_limit: float = 60.
             raise TimeoutError("bench_zenoh: the sealed echo did not answer")
     return {
         "n": n,
-        "frame_bytes": len(sealer.seal(1, MsgKind.SYNC, 0, hlc.now(), SEALED_BODY)),
+        "frame_bytes": len(sealer.seal(1, Kind.SYNC, 0, hlc.now(), SEALED_BODY)),
         "p50_ms": round(statistics.median(timed), 4),
         "p99_ms": round(timed[min(len(timed) - 1, int(0.99 * len(timed)))], 4),
         "mean_ms": round(statistics.fmean(timed), 4),
@@ -353,7 +354,7 @@ def _echo_sealed(swarm: str, ports: list[int], time_limit: float) -> int:
             except Rejected:
                 return
             hlc.observe(env.hlc)
-            t.publish(PONG, sealer.seal(0, MsgKind.ACK, env.round, hlc.now(), SEALED_BODY))
+            t.publish(PONG, sealer.seal(0, Kind.ACK, env.round, hlc.now(), SEALED_BODY))
 
         t.subscribe(PING, lambda k, p: clock.post(lambda: on_ping(p)))
         t.subscribe(QUIT, lambda k, p: clock.stop())

@@ -64,7 +64,7 @@ import msgpack
 
 from swarmrt.core.errors import UsageError
 from swarmrt.core.transport import parse_robot_id
-from swarmrt.wire.messages import Rejected, SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
+from swarmrt.wire import Rejected, SchemaError, check_int, no_ext, short_repr, strict_pairs, unseal
 from world.scene import Command, Pose
 
 __all__ = [

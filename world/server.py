@@ -44,9 +44,10 @@ from typing import Any
 import cv2
 
 from swarmrt.core.clock import Clock, WallClock
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.transport import Transport, keys
-from swarmrt.wire.messages import MsgKind, Opener, Rejected, load_key
+from swarmrt.wire import Opener, Rejected, load_key
 from world.protocol import (
     MAX_JPEG,
     WORLD,
@@ -246,9 +247,9 @@ class WorldServer:
             self.stats["faults_rejected"] += 1
             log.warning("rejected a fault command (%s): %s", r.reason, r.detail)
             return
-        for_s = env.body["args"].get("for_s") if env.kind is MsgKind.FAULT else None
+        for_s = env.body["args"].get("for_s") if env.kind is Kind.FAULT else None
         if (
-            env.kind is not MsgKind.FAULT
+            env.kind is not Kind.FAULT
             or env.body["action"] != "pause"
             or set(env.body["args"]) != {"for_s"}
             or (isinstance(for_s, bool) or not isinstance(for_s, int | float) or not 0 < for_s <= 3600)

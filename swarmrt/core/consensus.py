@@ -158,6 +158,13 @@ __all__ = [
 
 
 class Kind(enum.IntEnum):
+    """What a message is: the consensus kinds (SYNC .. STATUS) and the swarm's other kinds.
+
+    One enum for the whole swarm, so that a consensus message and the envelope that carries it
+    have the same kind; the values are the wire's (:mod:`swarmrt.wire`), so they never change.
+    The consensus core sends and handles SYNC .. STATUS only.
+    """
+
     SYNC = 1
     ACK = 2
     NACK = 3
@@ -167,6 +174,12 @@ class Kind(enum.IntEnum):
     PATH = 7
     RESYNC = 8
     STATUS = 9
+    PLAIN = 20  # a message on a spec channel that no consensus block owns
+    TRANSITION = 30  # a robot FSM transition, for the supervisor
+    CLOCK = 31  # a robot's watermark on its state key: no transition stamped before its HLC is still to come
+    STATS = 35  # a robot's heartbeat: its counters, links and the faults in force
+    VERDICT = 40  # from the supervisor
+    FAULT = 50  # from an operator's fault-injection tool
 
 
 class Phase(enum.IntEnum):

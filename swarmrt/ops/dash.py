@@ -43,6 +43,7 @@ from rich.console import Console
 from rich.live import Live
 
 from swarmrt.core import argtypes
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
@@ -55,7 +56,7 @@ from swarmrt.runtime.zenoh_transport import (
     options_from_args,
     tls_dir_options,
 )
-from swarmrt.wire.messages import MsgKind, Opener, Rejected, load_key
+from swarmrt.wire import Opener, Rejected, load_key
 from world.protocol import WorldOpener, WorldRejected, wkeys
 from world.scene import WorldConfig
 
@@ -316,13 +317,13 @@ class Dash:
                 return
             if 0 <= env.sender < self.k:  # sealed by the swarm key: what makes a token count
                 self._presence(self.presence.sealed(env.sender, env.epoch, now), now)
-            if what == "state" and env.kind is MsgKind.TRANSITION:
+            if what == "state" and env.kind is Kind.TRANSITION:
                 m.on_transition(env, now)
-            elif what == "stats" and env.kind is MsgKind.STATS:
+            elif what == "stats" and env.kind is Kind.STATS:
                 m.on_stats(env, now)
-            elif what == "fault" and env.kind is MsgKind.FAULT:
+            elif what == "fault" and env.kind is Kind.FAULT:
                 m.on_fault_command(env, now)
-            elif what == "verdict" and env.kind is MsgKind.VERDICT:
+            elif what == "verdict" and env.kind is Kind.VERDICT:
                 m.on_verdict(env.body, now)
             elif what == "msg":
                 m.on_message(env, now)

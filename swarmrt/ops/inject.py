@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.core import argtypes
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.faults import (
     ID_RE,
@@ -54,7 +55,7 @@ from swarmrt.core.hlc import HlcClock
 from swarmrt.core.transport import Transport, keys
 from swarmrt.ops.dash import resolve
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags
-from swarmrt.wire.messages import BROADCAST, OPERATOR, MsgKind, Opener, Rejected, Sealer
+from swarmrt.wire import BROADCAST, OPERATOR, Opener, Rejected, Sealer
 
 __all__ = ["Injector", "main", "parser", "request_process_fault"]
 
@@ -90,7 +91,7 @@ class Injector:
             with self.lock:
                 self.rejected += 1
             return
-        if env.kind is not MsgKind.STATS or keys.robot_of(key) != env.sender:
+        if env.kind is not Kind.STATS or keys.robot_of(key) != env.sender:
             return
         ids = {str(row[0]) for row in env.body["faults"]}
         with self.changed:
@@ -124,7 +125,7 @@ class Injector:
 
     def publish(self, item: Fault | Heal, receiver: int = BROADCAST) -> None:
         body = command(item)
-        frame = self.sealer.seal(receiver, MsgKind.FAULT, -1, self.hlc.now(), body)
+        frame = self.sealer.seal(receiver, Kind.FAULT, -1, self.hlc.now(), body)
         self.transport.publish(keys.FAULT_NET, frame)
 
     def send(self, item: Fault | Heal, timeout: float = CONFIRM_S) -> list[int]:
@@ -162,7 +163,7 @@ class Injector:
 
     def pause_world(self, seconds: float) -> None:
         body = {"action": "pause", "args": {"for_s": float(seconds)}}
-        self.transport.publish(keys.FAULT_WORLD, self.sealer.seal(BROADCAST, MsgKind.FAULT, -1, self.hlc.now(), body))
+        self.transport.publish(keys.FAULT_WORLD, self.sealer.seal(BROADCAST, Kind.FAULT, -1, self.hlc.now(), body))
 
 
 def request_process_fault(run_dir: Path, action: str, robot: int, timeout: float = 15.0) -> str:

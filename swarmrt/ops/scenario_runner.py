@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.core import argtypes
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.faults import Fault, Heal
 from swarmrt.core.spec import load_spec
@@ -45,7 +46,7 @@ from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
 from swarmrt.runtime.monitor import DISAGREEMENTS
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.sim.scenario import Action, Scenario, Timeline, load_scenario
-from swarmrt.wire.messages import BROADCAST, Envelope, MsgKind, Opener, Rejected, load_key
+from swarmrt.wire import BROADCAST, Envelope, Opener, Rejected, load_key
 
 __all__ = ["main", "parser", "play"]
 
@@ -180,7 +181,7 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
         inj = Injector(transport, key, swarm.swarm, swarm.k).start()
         opener = Opener(key, swarm.swarm, swarm.k, now_ns=time.time_ns)
 
-        def opened(payload: bytes, kind: MsgKind) -> Envelope | None:
+        def opened(payload: bytes, kind: Kind) -> Envelope | None:
             try:
                 env = opener.open(payload)
             except Rejected:
@@ -190,13 +191,13 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
             return env if env.kind is kind else None
 
         def on_state(key_: str, payload: bytes) -> None:
-            env = opened(payload, MsgKind.TRANSITION)
+            env = opened(payload, Kind.TRANSITION)
             if env is not None and keys.robot_of(key_) == env.sender:
                 with lock:
                     seen.append((env.sender, str(env.body["dst"]), str(env.body["label"])))
 
         def on_verdict(key_: str, payload: bytes) -> None:
-            env = opened(payload, MsgKind.VERDICT)
+            env = opened(payload, Kind.VERDICT)
             if env is not None:
                 line = f"[{rel():7.2f} s] {env.body['verdict']}: {env.body['text']}"
                 with lock:

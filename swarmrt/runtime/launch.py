@@ -54,7 +54,7 @@ from swarmrt.runtime.environment import EnvModel, parse_env_overrides
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.runtime.timings import untimed_warning
 from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh, parse_endpoints
-from swarmrt.wire.messages import generate_key, write_key
+from swarmrt.wire import generate_key, write_key
 
 __all__ = ["STOP_SIGNALS", "Swarm", "UpOptions", "signals_cancel", "stop_process"]
 

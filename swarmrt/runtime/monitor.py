@@ -72,7 +72,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, TypeGuard
 
 from swarmrt.core.spec import Invariant, Spec
-from swarmrt.wire.messages import Envelope
+from swarmrt.wire import Envelope
 
 __all__ = [
     "DISAGREEMENTS",

@@ -64,7 +64,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from swarmrt.core.clock import Clock, Handle
-from swarmrt.core.consensus import Decision, Durable, Msg, Persist, Phase, Role, Send, SetTimer, Timer, Variant
+from swarmrt.core.consensus import Decision, Durable, Kind, Msg, Persist, Phase, Role, Send, SetTimer, Timer, Variant
 from swarmrt.core.executor import ChanMsg, Executor, Moved, Robot
 from swarmrt.core.faults import FaultError, FaultSet, parse_command
 from swarmrt.core.hlc import HlcClock
@@ -74,16 +74,7 @@ from swarmrt.core.transport import Transport, keys
 from swarmrt.runtime.environment import Environment
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.substrate import Substrate
-from swarmrt.wire.messages import (
-    BROADCAST,
-    Envelope,
-    MsgKind,
-    Opener,
-    Rejected,
-    Sealer,
-    consensus_body,
-    to_consensus,
-)
+from swarmrt.wire import BROADCAST, Envelope, Opener, Rejected, Sealer, consensus_body, to_consensus
 
 __all__ = [
     "DurableStore",
@@ -114,7 +105,7 @@ class Saved:
       higher one (:func:`next_epoch`), so the peers' replay windows, which refuse an epoch below
       the highest seen, never refuse its frames as stale, even when the wall clock stepped back.
     * ``horizon_ns`` -- every frame the robot ever accepted was stamped (HLC wall) below it
-      (:meth:`swarmrt.wire.messages.Opener.resume`): the next incarnation refuses anything stamped
+      (:meth:`swarmrt.wire.Opener.resume`): the next incarnation refuses anything stamped
       below it as a replay, so a restart does not reopen the replay windows.
 
     The last two are below the checker's model, which takes the channels as authenticated and
@@ -275,7 +266,7 @@ class RobotNode:
             self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
         self._save()
         # what predates this incarnation is refused: what an earlier one accepted, and what no honest
-        # peer's clock can still stamp (see swarmrt.wire.messages, "Across the receiver's own restart")
+        # peer's clock can still stamp (see swarmrt.wire, "Across the receiver's own restart")
         floor = max(self.horizon_ns, self.clock.wall_ns() - self.opener.max_skew_ns)
         lease = max(1, round(self.config.horizon_lease_s * 1e9))
         self.opener.resume(floor, self.horizon_ns, lease, self._reserve_horizon)
@@ -332,7 +323,7 @@ class RobotNode:
             return
         if self.clock.now() - self._published_at >= self.config.pulse_s:
             body = {"restarts": self.restarts, "step": self.step}
-            frame = self.sealer.seal(BROADCAST, MsgKind.CLOCK, self._round(), self.hlc.now(), body)
+            frame = self.sealer.seal(BROADCAST, Kind.CLOCK, self._round(), self.hlc.now(), body)
             self.transport.publish(keys.state(self.me), frame)
             self._published_at = self.clock.now()
             self.stats["pulses"] += 1
@@ -445,7 +436,7 @@ class RobotNode:
                     "robot": self.me,
                     "sender": env.sender,
                     "msg": env.kind.name,
-                    "channel": env.body.get("channel") if env.kind is MsgKind.PLAIN else None,
+                    "channel": env.body.get("channel") if env.kind is Kind.PLAIN else None,
                     "at": at,
                     "delay": at - now,
                     "held": self.substrate.stats.held > held,
@@ -471,10 +462,10 @@ class RobotNode:
     def _deliver(self, env: Envelope) -> None:
         if self.stopped:
             return
-        if env.kind is MsgKind.PLAIN:
+        if env.kind is Kind.PLAIN:
             self._on_plain(env)
             return
-        if self.robot.core is None or env.kind > MsgKind.STATUS:
+        if self.robot.core is None or env.kind > Kind.STATUS:
             self.stats["unexpected"] += 1
             self.log.warning("unexpected", "robot %d got an unexpected %s from %d", self.me, env.kind.name, env.sender)
             return
@@ -486,7 +477,7 @@ class RobotNode:
         env = self._open(frame, "heartbeat")
         if env is None:
             return
-        if env.kind is not MsgKind.STATS or not (0 <= env.sender < self.k) or env.sender == self.me:
+        if env.kind is not Kind.STATS or not (0 <= env.sender < self.k) or env.sender == self.me:
             self.stats["rejected"] += 1
             self.opener.rejected["not-a-heartbeat"] += 1
             self.log.warning(
@@ -541,8 +532,8 @@ class RobotNode:
         env = self._open(frame, "fault command")
         if env is None:
             return
-        if env.kind is not MsgKind.FAULT or env.receiver not in (self.me, BROADCAST):
-            if env.kind is not MsgKind.FAULT:
+        if env.kind is not Kind.FAULT or env.receiver not in (self.me, BROADCAST):
+            if env.kind is not Kind.FAULT:
                 self.stats["unexpected"] += 1
             return
         where = f"fault command {env.body['action']!r} from {env.sender} (seq {env.seq})"
@@ -608,7 +599,7 @@ class RobotNode:
         }
 
     def _publish_stats(self) -> None:
-        frame = self.sealer.seal(BROADCAST, MsgKind.STATS, self._round(), self.hlc.now(), self.stats_body())
+        frame = self.sealer.seal(BROADCAST, Kind.STATS, self._round(), self.hlc.now(), self.stats_body())
         self.transport.publish(keys.stats(self.me), frame)
 
     def _on_timer(self, timer: Timer, handle: Handle) -> None:
@@ -812,14 +803,14 @@ class RobotNode:
 
     def _send(self, msg: Msg) -> None:
         hlc = self.hlc.now()
-        frame = self.sealer.seal(msg.dst, MsgKind(int(msg.kind)), msg.round, hlc, consensus_body(msg))
+        frame = self.sealer.seal(msg.dst, msg.kind, msg.round, hlc, consensus_body(msg))
         self.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
         self.stats["sent"] += 1
 
     def _send_chan(self, m: ChanMsg, path: Hashable) -> None:
         hlc = self.hlc.now()
         body = {"channel": m.channel, "data": path}
-        frame = self.sealer.seal(m.dst, MsgKind.PLAIN, self._round(), hlc, body)
+        frame = self.sealer.seal(m.dst, Kind.PLAIN, self._round(), hlc, body)
         self.transport.publish(keys.msg(m.dst), frame)
         self.stats["sent"] += 1
 
@@ -835,7 +826,7 @@ class RobotNode:
             "step": self.step,
         }
         round_ = moved.round if moved.round >= 0 else self._round()
-        frame = self.sealer.seal(BROADCAST, MsgKind.TRANSITION, round_, hlc, body)
+        frame = self.sealer.seal(BROADCAST, Kind.TRANSITION, round_, hlc, body)
         if self.sink is not None:
             self.sink(
                 {

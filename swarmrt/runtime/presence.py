@@ -4,7 +4,7 @@ A Zenoh liveliness token is a key anyone on the network may declare; Zenoh
 aggregates the tokens on one key, so a forged ``robot/1/alive`` held by an
 outsider keeps the key alive after robot 1 is killed, and no DELETE ever comes.
 Frames, on the other hand, are sealed with the swarm key
-(:mod:`swarmrt.wire.messages`): only a process that holds it can make robot 1's.
+(:mod:`swarmrt.wire`): only a process that holds it can make robot 1's.
 
 :class:`PresenceTracker` (pure: no I/O, time passed in) therefore judges a robot
 **up** only while both hold:

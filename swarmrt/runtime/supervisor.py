@@ -42,6 +42,7 @@ from typing import Any
 
 from swarmrt.core import argtypes
 from swarmrt.core.clock import WallClock
+from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.hlc import HlcClock
 from swarmrt.core.ratelog import RateLog
@@ -51,7 +52,7 @@ from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, open_supervisor_log
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
-from swarmrt.wire.messages import BROADCAST, SUPERVISOR, Envelope, MsgKind, Opener, Rejected, Sealer, load_key
+from swarmrt.wire import BROADCAST, SUPERVISOR, Envelope, Opener, Rejected, Sealer, load_key
 
 __all__ = ["Supervisor", "main", "parser"]
 
@@ -130,7 +131,7 @@ class Supervisor:
         env = self._open(frame)
         if env is None:
             return
-        if env.kind is not MsgKind.STATS or not (0 <= env.sender < self.k):
+        if env.kind is not Kind.STATS or not (0 <= env.sender < self.k):
             self.counts["rejected"] += 1
             self.opener.rejected["not-a-heartbeat"] += 1
             self.log.warning(
@@ -147,16 +148,16 @@ class Supervisor:
         env = self._open(frame)
         if env is None:
             return
-        if 0 <= env.sender < self.k and env.kind in (MsgKind.CLOCK, MsgKind.TRANSITION):
+        if 0 <= env.sender < self.k and env.kind in (Kind.CLOCK, Kind.TRANSITION):
             self._sealed(env)
-        if env.kind is MsgKind.CLOCK and 0 <= env.sender < self.k:
+        if env.kind is Kind.CLOCK and 0 <= env.sender < self.k:
             self.counts["pulses"] += 1
             self.monitor.clock(*pulse_of(env))
             pending = self.monitor.next_release_ns()
             if pending is not None:  # an item held for this robot's stream may go now
                 self._schedule(pending)
             return
-        if env.kind is not MsgKind.TRANSITION or not (0 <= env.sender < self.k):
+        if env.kind is not Kind.TRANSITION or not (0 <= env.sender < self.k):
             self.counts["rejected"] += 1
             self.opener.rejected["not-a-transition"] += 1
             self.log.warning(
@@ -256,7 +257,7 @@ class Supervisor:
                 "start": list(v.start),
                 "end": list(v.end) if v.end is not None else None,
             }
-            frame = self.sealer.seal(BROADCAST, MsgKind.VERDICT, v.round, self.hlc.now(), body)
+            frame = self.sealer.seal(BROADCAST, Kind.VERDICT, v.round, self.hlc.now(), body)
             self.transport.publish(keys.VERDICT, frame)
             if self.record is not None:
                 self.record.write(VERDICT_TOPIC, body, self.clock.wall_ns())

@@ -106,7 +106,7 @@ import zenoh
 from swarmrt.core.errors import UsageError
 from swarmrt.core.ratelog import RateLog
 from swarmrt.core.transport import PresenceHandler, SampleHandler
-from swarmrt.wire.messages import MAX_FRAME
+from swarmrt.wire import MAX_FRAME
 
 __all__ = [
     "ENV_CONNECT",

@@ -50,7 +50,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from swarmrt.core.consensus import Variant
+from swarmrt.core.consensus import Kind, Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.faults import Fault, Heal, command
 from swarmrt.core.hlc import Hlc
@@ -62,7 +62,7 @@ from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile
 from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.sim.scenario import Action, Scenario, Timeline
-from swarmrt.wire.messages import BROADCAST, OPERATOR, MsgKind, Opener, Sealer
+from swarmrt.wire import BROADCAST, OPERATOR, Opener, Sealer
 
 __all__ = ["SAFETY_VERDICTS", "Sim", "SimResult"]
 
@@ -247,7 +247,7 @@ class Sim(LocalSwarm):
     def inject(self, item: Fault | Heal) -> None:
         """Send a network or clock fault now, as the operator does (a sealed FAULT on fault/net)."""
         self._op_hlc = max(self._op_hlc + 1, self.clock.wall_ns())
-        frame = self._op.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(self._op_hlc, 0), command(item))
+        frame = self._op.seal(BROADCAST, Kind.FAULT, -1, Hlc(self._op_hlc, 0), command(item))
         self._log("fault", what=item.text(), id=item.id if isinstance(item, Fault) else None)
         self.operator.publish(keys.FAULT_NET, frame)
 
@@ -257,7 +257,7 @@ class Sim(LocalSwarm):
         self._op_hlc = max(self._op_hlc + 1, self.clock.wall_ns())
         body = {"action": "pause", "args": {"for_s": float(seconds)}}
         self._log("fault", what=f"pause-world {seconds:g} s", id=None)
-        self.operator.publish(keys.FAULT_WORLD, self._op.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(self._op_hlc, 0), body))
+        self.operator.publish(keys.FAULT_WORLD, self._op.seal(BROADCAST, Kind.FAULT, -1, Hlc(self._op_hlc, 0), body))
 
     def carry_out(self, a: Action) -> None:
         if a.item is not None:

@@ -13,14 +13,14 @@ from collections.abc import Callable
 from typing import Any
 
 from swarmrt.core.clock import VirtualClock
-from swarmrt.core.consensus import Variant
+from swarmrt.core.consensus import Kind, Variant
 from swarmrt.core.spec import Spec
 from swarmrt.core.transport import MemoryBus, MemoryTransport, keys
 from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel
 from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.runtime.node import MemoryStore, NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile, Substrate
-from swarmrt.wire.messages import MsgKind, Opener, Sealer, generate_key
+from swarmrt.wire import Opener, Sealer, generate_key
 
 __all__ = ["LocalSwarm"]
 
@@ -135,7 +135,7 @@ class LocalSwarm:
 
     def _on_state(self, key: str, payload: bytes) -> None:
         env = self.opener.open(payload)
-        if env.kind is MsgKind.CLOCK:
+        if env.kind is Kind.CLOCK:
             self.monitor.clock(*pulse_of(env))
             return
         self.monitor.submit(event_of(env, self.clock.wall_ns()))

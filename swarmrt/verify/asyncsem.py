@@ -32,7 +32,7 @@ written at every ``Persist`` before the sends that rely on it, so a SIGKILL at
 any instant leaves it equal to the core's), and three things below this model:
 its restart count, its epoch and its replay horizon.  The model takes the
 channels as authenticated and free of replays; the horizon keeps that true
-across the receiver's own restart (:meth:`swarmrt.wire.messages.Opener.resume`): a
+across the receiver's own restart (:meth:`swarmrt.wire.Opener.resume`): a
 frame an earlier incarnation accepted is refused by the new one.  A frame no
 incarnation accepted may still arrive after the restart, as a message delayed
 in the network does: the pools' runs, where messages to a crashed robot stay.
