@@ -61,7 +61,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/runtime/router.py",
         "swarmrt/runtime/substrate.py",
         "swarmrt/runtime/supervisor.py",
-        "swarmrt/runtime/zenoh_transport.py",
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",
         "swarmrt/verify/asynccheck.py",
