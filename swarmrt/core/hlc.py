@@ -41,7 +41,11 @@ class Hlc(NamedTuple):
 
 
 class HlcClock:
-    """One process's hybrid logical clock over the physical clock ``wall_ns``."""
+    """One process's hybrid logical clock over the physical clock ``wall_ns``.
+
+    ``max_skew_ns`` bounds how far ahead of ``wall_ns`` a received timestamp may be for the
+    clock to take it in (see :meth:`observe`).
+    """
 
     def __init__(self, wall_ns: Callable[[], int], max_skew_ns: int = 5_000_000_000) -> None:
         if max_skew_ns < 0:

@@ -82,18 +82,22 @@ class keys:  # a namespace of key builders
 
     @staticmethod
     def msg(robot: int) -> str:
+        """The key of ``robot``'s inbox: the consensus and channel messages addressed to it."""
         return f"msg/{robot}"
 
     @staticmethod
     def state(robot: int) -> str:
+        """The key on which ``robot`` publishes its transitions (and its clock watermarks)."""
         return f"robot/{robot}/state"
 
     @staticmethod
     def alive(robot: int) -> str:
+        """The key of ``robot``'s presence token."""
         return f"robot/{robot}/alive"
 
     @staticmethod
     def stats(robot: int) -> str:
+        """The key on which ``robot`` publishes its heartbeat (its counters, links and faults)."""
         return f"robot/{robot}/stats"
 
     @staticmethod
@@ -195,7 +199,7 @@ class MemoryBus:
 
 
 class MemoryTransport:
-    """The in-memory adapter of :class:`Transport`."""
+    """The in-memory adapter of :class:`Transport`: one endpoint on ``bus``, under the prefix ``swarm/<swarm>/``."""
 
     def __init__(self, bus: MemoryBus, swarm: str) -> None:
         self.bus = bus
@@ -204,20 +208,28 @@ class MemoryTransport:
         self._tokens: list[str] = []
 
     def relative(self, full_key: str) -> str:
+        """``full_key`` without this endpoint's swarm prefix (unchanged if it has none)."""
         return full_key[len(self.prefix) :] if full_key.startswith(self.prefix) else full_key
 
     def publish(self, key: str, payload: bytes) -> None:
+        """Deliver ``payload`` on ``key`` to every matching subscriber now, in order; a no-op once closed."""
         if not self.closed:
             self.bus._publish(self, self.prefix + key, payload)
 
     def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
+        """Call ``handler(relative key, payload)`` for each sample matching ``keyexpr``.
+
+        With ``remote_only``, samples this endpoint published itself are left out.
+        """
         self.bus._subs.append((self, self.prefix + keyexpr, handler, remote_only))
 
     def declare_presence(self, key: str) -> None:
+        """Hold a presence token on ``key`` until :meth:`close`."""
         self._tokens.append(self.prefix + key)
         self.bus._presence(self.prefix + key, True)
 
     def watch_presence(self, keyexpr: str, handler: PresenceHandler) -> None:
+        """Call ``handler(relative key, alive)`` for tokens matching ``keyexpr``, those alive already included."""
         full = self.prefix + keyexpr
         self.bus._watchers.append((self, full, handler))
         for key in sorted(self.bus._tokens):
@@ -225,6 +237,7 @@ class MemoryTransport:
                 handler(self.relative(key), True)
 
     def close(self) -> None:
+        """Withdraw this endpoint's tokens and stop publishing; idempotent."""
         if self.closed:
             return
         for key in self._tokens:

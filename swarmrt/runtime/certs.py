@@ -64,15 +64,17 @@ subjectAltName = {san}
 class CertSet:
     """Where :func:`generate` put the CA and the hosts' certificates and keys."""
 
-    out: Path
-    ca_cert: Path
-    ca_key: Path
+    out: Path  # the directory of them all
+    ca_cert: Path  # the CA's certificate (``ca.crt``), what every process trusts
+    ca_key: Path  # the CA's private key (``ca.key``)
     hosts: dict[str, tuple[Path, Path]] = field(default_factory=dict)  # host -> (certificate, private key)
 
     def cert(self, host: str) -> Path:
+        """The certificate of ``host``."""
         return self.hosts[host][0]
 
     def key(self, host: str) -> Path:
+        """The private key of ``host``."""
         return self.hosts[host][1]
 
 
@@ -175,6 +177,7 @@ def generate(
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt certs``."""
     p = argtypes.Parser(
         prog="swarmrt certs", description="Make a private CA and a TLS certificate per host (for Zenoh tls/ links)."
     )
@@ -192,6 +195,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``swarmrt certs``: make the CA and the certificates, print where they are; the exit status (2: usage)."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         certs = generate(args.out, args.hosts, days=args.days, force=args.force)

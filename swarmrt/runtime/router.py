@@ -127,6 +127,7 @@ MAX_LEASE_MS = 3_600_000  # an hour: a lease beyond that never notices a dead li
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt router``."""
     p = argtypes.Parser(
         prog="swarmrt router", description="Run a Zenoh router (the local stand-in for zenohd) until signalled."
     )
@@ -183,6 +184,7 @@ def _open(args: argparse.Namespace) -> tuple[Any, tuple[str, ...]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``swarmrt router``: run the router until SIGINT or SIGTERM; the exit status (2: usage)."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     stop = threading.Event()
 
