@@ -50,7 +50,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/lab/campaign_runner.py",
         "swarmrt/lab/stats.py",
         "swarmrt/ops/dash.py",
-        "swarmrt/ops/dashboard.py",
         "swarmrt/ops/inject.py",
         "swarmrt/ops/scenario_runner.py",
         "swarmrt/runtime/certs.py",
