@@ -23,7 +23,8 @@ from swarmrt.lab.campaign import (
     transition_samples,
 )
 from swarmrt.lab.campaign_runner import run_all, verdict
-from swarmrt.lab.stats import IncidenceRow, Running, TimingRow, TrialResult, read_csv, read_json, write_csv
+from swarmrt.lab.records import read_csv, read_json, write_csv
+from swarmrt.lab.stats import IncidenceRow, Running, TimingRow, TrialResult
 from swarmrt.runtime.substrate import IrLink, WifiLink, load_profile
 
 TRIALS = 8

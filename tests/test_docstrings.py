@@ -48,7 +48,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/core/transport.py",
         "swarmrt/lab/campaign.py",
         "swarmrt/lab/campaign_runner.py",
-        "swarmrt/lab/stats.py",
         "swarmrt/ops/dash.py",
         "swarmrt/ops/inject.py",
         "swarmrt/ops/scenario_runner.py",

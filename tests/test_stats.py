@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarmrt.core.spec import load_spec
+from swarmrt.lab.records import as_dict, from_dict, read_csv, read_json, write_csv, write_json
 from swarmrt.lab.stats import (
     ANY,
     IncidenceRow,
@@ -26,18 +27,12 @@ from swarmrt.lab.stats import (
     TimingRow,
     TrialResult,
     agree,
-    as_dict,
-    from_dict,
     incidence,
-    read_csv,
-    read_json,
     render_incidence,
     render_timing_table,
     summarize,
     timing_table,
     wilson,
-    write_csv,
-    write_json,
 )
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -3,6 +3,7 @@
 * ``designs``         -- where the paper's two designs ship.
 * ``campaign``        -- many seeded trials per design x substrate; ``campaign_runner`` is ``swarmrt campaign``.
 * ``stats``           -- Table I analogue, incidence with Wilson intervals.
+* ``records``         -- dataclass rows to CSV and strict JSON, and back.
 * ``plots``           -- the campaign's figures.
 
 Depends on every subpackage below it (core, wire, verify, runtime, sim).

@@ -56,6 +56,7 @@ from swarmrt.lab.campaign import (
     trial_seeds,
     untimed_warnings,
 )
+from swarmrt.lab.records import write_csv, write_json
 from swarmrt.lab.stats import (
     IncidenceRow,
     TimingRow,
@@ -64,8 +65,6 @@ from swarmrt.lab.stats import (
     render_incidence,
     render_timing_table,
     timing_table,
-    write_csv,
-    write_json,
 )
 
 __all__ = ["main", "parser", "run", "verdict"]

@@ -18,23 +18,15 @@ Standard deviations are *sample* standard deviations (divisor n - 1, as
 
 A field a group does not split on reads ``"*"`` (all values pooled).
 
-The only I/O is in the explicit writers and readers at the bottom:
-:func:`write_csv`, :func:`read_csv`, :func:`write_json`, :func:`read_json`.
+Nothing here does I/O: :mod:`swarmrt.lab.records` writes and reads the rows.
 """
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import json
 import math
 import operator
-import types
-import typing
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, TypeVar
 
 __all__ = [
     "ANY",
@@ -46,19 +38,13 @@ __all__ = [
     "TimingRow",
     "TrialResult",
     "agree",
-    "as_dict",
-    "from_dict",
     "incidence",
-    "read_csv",
-    "read_json",
     "render_incidence",
     "render_timing_table",
     "substrate_rank",
     "summarize",
     "timing_table",
     "wilson",
-    "write_csv",
-    "write_json",
 ]
 
 Z95 = 1.959963984540054
@@ -74,8 +60,6 @@ SUBSTRATE_ORDER = ("simulation", "physical")
 
 Paper = Mapping[str, Mapping[str, tuple[float, float]]]
 """substrate -> "from->to" -> (mean_ms, delta_ms), as ``Spec.timing``."""
-
-T = TypeVar("T")
 
 
 # --------------------------------------------------------------------------- proportions
@@ -145,6 +129,7 @@ class Running:
 
     @classmethod
     def from_samples(cls, samples: Iterable[float]) -> Running:
+        """The accumulator of ``samples`` (each finite, else ValueError)."""
         acc = cls()
         acc.extend(samples)
         return acc
@@ -162,6 +147,7 @@ class Running:
         return cls(n=k, mean=mu, m2=sd * sd * (k - 1) if k > 1 else 0.0)
 
     def add(self, x: float) -> None:
+        """Take in one sample ``x`` (finite, else ValueError)."""
         v = _finite("sample", x)
         self.n += 1
         delta = v - self.mean
@@ -169,6 +155,7 @@ class Running:
         self.m2 += delta * (v - self.mean)
 
     def extend(self, samples: Iterable[float]) -> None:
+        """Take in each of ``samples``, in order."""
         for x in samples:
             self.add(x)
 
@@ -186,18 +173,22 @@ class Running:
 
     @property
     def variance(self) -> float:
+        """The sample variance (divisor n - 1; 0.0 for fewer than two samples)."""
         return self.m2 / (self.n - 1) if self.n > 1 else 0.0
 
     @property
     def std(self) -> float:
+        """The sample standard deviation (divisor n - 1; 0.0 for fewer than two samples)."""
         return math.sqrt(max(self.variance, 0.0))
 
     @property
     def pvariance(self) -> float:
+        """The population variance (divisor n; 0.0 without samples)."""
         return self.m2 / self.n if self.n > 0 else 0.0
 
     @property
     def pstd(self) -> float:
+        """The population standard deviation (divisor n; 0.0 without samples)."""
         return math.sqrt(max(self.pvariance, 0.0))
 
     def as_tuple(self) -> tuple[int, float, float]:
@@ -224,15 +215,15 @@ class TrialResult:
 
     design: str
     substrate: str
-    seed: int
+    seed: int  # the trial's seed
     illegal: int
-    disagreements: int
-    rounds: int
+    disagreements: int  # rounds whose robots disagreed on the master
+    rounds: int  # consensus rounds completed
     timing: dict[str, tuple[int, float, float]] = field(default_factory=dict)
     samples: dict[str, list[float]] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
-    engine: str = "sim"
-    wall_s: float = 0.0
+    engine: str = "sim"  # one of ENGINES: the simulator or real processes
+    wall_s: float = 0.0  # the trial's wall-clock duration, in seconds
 
     def __post_init__(self) -> None:
         for name in ("illegal", "disagreements", "rounds"):
@@ -250,17 +241,19 @@ _FIELDS = ("design", "substrate", "engine")
 class IncidenceRow:
     """Trials of one group, those with >= 1 illegal meta-state, and the Wilson interval.
 
-    ``episodes`` sums the illegal episodes over the group's trials.
+    ``design``, ``substrate`` and ``engine`` name the group (``"*"``: a field it does not
+    split on); ``episodes`` sums the illegal episodes over the group's trials; ``low`` and
+    ``high`` bound the Wilson interval around ``estimate``.
     """
 
     design: str
     substrate: str
     engine: str
-    params: dict[str, float]
+    params: dict[str, float]  # the sweep parameters the group splits on
     trials: int
-    illegal_trials: int
+    illegal_trials: int  # the trials with at least one illegal meta-state
     episodes: int
-    estimate: float
+    estimate: float  # the proportion illegal_trials / trials
     low: float
     high: float
 
@@ -334,16 +327,18 @@ class TimingRow:
 
     ``trials`` counts the trials that observed the transition; ``std_ms`` is the pooled
     sample std; ``rel_error`` is ``(mean_ms - paper_mean_ms) / paper_mean_ms`` (signed;
-    None without a paper row or when the paper's mean is 0).
+    None without a paper row or when the paper's mean is 0).  ``design``, ``substrate`` and
+    ``engine`` name the group (``"*"``: a field it does not split on); ``paper_mean_ms`` and
+    ``paper_delta_ms`` are the paper's ``[mean, delta]`` (None: no paper row).
     """
 
     design: str
     substrate: str
     engine: str
-    params: dict[str, float]
+    params: dict[str, float]  # the sweep parameters the group splits on
     transition: str
     trials: int
-    n: int
+    n: int  # the samples pooled
     mean_ms: float
     std_ms: float
     paper_mean_ms: float | None = None
@@ -495,184 +490,3 @@ def render_incidence(rows: Sequence[IncidenceRow]) -> str:
     ]
     first = len(header) - 5
     return _table(header, body, right=set(range(first, len(header))))
-
-
-# --------------------------------------------------------------------------- writers
-
-
-def as_dict(obj: Any) -> Any:
-    """Dataclasses (and lists / tuples / dicts of them) as plain JSON-ready values."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: as_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        return {str(k): as_dict(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [as_dict(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def _convert(tp: Any, value: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _convert(inner[0], value, where)
-    if tp is Any:
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{where}: expected a string, got {value!r}")
-        return value
-    if origin is dict:
-        if not isinstance(value, Mapping):
-            raise ValueError(f"{where}: expected a mapping, got {value!r}")
-        return {str(k): _convert(args[1], v, f"{where}.{k}") for k, v in value.items()}
-    if origin is list:
-        if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
-        return [_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ValueError(f"{where}: expected {len(args)} values, got {value!r}")
-        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
-    raise TypeError(f"{where}: unsupported field type {tp!r}")
-
-
-def from_dict(cls: type[T], data: Mapping[str, Any]) -> T:
-    """Rebuild a row or trial dataclass from :func:`as_dict` output (e.g. parsed JSON)."""
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"{cls!r} is not a dataclass")
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name in data:
-            kwargs[f.name] = _convert(hints[f.name], data[f.name], f"{cls.__name__}.{f.name}")
-    return cls(**kwargs)
-
-
-def _flat_dict(tp: Any) -> bool:
-    """Whether a field type is a dict of scalars, written as one CSV column per key."""
-    return typing.get_origin(tp) is dict and typing.get_args(tp)[1] in (int, float, str)
-
-
-def write_csv(path: str | Path, rows: Sequence[Any], row_type: type | None = None) -> Path:
-    """One line per dataclass row; a ``dict[str, scalar]`` field becomes ``field.key`` columns,
-    other nested fields one JSON cell each, None an empty cell.  ``row_type`` gives the
-    header when ``rows`` is empty (otherwise the file is empty)."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    cls = row_type if row_type is not None else (type(rows[0]) if rows else None)
-    if cls is None:
-        out.write_text("", encoding="utf-8")
-        return out
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"write_csv writes dataclass rows, got {cls!r}")
-    for r in rows:
-        if type(r) is not cls:
-            raise TypeError(f"write_csv writes rows of one type, got {type(r).__name__} among {cls.__name__}")
-    hints = typing.get_type_hints(cls)
-    columns: list[str] = []
-    for f in dataclasses.fields(cls):
-        if _flat_dict(hints[f.name]):
-            keys = sorted({k for r in rows for k in getattr(r, f.name)})
-            columns.extend(f"{f.name}.{k}" for k in keys)
-        else:
-            columns.append(f.name)
-    with out.open("w", encoding="utf-8", newline="") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(columns)
-        for r in rows:
-            cells: list[str] = []
-            for f in dataclasses.fields(cls):
-                value = getattr(r, f.name)
-                if _flat_dict(hints[f.name]):
-                    keys = [c.split(".", 1)[1] for c in columns if c.startswith(f.name + ".")]
-                    cells.extend("" if k not in value else str(value[k]) for k in keys)
-                elif value is None:
-                    cells.append("")
-                elif isinstance(value, (dict, list, tuple)):
-                    cells.append(json.dumps(as_dict(value), sort_keys=True, allow_nan=False))
-                else:
-                    cells.append(str(value))
-            writer.writerow(cells)
-    return out
-
-
-def _parse_cell(tp: Any, text: str, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if text == "" and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _parse_cell(inner[0], text, where)
-    try:
-        if tp is str:
-            return text
-        if tp is int:
-            return int(text)
-        if tp is float:
-            return float(text)
-        return _convert(tp, json.loads(text), where)
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{where}: cannot read {text!r} ({exc})") from None
-
-
-def read_csv(path: str | Path, cls: type[T]) -> list[T]:
-    """The rows :func:`write_csv` wrote, rebuilt as ``cls``."""
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"{cls!r} is not a dataclass")
-    hints = typing.get_type_hints(cls)
-    rows: list[T] = []
-    with Path(path).open(encoding="utf-8", newline="") as fh:
-        for lineno, record in enumerate(csv.DictReader(fh), start=2):
-            kwargs: dict[str, Any] = {}
-            for f in dataclasses.fields(cls):
-                tp = hints[f.name]
-                where = f"{path}:{lineno}: {f.name}"
-                if _flat_dict(tp):
-                    vt = typing.get_args(tp)[1]
-                    prefix = f.name + "."
-                    kwargs[f.name] = {
-                        k[len(prefix) :]: _parse_cell(vt, v, where)
-                        for k, v in record.items()
-                        if k.startswith(prefix) and v != ""
-                    }
-                elif f.name in record:
-                    kwargs[f.name] = _parse_cell(tp, record[f.name], where)
-            rows.append(cls(**kwargs))
-    return rows
-
-
-def write_json(path: str | Path, obj: Any) -> Path:
-    """``obj`` (rows, a dataclass, or plain data) as indented strict JSON (NaN raises)."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(as_dict(obj), indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    return out
-
-
-@typing.overload
-def read_json(path: str | Path) -> Any: ...
-@typing.overload
-def read_json(path: str | Path, cls: type[T]) -> list[T]: ...
-def read_json(path: str | Path, cls: type[T] | None = None) -> Any:
-    """Parsed JSON; with ``cls``, the JSON must be a list of rows, rebuilt as ``cls``."""
-    data = json.loads(Path(path).read_text(encoding="utf-8"))
-    if cls is None:
-        return data
-    if not isinstance(data, list):
-        raise ValueError(f"{path}: expected a JSON list of {cls.__name__} rows")
-    return [from_dict(cls, d) for d in data]
