@@ -57,7 +57,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/runtime/monitor.py",
         "swarmrt/runtime/node.py",
         "swarmrt/runtime/router.py",
-        "swarmrt/runtime/substrate.py",
         "swarmrt/runtime/supervisor.py",
         "swarmrt/runtime/zenoh_transport.py",
         "swarmrt/sim/engine.py",
