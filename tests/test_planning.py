@@ -11,20 +11,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from robots.grid import MAX_WAYPOINTS, WAYPOINT_SPACING, Grid, Point, astar, smooth
 from robots.planning import (
-    MAX_WAYPOINTS,
-    WAYPOINT_SPACING,
-    Grid,
-    Point,
     approach_points,
     approach_standoff,
     assign,
-    astar,
     path_from_wire,
     path_to_wire,
     plan_paths,
     scene_approach,
-    smooth,
 )
 from swarmrt.core.hlc import Hlc
 from swarmrt.wire.messages import PATH_LEAVES_MAX, MsgKind, Opener, Sealer, generate_key
