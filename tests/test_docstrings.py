@@ -44,7 +44,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/core/errors.py",
         "swarmrt/core/executor.py",
         "swarmrt/core/hlc.py",
-        "swarmrt/core/spec.py",
         "swarmrt/core/transport.py",
         "swarmrt/lab/campaign.py",
         "swarmrt/lab/campaign_runner.py",

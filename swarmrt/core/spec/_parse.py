@@ -1,26 +1,7 @@
-"""The spec contract: one robot FSM, written once in YAML, loaded into frozen values.
-
-A document names the robot's states, its initial state, its channels and its
-transitions.  Each transition carries exactly one action:
-
-* ``event: NAME``   -- internal to the robot, hidden in the CSP view;
-* ``send: CHANNEL`` -- ``c!x`` in CSP; on a broadcast channel every other robot
-  must take a ``receive`` at the same time, on a unicast channel exactly one;
-* ``receive: CHANNEL`` -- ``c?x``; never fires alone.
-
-``invariants`` say which meta-states are illegal (``at_most: N, of: [states]``),
-``progress`` names the labels whose occurrence means the swarm got something done,
-and ``timing`` holds substrate profiles (Table I of the paper): for each profile a
-map ``"from->to": [mean_ms, delta_ms]``.
-
-Loading validates everything and raises :class:`SpecError` naming the file, the
-line, the key path and the bad value.  Nothing here does I/O except
-:func:`load_spec`, which reads the file it is given.
-"""
+"""Reading a spec: the document checked key by key, each problem one :class:`SpecError` naming where it is."""
 
 from __future__ import annotations
 
-import enum
 import itertools
 import math
 import os
@@ -28,174 +9,23 @@ import re
 import stat
 import warnings
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from swarmrt.core.errors import SpecError
+from swarmrt.core.spec._model import (
+    Action,
+    ChannelKind,
+    ConsensusBlock,
+    Invariant,
+    Spec,
+    SpecWarning,
+    Transition,
+    unreachable_states,
+)
 from swarmrt.core.yamlsafe import MAX_BYTES, Document, show
 
-__all__ = [
-    "Action",
-    "ChannelKind",
-    "ConsensusBlock",
-    "Invariant",
-    "Spec",
-    "SpecWarning",
-    "Transition",
-    "load_spec",
-    "parse_spec",
-]
-
-
-class ChannelKind(enum.Enum):
-    BROADCAST = "broadcast"
-    UNICAST = "unicast"
-
-
-class Action(enum.Enum):
-    EVENT = "event"
-    SEND = "send"
-    RECEIVE = "receive"
-
-
-class SpecWarning(UserWarning):
-    """Something legal but probably unintended, such as an unreachable state."""
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One row of the robot's transition table."""
-
-    src: str
-    action: Action
-    label: str  # the event name, or the channel name for send/receive
-    dst: str
-    index: int  # position in the document's ``transitions`` list
-
-    def describe(self) -> str:
-        if self.action is Action.EVENT:
-            return self.label
-        mark = "!" if self.action is Action.SEND else "?"
-        return f"{self.label}{mark}"
-
-
-@dataclass(frozen=True)
-class Invariant:
-    """Illegal when more than ``at_most`` robots are in the states ``of``."""
-
-    name: str
-    at_most: int
-    of: tuple[str, ...]
-
-    def describe(self) -> str:
-        return f"at most {self.at_most} robot(s) in {{{', '.join(self.of)}}}"
-
-
-@dataclass(frozen=True)
-class ConsensusBlock:
-    """Consensus on the circular priority queue, inserted where robots raced (Alg. 2).
-
-    A robot that fires ``trigger`` becomes a candidate in ``state``.  Under csp
-    semantics the highest-priority candidate of the queue sends on ``sync`` and
-    goes to ``winner``; every other robot receives ``sync`` (from ``state`` or a
-    join state such as idle) and waits in ``follower`` for the winner's message on
-    ``path``; the queue's head moves on when the path is sent.  Under async
-    semantics (and at run time) :mod:`swarmrt.core.consensus` decides instead, and its
-    decisions assign the roles: master -> ``winner``, everyone else ->
-    ``follower``, then along ``follower``'s receive of ``path``.
-
-    ``release`` (optional) makes the rounds *held*: the winner's message on ``path``
-    does not end the round, its send on ``release`` does, and every other robot
-    leaves where the path led it by its receive of ``release`` (a critical section:
-    the states after the decision are still ones the invariant counts).  Empty: the
-    round ends with the path (a one-shot role, the paper's design).
-    """
-
-    trigger: str
-    state: str
-    sync: str
-    winner: str
-    follower: str
-    path: str
-    release: str = ""
-
-    def is_queued_sync(self, t: Transition) -> bool:
-        """A send of the sync from the candidate state: only the queue's top candidate may (csp)."""
-        return t.action is Action.SEND and t.label == self.sync and t.src == self.state
-
-    def rotates(self, t: Transition) -> bool:
-        """The winner's send on the path channel: the queue's head moves on (csp)."""
-        return t.action is Action.SEND and t.label == self.path and t.src == self.winner
-
-    def join_states(self, spec: Spec) -> tuple[str, ...]:
-        """States from which a robot joins a round as a follower when the sync arrives."""
-        return tuple(
-            t.src
-            for t in spec.transitions
-            if t.action is Action.RECEIVE and t.label == self.sync and t.dst == self.follower and t.src != self.state
-        )
-
-    def follows_to(self, spec: Spec) -> str:
-        """Where a follower goes when the path arrives."""
-        return next(
-            t.dst
-            for t in spec.transitions
-            if t.src == self.follower and t.action is Action.RECEIVE and t.label == self.path
-        )
-
-    def leads_to(self, spec: Spec) -> str:
-        """Where the master goes when it sends its path."""
-        return next(
-            t.dst for t in spec.transitions if t.src == self.winner and t.action is Action.SEND and t.label == self.path
-        )
-
-
-@dataclass(frozen=True)
-class Spec:
-    name: str
-    robots: int
-    initial: str
-    states: tuple[str, ...]
-    channels: Mapping[str, ChannelKind]
-    transitions: tuple[Transition, ...]
-    invariants: tuple[Invariant, ...] = ()
-    progress: tuple[str, ...] = ()
-    timing: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
-    description: str = ""
-    source: str = "<spec>"
-    consensus: ConsensusBlock | None = None
-
-    def state_index(self, name: str) -> int:
-        return self.states.index(name)
-
-    @property
-    def events(self) -> tuple[str, ...]:
-        seen: dict[str, None] = {}
-        for t in self.transitions:
-            if t.action is Action.EVENT:
-                seen.setdefault(t.label, None)
-        return tuple(seen)
-
-    def outgoing(self, state: str) -> tuple[Transition, ...]:
-        return tuple(t for t in self.transitions if t.src == state)
-
-    def is_progress(self, t: Transition) -> bool:
-        return t.label in self.progress and t.action is not Action.RECEIVE
-
-    def with_robots(self, robots: int) -> Spec:
-        if robots < 1:
-            raise SpecError(f"expected a robot count >= 1, found {robots!r}", file=self.source, path="robots")
-        return _replace(self, robots=robots)
-
-
-def _replace(spec: Spec, **changes: Any) -> Spec:
-    import dataclasses
-
-    return dataclasses.replace(spec, **changes)
-
-
-# --------------------------------------------------------------------------- loading
+__all__ = ["MAX_AT_MOST", "MAX_LABEL", "MAX_NAME", "MAX_ROBOTS", "load_spec", "parse_spec", "read_text"]
 
 # States, events, channels and profiles become identifiers in CSPm and Promela: no newline may end one.
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -219,10 +49,6 @@ _TOP_KEYS = {
 _REQUIRED = ("name", "robots", "initial", "states", "transitions")
 
 
-# The bounded reader of :mod:`swarmrt.core.yamlsafe`, under the name the profile loader imports.
-_Doc = Document
-
-
 def _key(key: object) -> str:
     """A key as it appears in a key path: cut short, so a long bad key does not fill the error line."""
     text = str(key)
@@ -241,7 +67,7 @@ def _type_name(value: object) -> str:
     }.get(type(value), type(value).__name__)
 
 
-def _expect(doc: _Doc, path: str, value: object, kind: type | tuple[type, ...], what: str) -> None:
+def _expect(doc: Document, path: str, value: object, kind: type | tuple[type, ...], what: str) -> None:
     ok = isinstance(value, kind) and not (
         isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,))
     )
@@ -249,7 +75,7 @@ def _expect(doc: _Doc, path: str, value: object, kind: type | tuple[type, ...], 
         raise doc.error(path, f"expected {what}, found {_type_name(value)} {show(value)}")
 
 
-def _name(doc: _Doc, path: str, value: object, what: str) -> str:
+def _name(doc: Document, path: str, value: object, what: str) -> str:
     _expect(doc, path, value, str, what)
     assert isinstance(value, str)
     if len(value) > MAX_NAME or not _NAME.fullmatch(value):
@@ -257,7 +83,7 @@ def _name(doc: _Doc, path: str, value: object, what: str) -> str:
     return value
 
 
-def _label(doc: _Doc, path: str, value: object, what: str) -> str:
+def _label(doc: Document, path: str, value: object, what: str) -> str:
     """A free-text name (the spec's, an invariant's): any text the exporters can write back, of bounded length.
 
     Unlike state, event and channel names these never become identifiers, and
@@ -281,7 +107,7 @@ def _some(names: Iterable[str]) -> str:
     return ", ".join(listed[:8]) + ", ..."
 
 
-def _known(doc: _Doc, path: str, value: str, known: Mapping[str, Any], what: str) -> None:
+def _known(doc: Document, path: str, value: str, known: Mapping[str, Any], what: str) -> None:
     """``value`` must be a key of ``known`` (a dict, so that the check is O(1) and the listing ordered)."""
     if value not in known:
         raise doc.error(path, f"unknown {what} {show(value)} (declared: {_some(known)})")
@@ -317,7 +143,7 @@ def read_text(path: str | Path) -> str:
 
 def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
     """Validate a spec document given as text."""
-    doc = _Doc(text, file)
+    doc = Document(text, file)
     raw = doc.value
     if raw is None:
         raise doc.error("", "the document is empty; expected a mapping with keys " + ", ".join(_REQUIRED))
@@ -409,7 +235,7 @@ def parse_spec(text: str, *, file: str = "<spec>") -> Spec:
 
 
 def _transitions(
-    doc: _Doc, raw: object, states: Mapping[str, None], channels: dict[str, ChannelKind]
+    doc: Document, raw: object, states: Mapping[str, None], channels: dict[str, ChannelKind]
 ) -> list[Transition]:
     _expect(doc, "transitions", raw, list, "a list of transitions")
     assert isinstance(raw, list)
@@ -447,7 +273,7 @@ def _transitions(
     return out
 
 
-def _invariants(doc: _Doc, raw: object, states: Mapping[str, None]) -> list[Invariant]:
+def _invariants(doc: Document, raw: object, states: Mapping[str, None]) -> list[Invariant]:
     _expect(doc, "invariants", raw, list, "a list of invariants")
     assert isinstance(raw, list)
     out: list[Invariant] = []
@@ -482,7 +308,7 @@ def _invariants(doc: _Doc, raw: object, states: Mapping[str, None]) -> list[Inva
 
 
 def _timing(
-    doc: _Doc, raw: object, states: Mapping[str, None], transitions: list[Transition]
+    doc: Document, raw: object, states: Mapping[str, None], transitions: list[Transition]
 ) -> dict[str, dict[str, tuple[float, float]]]:
     _expect(doc, "timing", raw, dict, "a mapping of profile name to transition timings")
     assert isinstance(raw, dict)
@@ -521,7 +347,7 @@ _CONSENSUS_OPTIONAL = ("release",)
 
 
 def _consensus(
-    doc: _Doc,
+    doc: Document,
     raw: object,
     states: Mapping[str, None],
     channels: dict[str, ChannelKind],
@@ -590,19 +416,3 @@ def _consensus(
     if block.release and not any(t.action is Action.SEND and t.label == block.release for t in transitions):
         raise doc.error(f"{base}.release", f"expected a transition {{send: {block.release}, ...}}, found none")
     return block
-
-
-def unreachable_states(spec: Spec) -> list[str]:
-    """States no local path of the robot reaches from the initial state."""
-    succ: dict[str, list[str]] = {}
-    for t in spec.transitions:  # one pass: Spec.outgoing per state would be quadratic
-        succ.setdefault(t.src, []).append(t.dst)
-    seen = {spec.initial}
-    frontier = [spec.initial]
-    while frontier:
-        s = frontier.pop()
-        for dst in succ.get(s, ()):
-            if dst not in seen:
-                seen.add(dst)
-                frontier.append(dst)
-    return [s for s in spec.states if s not in seen]
