@@ -41,15 +41,10 @@ PENDING: frozenset[str] = frozenset(
         "robots/world_env.py",
         "swarmrt/cli/commands.py",
         "swarmrt/core/consensus.py",
-        "swarmrt/core/errors.py",
-        "swarmrt/core/executor.py",
         "swarmrt/core/hlc.py",
         "swarmrt/core/transport.py",
         "swarmrt/lab/campaign.py",
         "swarmrt/lab/campaign_runner.py",
-        "swarmrt/ops/dash.py",
-        "swarmrt/ops/inject.py",
-        "swarmrt/ops/scenario_runner.py",
         "swarmrt/runtime/certs.py",
         "swarmrt/runtime/environment.py",
         "swarmrt/runtime/launch.py",
@@ -65,7 +60,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/verify/progress.py",
         "swarmrt/verify/repair.py",
         "swarmrt/wire/messages.py",
-        "world/server.py",
     }
 )
 

@@ -99,7 +99,11 @@ def state_body(world: World) -> dict[str, Any]:
 
 
 class VideoSink:
-    """An MP4 (mp4v) of RGB frames of one size, via :class:`cv2.VideoWriter`."""
+    """An MP4 (mp4v) of RGB frames of one size, via :class:`cv2.VideoWriter`.
+
+    The file at ``path`` (whose directory must exist) holds square frames ``size_px``
+    pixels wide, at ``fps`` frames a second.  Raises :exc:`UsageError` when it cannot be written.
+    """
 
     def __init__(self, path: str | os.PathLike[str], size_px: int, fps: float = VIDEO_FPS) -> None:
         self.path = Path(path)
@@ -114,10 +118,12 @@ class VideoSink:
         self.frames = 0
 
     def write(self, rgb: Any) -> None:
+        """Append one frame, an RGB image of the sink's size."""
         self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         self.frames += 1
 
     def close(self) -> None:
+        """Finish the file."""
         self._writer.release()
 
 
@@ -127,7 +133,18 @@ def _due(steps: int, rate_hz: float, physics_hz: float) -> int:
 
 
 class WorldServer:
-    """One world on one transport; :meth:`start` it on a clock's loop, :meth:`stop` it, read :meth:`summary`."""
+    """One world on one transport; :meth:`start` it on a clock's loop, :meth:`stop` it, read :meth:`summary`.
+
+    ``world`` is stepped on ``clock`` and published on ``transport``, each message sealed
+    by ``sealer`` (whose sender must be the world); ``opener`` checks the robots'
+    commands.  Optional: ``post`` runs a function on the clock's loop (the Zenoh
+    handlers call it from their threads; default: at once), ``video`` records the
+    top-down map, ``perf`` is the timer of the tick statistics, ``jpeg_quality`` the
+    cameras' and map's JPEG quality, ``fault_opener`` opens operators' ``pause``
+    commands on ``fault/world`` (None: not listened to), ``camera_wanted`` says whose
+    camera to draw when frames fall due (None: every robot's), and ``topdown`` whether
+    to publish ``world/topdown``.
+    """
 
     def __init__(
         self,
@@ -196,6 +213,7 @@ class WorldServer:
     # ------------------------------------------------------------------------------------ life cycle
 
     def start(self) -> None:
+        """Subscribe to the commands (and faults), declare ``world/alive``, publish the first state, start ticking."""
         self.transport.subscribe(wkeys.ALL_CMD, self._on_sample)
         if self.fault_opener is not None:
             self.transport.subscribe(keys.FAULT_WORLD, lambda key, payload: self._post(lambda: self._on_fault(payload)))
@@ -209,6 +227,7 @@ class WorldServer:
         self._handle = self.clock.call_later(1.0 / self._hz, self._tick)
 
     def stop(self) -> None:
+        """Stop ticking and close the video (again: nothing)."""
         if not self._running:
             return
         self._running = False
@@ -361,6 +380,7 @@ class WorldServer:
     # ------------------------------------------------------------------------------------ report
 
     def summary(self) -> dict[str, Any]:
+        """What ``world.json`` holds: the episodes, the steps, the rejections, the counters and the mean tick times."""
         w = self.world
         ticks = max(1, self.stats["ticks"])
         end = self.stopped_at if self.stopped_at is not None else self.clock.now()
@@ -392,6 +412,7 @@ class WorldServer:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m world``."""
     from swarmrt.core import argtypes
     from swarmrt.runtime.zenoh_transport import add_cli_flags
 
@@ -423,6 +444,7 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Serve the world ``args`` describes until its duration ends or a signal; write ``world.json``; 0."""
     from swarmrt.runtime.zenoh_transport import ZenohTransport, options_from_args
 
     if not 1 <= args.robots <= MAX_ROBOTS:
@@ -476,6 +498,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str]) -> int:
+    """``python -m world``: 0 when done, 2 on an error (one line on stderr), 130 on an interrupt."""
     from swarmrt.core import argtypes
 
     try:

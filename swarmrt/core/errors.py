@@ -14,7 +14,12 @@ class SwarmError(Exception):
 
 
 class SpecError(SwarmError, ValueError):
-    """A spec document is malformed: names the file, the key path and the value."""
+    """A spec document is malformed: names the file, the key path and the value.
+
+    ``message`` says what was expected and found; ``file``, ``line`` (None: not known)
+    and ``path`` (the key path, e.g. ``transitions[2].send``) say where.  The text of
+    the exception is ``file:line: path: message``.
+    """
 
     def __init__(self, message: str, *, file: str = "<spec>", path: str = "", line: int | None = None) -> None:
         self.file = file

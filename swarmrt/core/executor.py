@@ -48,8 +48,8 @@ class ChanMsg(NamedTuple):
     """A message on a channel that no consensus block owns."""
 
     channel: str
-    src: int
-    dst: int
+    src: int  # the sending robot
+    dst: int  # the receiving robot
 
     def renamed(self, rn: Renaming) -> ChanMsg:
         """This message in a state renamed by ``rn`` (fields: :data:`CHANMSG_FIELDS`)."""
@@ -60,6 +60,8 @@ CHANMSG_FIELDS = {"channel": "kept", "src": "robot", "dst": "robot"}
 
 
 class Robot(NamedTuple):
+    """One robot's whole state: where its FSM stands and its consensus core."""
+
     state: int  # index into spec.states
     core: Core | None  # None when the spec has no consensus block
 
@@ -68,17 +70,21 @@ class Robot(NamedTuple):
 class Moved:
     """An FSM transition the robot took (for logs, the supervisor and timelines)."""
 
-    src: str
-    dst: str
+    src: str  # the state it left
+    dst: str  # the state it entered
     label: str  # the event, "c!" / "c?" for channels, "role:…" for a role the consensus assigned
-    round: int = -1
+    round: int = -1  # the core's round when it moved (-1: no consensus block)
 
 
 Out = tuple[Robot, tuple[Effect | ChanMsg | Moved, ...]]
 
 
 class Executor:
-    """The rules of one spec, applied to :class:`Robot` values."""
+    """The rules of one spec, applied to :class:`Robot` values.
+
+    ``spec`` is the robot's FSM, ``robots`` the swarm's size and ``variant`` the
+    consensus protocol the cores run (a deliberately broken one, to test the checker).
+    """
 
     def __init__(self, spec: Spec, robots: int, variant: Variant = Variant.CORRECT) -> None:
         self.spec = spec
@@ -119,10 +125,12 @@ class Executor:
     # ------------------------------------------------------------------ life cycle
 
     def start(self, me: int) -> Robot:
+        """Robot ``me`` at boot: in the initial state, with a fresh core."""
         core = Core(me=me, k=self.k, variant=self.variant, hold=self.hold) if self.cons else None
         return Robot(self.idx[self.spec.initial], core)
 
     def restart(self, me: int, durable: Durable) -> Out:
+        """Robot ``me`` back from a crash: in the initial state, its core rebuilt from ``durable``; and its effects."""
         if not self.cons:
             return Robot(self.idx[self.spec.initial], None), ()
         core, effects = Core.restart(me, self.k, durable, self.variant, self.hold)
@@ -131,9 +139,11 @@ class Executor:
     # ------------------------------------------------------------------ what a robot can do by itself
 
     def local_events(self, robot: Robot) -> list[Transition]:
+        """The internal events ``robot`` may fire where it stands."""
         return self.events[robot.state]
 
     def can_send_path(self, robot: Robot) -> bool:
+        """The robot is the master, in the winner state: :meth:`path_ready` may be called."""
         return bool(self.cons and robot.state == self.winner and robot.core and robot.core.phase is Phase.MASTER)
 
     def can_release(self, robot: Robot) -> bool:
@@ -141,12 +151,15 @@ class Executor:
         return bool(robot.state in self.release_sends and robot.core and robot.core.phase is Phase.HOLDING)
 
     def release_send(self, robot: Robot) -> Transition:
+        """The FSM's send of the release where ``robot`` stands (KeyError if there is none)."""
         return self.release_sends[robot.state]
 
     def plain_sends(self, robot: Robot) -> list[Transition]:
+        """The sends on plain channels ``robot`` may take where it stands."""
         return self.sends[robot.state]
 
     def plain_receives(self, robot: Robot, channel: str) -> list[Transition]:
+        """The receives of ``channel`` (a plain one) ``robot`` may take where it stands."""
         return self.receives[robot.state].get(channel, [])
 
     # ------------------------------------------------------------------ inputs
@@ -176,6 +189,7 @@ class Executor:
         return robot, (Moved(t.src, t.dst, f"{t.label}!", self._round(robot)), *msgs)
 
     def receive_plain(self, robot: Robot, t: Transition) -> Out:
+        """A receive on a plain channel: the robot takes ``t``, consuming one message."""
         assert t.action is Action.RECEIVE and self.idx[t.src] == robot.state
         return robot._replace(state=self.idx[t.dst]), (Moved(t.src, t.dst, f"{t.label}?", self._round(robot)),)
 
@@ -204,12 +218,15 @@ class Executor:
         return self._apply(robot._replace(core=core), out)
 
     def timeout(self, robot: Robot, timer: Timer) -> Out:
+        """The core's ``timer`` fired (nothing happens without a consensus block)."""
         return self._core_input(robot, lambda core: core.timeout(timer))
 
     def peer_down(self, robot: Robot, peer: int) -> Out:
+        """Robot ``peer`` is down, as the robot's failure detector says."""
         return self._core_input(robot, lambda core: core.peer_down(peer))
 
     def peer_up(self, robot: Robot, peer: int) -> Out:
+        """Robot ``peer`` is up again."""
         return self._core_input(robot, lambda core: core.peer_up(peer))
 
     def land(self, robot: Robot, core: Core, out: tuple[Effect, ...]) -> Out:

@@ -71,6 +71,7 @@ MAX_WIDTH = 10_000  # columns of a rendered frame
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt dash``."""
     p = argtypes.Parser(prog="swarmrt dash", description="A live terminal dashboard of a running swarm.")
     p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
     p.add_argument("--swarm", type=argtypes.swarm_name, metavar="ID", help="the swarm id (default: the run's)")
@@ -104,12 +105,12 @@ def parser() -> argparse.ArgumentParser:
 class Target:
     """What to watch and how to reach it."""
 
-    swarm: str
-    key: bytes
-    spec_path: str
-    robots: int | None
-    zenoh: ZenohOptions
-    presence_timeout_s: float = PRESENCE_TIMEOUT_S
+    swarm: str  # the swarm id
+    key: bytes  # the swarm key, which opens its frames
+    spec_path: str  # the design the swarm runs
+    robots: int | None  # the swarm's size (None: the spec's)
+    zenoh: ZenohOptions  # how to join the swarm's Zenoh network
+    presence_timeout_s: float = PRESENCE_TIMEOUT_S  # silence after which a robot shows down
 
 
 def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
@@ -193,6 +194,7 @@ class KeyReader:
         self._thread = threading.Thread(target=self._run, name="dash-keys", daemon=True)
 
     def start(self) -> None:
+        """Start reading keys (nothing happens without a stdin); the terminal is put in cbreak mode."""
         try:
             fd = sys.stdin.fileno()
         except (OSError, ValueError, AttributeError):
@@ -223,6 +225,7 @@ class KeyReader:
                 self.sink(ch)
 
     def close(self) -> None:
+        """Stop reading and give the terminal its settings back."""
         self.stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
@@ -235,7 +238,10 @@ class KeyReader:
 
 
 class Dash:
-    """Zenoh in, a :class:`Model` in the middle, frames out; every input goes through one queue to one thread."""
+    """Zenoh in, a :class:`Model` in the middle, frames out; every input goes through one queue to one thread.
+
+    ``target`` says which swarm to watch, with which key and design.
+    """
 
     def __init__(self, target: Target) -> None:
         spec = load_spec(target.spec_path)
@@ -254,9 +260,11 @@ class Dash:
         self.quit = threading.Event()
 
     def put(self, what: str, payload: Any) -> None:
+        """Queue an input (``what``: state, stats, verdict, fault, msg, world, alive or key), stamped now."""
         self.inbox.put((what, payload, time.time()))
 
     def connect(self) -> None:
+        """Join the swarm's Zenoh network and subscribe to every key the dashboard reads."""
         t = ZenohTransport(self.target.swarm, self.target.zenoh)
         self.transport = t
         t.subscribe(keys.ALL_STATES, lambda key, payload: self.put("state", payload))
@@ -269,6 +277,7 @@ class Dash:
         t.watch_presence(keys.ALL_ALIVE, lambda key, alive: self.put("alive", (key, alive)))
 
     def close(self) -> None:
+        """Leave the Zenoh network."""
         if self.transport is not None:
             self.transport.close()
 
@@ -295,6 +304,7 @@ class Dash:
         self.model.bad_keys = self.presence.counts["bad-key"]
 
     def apply(self, what: str, payload: Any, now: float) -> None:
+        """Open one queued input, if sealed, and hand it to the model (a frame that fails counts as rejected)."""
         m = self.model
         if what == "key":
             self.on_key(str(payload))
@@ -328,6 +338,7 @@ class Dash:
                 m.on_message(env, now)
 
     def on_key(self, ch: str) -> None:
+        """A key press: ``q`` quits, ``p`` or space pauses, a digit selects (or deselects) a robot."""
         self.dirty = True
         if ch in ("q", "Q"):
             self.quit.set()
@@ -339,9 +350,11 @@ class Dash:
                 self.selected = None if self.selected == n else n
 
     def frame(self) -> Any:
+        """The dashboard as it stands now, to print."""
         return render(self.model.snapshot(time.time()), selected=self.selected, paused=self.paused)
 
     def once(self, wait: float, width: int | None) -> None:
+        """Listen for ``wait`` seconds, then print one frame ``width`` columns wide (None: the terminal's)."""
         deadline = time.monotonic() + max(0.0, wait)
         while time.monotonic() < deadline and not self.quit.is_set():
             self.drain()
@@ -350,6 +363,7 @@ class Dash:
         Console(width=width).print(self.frame())
 
     def live(self) -> None:
+        """Redraw the terminal about four times a second, fitted to its height, until a quit."""
         reader = KeyReader(lambda ch: self.put("key", ch))
         reader.start()
         console = Console()
@@ -391,6 +405,7 @@ def _sigint_sets(event: threading.Event) -> Iterator[None]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``swarmrt dash``: 0 on a quit, 2 on an error (one line on stderr), 130 on an interrupt."""
     args = parser().parse_args(list(argv) if argv is not None else None)
     dash: Dash | None = None
     try:

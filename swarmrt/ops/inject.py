@@ -64,7 +64,11 @@ RESEND_S = 0.25
 
 
 class Injector:
-    """One operator's connection to a swarm: send fault commands and see the robots confirm them."""
+    """One operator's connection to a swarm: send fault commands and see the robots confirm them.
+
+    Commands go out over ``transport``, sealed with the swarm ``key`` as the operator of
+    swarm ``swarm``, whose ``robots`` robots' heartbeats say which faults they have.
+    """
 
     def __init__(self, transport: Transport, key: bytes, swarm: str, robots: int) -> None:
         self.transport = transport
@@ -79,6 +83,7 @@ class Injector:
         self.changed = threading.Condition(self.lock)
 
     def start(self) -> Injector:
+        """Subscribe to the robots' heartbeats and liveliness; ``self``, for chaining."""
         self.transport.subscribe(keys.ALL_STATS, self._on_stats)
         self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
         return self
@@ -123,6 +128,7 @@ class Injector:
             return {r for r, (at, _) in self.faults.items() if time.monotonic() - at < 3.0}
 
     def publish(self, item: Fault | Heal, receiver: int = BROADCAST) -> None:
+        """Send ``item`` once on ``fault/net``, to ``receiver`` (every robot by default), without waiting."""
         body = command(item)
         frame = self.sealer.seal(receiver, MsgKind.FAULT, -1, self.hlc.now(), body)
         self.transport.publish(keys.FAULT_NET, frame)
@@ -161,6 +167,7 @@ class Injector:
         return out
 
     def pause_world(self, seconds: float) -> None:
+        """Ask the world server to hang for ``seconds`` (on ``fault/world``; the world does not confirm)."""
         body = {"action": "pause", "args": {"for_s": float(seconds)}}
         self.transport.publish(keys.FAULT_WORLD, self.sealer.seal(BROADCAST, MsgKind.FAULT, -1, self.hlc.now(), body))
 
@@ -216,6 +223,7 @@ fault_id = argtypes.typed("name", _fault_id)
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt inject``."""
     p = argtypes.Parser(
         prog="swarmrt inject",
         description="Inject a fault into a running swarm (see `swarmrt scenario` for whole timelines).",
@@ -299,6 +307,7 @@ def build(ns: argparse.Namespace, robots: int) -> Fault | Heal | float | tuple[s
 
 
 def main(argv: list[str]) -> int:
+    """``swarmrt inject``: the exit code of :func:`run`, or 2 with one line on stderr for an error."""
     ns = parser().parse_args(argv)
     try:
         return run(ns)
@@ -308,6 +317,7 @@ def main(argv: list[str]) -> int:
 
 
 def run(ns: argparse.Namespace) -> int:
+    """Inject the fault ``ns`` asks for: 0 when done and confirmed, 1 when not every live robot confirmed it."""
     target = resolve(ns, dict(os.environ), tls_name="inject")
     from swarmrt.core.spec import load_spec
 

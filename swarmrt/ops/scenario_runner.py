@@ -66,12 +66,13 @@ class Played:
     """What happened: the actions as carried out, the confirmations, the progress times."""
 
     actions: list[dict[str, Any]] = field(default_factory=list)
-    progress_t: list[float] = field(default_factory=list)
-    verdicts: list[str] = field(default_factory=list)
-    rejected: int = 0
+    progress_t: list[float] = field(default_factory=list)  # seconds into the run of each progress transition
+    verdicts: list[str] = field(default_factory=list)  # the supervisor's verdicts, one line each, as printed
+    rejected: int = 0  # frames the operator could not open with the swarm key
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt scenario``."""
     from swarmrt.core.consensus import Variant
 
     p = argtypes.Parser(prog="swarmrt scenario", description="Run a swarm under a fault scenario.")
@@ -91,6 +92,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def options(sc: Scenario, ns: argparse.Namespace) -> UpOptions:
+    """How to start the swarm: the scenario's ``swarm:`` block, overridden by the flags in ``ns``."""
     sw = dict(sc.swarm)
     spec = ns.spec or sw.get("spec")
     if not isinstance(spec, str):
@@ -340,6 +342,7 @@ def _judge(
 
 
 def main(argv: list[str]) -> int:
+    """``swarmrt scenario FILE``: exit 0 safe and every check passed, 1 unsafe, 3 a check failed, 2 an error."""
     ns = parser().parse_args(argv)
     try:
         sc = load_scenario(ns.file)
