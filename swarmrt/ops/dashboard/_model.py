@@ -73,7 +73,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from swarmrt.core.consensus import queue
+from swarmrt.core.consensus import Kind, queue
 from swarmrt.core.spec import Spec
 from swarmrt.ops.dashboard._snapshot import (
     CommandRow,
@@ -89,7 +89,7 @@ from swarmrt.ops.dashboard._snapshot import (
     WorldView,
 )
 from swarmrt.runtime.monitor import Event, event_of
-from swarmrt.wire.messages import Envelope, MsgKind
+from swarmrt.wire import Envelope
 
 __all__ = ["DEFAULT_GOAL", "DEFAULT_HALF", "Model"]
 
@@ -221,7 +221,7 @@ class Model:
 
     def on_transition(self, env: Envelope, now: float) -> None:
         """A robot's TRANSITION envelope (opened and checked), received at ``now``."""
-        if env.kind is not MsgKind.TRANSITION or not 0 <= env.sender < self.k:
+        if env.kind is not Kind.TRANSITION or not 0 <= env.sender < self.k:
             return
         e = event_of(env, int(now * 1e9))
         r = self._robots[e.robot]
@@ -317,7 +317,7 @@ class Model:
         is dropped.  A new epoch or a grown ``restarts`` is a new incarnation: its
         links' history starts afresh.  Senders outside ``0..k-1`` are skipped.
         """
-        if env.kind is not MsgKind.STATS or not 0 <= env.sender < self.k:
+        if env.kind is not Kind.STATS or not 0 <= env.sender < self.k:
             self.ignored += 1
             return
         b = env.body
@@ -356,7 +356,7 @@ class Model:
 
     def on_fault_command(self, env: Envelope, now: float) -> None:
         """An operator's FAULT envelope seen on ``fault/net`` (``action``, ``args``): logged, not applied."""
-        if env.kind is not MsgKind.FAULT:
+        if env.kind is not Kind.FAULT:
             return
         self._seen(now)
         args = env.body.get("args")
@@ -365,7 +365,7 @@ class Model:
 
     def on_message(self, env: Envelope, now: float) -> None:
         """A protocol message seen on ``msg/<n>`` or ``bcast``: out for its sender, in for its receivers."""
-        if env.kind in (MsgKind.TRANSITION, MsgKind.CLOCK, MsgKind.STATS, MsgKind.VERDICT, MsgKind.FAULT):
+        if env.kind in (Kind.TRANSITION, Kind.CLOCK, Kind.STATS, Kind.VERDICT, Kind.FAULT):
             return
         self._seen(now)
         bucket = math.floor(now / self.bucket_s)
