@@ -264,10 +264,10 @@ def test_cached_robot_moves_are_the_moves_computed_afresh(
     spec: Spec, k: int, faults: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The cache of each robot's moves by context is a pure cache, and pruning only what a send added is enough."""
-    from swarmrt.verify import asyncsem
+    from swarmrt.verify import _async_pools
     from swarmrt.verify.covering import explore_covering
 
-    monkeypatch.setattr(asyncsem, "MOVES_CACHED", 500)  # the cache fills and starts again many times
+    monkeypatch.setattr(_async_pools, "MOVES_CACHED", 500)  # the cache fills and starts again many times
     system = AsyncSystem(spec, k, AsyncOptions(rounds=1, pool=True, **faults))  # type: ignore[arg-type]
     graph, _ = explore_covering(system, max_states=3000)
     checked = 0

@@ -65,7 +65,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",
         "swarmrt/verify/asynccheck.py",
-        "swarmrt/verify/asyncsem.py",
         "swarmrt/verify/progress.py",
         "swarmrt/verify/repair.py",
         "swarmrt/wire/messages.py",
