@@ -29,20 +29,25 @@ __all__ = ["AsyncCounterexample", "check_async", "render_async"]
 
 @dataclass(frozen=True)
 class AsyncCounterexample:
-    verdict: str
-    name: str
-    initial: GState
-    steps: tuple[tuple[AsyncStep, GState], ...]
-    states: tuple[str, ...]
-    robots: int
-    loop: tuple[tuple[AsyncStep, GState], ...] = ()
-    note: str = ""
+    """A run of the async semantics that shows a verdict, in the robots' own ids and rounds."""
+
+    verdict: str  # "deadlock", "violation" or "livelock"
+    name: str  # the verdict's name: the invariant's, or the verdict's own
+    initial: GState  # where the run starts
+    steps: tuple[tuple[AsyncStep, GState], ...]  # each step and the state it leads to
+    states: tuple[str, ...]  # the spec's state names, by number
+    robots: int  # how many robots run
+    loop: tuple[tuple[AsyncStep, GState], ...] = ()  # a livelock: the steps that go round for ever after steps
+    note: str = ""  # what the verdict means, in words ("" for nothing to add)
     path: str = "path"  # the consensus block's path channel: what the master's own send is called
 
     def final(self) -> GState:
+        """The state the run ends in (before its loop, for a livelock)."""
         return self.steps[-1][1] if self.steps else self.initial
 
     def to_json(self) -> dict[str, Any]:
+        """The run as JSON: each step in words, its moves, the meta-state and the messages in flight after it."""
+
         def rows(steps: Sequence[tuple[AsyncStep, GState]]) -> list[dict[str, Any]]:
             return [
                 {
@@ -69,6 +74,13 @@ class AsyncCounterexample:
 def check_async(
     spec: Spec, *, robots: int | None = None, options: AsyncOptions | None = None, progress: Progress | None = None
 ) -> CheckResult:
+    """The verdicts of ``spec`` under async semantics, with a shortest counterexample for each that fails.
+
+    ``robots`` robots run (the spec's number by default) under ``options`` (reliable FIFO
+    links by default); ``progress`` is told how the search goes.  With pools only the
+    safety verdicts are judged, and the search is the covering one unless
+    ``options.reduce`` is off.
+    """
     k = spec.robots if robots is None else robots
     opts = options or AsyncOptions()
     start = time.perf_counter()
@@ -158,14 +170,17 @@ def check_async(
 
 
 def meta_state(g: GState, states: Sequence[str]) -> list[str]:
+    """Each robot's FSM state by name, ``(down)`` for a crashed one."""
     return [states[s.state] if isinstance(s, Robot) else "(down)" for s in g.robots]
 
 
 def in_flight(g: GState) -> list[Message]:
+    """Every message on its way in ``g``, link by link."""
     return [m for link in g.links for m in link]
 
 
 def describe_msg(m: Message) -> str:
+    """A message in a few words: its kind, round, sender and receiver, and what it carries that matters."""
     if isinstance(m, ChanMsg):
         return f"{m.channel} {m.src}→{m.dst}"
     text = f"{m.kind.name} r{m.round} {m.src}→{m.dst}"

@@ -21,7 +21,18 @@ Progress = Callable[[int, int], None]  # (states stored, transitions taken)
 
 
 class Reporter:
-    """A search's progress hook that writes ``searching: ... states ...`` lines to ``out``."""
+    """A search's progress hook that writes ``searching: ... states ...`` lines to ``out``.
+
+    Args:
+        out: where the lines go.
+        every: the least number of seconds between two lines (> 0).
+        clock: the seconds now (injected, so that a test drives it).
+        label: which search, when several run at once: it starts each line ("" for none).
+        memory: the bytes this process holds at most so far, told on each line (None: not told).
+
+    Raises:
+        ValueError: ``every`` is not a positive number of seconds.
+    """
 
     def __init__(
         self,
@@ -40,6 +51,7 @@ class Reporter:
         self.states = self.transitions = 0
 
     def __call__(self, states: int, transitions: int) -> None:
+        """The hook: keep the figures, and write a line if ``every`` seconds passed since the last."""
         self.states, self.transitions = states, transitions
         now = self.clock()
         if now - self.last >= self.every:
