@@ -64,7 +64,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/runtime/zenoh_transport.py",
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",
-        "swarmrt/verify/repair.py",
         "swarmrt/wire/messages.py",
         "world/server.py",
     }
