@@ -13,5 +13,10 @@
 * ``timeline``   -- counterexamples as per-robot timelines.
 * ``progress``   -- progress lines of a long search.
 
+The private modules hold the parts of the three largest: ``_async_*`` those of ``asyncsem``
+(state values, shared steps, links, pools, covering bits, folding, symmetry), ``_repair_*``
+those of ``repair`` (Alg. 1, Alg. 2, the YAML writer), ``_csp_equations`` and ``_cspm`` those
+of ``csp``; import from the public modules.
+
 Depends on :mod:`swarmrt.core` only.
 """
