@@ -50,10 +50,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/runtime/supervisor.py",
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",
-        "swarmrt/verify/asynccheck.py",
-        "swarmrt/verify/asyncsem.py",
-        "swarmrt/verify/progress.py",
-        "swarmrt/verify/repair.py",
     }
 )
 
