@@ -306,7 +306,7 @@ class WalkState:
     """The random walk's memory: the heading it wants (None: the current one) and the steps until it changes."""
 
     heading: float | None = None
-    steps_left: int = 0
+    steps_left: int = 0  # control steps until the walk picks a new heading
 
 
 def random_walk(

@@ -63,7 +63,7 @@ _MIN_HEIGHT_PX = 4
 class Blob:
     """One coloured patch in a frame."""
 
-    label: Literal["target", "decoy"]
+    label: Literal["target", "decoy"]  # what its colour says it is
     colour: str  # "red" | "yellow" | "green" | "blue"
     bearing: float  # rad, positive to the left, of the centroid column
     apparent_width: int  # px, bounding rect

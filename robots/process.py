@@ -75,6 +75,9 @@ class CorruptRecord(SwarmError, ValueError):
     Names the file and the byte offset where the damage starts.  Loading past it would start the
     robot from an older record than the one it last acknowledged -- its promises rolled back, the
     ``amnesia`` failure mode that the checker shows breaks agreement -- so no part of it is guessed.
+
+    ``path`` is the file, ``offset`` the byte where the damage starts, and ``what`` says what is
+    wrong there.
     """
 
     def __init__(self, path: Path, offset: int, what: str) -> None:
@@ -110,6 +113,8 @@ class FileStore:
     followed by good records; the log is rewritten so too whenever it passes :data:`COMPACT_BYTES`.
     The formats before it are read too: the ``/2`` log (whose heads have no check of their own, so
     there a flipped bit in a length may pass for a torn tail), and one msgpack map.
+
+    ``path`` is the file; ``fsync`` makes every save survive a power loss too.
     """
 
     COMPACT_BYTES = 1 << 18
@@ -143,6 +148,7 @@ class FileStore:
             raise CorruptRecord(self.path, at, what) from None
 
     def save(self, saved: Saved) -> None:
+        """Append ``saved`` as the last record, durably (see the class docstring) before returning."""
         payload = msgpack.packb(saved_to_obj(saved), use_bin_type=True)
         if len(payload) > MAX_RECORD:
             raise ValueError(f"a durable record of {len(payload)} bytes, more than MAX_RECORD={MAX_RECORD}")
@@ -162,6 +168,7 @@ class FileStore:
         self._size += len(record)
 
     def close(self) -> None:
+        """Close the log (the next save rewrites it)."""
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
@@ -230,6 +237,7 @@ def _fsync_dir(directory: Path) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m robots``."""
     p = argtypes.Parser(prog="python -m robots", description="Run one robot of a swarm over Zenoh.")
     p.add_argument("--id", type=argtypes.robot_id, required=True, help="this robot's id, 0..K-1")
     p.add_argument("--spec", required=True, help="the robot FSM (YAML)")
@@ -292,6 +300,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    """Run one robot with arguments ``argv``; the exit status (2 on a usage or setup error, 128 + N on signal N)."""
     guard = StopSignals()
     guard.install()  # before anything slow: a signal is honoured in every phase (see robots.startup)
     try:
@@ -313,6 +322,10 @@ def main(argv: list[str]) -> int:
 
 
 def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
+    """Run the robot that parsed ``args`` describe until signalled or ``--duration``; 0 when it stopped cleanly.
+
+    ``guard`` is the stop-signal handling installed before start-up (default: a new one).
+    """
     guard = guard or StopSignals()
     check_start_at(args.start_at, time.time_ns())
     spec = load_spec(args.spec)

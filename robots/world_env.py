@@ -55,11 +55,22 @@ DECOY_MEMORY_S = 8.0  # after rejecting a decoy, a robot looks past decoys for t
 
 
 class Trigger(Protocol):
-    def trigger(self, label: str) -> bool: ...
+    """What the world environment drives: a robot node, told when an internal event happens."""
+
+    def trigger(self, label: str) -> bool:
+        """Internal event ``label`` happened; False when the robot's state has no such event."""
+        ...
 
 
 class WorldEnvironment:
-    """One robot's senses and muscles in the world server's arena."""
+    """One robot's senses and muscles in the world server's arena.
+
+    It is robot ``me`` of ``robots`` running ``spec``, seeded by the swarm's ``seed``, in the arena
+    ``config`` describes.  It talks to the world server over ``transport`` (the world's frames
+    sealed with ``key`` for swarm ``swarm``), runs its control loop at ``control_hz`` on ``clock``,
+    and hands the transport's inputs to the loop through ``post``.  ``env_model`` gives the
+    durations and weights of the events the world does not decide (see :class:`EnvModel`).
+    """
 
     def __init__(
         self,
@@ -114,6 +125,7 @@ class WorldEnvironment:
     # ------------------------------------------------------------------ wiring
 
     def attach(self, node: Trigger) -> None:
+        """Drive ``node`` from now on: subscribe to the world's state and camera frames, start the control loop."""
         self.node = node
         self.transport.subscribe("world/state", lambda key, payload: self.post(lambda: self._on_state(payload)))
         self.transport.subscribe(
@@ -122,12 +134,14 @@ class WorldEnvironment:
         self.clock.call_later(self.period, self._control)
 
     def stop(self) -> None:
+        """Stop the robot: no more control, and a stop command to the world."""
         self.stopped = True
         self._send(Command(self.config.drive))
 
     # ------------------------------------------------------------------ the environment port
 
     def choose(self, options: Sequence[Transition]) -> Transition | None:
+        """The camera's classification for detect / reject; None for the events the world triggers itself."""
         labels = {t.label: t for t in options}
         if LOCATE in labels or TRANSPORTED in labels:
             return None  # the world will trigger them
@@ -137,12 +151,15 @@ class WorldEnvironment:
         return self.abstract.choose(options)
 
     def delay(self, event: str, now: float = 0.0) -> float:
+        """Seconds until ``event``, from ``now``: as in the abstract world."""
         return self.abstract.delay(event, now)
 
     def peer(self) -> int:
+        """A peer for a unicast send on a plain channel: as in the abstract world."""
         return self.abstract.peer()
 
     def path_for(self, round_: int, master: int) -> Hashable:
+        """The paths the master plans in the arena as it now stands, in wire form (None: no world state yet)."""
         scene = self.scene()
         poses = self.poses()
         if scene is None or not poses:
@@ -158,6 +175,7 @@ class WorldEnvironment:
         return path_to_wire(paths)
 
     def geometry(self, src: int, dst: int) -> Geometry | None:
+        """Where robots ``src`` and ``dst`` stand and whether anything blocks the beam (None: not known)."""
         poses = self.poses()
         if src not in poses or dst not in poses:
             return None
@@ -169,6 +187,7 @@ class WorldEnvironment:
         return not self.stopped and self.state in self.looking_states
 
     def moved(self, state: str, master: int, path: Hashable) -> None:
+        """The robot entered ``state``, following ``master``'s ``path`` (-1 and None when it follows none)."""
         came_back = self.state != self.spec.initial and state == self.spec.initial
         if came_back and self.state in self.looking_states and self.verdict != "target":
             self.ignore_decoys_until = self.clock.now() + DECOY_MEMORY_S  # back from rejecting a decoy
@@ -302,6 +321,7 @@ class WorldEnvironment:
     # ------------------------------------------------------------------ views of the latest world state
 
     def following_state(self) -> str:
+        """The state in which the robot follows its path."""
         cons = self.spec.consensus
         if cons is not None:
             return cons.follows_to(self.spec)
@@ -311,21 +331,25 @@ class WorldEnvironment:
         return "path_following"
 
     def poses(self) -> dict[int, Pose]:
+        """Every robot's pose in the latest world state, by id (empty: none yet)."""
         if self.world is None:
             return {}
         return {i: (float(p[0]), float(p[1]), float(p[2])) for i, p in enumerate(self.world["robots"])}
 
     def target(self) -> Pose | None:
+        """The target's pose in the latest world state (None: none yet)."""
         if self.world is None:
             return None
         t = self.world["target"]
         return (float(t[0]), float(t[1]), float(t[2]))
 
     def goal_centre(self) -> tuple[float, float]:
+        """The centre of the goal area."""
         x0, y0, x1, y1 = self.config.goal
         return ((x0 + x1) / 2, (y0 + y1) / 2)
 
     def standoff(self) -> float:
+        """How far from the target's centre the approach points lie."""
         t = self.scene()
         target = next(th for th in t.things if th.kind == "target") if t else None
         if target is None:
@@ -339,6 +363,7 @@ class WorldEnvironment:
         return [th for th in scene.things if not (th.kind == "robot" and th.ident == self.me)]
 
     def scene(self) -> Scene | None:
+        """The latest world state as a scene (robots, target, decoys), or None before the first."""
         if self.world is None:
             return None
         c = self.config

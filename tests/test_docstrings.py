@@ -35,10 +35,6 @@ PACKAGES = ("swarmrt", "robots", "world")
 # Modules (paths from the repository root) whose public definitions are not all documented yet.
 PENDING: frozenset[str] = frozenset(
     {
-        "robots/control.py",
-        "robots/perception.py",
-        "robots/process.py",
-        "robots/world_env.py",
         "swarmrt/cli/commands.py",
         "swarmrt/core/consensus.py",
         "swarmrt/core/errors.py",
@@ -54,13 +50,10 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/ops/inject.py",
         "swarmrt/ops/scenario_runner.py",
         "swarmrt/runtime/certs.py",
-        "swarmrt/runtime/environment.py",
         "swarmrt/runtime/launch.py",
-        "swarmrt/runtime/monitor.py",
         "swarmrt/runtime/node.py",
         "swarmrt/runtime/router.py",
         "swarmrt/runtime/substrate.py",
-        "swarmrt/runtime/supervisor.py",
         "swarmrt/runtime/zenoh_transport.py",
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",

@@ -64,9 +64,11 @@ class EnvModel:
     speed: float = 1.0  # time-lapse: every duration is divided by it
 
     def duration_ms(self, event: str) -> tuple[float, float]:
+        """The mean and standard deviation (ms) of ``event``'s duration."""
         return self.events.get(event, self.default_ms)
 
     def weight(self, event: str) -> float:
+        """How likely ``event`` is against the other events enabled with it (1.0 when not named)."""
         return self.weights.get(event, 1.0)
 
 
@@ -130,15 +132,21 @@ class Environment(Protocol):
         """Seconds until the world produces ``event`` (used when T has no row for it)."""
         ...
 
-    def peer(self) -> int: ...
+    def peer(self) -> int:
+        """A peer for a unicast send on a plain channel."""
+        ...
 
     def path_for(self, round_: int, master: int) -> Hashable:
         """The path a master computes and sends."""
         ...
 
-    def geometry(self, src: int, dst: int) -> Geometry | None: ...
+    def geometry(self, src: int, dst: int) -> Geometry | None:
+        """Where sender ``src`` and receiver ``dst`` stand, for the link's range and cone (None: unknown)."""
+        ...
 
-    def moved(self, state: str, master: int, path: Hashable) -> None: ...
+    def moved(self, state: str, master: int, path: Hashable) -> None:
+        """The robot entered ``state``, following ``master``'s ``path`` (-1 and None when it follows none)."""
+        ...
 
 
 class ObjectSchedule:
@@ -151,6 +159,9 @@ class ObjectSchedule:
     may draw at most :attr:`MAX_DRAWS` appearances: a time that needs more (a start time decades
     ago, a gap of microseconds) is a :class:`UsageError` saying so, not minutes of work and
     gigabytes of floats.
+
+    ``rng`` is the seeded stream the gaps are drawn from (the same seed in every robot, so they
+    share one schedule), and ``model`` gives the gaps' mean and standard deviation.
     """
 
     KEEP = 4096
@@ -196,7 +207,11 @@ class ObjectSchedule:
 
 
 class AbstractEnvironment:
-    """One robot's view of the abstract world (seeded by the swarm seed and the robot id)."""
+    """One robot's view of the abstract world (seeded by the swarm seed and the robot id).
+
+    ``seed`` is the swarm's seed, ``me`` the robot's id among ``robots`` robots, and ``model``
+    the durations and weights of the internal events (default: :class:`EnvModel`'s).
+    """
 
     def __init__(self, seed: int, me: int, robots: int, model: EnvModel | None = None) -> None:
         self.seed = seed
@@ -238,6 +253,7 @@ class AbstractEnvironment:
         return self.rng.choice([j for j in range(self.k) if j != self.me])
 
     def pose(self, robot: int) -> Pose:
+        """Where ``robot`` stands: evenly spaced on the model's circle, facing its centre."""
         a = 2 * math.pi * robot / max(1, self.k)
         r = self.model.radius_m
         return (r * math.cos(a), r * math.sin(a), a + math.pi)  # facing the centre

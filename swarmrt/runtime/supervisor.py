@@ -62,7 +62,15 @@ _WHY_DOWN = {"token-lost": "liveliness lost", "restarted": "a newer incarnation'
 
 
 class Supervisor:
-    """The adapter around :class:`Monitor`: transport in, verdicts out (runs on a :class:`WallClock`)."""
+    """The adapter around :class:`Monitor`: transport in, verdicts out (runs on a :class:`WallClock`).
+
+    ``monitor`` judges what arrives on ``transport``; ``clock`` is the loop every input runs on;
+    ``opener`` opens and checks the robots' sealed frames and ``sealer`` seals the verdicts it
+    publishes; ``robots`` is the swarm's size.  ``record`` (a supervisor log with a ``write``
+    method, or None) keeps every transition, verdict and event; ``echo`` prints each verdict;
+    ``presence_timeout_s`` is how long a robot's sealed frames may stop before it counts as down
+    whatever its liveliness token says (0: trust tokens alone).
+    """
 
     def __init__(
         self,
@@ -94,6 +102,7 @@ class Supervisor:
         self.window_s = monitor.window_ns / 1e9
 
     def start(self) -> None:
+        """Subscribe to the robots' transitions, heartbeats and liveliness; declare the supervisor's token."""
         self.transport.subscribe(keys.ALL_STATES, lambda key, payload: self._post("frame", self.on_frame, payload))
         self.transport.subscribe(keys.ALL_STATS, lambda key, payload: self._post("stats", self.on_stats, payload))
         self.transport.watch_presence(
@@ -143,6 +152,7 @@ class Supervisor:
         self._apply(self.presence.sealed(env.sender, env.epoch, self.clock.now()))
 
     def on_frame(self, frame: bytes) -> None:
+        """A frame on a robot's state key: a transition for the monitor, or a CLOCK pulse (its watermark)."""
         arrived = self.clock.wall_ns()
         env = self._open(frame)
         if env is None:
@@ -230,6 +240,7 @@ class Supervisor:
         self.clock.call_later(delay, self.tick)
 
     def tick(self) -> None:
+        """Let the monitor release what is due, publish its verdicts, and schedule the next release."""
         self.tick_at = None
         self.emit(self.monitor.tick(self.clock.wall_ns()))
         pending = self.monitor.next_release_ns()
@@ -237,13 +248,16 @@ class Supervisor:
             self._schedule(pending)
 
     def heartbeat(self) -> None:
+        """Tick the monitor every 0.1 s, so the time-based checks run when no input arrives."""
         self.emit(self.monitor.tick(self.clock.wall_ns()))
         self.clock.call_later(0.1, self.heartbeat)
 
     def finish(self) -> None:
+        """The run is over: the monitor applies all it still holds, and its last verdicts are published."""
         self.emit(self.monitor.finish(self.clock.wall_ns()))
 
     def emit(self, verdicts: list[Verdict]) -> None:
+        """Keep, print (with ``echo``), publish on the verdict key and record each of ``verdicts``."""
         for v in verdicts:
             self.verdicts.append(v)
             if self.echo:
@@ -266,6 +280,7 @@ class Supervisor:
             self.record.write(EVENT_TOPIC, record, self.clock.wall_ns())
 
     def report(self) -> dict[str, Any]:
+        """The run's report (``report.json``): the monitor's summary, what was rejected, and every verdict."""
         out = dict(self.monitor.summary())
         out["rejected"] = dict(self.opener.rejected)
         out["presence"] = {"timeout_s": self.presence.timeout_s, **dict(self.presence.counts)}
@@ -289,6 +304,7 @@ class Supervisor:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line of ``swarmrt supervise``."""
     p = argtypes.Parser(prog="swarmrt supervise", description="Check a running swarm live.")
     p.add_argument("--spec", required=True)
     p.add_argument("--robots", type=argtypes.robots, help="swarm size K (default: the spec's robots)")
@@ -329,6 +345,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    """Run ``swarmrt supervise`` with arguments ``argv``; the exit status (2 on a usage or setup error)."""
     args = parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="supervisor %(levelname)s %(message)s")
     try:
@@ -339,6 +356,10 @@ def main(argv: list[str]) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Supervise the swarm that parsed ``args`` name until signalled or ``--duration``; write ``report.json``.
+
+    The exit status is 1 when the run saw an illegal meta-state or a consensus disagreement, else 0.
+    """
     spec = load_spec(args.spec)
     k = args.robots or spec.robots
     key = load_key(args.key_file, os.environ)
