@@ -26,7 +26,7 @@ must lie within the last 24 h or the next hour (0: now).  A restarted
 robot (same ``--run-dir``) resumes from its durable record and re-synchronises
 with its peers; it seals under an epoch above its last one and refuses, as
 replays, the frames its earlier incarnations may have accepted
-(:class:`swarmrt.runtime.node.Saved`).  A durable record damaged other than by a torn
+(:class:`swarmrt.runtime.durable.Saved`).  A durable record damaged other than by a torn
 last write is refused (:class:`CorruptRecord`): one line naming the file and
 the byte offset, exit code 2, before the robot joins the swarm or writes
 anything.
@@ -52,8 +52,9 @@ from swarmrt.core.clock import WallClock
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
+from swarmrt.runtime.durable import Saved, next_epoch, saved_from_obj, saved_to_obj
 from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
-from swarmrt.runtime.node import NodeConfig, RobotNode, Saved, next_epoch, saved_from_obj, saved_to_obj
+from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
 from swarmrt.runtime.substrate import Substrate, load_profile
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args

@@ -51,7 +51,6 @@ PENDING: frozenset[str] = frozenset(
         "swarmrt/ops/scenario_runner.py",
         "swarmrt/runtime/certs.py",
         "swarmrt/runtime/launch.py",
-        "swarmrt/runtime/node.py",
         "swarmrt/runtime/router.py",
         "swarmrt/runtime/substrate.py",
         "swarmrt/runtime/zenoh_transport.py",

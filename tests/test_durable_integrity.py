@@ -22,7 +22,7 @@ import pytest
 
 from robots.process import DURABLE_MAGIC, DURABLE_MAGIC_2, CorruptRecord, FileStore
 from swarmrt.core.consensus import Durable
-from swarmrt.runtime.node import Saved, saved_to_obj
+from swarmrt.runtime.durable import Saved, saved_to_obj
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"

@@ -20,7 +20,7 @@ import pytest
 
 from robots.process import DURABLE_MAGIC, CorruptRecord, FileStore
 from swarmrt.core.consensus import Durable
-from swarmrt.runtime.node import Saved, saved_to_obj
+from swarmrt.runtime.durable import Saved, saved_to_obj
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -106,7 +106,7 @@ from pathlib import Path
 sys.path.insert(0, sys.argv[3])
 from robots.process import FileStore
 from swarmrt.core.consensus import Durable
-from swarmrt.runtime.node import Saved
+from swarmrt.runtime.durable import Saved
 store = FileStore(Path(sys.argv[1]), fsync=sys.argv[2] == "1")
 i = 0
 while True:

@@ -17,7 +17,7 @@ from swarmrt.core.executor import Executor
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import MemoryTransport, keys
-from swarmrt.runtime.node import MemoryStore, Saved, next_epoch
+from swarmrt.runtime.durable import MemoryStore, Saved, next_epoch
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.verify.asyncsem import AsyncOptions, AsyncSystem, Down
@@ -161,7 +161,7 @@ def test_the_durable_file_keeps_epoch_and_horizon_and_reads_records_without_them
     store.save(want)
     store.close()
     assert FileStore(tmp_path / "r.durable").load() == want
-    from swarmrt.runtime.node import saved_from_obj, saved_to_obj
+    from swarmrt.runtime.durable import saved_from_obj, saved_to_obj
 
     old = {k: v for k, v in saved_to_obj(want).items() if k not in ("epoch", "horizon_ns")}
     assert saved_from_obj(old) == Saved(want.durable, 4)

@@ -36,7 +36,8 @@ sys.path.insert(0, str(ROOT))
 from robots.process import FileStore  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.core.consensus import Durable  # noqa: E402
 from swarmrt.core.hlc import Hlc  # noqa: E402
-from swarmrt.runtime.node import NodeConfig, Saved  # noqa: E402
+from swarmrt.runtime.durable import Saved  # noqa: E402
+from swarmrt.runtime.node import NodeConfig  # noqa: E402
 from swarmrt.wire.messages import BROADCAST, MsgKind, Opener, Sealer, generate_key  # noqa: E402
 
 SWARM = "bench"

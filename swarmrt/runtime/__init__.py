@@ -3,6 +3,7 @@
 * ``substrate``       -- the paper's two testbeds as seeded link and timing models (profiles in ``profiles/``).
 * ``environment``     -- the abstract environment: a seeded stochastic world for runs without physics.
 * ``node``            -- one robot at run time: FSM and consensus driven by a clock and a transport.
+* ``durable``         -- a robot's durable record (what survives a crash) and the stores that keep it.
 * ``monitor``         -- the supervisor's pure core: judging a running swarm's transitions.
 * ``supervisor``      -- the supervisor process over Zenoh.
 * ``recording``       -- durable MCAP recordings.

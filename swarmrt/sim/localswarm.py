@@ -16,9 +16,10 @@ from swarmrt.core.clock import VirtualClock
 from swarmrt.core.consensus import Variant
 from swarmrt.core.spec import Spec
 from swarmrt.core.transport import MemoryBus, MemoryTransport, keys
+from swarmrt.runtime.durable import MemoryStore
 from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel
 from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
-from swarmrt.runtime.node import MemoryStore, NodeConfig, RobotNode
+from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile, Substrate
 from swarmrt.wire.messages import MsgKind, Opener, Sealer, generate_key
 
