@@ -35,19 +35,11 @@ PACKAGES = ("swarmrt", "robots", "world")
 # Modules (paths from the repository root) whose public definitions are not all documented yet.
 PENDING: frozenset[str] = frozenset(
     {
-        "robots/control.py",
-        "robots/perception.py",
-        "robots/process.py",
-        "robots/world_env.py",
         "swarmrt/cli/commands.py",
         "swarmrt/core/consensus.py",
         "swarmrt/lab/campaign.py",
         "swarmrt/lab/campaign_runner.py",
-        "swarmrt/runtime/environment.py",
         "swarmrt/runtime/launch.py",
-        "swarmrt/runtime/monitor.py",
-        "swarmrt/runtime/node.py",
-        "swarmrt/runtime/supervisor.py",
         "swarmrt/sim/engine.py",
         "swarmrt/sim/fuzz_runner.py",
     }

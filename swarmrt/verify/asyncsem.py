@@ -27,7 +27,7 @@ What a crash keeps is ``Down(durable)``: the core's :class:`~swarmrt.core.consen
 record (round, promise, accepted ballot, the round it led and that path), and
 nothing else -- the FSM state, the rest of the core, timers and mailboxes are
 lost, and the restart is :meth:`~swarmrt.core.executor.Executor.restart` from that
-record.  The robot process keeps the same record (:class:`swarmrt.runtime.node.Saved`,
+record.  The robot process keeps the same record (:class:`swarmrt.runtime.durable.Saved`,
 written at every ``Persist`` before the sends that rely on it, so a SIGKILL at
 any instant leaves it equal to the core's), and three things below this model:
 its restart count, its epoch and its replay horizon.  The model takes the
