@@ -1,6 +1,8 @@
 """The laboratory: the paper's experiment and trial campaigns, with their statistics and figures.
 
 * ``designs``         -- where the paper's two designs ship.
+* ``paper``           -- the paper's experiment end to end (``swarmrt paper``); ``paper_evidence`` and ``claims``
+                         gather what it measured beyond its swarms and judge the paper's claims.
 * ``campaign``        -- many seeded trials per design x substrate; ``campaign_runner`` is ``swarmrt campaign``.
 * ``stats``           -- Table I analogue, incidence with Wilson intervals.
 * ``plots``           -- the campaign's figures.
