@@ -39,7 +39,6 @@ PENDING: frozenset[str] = frozenset(
         "robots/perception.py",
         "robots/process.py",
         "robots/world_env.py",
-        "swarmrt/core/consensus.py",
         "swarmrt/core/errors.py",
         "swarmrt/core/executor.py",
         "swarmrt/core/hlc.py",

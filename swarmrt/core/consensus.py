@@ -63,7 +63,7 @@ a round is over here (followed, or led to its path), the record is the next
 round's, fresh: a robot still in the old round gets its outcome as a ``STATUS``,
 so that round's promises are no longer needed.  A
 robot that forgot its promises could promise twice and elect two masters; the
-``amnesia`` variant below does exactly that and the checker finds it.
+``amnesia`` variant (:mod:`swarmrt.core.variants`) does exactly that and the checker finds it.
 Followers take the path only from the master's ``PATH`` (or from a peer's
 ``STATUS`` relaying it), so every follower follows its round's master.
 
@@ -132,6 +132,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
 from swarmrt.core.renaming import Renaming
+from swarmrt.core.variants import RULES, Rules
 
 __all__ = [
     "CORE_FIELDS",
@@ -158,6 +159,8 @@ __all__ = [
 
 
 class Kind(enum.IntEnum):
+    """What a consensus message is (see "Message kinds" above)."""
+
     SYNC = 1
     ACK = 2
     NACK = 3
@@ -170,6 +173,8 @@ class Kind(enum.IntEnum):
 
 
 class Phase(enum.IntEnum):
+    """Where one robot is in its current round (the state diagram above)."""
+
     IDLE = 0  # not in a round yet (no traffic of the current round seen)
     WAITING = 1  # in the round as a follower: waiting for the master's path
     PREPARING = 2  # candidate, phase 1
@@ -181,6 +186,8 @@ class Phase(enum.IntEnum):
 
 
 class Role(enum.IntEnum):
+    """What a :class:`Decision` tells the robot's FSM about its part in a round."""
+
     MASTER = 1  # this robot finds the path of the round
     FOLLOWER = 2  # this robot follows ``master``'s path (``path`` set)
     LOST = 3  # this candidate will not be master: wait for the path
@@ -189,13 +196,18 @@ class Role(enum.IntEnum):
 
 
 class Timer(enum.IntEnum):
+    """The timers a core sets and cancels (:class:`SetTimer`); their expiry is :meth:`Core.timeout`."""
+
     RETRY = 1  # a candidate retransmits SYNC / ACCEPT to who has not answered
     WAIT = 2  # a follower asks for the path it has not received
     RESYNC = 3  # a restarted robot asks again where the swarm is
 
 
 class Variant(enum.Enum):
-    """Deliberately broken protocols, to show that the checker catches them."""
+    """The protocol a core runs: the correct one, or a deliberately broken one, to show that the checker catches it.
+
+    Where each broken one deviates is in :mod:`swarmrt.core.variants`.
+    """
 
     CORRECT = "correct"
     ACK_TWICE = "ack-twice"  # ack every SYNC as if it were the first of the round: two masters get acks
@@ -209,11 +221,13 @@ NO_BALLOT: Ballot = (-1, -1)
 
 
 class Msg(NamedTuple):
-    kind: Kind
-    src: int
+    """One consensus message, as it travels between robots; the fields a kind does not use are at their defaults."""
+
+    kind: Kind  # what the message is
+    src: int  # the sender
     dst: int  # -1: every other robot
-    round: int
-    ballot: Ballot = (0, 0)
+    round: int  # the round it belongs to (every message carries its round)
+    ballot: Ballot = (0, 0)  # SYNC/ACK/NACK/ACCEPT/ACCEPTED/DECIDE: the ballot it is about
     master: int = -1  # ACK: accepted master; ACCEPT/ACCEPTED/DECIDE/PATH: the master; STATUS: decided master
     path: Hashable = None  # PATH: the path; STATUS: the last completed round's path
     extra_ballot: Ballot = (-1, -1)  # ACK: the ballot of the accepted value (or none); NACK: the promise
@@ -255,9 +269,9 @@ MSG_FIELDS = {
 class Durable:
     """What a robot keeps across a crash (written before the sends that rely on it)."""
 
-    round: int = 0
-    promised: Ballot | None = None
-    accepted: tuple[Ballot, int] | None = None
+    round: int = 0  # the round the acceptor record below is of
+    promised: Ballot | None = None  # the highest ballot promised in that round
+    accepted: tuple[Ballot, int] | None = None  # (ballot, master) accepted last in that round
     led: int = -1  # the last round whose path this robot sent as master
     path: Hashable = None  # that round's path: a restarted master still has it to relay
 
@@ -279,26 +293,34 @@ DURABLE_FIELDS = {"round": "record", "promised": "kept", "accepted": "composite"
 
 @dataclass(frozen=True)
 class Send:
+    """Effect: send ``msg`` (to ``msg.dst``, or to every other robot)."""
+
     msg: Msg
 
 
 @dataclass(frozen=True)
 class Persist:
+    """Effect: write ``durable`` to stable storage, before any send that follows it."""
+
     durable: Durable
 
 
 @dataclass(frozen=True)
 class SetTimer:
+    """Effect: (re)start ``timer``, or cancel it."""
+
     timer: Timer
     on: bool = True  # False: cancel
 
 
 @dataclass(frozen=True)
 class Decision:
+    """Effect: tell the robot's FSM its ``role`` in ``round``, with the round's ``master`` and ``path`` when known."""
+
     role: Role
     round: int
-    master: int = -1
-    path: Hashable = None
+    master: int = -1  # -1: not known yet
+    path: Hashable = None  # FOLLOWER and RELEASED: the master's path
 
 
 Effect = Send | Persist | SetTimer | Decision
@@ -327,10 +349,12 @@ CORE_FIELDS = {
 
 
 def majority(k: int) -> int:
+    """The smallest number of robots out of ``k`` that any two such sets share one of."""
     return k // 2 + 1
 
 
 def priority(robot: int, round_: int, k: int) -> int:
+    """The priority of ``robot`` in round ``round_`` of a ring of ``k``: ``k - 1`` at the head of the queue."""
     return k - 1 - ((robot - round_) % k)
 
 
@@ -350,9 +374,9 @@ class Core:
     stores one state for them), and a stale value can never be read by mistake.
     """
 
-    me: int
-    k: int
-    durable: Durable = Durable()
+    me: int  # this robot's id
+    k: int  # robots in the swarm
+    durable: Durable = Durable()  # what this robot keeps across a crash
     round: int = 0  # rounds below this one are complete for this robot
     phase: Phase = Phase.IDLE
     candidate: bool = False  # this robot wants to find the path of ``round``
@@ -362,10 +386,10 @@ class Core:
     proposal: int = -1  # the master proposed in phase 2
     master: int = -1  # the decided master of ``round``, when known
     waiting_on: int = -1  # the robot whose ballot this one waits on
-    down: frozenset[int] = frozenset()
+    down: frozenset[int] = frozenset()  # the robots seen down (peer_down, not yet peer_up)
     last: tuple[int, int, Hashable] | None = None  # (round, master, path) of the last completed round
     heard: frozenset[int] = frozenset()  # RESYNCING: who answered
-    variant: Variant = field(default=Variant.CORRECT, compare=False)
+    variant: Variant = field(default=Variant.CORRECT, compare=False)  # the protocol run (broken ones: variants)
     hold: bool = field(default=False, compare=False)  # held rounds: a round lasts until its master releases it
 
     def renamed(self, rn: Renaming) -> Core:
@@ -399,9 +423,7 @@ class Core:
         round it is in) restarts in its FSM's initial state, out of what it held: it
         releases the round first, in its record and to every robot.
         """
-        kept = (
-            Durable(round=durable.round, led=durable.led, path=durable.path) if variant is Variant.AMNESIA else durable
-        )
+        kept = _RULES[variant].kept(durable)
         effects: tuple[Effect, ...] = ()
         if hold and kept.led >= 0 and kept.led == kept.round:
             kept = Durable(round=kept.led + 1, led=kept.led, path=kept.path)
@@ -429,6 +451,7 @@ class Core:
         return replace(self, candidate=True)._prepare(0)
 
     def receive(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
+        """A message arrived (one not for this robot, or from itself, changes nothing)."""
         if msg.src == self.me or not (0 <= msg.src < self.k) or msg.dst not in (-1, self.me):
             return self, ()
         if self.phase is Phase.RESYNCING and msg.kind is not Kind.STATUS:
@@ -445,6 +468,7 @@ class Core:
         return handler(self, msg)
 
     def timeout(self, timer: Timer) -> tuple[Core, tuple[Effect, ...]]:
+        """``timer`` expired: retransmit what is still unanswered (a timer of another phase does nothing)."""
         if timer is Timer.RETRY and self.phase in (Phase.PREPARING, Phase.PROPOSING):
             kind = Kind.SYNC if self.phase is Phase.PREPARING else Kind.ACCEPT
             assert self.ballot is not None
@@ -462,12 +486,14 @@ class Core:
         return self, ()
 
     def peer_down(self, peer: int) -> tuple[Core, tuple[Effect, ...]]:
+        """``peer`` is seen down: take over if this robot waited on its ballot and nothing is decided."""
         core = replace(self, down=self.down | {peer})
         if peer != self.waiting_on or self.master >= 0:
             return core, ()
         return core._take_over(NO_BALLOT)
 
     def peer_up(self, peer: int) -> tuple[Core, tuple[Effect, ...]]:
+        """``peer`` is seen up again."""
         return replace(self, down=self.down - {peer}), ()
 
     def path_ready(self, path: Hashable) -> tuple[Core, tuple[Effect, ...]]:
@@ -562,12 +588,18 @@ class Core:
         )
 
     def queue(self) -> tuple[int, ...]:
+        """The priority queue of this robot's current round: head first."""
         return queue(self.round, self.k)
 
     # ------------------------------------------------------------------ rules
 
+    @property
+    def _rules(self) -> Rules:
+        """Where this core's variant deviates from the protocol (:mod:`swarmrt.core.variants`)."""
+        return _RULES[self.variant]
+
     def _quorum(self) -> int:
-        return self.k // 2 if self.variant is Variant.MINORITY and self.k > 2 else majority(self.k)
+        return self._rules.quorum(self.k, majority(self.k))
 
     def _prepare(self, attempt: int) -> tuple[Core, tuple[Effect, ...]]:
         ballot = (attempt, priority(self.me, self.round, self.k))
@@ -602,12 +634,12 @@ class Core:
     def _on_sync(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
         durable = self._durable_round()
         # A ballot equal to our promise is a retransmission: our ACK may have been lost, so answer again.
-        if durable.promised is not None and msg.ballot < durable.promised and self.variant is not Variant.ACK_TWICE:
+        if durable.promised is not None and self._rules.refuses(durable.promised, msg.ballot):
             return self, (
                 Send(Msg(Kind.NACK, self.me, msg.src, self.round, msg.ballot, extra_ballot=durable.promised)),
             )
         durable = replace(durable, promised=msg.ballot)
-        acc = durable.accepted if self.variant is not Variant.ACK_TWICE else None
+        acc = self._rules.reported(durable.accepted)
         ack = Msg(
             Kind.ACK,
             self.me,
@@ -667,7 +699,7 @@ class Core:
         if self.phase is not Phase.PREPARING or len(self.votes) < self._quorum():
             return self, ()
         assert self.ballot is not None
-        value = self.best[1] if self.best is not None and self.variant is not Variant.IGNORE_ACCEPTED else self.me
+        value = self._rules.proposal(self.best, self.me)
         durable = self._durable_round()
         if durable.promised is not None and durable.promised > self.ballot:
             return self, ()
@@ -691,7 +723,7 @@ class Core:
 
     def _on_accept(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
         durable = self._durable_round()
-        if durable.promised is not None and msg.ballot < durable.promised and self.variant is not Variant.ACK_TWICE:
+        if durable.promised is not None and self._rules.refuses(durable.promised, msg.ballot):
             return self, (
                 Send(Msg(Kind.NACK, self.me, msg.src, self.round, msg.ballot, extra_ballot=durable.promised)),
             )
@@ -919,6 +951,9 @@ def _owner(ballot: Ballot, round_: int, k: int) -> int:
     """The robot whose priority in ``round_`` is ``ballot[1]``."""
     return (round_ + (k - 1 - ballot[1])) % k
 
+
+# Each variant's rules (swarmrt.core.variants), by its Variant.
+_RULES: dict[Variant, Rules] = {v: RULES[v.value] for v in Variant}
 
 _HANDLERS = {
     Kind.SYNC: Core._on_sync,
