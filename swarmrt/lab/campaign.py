@@ -126,6 +126,7 @@ def design_label(name: str) -> str:
 
 
 def check_substrate(name: str) -> str:
+    """``name``, if it is a substrate a campaign runs on; else raise :class:`UsageError`."""
     if name not in SUBSTRATES:
         raise UsageError(f"unknown substrate {name!r}: expected {' or '.join(SUBSTRATES)}")
     return name
@@ -345,13 +346,13 @@ class Task:
     """One trial to run: a design on a substrate with one seed (and sweep parameters)."""
 
     design: str  # the label in the tables
-    spec_path: str
+    spec_path: str  # the design's spec file
     substrate: str
     seed: int
-    duration: float
-    engine: str = "sim"
-    params: dict[str, float] = field(default_factory=dict)
-    world: bool = False
+    duration: float  # seconds of swarm time
+    engine: str = "sim"  # sim (the deterministic simulator) or live (processes over Zenoh)
+    params: dict[str, float] = field(default_factory=dict)  # the sweep's parameters
+    world: bool = False  # the mission in the pymunk world
     env: tuple[str, ...] = ()  # environment overrides KEY=VALUE, as `swarmrt up --env`
 
     @property

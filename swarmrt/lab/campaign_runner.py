@@ -83,6 +83,7 @@ MAX_JOBS = 256  # worker processes
 
 
 def parser() -> argparse.ArgumentParser:
+    """The parser of ``swarmrt campaign``."""
     p = argtypes.Parser(
         prog="swarmrt campaign",
         description="Seeded trials per design x substrate: Table I and the incidence of illegal meta-states.",
@@ -128,6 +129,7 @@ def _names(text: str) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``swarmrt campaign`` on ``argv`` (default: the process's arguments); returns its exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
     ns = parser().parse_args(args)
     logging.basicConfig(level=logging.ERROR)
@@ -355,6 +357,7 @@ def write_outputs(
 
 
 def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
+    """Run the campaign the parsed flags ``ns`` describe, and report it; ``argv`` is quoted as its command."""
     designs = _names(ns.designs)
     substrates = _names(ns.substrates)
     sweep = _names(ns.sweep)

@@ -63,20 +63,22 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 @dataclass
 class UpOptions:
-    spec: str
-    robots: int | None = None
-    substrate: str = "physical"
-    duration: float = 20.0
-    seed: int = 1
-    swarm: str = ""
-    run_dir: str = ""
+    """What one swarm run is (``swarmrt up``'s flags; the defaults are the command's)."""
+
+    spec: str  # the robot FSM (YAML)
+    robots: int | None = None  # number of robots (default: the spec's)
+    substrate: str = "physical"  # simulation, physical, or a profile file
+    duration: float = 20.0  # seconds the swarm runs
+    seed: int = 1  # seeds every random choice of the run
+    swarm: str = ""  # swarm id (empty: derived from design, substrate, seed and pid)
+    run_dir: str = ""  # where logs, recordings and the report go (empty: runs/<stamp>-<swarm>)
     sub: list[str] = field(default_factory=list)  # substrate overrides KEY=VALUE
     env: list[str] = field(default_factory=list)  # environment overrides KEY=VALUE
-    variant: str = "correct"
+    variant: str = "correct"  # the consensus variant (a deliberately broken one, to see it caught)
     zenoh_mode: str = ""  # multi-host: client|peer
     zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
     start_delay: float | None = None  # seconds between launch and the FSMs' start
-    window_ms: float = 5.0
+    window_ms: float = 5.0  # the supervisor's HLC reorder window
     hold_ms: float = 2000.0  # the supervisor holds a transition until every live robot's stream is past it
     await_supervisor_s: float = 30.0  # a robot publishes its boot only once it sees the supervisor (at most this)
     stall_s: float | None = None  # default: 10 s, or 60 s in the world (episodes take longer)
@@ -85,11 +87,11 @@ class UpOptions:
     record_video: str = ""  # with world: an MP4 of the arena seen from above
     # other hosts (e.g. network namespaces): one listen address and one command prefix per process, in mesh
     # order (supervisor, world if any, robots); empty: every process on loopback, started as is
-    hosts: list[str] = field(default_factory=list)
-    wrap: list[list[str]] = field(default_factory=list)
+    hosts: list[str] = field(default_factory=list)  # one listen address per process
+    wrap: list[list[str]] = field(default_factory=list)  # one command prefix per process
     # TLS on every link (peer mesh or router): a directory of `swarmrt certs` with ca.crt and a
     # certificate per process (supervisor, world, robot-0..K-1); empty: plain TCP
-    tls_dir: str = ""
+    tls_dir: str = ""  # the directory of `swarmrt certs` (empty: plain TCP)
 
 
 def derived_swarm(design: str, substrate: str, seed: int, pid: int) -> str:
@@ -136,7 +138,11 @@ def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0, sent: signal.Si
 
 
 class Swarm:
-    """One local swarm: its processes, its run directory, its report."""
+    """One local swarm: its processes, its run directory, its report.
+
+    ``opts`` say what the run is; ``ports`` are the TCP ports of the peer mesh, one per process
+    in mesh order (default: free ports found when it starts, unless it connects to a router).
+    """
 
     def __init__(self, opts: UpOptions, ports: list[int] | None = None) -> None:
         self.opts = opts
@@ -249,6 +255,7 @@ class Swarm:
         return args + tls
 
     def supervisor_cmd(self) -> list[str]:
+        """The command line of the supervisor process."""
         o = self.opts
         cmd = [sys.executable, "-m", "swarmrt", "supervise", "--spec", self.spec_path, "--robots", str(self.k)]
         cmd += ["--swarm", self.swarm, "--key-file", str(self.key_file), "--run-dir", str(self.run_dir)]
@@ -264,6 +271,7 @@ class Swarm:
         return 2 if self.opts.world else 1
 
     def world_cmd(self) -> list[str]:
+        """The command line of the pymunk world server process."""
         o = self.opts
         cmd = [sys.executable, "-m", "world", "--robots", str(self.k), "--substrate", self.profile.substrate]
         cmd += ["--seed", str(o.seed), "--swarm", self.swarm, "--key-file", str(self.key_file)]
@@ -273,6 +281,7 @@ class Swarm:
         return cmd + self._zenoh_args(1)
 
     def robot_cmd(self, robot: int) -> list[str]:
+        """The command line of robot ``robot``'s process."""
         o = self.opts
         cmd = [sys.executable, "-m", "robots", "--id", str(robot), "--spec", self.spec_path, "--robots", str(self.k)]
         cmd += ["--substrate", o.substrate, "--seed", str(o.seed), "--swarm", self.swarm]
@@ -307,6 +316,7 @@ class Swarm:
     # ------------------------------------------------------------------ life cycle
 
     def start(self) -> None:
+        """Start every process (supervisor, world server if any, robots) and write ``run.json``."""
         if self.ports is None and not self.opts.zenoh_connect:
             self.ports = free_tcp_ports(self.k + self.first_robot)
         # a process takes about 0.35 CPU-s to start (interpreter, imports, Zenoh session): on 2 cores, ~0.2 s each
@@ -353,6 +363,7 @@ class Swarm:
             time.sleep(0.05)
 
     def check_alive(self) -> None:
+        """Raise :class:`UsageError` with its log's tail if a process exited at start."""
         for name, p in self.procs.items():
             code = p.poll()
             if code is not None and name not in self.stopped_by:
@@ -360,6 +371,7 @@ class Swarm:
                 raise UsageError(f"{name} exited with code {code} at start; its log says: {tail}")
 
     def log_tail(self, name: str, lines: int = 5) -> str:
+        """The last ``lines`` lines of process ``name``'s log, on one line."""
         try:
             text = (self.run_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
         except OSError:
@@ -410,6 +422,7 @@ class Swarm:
         return self._signal(robot, "stop", signal.SIGSTOP, "stopped")
 
     def thaw(self, robot: int) -> str:
+        """SIGCONT: a frozen robot goes on."""
         return self._signal(robot, "cont", signal.SIGCONT, "continued")
 
     def restart(self, robot: int, *, force: bool = False) -> str:
@@ -590,6 +603,10 @@ class Swarm:
     # ------------------------------------------------------------------ the report
 
     def summary(self, *, require_report: bool = True) -> dict[str, Any]:
+        """The run's summary (``summary.json``): the supervisor's report with the robots' and world's numbers.
+
+        Without the supervisor's report, raise :class:`UsageError` if ``require_report``, else count from zeros.
+        """
         report_path = self.run_dir / "report.json"
         try:
             report: dict[str, Any] = json.loads(report_path.read_text())
@@ -675,4 +692,5 @@ def signals_cancel(swarm: Swarm) -> Iterator[None]:
 
 
 def safety_violated(summary: dict[str, Any]) -> bool:
+    """Did the run ``summary`` describes reach an illegal meta-state or a consensus disagreement?"""
     return bool(summary["illegal_meta_states"] or summary["consensus_disagreements"])

@@ -74,30 +74,33 @@ TICK_S = 0.01  # how often the supervisor's monitor is told the time, and the ti
 class SimResult:
     """One simulated run."""
 
-    seed: int
-    design: str
-    substrate: str
-    robots: int
-    variant: str
-    sim_s: float
-    wall_s: float
-    summary: dict[str, Any]
-    verdicts: list[dict[str, Any]]
-    events: list[dict[str, Any]]
-    last_fault_end_s: float = 0.0
-    progress_s: list[float] = field(default_factory=list)
-    unfired: list[str] = field(default_factory=list)
+    seed: int  # the seed of every random choice of the run
+    design: str  # the spec's name
+    substrate: str  # the substrate profile's name
+    robots: int  # robots in the swarm
+    variant: str  # the consensus variant's value
+    sim_s: float  # seconds of virtual (swarm) time run
+    wall_s: float  # seconds of wall-clock time it took
+    summary: dict[str, Any]  # the run's summary, in the layout of `swarmrt up`'s summary.json
+    verdicts: list[dict[str, Any]]  # the supervisor's verdict lines, in order
+    events: list[dict[str, Any]]  # the event log (boots, crashes, faults, records, verdicts): what digest hashes
+    last_fault_end_s: float = 0.0  # when the last fault of the timeline ended (0: none)
+    progress_s: list[float] = field(default_factory=list)  # the times of the spec's progress labels
+    unfired: list[str] = field(default_factory=list)  # the timeline's steps that never fired
 
     @property
     def speedup(self) -> float:
+        """Virtual seconds run per wall-clock second."""
         return self.sim_s / self.wall_s if self.wall_s > 0 else math.inf
 
     @property
     def safety_violations(self) -> list[dict[str, Any]]:
+        """The verdict lines that are safety violations."""
         return [v for v in self.verdicts if v["verdict"] in SAFETY_VERDICTS]
 
     @property
     def safe(self) -> bool:
+        """No safety violation."""
         return not self.safety_violations
 
     def live_after(self, t: float, within_s: float) -> bool:
@@ -114,7 +117,12 @@ class SimResult:
 
 
 class Sim(LocalSwarm):
-    """A swarm in one process on virtual time; see the module docstring."""
+    """A swarm in one process on virtual time; see the module docstring.
+
+    ``spec``, ``profile``, ``robots``, ``seed``, ``env``, ``variant``, ``config``, ``window_ns`` and
+    ``stall_ns`` are :class:`~swarmrt.sim.localswarm.LocalSwarm`'s; ``world`` puts the robots in the
+    pymunk world; ``trace`` logs every delivered message as an event too.
+    """
 
     def __init__(
         self,
@@ -212,6 +220,7 @@ class Sim(LocalSwarm):
     # ------------------------------------------------------------------ robots
 
     def boot(self, robot: int, environment: Environment | None = None) -> RobotNode:
+        """Start robot ``robot`` (in ``environment``; default: its own, or the world's) and log it."""
         env = environment or self._environment(robot)
         node = super().boot(robot, env)
         if self.trace:
@@ -228,6 +237,7 @@ class Sim(LocalSwarm):
         self._log("deliver", **{**d, "at": at, "delay": round(float(d["delay"]), 9)})
 
     def crash(self, robot: int) -> None:
+        """Crash robot ``robot`` (its world link too) and log it; a robot that is down stays down."""
         if self.nodes[robot] is None:
             return
         env = self.world_envs.pop(robot, None)
@@ -238,6 +248,7 @@ class Sim(LocalSwarm):
         self._log("crash", robot=robot)
 
     def start(self) -> None:
+        """Start the swarm now: virtual time 0 of the run."""
         self.t0 = self.clock.now()
         self.started = True
         super().start()
@@ -252,6 +263,7 @@ class Sim(LocalSwarm):
         self.operator.publish(keys.FAULT_NET, frame)
 
     def pause_world(self, seconds: float) -> None:
+        """Pause the world's physics for ``seconds``, as the operator does (needs ``world=True``)."""
         if self.world_server is None:
             raise UsageError("pause-world needs the world (Sim(world=True))")
         self._op_hlc = max(self._op_hlc + 1, self.clock.wall_ns())
@@ -260,6 +272,7 @@ class Sim(LocalSwarm):
         self.operator.publish(keys.FAULT_WORLD, self._op.seal(BROADCAST, MsgKind.FAULT, -1, Hlc(self._op_hlc, 0), body))
 
     def carry_out(self, a: Action) -> None:
+        """Do a timeline's action ``a``: a fault, a world pause, a kill or a restart."""
         if a.item is not None:
             self.inject(a.item)
         elif a.do == "pause-world":

@@ -42,6 +42,7 @@ MAX_JOBS = 256  # worker processes
 
 
 def parser() -> argparse.ArgumentParser:
+    """The parser of ``swarmrt fuzz``."""
     p = argtypes.Parser(prog="swarmrt fuzz", description="Nemesis fuzzing in the deterministic simulator.")
     p.add_argument("--seeds", type=argtypes.positive(), default=100, help="how many seeds (default 100)")
     p.add_argument("--start", type=argtypes.seed, default=1, help="the first seed (default 1)")
@@ -90,6 +91,7 @@ def _one(seed: int) -> tuple[int, bool, str, str, int, float]:
 
 
 def main(argv: list[str]) -> int:
+    """``swarmrt fuzz`` on ``argv``: 0 when every seed passed, 1 when one failed, 2 on bad input."""
     ns = parser().parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     try:
@@ -133,6 +135,7 @@ def _replay_cmd(ns: argparse.Namespace, seed: int) -> str:
 
 
 def run(ns: argparse.Namespace) -> int:
+    """Fuzz the seeds (or replay the file) the parsed flags ``ns`` name; 0 when all passed, else 1."""
     if ns.replay:  # the file says what ran: its swarm block wins over the defaults of the flags
         sc = load_scenario(ns.replay)
         sw = sc.swarm
