@@ -35,13 +35,6 @@ PACKAGES = ("swarmrt", "robots", "world")
 # Modules (paths from the repository root) whose public definitions are not all documented yet.
 PENDING: frozenset[str] = frozenset(
     {
-        "swarmrt/cli/commands.py",
-        "swarmrt/core/consensus.py",
-        "swarmrt/lab/campaign.py",
-        "swarmrt/lab/campaign_runner.py",
-        "swarmrt/runtime/launch.py",
-        "swarmrt/sim/engine.py",
-        "swarmrt/sim/fuzz_runner.py",
     }
 )
 
