@@ -229,7 +229,16 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress
     cmd = [sys.executable, "-m", "swarmrt", "check", str(corrected), "--semantics", "async", "-k", "3"]
     cmd += ["--rounds", "1", "--pool", "--crash", "1", "--progress", "0.2"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # as a terminal's foreground job: SIGINT at its default, even when this test runs where it is
+    # ignored (a background job of a shell script inherits SIGINT ignored, and so would the search)
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         assert proc.stderr is not None
         first, deadline = "", time.monotonic() + 60

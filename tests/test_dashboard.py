@@ -732,7 +732,7 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
         assert "to 0" in screen
         assert "faults" in screen  # the matrix may still be empty
         _tmux(sock, "send-keys", "-t", "dash", "q")
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30  # 10 s was too short once on a loaded 2-core machine
         while not rc_file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert rc_file.exists(), "the dashboard did not exit on q"
