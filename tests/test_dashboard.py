@@ -20,7 +20,22 @@ from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.spec import Spec, load_spec
 from swarmrt.ops import dash
-from swarmrt.ops.dashboard import LinkCell, Model, Snapshot, WorldView, arena_map, render, sparkline
+from swarmrt.ops.dashboard import (
+    FILTERS,
+    SPEEDS,
+    LinkCell,
+    Model,
+    Snapshot,
+    View,
+    WorldView,
+    arena_map,
+    decode,
+    log_rows,
+    render,
+    sparkline,
+    state_at,
+    timeline_lines,
+)
 from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.wire import BROADCAST, OPERATOR, SUPERVISOR, Envelope, Opener, Sealer, generate_key
 
@@ -112,8 +127,8 @@ class Feed:
         return self.model.snapshot(T0 + now)
 
 
-def text_of(snap: Snapshot, **kw: Any) -> str:
-    console = Console(record=True, width=120)
+def text_of(snap: Snapshot, width: int = 120, **kw: Any) -> str:
+    console = Console(record=True, width=width)
     console.print(render(snap, **kw))
     return console.export_text()
 
@@ -215,9 +230,78 @@ def test_a_crashed_robot_leaves_the_meta_state_and_a_stopped_one_is_not_a_crash(
     assert row_of(text, 1)[8] == "crashed"
     assert row_of(text, 2)[8] == "stopped"
     assert row_of(text, 1)[9] == "1.0s ago"
-    assert "LEGAL (idle, ✗, ✗)" in text
+    assert row_of(text, 1)[1:3] == ["idle?", "1.0s"]  # its state is not known since, nor counted on
+    assert snap.unknown == (1,)
+    assert snap.verdict == "UNKNOWN"
+    assert not snap.legal
+    assert "UNKNOWN (idle, ?, ✗): robot 1's state is unknown" in text
+    assert "LEGAL" not in text.replace("ILLEGAL", "")
     f.move(1, "idle", "boot", 2.5)  # it came back
-    assert f.snapshot(3.0).robots[1].status == "alive"
+    back = f.snapshot(3.0)
+    assert back.robots[1].status == "alive"
+    assert (back.verdict, back.unknown) == ("LEGAL", ())
+    assert "LEGAL (idle, idle, ✗): one-path-finder holds" in text_of(back)
+
+
+def test_a_partition_leaves_the_meta_state_unknown_not_legal() -> None:
+    """The operator's case: robot 0 cut off while the others are in a round: UNKNOWN, never LEGAL."""
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    f.move(1, "detection", "locate", 1.0)
+    f.move(1, "consensus", "detect", 1.2)
+    f.move(2, "awaiting_path", "sync?", 1.3)
+    f.model.on_presence(0, False, T0 + 2.0)  # its frames stopped: crashed, or behind a partition
+    snap = f.snapshot(2.5)
+    assert (snap.verdict, snap.unknown, snap.legal) == ("UNKNOWN", (0,), False)
+    text = text_of(snap)
+    assert "UNKNOWN (?, consensus, awaiting_path): robot 0's state is unknown" in text
+    assert "LEGAL (" not in text.replace("ILLEGAL (", "")
+    never = Model(load_spec(CORRECTED), 3).snapshot(T0)  # nobody heard of yet
+    assert (never.verdict, never.unknown) == ("UNKNOWN", (0, 1, 2))
+
+
+def test_known_robots_breaking_an_invariant_are_illegal_whatever_the_unknown_ones_do() -> None:
+    f = Feed(load_spec(FLAWED))
+    f.boot_all(0.0, round_=-1)
+    for i in (0, 1):
+        f.move(i, "detection", "locate", 1.0, round_=-1)
+        f.move(i, "path_finding", "detect", 1.1, round_=-1)
+    f.model.on_presence(2, False, T0 + 1.2)
+    snap = f.snapshot(1.5)
+    assert snap.verdict == "ILLEGAL"
+    assert "ILLEGAL (path_finding, path_finding, ?): one-path-finder broken by robots 0, 1" in text_of(snap)
+    assert "at most 1 (and 1 robot unknown)" in text_of(snap, width=200)
+
+
+def test_the_run_ends_when_every_robot_stopped_and_time_in_state_stops_counting() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.boot_all(0.0)
+    f.move(0, "detection", "locate", 1.0)
+    for i in range(3):
+        f.move(i, f.states[i], "stop", 3.0)
+        f.model.on_presence(i, False, T0 + 3.0 + i / 10)
+    early, late = f.snapshot(4.0), f.snapshot(60.0)
+    assert early.ended == late.ended == pytest.approx(T0 + 3.2)
+    assert early.verdict == "ENDED"
+    assert [r.in_state_s for r in early.robots] == [r.in_state_s for r in late.robots]
+    assert early.robots[0].in_state_s == pytest.approx(2.0)  # 1.0 to 3.0: detection until it went down
+    text = text_of(late)
+    assert "RUN ENDED at 3.2s: the meta-state was never seen illegal" in text
+    assert "LEGAL (" not in text
+    assert "run ended: every robot stopped" in text
+    assert row_of(text, 0)[2] == "2.0s"
+
+
+def test_the_header_shows_swarm_time_from_the_runs_start_not_the_dashboards_uptime() -> None:
+    f = Feed(load_spec(CORRECTED))
+    f.model = Model(load_spec(CORRECTED), 3, swarm=SWARM, origin=T0 - 5.0)  # the run started 5 s before the stamps
+    f.boot_all(0.0)
+    snap = f.snapshot(30.0)  # the dashboard has been up 30 s
+    assert snap.swarm_t == pytest.approx(5.0, abs=0.01)
+    head = text_of(snap).splitlines()[0]
+    assert "swarm t=5.0s" in head
+    assert "t=30" not in head
+    assert Model(load_spec(CORRECTED), 3).snapshot(T0).swarm_t is None
 
 
 # --------------------------------------------------------------------------- the flawed design
@@ -268,9 +352,113 @@ def test_the_verdict_log_keeps_the_last_n() -> None:
         m.on_verdict({"verdict": "crash", "text": f"robot {i} went down", "robots": [i], "round": 0}, T0 + i)
     snap = m.snapshot(T0 + 5)
     assert [v.text for v in snap.verdicts] == ["robot 2 went down", "robot 3 went down", "robot 4 went down"]
-    text = text_of(snap)
+    text = text_of(snap).split("╭─ verdicts")[1].split("╭─ network")[0]
     assert "crash: robot 4 went down" in text
     assert "robot 1 went down" not in text
+
+
+# --------------------------------------------------------------------------- the past: event log, timeline, keys
+
+
+def test_the_event_log_filters_by_kind_and_robot_and_scrolls_back() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    stall = {"verdict": "stall", "text": "no progress for 10 s", "robots": [0], "round": 0}
+    f.verdict({**stall, "start": [f.wall, 0], "end": None}, 1.8)
+    f.command({"action": "set", "args": {"id": "f1", "kind": "loss", "p": 0.5}}, 1.9)
+    snap = f.snapshot(2.0)
+    shown, older, newer = log_rows(snap, View())
+    assert (len(shown), newer) == (8, 0)
+    assert shown[-1].text == "command set f1 loss p=0.5"
+    assert older == len(snap.log) - 8
+    verdicts, _, _ = log_rows(snap, View(filter="verdict"))
+    assert [r.text for r in verdicts] == ["stall: no progress for 10 s"]
+    robot1, _, _ = log_rows(snap, View(selected=1, filter="state"))
+    assert [r.text for r in robot1] == [
+        "robot 1 idle (boot) · round 0",
+        "robot 1 idle → detection (locate) · round 0",
+        "robot 1 detection → consensus (detect) · round 0",
+        "robot 1 consensus → path_finding (sync!) · round 0",
+    ]
+    back, older_back, newer_back = log_rows(snap, View(scroll=3))
+    assert back[-1] == snap.log[-4]
+    assert (newer_back, older_back) == (3, max(0, len(snap.log) - 11))
+    far, _, _ = log_rows(snap, View(scroll=10_000))  # clamped: the oldest page
+    assert far[0] == snap.log[0]
+    text = text_of(snap, view=View(filter="verdict"))
+    assert "events · filter verdict" in text
+    assert "robot 1 idle → detection" not in text
+    text = text_of(snap, view=View(scroll=3))
+    assert "↓ 3 newer (G: follow)" in text
+    assert "command set f1" not in text.split("╭─ events")[1].split("╭─ verdicts")[0]
+
+
+def test_the_timeline_draws_each_robots_state_in_its_lane_and_illegal_time_on_red() -> None:
+    spec = load_spec(FLAWED)
+    f = Feed(spec)
+    f.boot_all(0.0, round_=-1)
+    f.move(0, "detection", "locate", 10.0, round_=-1)
+    f.move(0, "path_finding", "detect", 20.0, round_=-1)
+    f.move(1, "detection", "locate", 20.0, round_=-1)
+    f.move(1, "path_finding", "detect", 30.0, round_=-1)  # two path finders from 30 s: illegal
+    f.move(0, "path_following", "f", 40.0, round_=-1)  # legal again from 40 s
+    f.model.on_presence(2, False, T0 + 50.0)
+    snap = f.snapshot(60.0)
+    assert snap.illegal == ((T0 + 30.0, T0 + 40.0),)
+    assert state_at(snap.lanes[0], T0 + 25.0) == (True, "path_finding")
+    assert state_at(snap.lanes[2], T0 + 55.0) == (True, None)
+    assert state_at(snap.lanes[0], T0 - 1.0) == (False, None)
+    label = max(len(x) for x in spec.states) + 1
+    lines = timeline_lines(snap, label + 60, View())  # one column a second, 0..60 s
+    lanes = {ln.plain[:label].strip(): ln for ln in lines[:-1]}
+    assert list(lanes) == [*spec.states, "?"]
+    assert lanes["idle"].plain[label:][:10] == "*" * 10  # all three idle
+    assert lanes["detection"].plain[label + 10 : label + 20] == "0" * 10
+    assert lanes["path_finding"].plain[label + 30 : label + 40] == "*" * 10  # robots 0 and 1
+    assert lanes["path_following"].plain[label + 40 : label + 50] == "0" * 10
+    assert lanes["?"].plain[label + 50 :] == "2" * 10
+    assert lines[-1].plain.split() == ["0s", "60s"]
+    idle = lanes["idle"]
+    red = [i for i in range(len(idle.plain)) if "red" in str(idle.get_style_at_offset(Console(), i))]
+    assert red == list(range(label + 30, label + 40))
+    one = timeline_lines(snap, label + 60, View(selected=1))
+    assert {ln.plain[:label].strip(): ln.plain[label:] for ln in one[:-1]}["path_finding"][30:40] == "1" * 10
+    assert "timeline · every robot · last 60s · red: illegal meta-state" in text_of(snap)
+
+
+def test_the_keys_change_the_view_purely() -> None:
+    v = View()
+    assert v.key("?", 3).help and not v.key("?", 3).key("esc", 3).help
+    assert v.key("p", 3).paused and not v.key("p", 3).key(" ", 3).paused
+    assert v.key("1", 3).selected == 1 and v.key("1", 3).key("1", 3).selected is None
+    assert v.key("7", 3) == v  # no robot 7
+    assert [v := v.key("f", 3) for _ in FILTERS][-1].filter == "all"
+    assert [x.filter for x in (View().key("f", 3), View().key("f", 3).key("f", 3))] == ["state", "verdict"]
+    assert View().key("up", 3).key("k", 3).key("j", 3).scroll == 1
+    assert View().key("down", 3).scroll == 0
+    assert View().key("pgup", 3).scroll == 10
+    assert View().key("left", 3).back_s == 15.0 and View().key("left", 3).key("l", 3).back_s == 0.0
+    assert View(scroll=5, back_s=30.0).key("G", 3) == View()
+    assert View().key("+", 3) == View()  # live: no speed
+    assert View(speed=1.0).key("+", 3).speed == 2.0
+    assert View(speed=1.0).key("-", 3).key("-", 3).speed == 0.25
+    assert View(speed=SPEEDS[-1]).key("+", 3).speed == SPEEDS[-1]
+    assert View().key("q", 3).quit
+    assert decode("a\x1b[A\x1b[B\x1b[C\x1b[D\x1b[5~\x1b[6~\x1b\x1b[99zq") == [
+        "a", "up", "down", "right", "left", "pgup", "pgdn", "esc", "q"
+    ]  # fmt: skip
+
+
+def test_the_help_screen_lists_every_key() -> None:
+    f = Feed(load_spec(CORRECTED))
+    one_round(f)
+    text = text_of(f.snapshot(2.0), view=View(help=True))
+    assert "help · ? or Esc closes" in text
+    for key in ("q", "p, space", "0-9", "f", "k ↑ / j ↓", "h ← / l →", "G, End", "+ / -"):
+        assert any(ln.strip("│ ").startswith(key) for ln in text.splitlines()), key
+    assert "robots" not in text.splitlines()[1]  # the help takes the panels' place
+    assert "(in a replay: faster / slower)" in text
+    assert "replay only" in text_of(f.snapshot(2.0), view=View(help=True, speed=1.0))
 
 
 # --------------------------------------------------------------------------- the world
@@ -330,19 +518,22 @@ def test_messages_are_counted_per_robot_and_drawn_as_sparklines() -> None:
             f.model.on_message(f.env(0, Kind.PLAIN, 0, body), T0 + s + 0.5)
     f.model.on_message(f.env(1, Kind.PLAIN, 0, body, receiver=2), T0 + 5.5)
     snap = f.snapshot(5.9)
-    assert [(r.msgs_in, r.msgs_out) for r in snap.robots] == [(0, 21), (21, 1), (22, 0)]
+    assert [sum(snap.rates_out[i]) for i in range(3)] == [21, 1, 0]
+    assert [sum(snap.rates_in[i]) for i in range(3)] == [0, 21, 22]
     assert snap.rates_out[0][-6:] == (1, 2, 3, 4, 5, 6)
     assert sparkline([0, 1, 2, 4, 8]) == " ▂▃▅█"
     text = text_of(snap)
-    assert row_of(text, 0)[7] == "0/21"
-    assert row_of(text, 2)[7] == "22/0"
+    assert "network · msgs seen on the bus per 1s" in text
+    assert row_of(text, 0)[7] == "-"  # no heartbeat: the robot's own counters are not known
+    f.stats(2, 5.9)
+    assert row_of(text_of(f.snapshot(6.0)), 2)[7] == "20/40"  # its heartbeat's sent/received, not the bus's
     assert any("▂▃▄▅▆█" in ln.replace(" ", "") for ln in text.splitlines()), text
 
 
 def test_the_selected_robot_detail_takes_the_arenas_place_and_the_paused_footer() -> None:
     f = Feed(load_spec(CORRECTED))
     one_round(f)
-    text = text_of(f.snapshot(2.0), selected=1, paused=True)
+    text = text_of(f.snapshot(2.0), view=View(selected=1, paused=True))
     assert "robot 1" in text
     assert "round 0 · role master" in text
     assert "queue position 1 of [0 1 2]" in text
@@ -357,10 +548,11 @@ def test_the_selected_robot_detail_takes_the_arenas_place_and_the_paused_footer(
     assert "faults" in text
     assert "none" in text
     f.stats(1, 2.0, skew_ms=-40.0)
-    text = text_of(f.snapshot(2.5), selected=1)
+    text = text_of(f.snapshot(2.5), view=View(selected=1))
     assert "heartbeat 0.5s ago · path_finding" in text
     assert "clock -40 ms · rejected 1" in text
-    assert "sent 10 · received 20" in text
+    assert "its own: sent 10 · received 20" in text
+    assert "messages in" not in text  # one set of counters: the robot's own
 
 
 # --------------------------------------------------------------------------- heartbeats: links, faults
@@ -548,7 +740,8 @@ def test_the_faults_panel_shows_the_last_commands_seen_with_their_age() -> None:
         "set f6 loss for_s=10 p=0.5",
         "heal partition",
     ]
-    text = text_of(snap)
+    text = "\n".join(ln[-43:] for ln in text_of(snap).splitlines())  # the right-hand column
+    text = text.split("╭─ faults")[1]
     assert "commands seen" in text
     assert "5.0s ago set f3 loss for_s=10 p=0.5" in text
     assert "1.0s ago heal partition" in text
@@ -589,7 +782,7 @@ def test_a_fitted_frame_keeps_the_footer_on_its_last_line() -> None:
     assert len(lines) == 40
     assert lines[-1].startswith("q quit · p pause · 0-9 select")
     assert lines[0].startswith("swarmrt dash")
-    assert any("to 0" in ln for ln in lines)
+    assert any("timeline" in ln for ln in lines)
     assert any("f3 loss 50% on all links" in ln for ln in lines)
     assert all(len(ln) <= 120 for ln in lines)
 
@@ -681,12 +874,12 @@ def test_the_adapter_opens_frames_counts_forgeries_and_handles_keys(tmp_path: Pa
     assert counts(snap.link(1, 0)) == (4, 1, 0, 2.0)
     assert [fr.id for fr in snap.faults] == ["f1"]
     assert [c.text for c in snap.commands] == ["heal"]
-    assert d.selected == 2
-    assert d.paused
+    assert d.view.selected == 2
+    assert d.view.paused
     d.on_key("2")
     d.on_key("9")  # no robot 9
     d.on_key("q")
-    assert d.selected is None
+    assert d.view.selected is None
     assert d.quit.is_set()
 
 

@@ -47,7 +47,7 @@ from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
-from swarmrt.ops.dashboard import Model, render
+from swarmrt.ops.dashboard import Model, View, decode, render
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
@@ -112,6 +112,7 @@ class Target:
     robots: int | None  # the swarm's size (None: the spec's)
     zenoh: ZenohOptions  # how to join the swarm's Zenoh network
     presence_timeout_s: float = PRESENCE_TIMEOUT_S  # silence after which a robot shows down
+    origin_s: float | None = None  # the run's start on the swarm's clock (run.json's start_at_ns), in seconds
 
 
 def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
@@ -181,11 +182,13 @@ def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
     found = _run_endpoints(run, tls_name, f"{Path(args.run_dir) / 'run.json'}") if run else None
     opts = options_from_args(args, env, tls_name) if flags or from_env or found is None else found
-    return Target(swarm, key, spec_path, robots, opts, float(timeout))
+    start = run.get("start_at_ns")
+    origin = start / 1e9 if isinstance(start, int) and not isinstance(start, bool) and start > 0 else None
+    return Target(swarm, key, spec_path, robots, opts, float(timeout), origin)
 
 
 class KeyReader:
-    """Single key presses from stdin on a thread (cbreak mode when stdin is a terminal), into ``sink``."""
+    """Key presses from stdin on a thread (cbreak mode when stdin is a terminal), into ``sink`` (by :func:`decode`)."""
 
     def __init__(self, sink: Callable[[str], None]) -> None:
         self.sink = sink
@@ -222,8 +225,8 @@ class KeyReader:
                 return
             if not data:
                 return  # end of input: keep running without keys
-            for ch in data.decode(errors="ignore"):
-                self.sink(ch)
+            for key in decode(data.decode(errors="ignore")):
+                self.sink(key)
 
     def close(self) -> None:
         """Stop reading and give the terminal its settings back."""
@@ -249,14 +252,13 @@ class Dash:
         self.k = target.robots or spec.robots
         self.target = target
         cfg = WorldConfig()
-        self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal)
+        self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal, origin=target.origin_s)
         self.opener = Opener(target.key, target.swarm, self.k, now_ns=time.time_ns)
         self.presence = PresenceTracker(self.k, target.presence_timeout_s, who="dash")
         self.world_opener = WorldOpener(target.key, target.swarm, self.k, now_ns=time.time_ns)
         self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self.transport: ZenohTransport | None = None
-        self.selected: int | None = None
-        self.paused = False
+        self.view = View()
         self.dirty = False  # redraw now (a key was pressed)
         self.quit = threading.Event()
 
@@ -338,21 +340,16 @@ class Dash:
             elif what == "msg":
                 m.on_message(env, now)
 
-    def on_key(self, ch: str) -> None:
-        """A key press: ``q`` quits, ``p`` or space pauses, a digit selects (or deselects) a robot."""
+    def on_key(self, key: str) -> None:
+        """A key press (a character, or a name from :func:`decode`): the view changes (:meth:`View.key`)."""
         self.dirty = True
-        if ch in ("q", "Q"):
+        self.view = self.view.key(key, self.k)
+        if self.view.quit:
             self.quit.set()
-        elif ch in ("p", "P", " "):
-            self.paused = not self.paused
-        elif ch.isdigit():
-            n = int(ch)
-            if n < self.k:
-                self.selected = None if self.selected == n else n
 
     def frame(self) -> Any:
         """The dashboard as it stands now, to print."""
-        return render(self.model.snapshot(time.time()), selected=self.selected, paused=self.paused)
+        return render(self.model.snapshot(time.time()), self.view)
 
     def once(self, wait: float, width: int | None) -> None:
         """Listen for ``wait`` seconds, then print one frame ``width`` columns wide (None: the terminal's)."""
@@ -380,9 +377,9 @@ class Dash:
                     if now >= next_at or self.dirty:
                         next_at = now + period
                         self.dirty = False
-                        if not self.paused:  # paused: the same picture, the model keeps up underneath
+                        if not self.view.paused:  # paused: the same picture, the model keeps up underneath
                             snap = self.model.snapshot(time.time())
-                        frame = render(snap, selected=self.selected, paused=self.paused, height=console.size.height)
+                        frame = render(snap, self.view, height=console.size.height)
                         live.update(frame, refresh=True)
                     self.quit.wait(0.02)
         finally:

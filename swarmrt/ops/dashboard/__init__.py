@@ -11,10 +11,16 @@ sealed envelopes and compares the text.
 * ``_model``    -- :class:`Model`: the state folded from the swarm's messages (what it derives is told there).
 * ``_snapshot`` -- :class:`Snapshot` and its rows: the frozen picture of one moment.
 * ``_render``   -- :func:`render`: the snapshot drawn with rich, one pure function per panel.
+* ``_view``     -- :class:`View`: what the operator chose to look at, changed by key presses.
+* ``_history``  -- :class:`History`: the event log, each robot's states over time, the illegal intervals.
+* ``_timeline`` -- the state timeline, the event log and the help screen, drawn.
+* ``_beats``    -- the robots' heartbeats as kept: the link matrix and the faults in force.
+
 """
 
 from __future__ import annotations
 
+from swarmrt.ops.dashboard._history import History
 from swarmrt.ops.dashboard._model import DEFAULT_GOAL, DEFAULT_HALF, Model
 from swarmrt.ops.dashboard._render import FOOTER, arena_map, render, sparkline
 from swarmrt.ops.dashboard._snapshot import (
@@ -22,6 +28,7 @@ from swarmrt.ops.dashboard._snapshot import (
     FaultRow,
     InvariantStatus,
     LinkCell,
+    LogRow,
     RobotRow,
     RobotStats,
     RoundRow,
@@ -29,23 +36,34 @@ from swarmrt.ops.dashboard._snapshot import (
     VerdictRow,
     WorldView,
 )
+from swarmrt.ops.dashboard._timeline import log_rows, state_at, timeline_lines
+from swarmrt.ops.dashboard._view import FILTERS, SPEEDS, View, decode
 
 __all__ = [
     "DEFAULT_GOAL",
     "DEFAULT_HALF",
+    "FILTERS",
     "FOOTER",
+    "SPEEDS",
     "CommandRow",
     "FaultRow",
+    "History",
     "InvariantStatus",
     "LinkCell",
+    "LogRow",
     "Model",
     "RobotRow",
     "RobotStats",
     "RoundRow",
     "Snapshot",
     "VerdictRow",
+    "View",
     "WorldView",
     "arena_map",
+    "decode",
+    "log_rows",
     "render",
     "sparkline",
+    "state_at",
+    "timeline_lines",
 ]

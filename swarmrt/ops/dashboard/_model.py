@@ -15,7 +15,18 @@ What the model derives
   it, whether it is alive, crashed or stopped, and when it was last heard of;
 * the meta-state (every live robot's state) and, for each of the spec's
   invariants, whether it holds there -- the supervisor's verdicts are the
-  authority; this is the picture of the moment;
+  authority; this is the picture of the moment.  A robot that went down without
+  announcing its stop may be crashed or only cut off by a partition, and one
+  never heard of is not known either: while any robot's state is unknown the
+  meta-state is UNKNOWN, never LEGAL (it is ILLEGAL when the robots that are
+  known already break an invariant, which the others cannot mend);
+* the end of the run: when every robot has stopped after announcing it (or the
+  replay's recordings end, :meth:`Model.on_run_end`), the run has ENDED and the
+  times in state stop counting;
+* swarm time: the newest HLC stamp on any robot's frame, from ``origin`` (the
+  run's start when the adapter knows it, else the first stamp seen);
+* the event log, each robot's state over time and the intervals in which the
+  meta-state was illegal (:class:`~swarmrt.ops.dashboard._history.History`);
 * the consensus rounds: when the first robot became a candidate (or follower),
   when the master entered the winner state (decided), when it sent the path;
 * the world: robot poses, the target, the decoys, the goal zone, the episode;
@@ -25,9 +36,11 @@ What the model derives
 * the operator's last fault commands seen on ``fault/net``, with their age: what
   was asked, not what is in force.
 
-Messages "in" count the frames addressed to a robot on the bus (its own key and
-every broadcast of another robot), before the receiver's substrate emulation
-drops or delays any: what was offered to it, not what it processed.
+The robots' message counters are theirs, from their heartbeats: ``sent`` (every
+protocol message the robot published) and ``received`` (every one its substrate
+delivered to it), since that incarnation started.  The dashboard's own counts of
+frames on the bus only feed the network panel's rates ("seen on the bus": a
+frame addressed to a robot counts as in for it before its substrate drops any).
 
 The link matrix and the faults
 ------------------------------
@@ -67,7 +80,6 @@ header, :attr:`Model.bad_keys`), and inputs whose handling raised are counted
 from __future__ import annotations
 
 import math
-import re
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -75,11 +87,12 @@ from typing import Any
 
 from swarmrt.core.consensus import Kind, queue
 from swarmrt.core.spec import Spec
+from swarmrt.ops.dashboard._beats import HISTORY_MAX, Beat, Sample, faults_of, links_of
+from swarmrt.ops.dashboard._history import History
 from swarmrt.ops.dashboard._snapshot import (
     CommandRow,
-    FaultRow,
     InvariantStatus,
-    LinkCell,
+    LogRow,
     Pose,
     RobotRow,
     RobotStats,
@@ -96,7 +109,7 @@ __all__ = ["DEFAULT_GOAL", "DEFAULT_HALF", "Model"]
 DEFAULT_HALF = 2.0  # the world's arena spans [-2, 2] m in x and y
 DEFAULT_GOAL = (1.1, 1.1, 1.9, 1.9)  # x0, y0, x1, y1 of the world's goal zone
 _PSEUDO = frozenset({"boot", "resync", "stop"})
-_HISTORY_MAX = 64  # samples kept per link, whatever the heartbeat rate
+_BAD_VERDICTS = frozenset({"illegal-meta-state", "two-masters", "foreign-path", "queue-regression", "crash"})
 
 
 @dataclass
@@ -110,40 +123,9 @@ class _Robot:
     status: str = "unknown"
     last_seen: float | None = None
     stopping: bool = False
-    msgs_in: int = 0
-    msgs_out: int = 0
-    seen_msgs: bool = False
+    down_at: float | None = None  # when it went down (None: up, or never heard of)
     out_buckets: dict[int, int] = field(default_factory=dict)
     in_buckets: dict[int, int] = field(default_factory=dict)
-
-
-@dataclass
-class _Sample:
-    """One heartbeat's counters for one sender."""
-
-    at: float
-    delivered: int
-    lost: int
-    faulted: int
-    delay_ms: float
-
-    def above(self, later: _Sample) -> bool:
-        """Did a counter go down from this sample to ``later`` (a restart the body did not tell)?"""
-        return later.delivered < self.delivered or later.lost < self.lost or later.faulted < self.faulted
-
-
-_Fault = tuple[str, str, float | None]
-
-
-@dataclass
-class _Beat:
-    """A robot's latest heartbeat and its links' recent history (this incarnation)."""
-
-    epoch: int
-    seq: int
-    stats: RobotStats
-    faults: tuple[_Fault, ...]
-    links: dict[int, deque[_Sample]]
 
 
 @dataclass
@@ -163,7 +145,9 @@ class Model:
     Message rates are counted in buckets of ``bucket_s`` seconds, ``buckets`` of them
     drawn.  ``half`` and ``goal`` are the arena's half-width and goal zone (the world
     does not publish them).  Link cells count over the last ``link_window_s`` seconds,
-    and a heartbeat older than ``stale_s`` seconds is stale.  Raises :exc:`ValueError`
+    and a heartbeat older than ``stale_s`` seconds is stale.  ``origin`` is the run's start
+    on the swarm's clock, in seconds (None: the first HLC stamp seen); times are shown from it.
+    The event log keeps ``log`` rows.  Raises :exc:`ValueError`
     on a ``k`` below 1 or a non-positive window, bucket or staleness.
     """
 
@@ -182,6 +166,8 @@ class Model:
         link_window_s: float = 5.0,
         stale_s: float = 3.0,
         commands: int = 5,
+        origin: float | None = None,
+        log: int = 500,
     ) -> None:
         if k < 1:
             raise ValueError(f"k must be >= 1, got {k!r}")
@@ -206,12 +192,18 @@ class Model:
         self.errors = 0  # inputs whose handling raised (set by the adapter)
         self.transitions = 0
         self._robots = [_Robot() for _ in range(k)]
-        self._beats: list[_Beat | None] = [None] * k
+        self._beats: list[Beat | None] = [None] * k
         self._commands: deque[CommandRow] = deque(maxlen=commands)
         self._verdicts: deque[VerdictRow] = deque(maxlen=verdicts)
         self._rounds: dict[int, _Round] = {}
         self._world: WorldView | None = None
         self._t0: float | None = None
+        self.origin = origin
+        self._hlc_s: float | None = None  # the newest HLC stamp seen, in seconds
+        self._hlc_first: float | None = None  # the oldest
+        self._ended: float | None = None  # the run's end, when told (on_run_end)
+        self._end_noted = False
+        self.history = History(k, log=log)
 
     # ------------------------------------------------------------------ inputs
 
@@ -219,15 +211,57 @@ class Model:
         if self._t0 is None or now < self._t0:
             self._t0 = now
 
+    def _clock(self, hlc_wall_ns: int) -> None:
+        """A robot's frame stamped ``hlc_wall_ns``: swarm time is the newest stamp seen."""
+        t = hlc_wall_ns / 1e9
+        if self._hlc_s is None or t > self._hlc_s:
+            self._hlc_s = t
+        if self._hlc_first is None or t < self._hlc_first:
+            self._hlc_first = t
+
+    def _note(self, now: float, kind: str, robot: int | None, text: str, bad: bool = False) -> None:
+        self.history.note(LogRow(now, kind, robot, text, bad))
+
+    def _meta(self) -> tuple[list[str | None], list[int]]:
+        """Each robot's state in the meta-state (None: out of it) and the robots whose state is unknown."""
+        meta: list[str | None] = []
+        unknown: list[int] = []
+        for i, r in enumerate(self._robots):
+            meta.append(r.state if r.status == "alive" else None)
+            if not (r.status == "stopped" or (r.status == "alive" and r.state is not None)):
+                unknown.append(i)
+        return meta, unknown
+
+    def _judge(self, now: float) -> None:
+        """Keep the illegal intervals: does a known robot set break an invariant from ``now`` on?"""
+        meta, _ = self._meta()
+        broken = [
+            inv.name
+            for inv in self.spec.invariants
+            if sum(1 for s in meta if s is not None and s in inv.of) > inv.at_most
+        ]
+        if self.history.judge(bool(broken), now):
+            text = f"meta-state illegal: {', '.join(broken)} broken" if broken else "meta-state legal again"
+            self._note(now, "verdict", None, text, bad=bool(broken))
+        if not self._end_noted and self.ended() is not None:
+            self._end_noted = True
+            self._note(now, "run", None, "run ended: every robot stopped")
+
     def on_transition(self, env: Envelope, now: float) -> None:
         """A robot's TRANSITION envelope (opened and checked), received at ``now``."""
         if env.kind is not Kind.TRANSITION or not 0 <= env.sender < self.k:
             return
-        e = event_of(env, int(now * 1e9))
+        self.on_event(event_of(env, int(now * 1e9)), now)
+
+    def on_event(self, e: Event, now: float) -> None:
+        """A robot's transition as the monitor sees it (from an envelope, or from a recording), at ``now``."""
+        if not 0 <= e.robot < self.k:
+            return
         r = self._robots[e.robot]
         if (e.restarts, e.step) <= (r.restarts, r.step):
             return  # a duplicate, or late from an incarnation already superseded
         self._seen(now)
+        self._clock(e.hlc[0])
         self.transitions += 1
         r.restarts, r.step = e.restarts, e.step
         if r.state != e.dst or r.entered is None:
@@ -238,11 +272,19 @@ class Model:
         r.last_seen = now
         if e.label == "stop":
             r.stopping = True
-        elif e.label == "boot" or r.status != "alive":
-            r.stopping = False
-            if r.status in ("unknown", "crashed", "stopped"):
-                r.status = "alive"
+            self._note(now, "state", e.robot, f"robot {e.robot} stops in {e.dst}")
+        else:
+            if e.label == "boot" or r.status != "alive":
+                r.stopping = False
+                if r.status in ("unknown", "crashed", "stopped"):
+                    r.status = "alive"
+                    r.down_at = None
+            rnd = f" · round {e.round}" if e.round >= 0 else ""
+            moved = e.dst if e.src == e.dst else f"{e.src} → {e.dst}"
+            self._note(now, "state", e.robot, f"robot {e.robot} {moved} ({e.label}){rnd}")
+        self.history.enter(e.robot, r.state if r.status == "alive" else None, now)
         self._track_round(e, now)
+        self._judge(now)
 
     def _track_round(self, e: Event, now: float) -> None:
         c = self.cons
@@ -274,27 +316,55 @@ class Model:
             return
         self._seen(now)
         r = self._robots[robot]
+        was = r.status
         r.last_seen = now
         if alive:
             r.status = "alive"
             r.stopping = False
+            r.down_at = None
+            if r.state is not None:
+                self.history.enter(robot, r.state, now)
         else:
             r.status = "stopped" if r.stopping else "crashed"
+            if r.down_at is None:
+                r.down_at = now
+            self.history.enter(robot, None, now)
+        if r.status != was:
+            text = {"alive": "is up", "stopped": "stopped", "crashed": "is down without a stop: state unknown"}
+            self._note(now, "presence", robot, f"robot {robot} {text[r.status]}", bad=r.status == "crashed")
+        self._judge(now)
+
+    def on_run_end(self, now: float) -> None:
+        """The run ended at ``now`` (a replay's recordings ran out): the picture stops there."""
+        if self._ended is None:
+            self._seen(now)
+            self._ended = now
+            self._end_noted = True
+            self._note(now, "run", None, "run ended: the recordings end here")
+
+    def ended(self) -> float | None:
+        """When the run ended: told by :meth:`on_run_end`, or the last robot's stop (None: still running)."""
+        if self._ended is not None:
+            return self._ended
+        if all(r.status == "stopped" and r.down_at is not None for r in self._robots):
+            return max(r.down_at for r in self._robots if r.down_at is not None)
+        return None
 
     def on_verdict(self, body: Mapping[str, Any], now: float) -> None:
         """A VERDICT envelope's body (``verdict``, ``text``, ``robots``, ``round``, ``start``, ``end``)."""
         self._seen(now)
         robots = body.get("robots", ())
-        self._verdicts.append(
-            VerdictRow(
-                at=now,
-                verdict=str(body.get("verdict", "?")),
-                text=str(body.get("text", "")),
-                robots=tuple(int(x) for x in robots) if isinstance(robots, Sequence) else (),
-                round=int(body.get("round", -1)),
-                ongoing=body.get("end") is None and str(body.get("verdict", "")) in ("illegal-meta-state", "stall"),
-            )
+        row = VerdictRow(
+            at=now,
+            verdict=str(body.get("verdict", "?")),
+            text=str(body.get("text", "")),
+            robots=tuple(int(x) for x in robots) if isinstance(robots, Sequence) else (),
+            round=int(body.get("round", -1)),
+            ongoing=body.get("end") is None and str(body.get("verdict", "")) in ("illegal-meta-state", "stall"),
         )
+        self._verdicts.append(row)
+        bad = row.verdict in _BAD_VERDICTS
+        self._note(now, "verdict", row.robots[0] if len(row.robots) == 1 else None, f"{row.verdict}: {row.text}", bad)
 
     def on_world_state(self, body: Mapping[str, Any], now: float) -> None:
         """A ``world/state`` body (``robots``, ``target``, ``decoys``, ``episode``, ``time``, ``in_goal``)."""
@@ -325,19 +395,20 @@ class Model:
         if old is not None and (env.epoch, env.seq) <= (old.epoch, old.seq):
             return  # a duplicate, or late
         self._seen(now)
+        self._clock(env.hlc.wall)
         restarts = int(b["restarts"])
         same = old is not None and old.epoch == env.epoch and old.stats.restarts == restarts
         cutoff = now - self.link_window_s
-        links: dict[int, deque[_Sample]] = {}
+        links: dict[int, deque[Sample]] = {}
         for src, delivered, lost, faulted, delay_ms in b["links"]:
             if not 0 <= src < self.k or src == env.sender or src in links:
                 continue
-            sample = _Sample(now, int(delivered), int(lost), int(faulted), float(delay_ms))
+            sample = Sample(now, int(delivered), int(lost), int(faulted), float(delay_ms))
             hist = old.links.get(src) if old is not None and same else None
             if hist is None or (hist and hist[-1].above(sample)):
                 hist = deque()
             hist.append(sample)
-            while len(hist) > _HISTORY_MAX or (len(hist) > 1 and hist[1].at <= cutoff):
+            while len(hist) > HISTORY_MAX or (len(hist) > 1 and hist[1].at <= cutoff):
                 hist.popleft()  # keep the newest sample at or before the cutoff: the baseline
             links[src] = hist
         stats = RobotStats(
@@ -352,7 +423,7 @@ class Model:
             stale=False,
         )
         faults = tuple((str(f[0]), str(f[1]), None if f[2] is None else float(f[2])) for f in b["faults"])
-        self._beats[env.sender] = _Beat(env.epoch, env.seq, stats, faults, links)
+        self._beats[env.sender] = Beat(env.epoch, env.seq, stats, faults, links)
 
     def on_fault_command(self, env: Envelope, now: float) -> None:
         """An operator's FAULT envelope seen on ``fault/net`` (``action``, ``args``): logged, not applied."""
@@ -361,13 +432,17 @@ class Model:
         self._seen(now)
         args = env.body.get("args")
         pairs = tuple((str(k), v) for k, v in args.items()) if isinstance(args, Mapping) else ()
-        self._commands.append(CommandRow(now, env.sender, str(env.body.get("action", "?")), pairs))
+        row = CommandRow(now, env.sender, str(env.body.get("action", "?")), pairs)
+        self._commands.append(row)
+        self._note(now, "fault", None, f"command {row.text}")
 
     def on_message(self, env: Envelope, now: float) -> None:
         """A protocol message seen on ``msg/<n>`` or ``bcast``: out for its sender, in for its receivers."""
         if env.kind in (Kind.TRANSITION, Kind.CLOCK, Kind.STATS, Kind.VERDICT, Kind.FAULT):
             return
         self._seen(now)
+        if 0 <= env.sender < self.k:
+            self._clock(env.hlc.wall)
         bucket = math.floor(now / self.bucket_s)
         if 0 <= env.sender < self.k:
             self._count(self._robots[env.sender], bucket, out=True)
@@ -377,12 +452,7 @@ class Model:
                 self._count(self._robots[i], bucket, out=False)
 
     def _count(self, r: _Robot, bucket: int, *, out: bool) -> None:
-        r.seen_msgs = True
         buckets = r.out_buckets if out else r.in_buckets
-        if out:
-            r.msgs_out += 1
-        else:
-            r.msgs_in += 1
         buckets[bucket] = buckets.get(bucket, 0) + 1
         if len(buckets) > 2 * self.buckets:
             for old in sorted(buckets)[: -self.buckets]:
@@ -403,60 +473,36 @@ class Model:
             return "candidate"
         return "-"
 
-    def _stale(self, robot: int, beat: _Beat, now: float) -> bool:
+    def _stale(self, robot: int, beat: Beat, now: float) -> bool:
         """Is ``beat`` too old, or did its robot go down after sending it?"""
         r = self._robots[robot]
         down = r.status in ("crashed", "stopped") and r.last_seen is not None and r.last_seen >= beat.stats.at
         return down or now - beat.stats.at > self.stale_s
 
-    def _links(self, stale: Sequence[bool]) -> tuple[tuple[LinkCell, ...], ...]:
-        cells = [[LinkCell() for _ in range(self.k)] for _ in range(self.k)]
-        for dst, beat in enumerate(self._beats):
-            if beat is None:
-                continue
-            for src, hist in beat.links.items():
-                cells[src][dst] = _cell(hist, stale[dst])
-        return tuple(tuple(row) for row in cells)
-
-    def _faults(self, stale: Sequence[bool], now: float) -> tuple[FaultRow, ...]:
-        seen: dict[str, tuple[str, list[float], list[int]]] = {}
-        for robot, beat in enumerate(self._beats):
-            if beat is None or stale[robot]:
-                continue
-            age = max(0.0, now - beat.stats.at)
-            for fid, text, left in beat.faults:
-                _, lefts, robots = seen.setdefault(fid, (text, [], []))
-                if left is not None:
-                    lefts.append(max(0.0, left - age))
-                if robot not in robots:
-                    robots.append(robot)
-        return tuple(
-            FaultRow(fid, text, min(lefts) if lefts else None, tuple(sorted(robots)))
-            for fid, (text, lefts, robots) in sorted(seen.items(), key=lambda kv: _natural(kv[0]))
-        )
-
     def snapshot(self, now: float) -> Snapshot:
-        """Everything to draw, as it stands at ``now``."""
+        """Everything to draw, as it stands at ``now`` (after the run's end, time in state stops there)."""
+        ended = self.ended()
         world = self._world
         stale = [beat is not None and self._stale(i, beat, now) for i, beat in enumerate(self._beats)]
         bucket = math.floor(now / self.bucket_s)
         span = range(bucket - self.buckets + 1, bucket + 1)
         rows: list[RobotRow] = []
-        meta: list[str | None] = []
+        meta, unknown = self._meta()
         for i, r in enumerate(self._robots):
+            until = now if ended is None else min(now, ended)
+            if r.down_at is not None:
+                until = min(until, r.down_at)  # a robot that is down is not seen to stay in its state
             pos = queue(r.round, self.k).index(i) if r.round is not None else None
             pose = world.robots[i] if world is not None and i < len(world.robots) else None
             rows.append(
                 RobotRow(
                     id=i,
                     state=r.state,
-                    in_state_s=max(0.0, now - r.entered) if r.entered is not None else None,
+                    in_state_s=max(0.0, until - r.entered) if r.entered is not None else None,
                     round=r.round,
                     role=self.role(r.state) if r.status != "crashed" else "-",
                     queue_pos=pos,
                     pose=pose,
-                    msgs_in=r.msgs_in if r.seen_msgs else None,
-                    msgs_out=r.msgs_out if r.seen_msgs else None,
                     status=r.status,
                     last_seen=r.last_seen,
                     label=r.label,
@@ -464,7 +510,6 @@ class Model:
                     stats=None if (beat := self._beats[i]) is None else replace(beat.stats, stale=stale[i]),
                 )
             )
-            meta.append(r.state if r.status in ("alive", "unknown") else None)
         invariants = tuple(
             InvariantStatus(
                 name=inv.name,
@@ -479,9 +524,11 @@ class Model:
             RoundRow(n, rd.master, rd.started, rd.decided, rd.path_sent)
             for n, rd in sorted(self._rounds.items(), reverse=True)[: self.max_rounds]
         )
+        t0 = self.origin if self.origin is not None else self._t0 if self._t0 is not None else now
+        origin = self.origin if self.origin is not None else self._hlc_first
         return Snapshot(
             now=now,
-            t0=self._t0 if self._t0 is not None else now,
+            t0=t0,
             design=self.spec.name,
             swarm=self.swarm,
             k=self.k,
@@ -494,40 +541,25 @@ class Model:
             rates_out={i: tuple(r.out_buckets.get(b, 0) for b in span) for i, r in enumerate(self._robots)},
             rates_in={i: tuple(r.in_buckets.get(b, 0) for b in span) for i, r in enumerate(self._robots)},
             bucket_s=self.bucket_s,
-            faults=self._faults(stale, now),
+            faults=faults_of(self._beats, stale, now),
             has_consensus=self.cons is not None,
             path_channel=self.cons.path if self.cons is not None else "path",
             transitions=self.transitions,
             rejected=self.rejected,
-            links=self._links(stale),
+            links=links_of(self._beats, stale),
             link_window_s=self.link_window_s,
             commands=tuple(self._commands),
             ignored=self.ignored,
             bad_keys=self.bad_keys,
             errors=self.errors,
+            unknown=tuple(unknown),
+            ended=ended,
+            swarm_t=None if self._hlc_s is None or origin is None else self._hlc_s - origin,
+            log=tuple(self.history.log),
+            states=self.spec.states,
+            lanes=tuple(tuple(lane) for lane in self.history.lanes),
+            illegal=tuple(self.history.illegal),
         )
-
-
-def _cell(hist: Sequence[_Sample], stale: bool) -> LinkCell:
-    """The deltas from the oldest kept sample to the newest (from zero when there is only one)."""
-    last = hist[-1]
-    base = hist[0] if len(hist) > 1 else _Sample(last.at, 0, 0, 0, 0.0)
-    delivered = max(0, last.delivered - base.delivered)
-    delay = None
-    if delivered > 0:
-        delay = max(0.0, (last.delay_ms * last.delivered - base.delay_ms * base.delivered) / delivered)
-    return LinkCell(
-        delivered=delivered,
-        lost=max(0, last.lost - base.lost),
-        faulted=max(0, last.faulted - base.faulted),
-        delay_ms=delay,
-        stale=stale,
-    )
-
-
-def _natural(s: str) -> tuple[tuple[int, int, str], ...]:
-    """A sort key putting ``f2`` before ``f10``."""
-    return tuple((0, int(c), "") if c.isdigit() else (1, 0, c) for c in re.findall(r"\d+|\D+", s))
 
 
 def _pose(p: object) -> Pose:

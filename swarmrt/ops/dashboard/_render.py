@@ -13,10 +13,12 @@ from rich.text import Text
 
 from swarmrt.core.consensus import queue
 from swarmrt.ops.dashboard._snapshot import LinkCell, RobotRow, Snapshot, WorldView
+from swarmrt.ops.dashboard._timeline import events_panel, help_panel, timeline_panel
+from swarmrt.ops.dashboard._view import View
 
 __all__ = ["FOOTER", "arena_map", "render", "sparkline"]
 
-FOOTER = "q quit · p pause · 0-9 select"
+FOOTER = "q quit · p pause · 0-9 select · f filter · ↑↓ scroll · ←→ time · ? help"
 SPARK = "▁▂▃▄▅▆▇█"
 MAP_W = 36  # mini-map interior, in characters (a character is about twice as tall as wide)
 MAP_H = 14
@@ -92,7 +94,7 @@ def _robots_table(snap: Snapshot, selected: int | None) -> Table:
         ("role", "left"),
         ("queue", "right"),
         ("pose (x, y, θ)", "right"),
-        ("msgs in/out", "right"),
+        ("sent/recv", "right"),
         ("status", "left"),
         ("last seen", "right"),
     )
@@ -100,11 +102,11 @@ def _robots_table(snap: Snapshot, selected: int | None) -> Table:
         t.add_column(name, justify=justify)
     for r in snap.robots:
         pose = "-" if r.pose is None else f"{r.pose[0]:+.2f} {r.pose[1]:+.2f} {math.degrees(r.pose[2]):+4.0f}°"
-        msgs = "-" if r.msgs_in is None else f"{r.msgs_in}/{r.msgs_out}"
+        msgs = "-" if r.stats is None else f"{r.stats.sent}/{r.stats.received}"
         ago = "-" if r.last_seen is None else f"{max(0.0, snap.now - r.last_seen):.1f}s ago"
         t.add_row(
             str(r.id),
-            r.state or "?",
+            r.state if r.known and r.state else f"{r.state}?" if r.state else "?",
             _secs(r.in_state_s),
             "-" if r.round is None else str(r.round),
             Text(r.role, style=_ROLE_STYLE.get(r.role, "")),
@@ -118,9 +120,33 @@ def _robots_table(snap: Snapshot, selected: int | None) -> Table:
     return t
 
 
+def _meta_text(snap: Snapshot) -> str:
+    """``(idle, ?, ✗)``: each robot's state; ``?`` unknown, ``✗`` stopped (out of the swarm)."""
+    return ", ".join("?" if i in snap.unknown else "✗" if s is None else s for i, s in enumerate(snap.meta))
+
+
 def _meta_panel(snap: Snapshot) -> Panel:
-    meta = ", ".join("✗" if s is None else s for s in snap.meta)
+    meta = _meta_text(snap)
     lines: list[Text] = []
+    if snap.ended is not None:
+        spans = [(a, snap.ended if b is None else min(b, snap.ended)) for a, b in snap.illegal]
+        seen = (
+            f"the meta-state was seen illegal {len(spans)} time{'s' if len(spans) != 1 else ''}, "
+            f"{sum(b - a for a, b in spans):.1f}s in all"
+            if spans
+            else "the meta-state was never seen illegal"
+        )
+        lines.append(Text(f"RUN ENDED at {snap.ended - snap.t0:.1f}s: {seen}", style="bold white on blue"))
+        lines.append(Text(f"last meta-state ({meta}) · the supervisor's verdicts below", style="dim"))
+        return Panel(Group(*lines), title="meta-state", title_align="left")
+    if snap.unknown and not snap.broken:
+        who = ", ".join(map(str, snap.unknown))
+        robots = f"robot {who}'s state is" if len(snap.unknown) == 1 else f"robots {who}' states are"
+        names = ", ".join(inv.name for inv in snap.invariants) or "no invariants"
+        verb = "holds" if len(snap.invariants) == 1 else "hold"
+        text = f"UNKNOWN ({meta}): {robots} unknown (never heard of, or down without a stop); "
+        lines.append(Text(text + f"among the others {names} {verb}", style="bold black on yellow"))
+        return Panel(Group(*lines), title="meta-state", title_align="left")
     if not snap.invariants:
         lines.append(Text(f"({meta}): no invariants in this design", style="bold"))
     elif snap.legal:
@@ -132,6 +158,8 @@ def _meta_panel(snap: Snapshot) -> Panel:
             robots = ", ".join(map(str, inv.robots))
             of = ", ".join(inv.of)
             text = f"ILLEGAL ({meta}): {inv.name} broken by robots {robots} in {{{of}}}, at most {inv.at_most}"
+            if snap.unknown:
+                text += f" (and {len(snap.unknown)} robot{'s' if len(snap.unknown) > 1 else ''} unknown)"
             lines.append(Text(text, style="bold white on red"))
         for inv in snap.invariants:
             if inv.legal:
@@ -245,7 +273,7 @@ def _network_panel(snap: Snapshot) -> Panel:
     span = width * snap.bucket_s
     return Panel(
         t,
-        title=f"network · msgs per {snap.bucket_s:g}s, last {span:g}s",
+        title=f"network · msgs seen on the bus per {snap.bucket_s:g}s, last {span:g}s",
         title_align="left",
         subtitle=f"links row → column: delay, loss · last {snap.link_window_s:g}s",
         subtitle_align="right",
@@ -293,7 +321,6 @@ def _detail_panel(snap: Snapshot, r: RobotRow) -> Panel:
         f"round {'-' if r.round is None else r.round} · role {r.role}",
         f"queue position {'-' if r.queue_pos is None else r.queue_pos} of [{q}]",
         f"pose {pose}",
-        f"messages in {'-' if r.msgs_in is None else r.msgs_in} · out {'-' if r.msgs_out is None else r.msgs_out}",
         f"{r.status} · restarts {r.restarts} · seen at {_rel(snap, r.last_seen)}",
     ]
     st = r.stats
@@ -303,44 +330,56 @@ def _detail_panel(snap: Snapshot, r: RobotRow) -> Panel:
         ago = max(0.0, snap.now - st.at)
         lines.append(f"heartbeat {ago:.1f}s ago{', stale' if st.stale else ''} · {st.state}")
         lines.append(f"clock {st.skew_ms:+.0f} ms · rejected {st.rejected}")
-        lines.append(f"sent {st.sent} · received {st.received}")
+        lines.append(f"its own: sent {st.sent} · received {st.received}")
     return Panel(Text("\n".join(lines)), title=f"robot {r.id}", title_align="left", width=SIDE_W)
 
 
-def render(
-    snap: Snapshot, *, selected: int | None = None, paused: bool = False, height: int | None = None
-) -> RenderableType:
-    """The whole dashboard for ``snap``, top to bottom.
+def render(snap: Snapshot, view: View | None = None, *, height: int | None = None, mode: str = "") -> RenderableType:
+    """The whole dashboard for ``snap`` as ``view`` (default: nothing selected) chooses, top to bottom.
 
-    Below the robots and the meta-state, the left column holds the network panel
-    (rates and the link matrix), the verdicts and the consensus rounds; the right one
-    the arena -- or the selected robot's detail in its place -- and the faults.
-    With ``height`` (a terminal's) the frame is exactly that tall: what does not fit
-    is cut from the bottom of the columns (the oldest rounds, the last commands) and
-    the footer stays on the last line.  Without it, the frame is as tall as it needs.
+    Below the robots and the meta-state, the left column holds the state timeline, the event
+    log, the verdicts, the network panel (rates and the link matrix) and the consensus rounds;
+    the right one the arena -- or the selected robot's detail in its place -- and the faults.
+    ``view.help`` shows the help screen instead.  ``mode`` is said in the header (a replay's
+    position and speed).  With ``height`` (a terminal's) the frame is exactly that tall: what
+    does not fit is cut from the bottom of the columns (the oldest rounds, the last commands)
+    and the footer stays on the last line.  Without it, the frame is as tall as it needs.
     """
+    view = view or View()
+    swarm_t = "-" if snap.swarm_t is None else f"{snap.swarm_t:.1f}s"
     head = Text.assemble(
         ("swarmrt dash", "bold"),
+        (f" · {mode}", "bold cyan") if mode else "",
         f" · design {snap.design}",
         f" · swarm {snap.swarm}" if snap.swarm else "",
-        f" · k={snap.k} · t={snap.now - snap.t0:.1f}s · transitions {snap.transitions}",
+        f" · k={snap.k} · swarm t={swarm_t} · transitions {snap.transitions}",
         f" · rejected {snap.rejected}" if snap.rejected else "",
         f" · ignored {snap.ignored}" if snap.ignored else "",
         f" · bad keys {snap.bad_keys}" if snap.bad_keys else "",
         f" · errors {snap.errors}" if snap.errors else "",
     )
+    selected = view.selected
     robot = snap.robot(selected) if selected is not None else None
-    columns = Table.grid(expand=True, padding=(0, 1))
-    columns.add_column(ratio=1)
-    columns.add_column(max_width=SIDE_W)
-    columns.add_row(
-        Group(_network_panel(snap), _verdicts_panel(snap), _rounds_table(snap)),
-        Group(_map_panel(snap) if robot is None else _detail_panel(snap, robot), _faults_panel(snap)),
-    )
     footer = Text(FOOTER, style="dim")
-    if paused:
+    if view.paused:
         footer = Text.assemble(("PAUSED", "bold black on yellow"), " ", footer)
-    body = Group(head, _robots_table(snap, selected), _meta_panel(snap), columns)
+    if view.help:
+        body: RenderableType = Group(head, help_panel(view.speed is not None))
+    else:
+        columns = Table.grid(expand=True, padding=(0, 1))
+        columns.add_column(ratio=1)
+        columns.add_column(max_width=SIDE_W)
+        columns.add_row(
+            Group(
+                timeline_panel(snap, view),
+                events_panel(snap, view),
+                _verdicts_panel(snap),
+                _network_panel(snap),
+                _rounds_table(snap),
+            ),
+            Group(_map_panel(snap) if robot is None else _detail_panel(snap, robot), _faults_panel(snap)),
+        )
+        body = Group(head, _robots_table(snap, selected), _meta_panel(snap), columns)
     if height is None:
         return Group(body, footer)
     frame = Layout()

@@ -16,6 +16,7 @@ __all__ = [
     "FaultRow",
     "InvariantStatus",
     "LinkCell",
+    "LogRow",
     "Pose",
     "RobotRow",
     "RobotStats",
@@ -54,8 +55,6 @@ class RobotRow:
     role: str  # master | follower | candidate | -
     queue_pos: int | None  # index in queue(round, k); 0 is the head
     pose: Pose | None  # from the world's state (None: no world seen)
-    msgs_in: int | None  # None: no message seen on the bus yet
-    msgs_out: int | None  # protocol messages it sent on the bus (None: none seen yet)
     status: str  # alive | crashed | stopped | unknown
     last_seen: float | None  # ``now`` of the last transition or presence change
     label: str = ""  # the last transition's label
@@ -76,6 +75,15 @@ class RobotRow:
     def skew_ms(self) -> float | None:
         """The clock offset the robot last reported (None: no heartbeat yet)."""
         return None if self.stats is None else self.stats.skew_ms
+
+    @property
+    def known(self) -> bool:
+        """Is the robot's state known: up and heard of, or out of the swarm after announcing its stop?
+
+        A robot that went down without a stop may be crashed or only cut off by a partition:
+        its state is unknown, and so is one never heard of.
+        """
+        return self.status == "stopped" or (self.status == "alive" and self.state is not None)
 
 
 @dataclass(frozen=True)
@@ -129,14 +137,25 @@ class CommandRow:
 
 
 @dataclass(frozen=True)
+class LogRow:
+    """One line of the event log: something the dashboard saw happen."""
+
+    at: float  # ``now`` when it happened (as received)
+    kind: str  # state | verdict | presence | fault | run
+    robot: int | None  # the robot it is about (None: the swarm, or several)
+    text: str  # what happened, in a few words
+    bad: bool = False  # an illegal or failing verdict, or a crash: drawn in red
+
+
+@dataclass(frozen=True)
 class InvariantStatus:
     """One of the spec's invariants, judged on the meta-state of the moment."""
 
     name: str  # the invariant's name in the spec
     at_most: int  # how many robots may be in its states at once
     of: tuple[str, ...]  # its states
-    robots: tuple[int, ...]  # the live robots in ``of`` now
-    legal: bool  # no more than ``at_most`` of them
+    robots: tuple[int, ...]  # the robots known to be in ``of`` now
+    legal: bool  # no more than ``at_most`` of them (robots whose state is unknown may break it yet)
 
 
 @dataclass(frozen=True)
@@ -212,11 +231,31 @@ class Snapshot:
     path_channel: str = "path"  # the consensus block's path channel, named as the spec names it
     bad_keys: int = 0  # liveliness tokens on keys that name no robot of 0..k-1
     errors: int = 0  # inputs whose handling raised (counted, not fatal)
+    unknown: tuple[int, ...] = ()  # the robots whose state is unknown (never heard of, or down without a stop)
+    ended: float | None = None  # ``now`` when the run ended (every robot stopped, or the recording ended)
+    swarm_t: float | None = None  # swarm time: the newest HLC stamp seen, in seconds from ``t0``
+    log: tuple[LogRow, ...] = ()  # the event log, oldest first
+    states: tuple[str, ...] = ()  # the FSM's states, in the spec's order: the timeline's lanes
+    lanes: tuple[tuple[tuple[float, str | None], ...], ...] = ()  # per robot: (since, state; None unknown)
+    illegal: tuple[tuple[float, float | None], ...] = ()  # intervals of an illegal meta-state (end None: now)
 
     @property
     def legal(self) -> bool:
-        """Does every invariant hold in the meta-state?"""
-        return all(inv.legal for inv in self.invariants)
+        """Is every robot's state known, and does every invariant hold in the meta-state?"""
+        return not self.unknown and all(inv.legal for inv in self.invariants)
+
+    @property
+    def verdict(self) -> str:
+        """The meta-state judged: ``ENDED``, ``ILLEGAL``, ``UNKNOWN`` or ``LEGAL``, in that precedence.
+
+        ILLEGAL needs no more than the robots whose state is known (more robots in a state
+        can only break an ``at_most`` invariant, never mend it); LEGAL needs every robot's.
+        """
+        if self.ended is not None:
+            return "ENDED"
+        if self.broken:
+            return "ILLEGAL"
+        return "UNKNOWN" if self.unknown else "LEGAL"
 
     @property
     def broken(self) -> tuple[InvariantStatus, ...]:
