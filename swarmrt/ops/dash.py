@@ -3,6 +3,7 @@
     swarmrt dash --run-dir DIR                       # a run of ``swarmrt up``: its run.json and swarm.key
     swarmrt dash --swarm ID --key-file KEY --spec SPEC [--robots K] [--zenoh-...]
     swarmrt dash --run-dir DIR --once [--wait S]     # one frame to stdout after S seconds, then exit
+    swarmrt dash --replay RUN_DIR [--speed X]        # a finished run, from its recordings (--once: its end)
 
 It joins the swarm's Zenoh network as one more peer (by default it connects to
 every endpoint the run's processes listen on; ``--zenoh-*`` flags or
@@ -15,10 +16,18 @@ as rejected), and redraws about four times a second, fitted to the terminal's
 height.  A robot shows alive only while its liveliness token is there and sealed
 frames from it keep arriving (``--presence-timeout``, :mod:`swarmrt.runtime.presence`);
 tokens on malformed keys are counted (``bad keys``), and an input whose handling
-raises is counted (``errors``) without ending the dashboard.  Keys: ``q`` quits,
-``p`` pauses the picture (the model keeps up underneath), a digit selects a robot,
-whose detail then takes the arena's place (the same digit again deselects it).
-Ctrl-C exits cleanly; errors are one line on stderr, exit code 2.
+raises is counted (``errors``) without ending the dashboard.  Keys (``?`` shows them): ``q``
+quits, ``p`` pauses the picture (the model keeps up underneath), a digit selects a
+robot, whose detail then takes the arena's place and whose lanes and events alone are
+drawn (the same digit again deselects it), ``f`` filters the event log, the arrows (or
+``hjkl``) scroll it and move the timeline, ``G`` follows the newest again.
+
+``--replay RUN_DIR`` plays a finished run of ``swarmrt up`` from its MCAP recordings
+(:mod:`swarmrt.ops.dashboard._replay`) into the same model and the same view, ``--speed``
+seconds of the run per second (``+`` and ``-`` change it, ``p`` pauses the playback); at
+the recordings' end the run shows ENDED.  With ``--once`` it prints the run's last frame.
+No Zenoh is joined and no key is needed.  Ctrl-C exits cleanly; errors are one line on
+stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
 from swarmrt.ops.dashboard import Model, View, decode, render
+from swarmrt.ops.dashboard._replay import Player, Recording, Replay, load_run
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
@@ -69,6 +79,17 @@ Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
 
 
 MAX_WIDTH = 10_000  # columns of a rendered frame
+MAX_SPEED = 1e6  # a replay's speed at most
+
+
+def _speed(value: str) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError("expected a speed > 0 (1: real time)") from None
+    if not 0 < x <= MAX_SPEED:
+        raise argparse.ArgumentTypeError(f"expected a speed > 0 and at most {MAX_SPEED:g} (1: real time)")
+    return x
 
 
 def parser() -> argparse.ArgumentParser:
@@ -80,6 +101,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", metavar="SPEC", help="the design (default: the run's)")
     p.add_argument(
         "--robots", type=argtypes.robots, metavar="K", help="swarm size (default: the run's, else the spec's)"
+    )
+    p.add_argument(
+        "--replay", metavar="RUN_DIR", help="play a finished run of `swarmrt up` from its recordings (no Zenoh)"
+    )
+    p.add_argument(
+        "--speed",
+        type=argtypes.typed("number", _speed),
+        default=1.0,
+        metavar="X",
+        help="with --replay: seconds of the run per second (default 1)",
     )
     p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
     p.add_argument(
@@ -386,6 +417,79 @@ class Dash:
             reader.close()
 
 
+class ReplayDash:
+    """A finished run's recordings, a :class:`Model`, frames out: the same view as :class:`Dash`, on a virtual clock.
+
+    ``recording`` is the run (:func:`load_run`), played ``speed`` seconds of the run per second
+    of ``clock`` (a monotonic clock, injected for tests).
+    """
+
+    def __init__(self, recording: Recording, speed: float, clock: Callable[[], float] = time.monotonic) -> None:
+        spec = load_spec(recording.spec_path)
+        self.k = recording.robots or spec.robots
+        cfg = WorldConfig()
+        self.model = Model(spec, self.k, swarm=recording.swarm, half=cfg.half, goal=cfg.goal, origin=recording.origin)
+        self.replay = Replay(recording, self.model)
+        self.player = Player(recording, speed, clock)
+        self.view = View(speed=speed)
+        self.keys: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.quit = threading.Event()
+
+    def on_key(self, key: str) -> None:
+        """A key press: the view changes, and with it the playback's speed and pause."""
+        self.view = self.view.key(key, self.k)
+        if self.view.speed is not None and self.view.speed != self.player.speed:
+            self.player.set_speed(self.view.speed)
+        self.player.set_paused(self.view.paused)
+        if self.view.quit:
+            self.quit.set()
+
+    def mode(self) -> str:
+        """The header's word on the replay: where it is, of how long, at what speed."""
+        rec = self.replay.recording
+        t0 = rec.origin if rec.origin is not None else rec.start
+        where = "ended" if self.replay.done else f"{self.player.position() - t0:.1f}s"
+        return f"REPLAY {where} of {rec.end - t0:.1f}s ×{self.player.speed:g}"
+
+    def frame(self, height: int | None = None) -> Any:
+        """Feed the model up to the player's position and draw it there."""
+        pos = self.player.position()
+        self.replay.feed(pos)
+        return render(self.model.snapshot(pos), self.view, height=height, mode=self.mode())
+
+    def once(self, width: int | None) -> None:
+        """Play the whole run at once and print its last frame, ``width`` columns wide (None: the terminal's)."""
+        end = self.replay.recording.end
+        self.replay.feed(end)
+        frame = render(self.model.snapshot(end), self.view, mode=self.mode())
+        Console(width=width).print(frame)
+
+    def live(self) -> None:
+        """Play the run in the terminal, redrawn about four times a second, until a quit (the end stays shown)."""
+        reader = KeyReader(self.keys.put)
+        reader.start()
+        console = Console()
+        try:
+            with Live(self.frame(console.size.height), console=console, auto_refresh=False, screen=True) as live:
+                period = 1.0 / REFRESH_HZ
+                next_at = 0.0
+                while not self.quit.is_set():
+                    dirty = False
+                    while True:
+                        try:
+                            self.on_key(self.keys.get_nowait())
+                        except queue.Empty:
+                            break
+                        dirty = True
+                    now = time.monotonic()
+                    if now >= next_at or dirty:
+                        next_at = now + period
+                        live.update(self.frame(console.size.height), refresh=True)
+                    self.quit.wait(0.02)
+        finally:
+            reader.close()
+
+
 @contextlib.contextmanager
 def _sigint_sets(event: threading.Event) -> Iterator[None]:
     def handler(signum: int, frame: FrameType | None) -> None:
@@ -407,6 +511,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(list(argv) if argv is not None else None)
     dash: Dash | None = None
     try:
+        if args.replay is not None:
+            player = ReplayDash(load_run(args.replay), args.speed)
+            with _sigint_sets(player.quit):
+                if args.once:
+                    player.once(args.width)
+                else:
+                    player.live()
+            return 0
         dash = Dash(resolve(args, dict(os.environ)))
         with _sigint_sets(dash.quit):
             dash.connect()

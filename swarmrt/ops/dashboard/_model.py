@@ -338,9 +338,11 @@ class Model:
         """The run ended at ``now`` (a replay's recordings ran out): the picture stops there."""
         if self._ended is None:
             self._seen(now)
-            self._ended = now
-            self._end_noted = True
-            self._note(now, "run", None, "run ended: the recordings end here")
+            stopped = self.ended()  # every robot stopped before: the run ended then
+            self._ended = now if stopped is None else stopped
+            if not self._end_noted:
+                self._end_noted = True
+                self._note(now, "run", None, "run ended: the recordings end here")
 
     def ended(self) -> float | None:
         """When the run ended: told by :meth:`on_run_end`, or the last robot's stop (None: still running)."""

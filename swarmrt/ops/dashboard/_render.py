@@ -76,6 +76,11 @@ def _secs(v: float | None) -> str:
     return "-" if v is None else f"{v:.1f}s"
 
 
+def _span(seconds: float) -> str:
+    """A duration: ``21.6 ms`` below a second, ``3.2s`` from there."""
+    return f"{seconds * 1000:.1f} ms" if seconds < 1 else f"{seconds:.1f}s"
+
+
 def _rel(snap: Snapshot, t: float | None) -> str:
     return "-" if t is None else f"{t - snap.t0:.2f}s"
 
@@ -132,7 +137,7 @@ def _meta_panel(snap: Snapshot) -> Panel:
         spans = [(a, snap.ended if b is None else min(b, snap.ended)) for a, b in snap.illegal]
         seen = (
             f"the meta-state was seen illegal {len(spans)} time{'s' if len(spans) != 1 else ''}, "
-            f"{sum(b - a for a, b in spans):.1f}s in all"
+            f"{_span(sum(b - a for a, b in spans))} in all"
             if spans
             else "the meta-state was never seen illegal"
         )

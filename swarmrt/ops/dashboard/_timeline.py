@@ -10,6 +10,7 @@ red.  Times are seconds from the snapshot's ``t0``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 from rich.console import Console, ConsoleOptions, Group, RenderResult
 from rich.panel import Panel
@@ -37,8 +38,16 @@ def state_at(lane: Sequence[tuple[float, str | None]], t: float) -> tuple[bool, 
     return found
 
 
-def _illegal_at(snap: Snapshot, t: float) -> bool:
-    return any(a <= t and (b is None or t < b) for a, b in snap.illegal)
+def _illegal_in(snap: Snapshot, lo: float, hi: float) -> bool:
+    """Was the meta-state illegal at some time in ``[lo, hi)`` (so an interval shorter than a column shows)?"""
+    return any(a < hi and (snap.now if b is None else b) > lo for a, b in snap.illegal)
+
+
+def timeline_span(snap: Snapshot, view: View) -> float:
+    """The seconds the timeline spans: the view's, or all of an ended run that is shorter."""
+    if snap.ended is not None and view.back_s == 0:
+        return max(1.0, min(view.span_s, snap.ended - snap.t0))
+    return view.span_s
 
 
 def timeline_end(snap: Snapshot, view: View) -> float:
@@ -55,9 +64,10 @@ def timeline_lines(snap: Snapshot, width: int, view: View) -> list[Text]:
     lanes = (*snap.states, UNKNOWN_LANE)
     label_w = max(len(s) for s in lanes) + 1
     cols = max(8, width - label_w)
-    end = timeline_end(snap, view)
-    start = end - view.span_s
-    dt = view.span_s / cols
+    span = timeline_span(snap, view)
+    end = timeline_end(snap, replace(view, span_s=span))
+    start = end - span
+    dt = span / cols
     robots = (
         [view.selected] if view.selected is not None and view.selected < len(snap.lanes) else range(len(snap.lanes))
     )
@@ -65,7 +75,7 @@ def timeline_lines(snap: Snapshot, width: int, view: View) -> list[Text]:
     red = [False] * cols
     for c in range(cols):
         t = start + (c + 0.5) * dt
-        red[c] = t <= snap.now and _illegal_at(snap, t)
+        red[c] = start + c * dt <= snap.now and _illegal_in(snap, start + c * dt, start + (c + 1) * dt)
         for i in robots:
             seen, state = state_at(snap.lanes[i], t)
             if not seen or t > snap.now:
@@ -101,7 +111,7 @@ def timeline_panel(snap: Snapshot, view: View) -> Panel:
     """The state timeline in a panel, titled with whose lanes it draws and whether it follows now."""
     who = "every robot" if view.selected is None else f"robot {view.selected}"
     where = "" if view.back_s == 0 else f" · {view.back_s:g}s back (G: now)"
-    title = f"timeline · {who} · last {view.span_s:g}s{where} · red: illegal meta-state"
+    title = f"timeline · {who} · last {timeline_span(snap, view):.3g}s{where} · red: illegal meta-state"
     if not snap.states:
         return Panel(Text("no states", style="dim"), title=title, title_align="left")
     return Panel(_Timeline(snap, view), title=title, title_align="left")
