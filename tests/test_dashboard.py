@@ -920,10 +920,19 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
         assert all(r[1] in states for r in rows), screen
         assert any(r[1] != "idle" for r in rows), screen
         assert "meta-state" in screen
-        assert "q quit · p pause · 0-9 select" in screen
+        assert "q quit · p pause · 0-9 select · f filter" in screen
         assert "network" in screen
         assert "to 0" in screen
         assert "faults" in screen  # the matrix may still be empty
+        assert "timeline" in screen and "events" in screen
+        assert re.search(r"swarm t=\d+\.\ds", screen), screen  # swarm time from the run's start
+        _tmux(sock, "send-keys", "-t", "dash", "?")
+        deadline = time.monotonic() + 15
+        while "help · ? or Esc closes" not in screen and time.monotonic() < deadline:
+            time.sleep(0.2)
+            screen = _tmux(sock, "capture-pane", "-p", "-t", "dash", check=False).stdout
+        assert "help · ? or Esc closes" in screen, screen
+        assert "filter the event log" in screen
         _tmux(sock, "send-keys", "-t", "dash", "q")
         deadline = time.monotonic() + 30  # 10 s was too short once on a loaded 2-core machine
         while not rc_file.exists() and time.monotonic() < deadline:
