@@ -3,6 +3,7 @@
     swarmrt dash --run-dir DIR                       # a run of ``swarmrt up``: its run.json and swarm.key
     swarmrt dash --swarm ID --key-file KEY --spec SPEC [--robots K] [--zenoh-...]
     swarmrt dash --run-dir DIR --once [--wait S]     # one frame to stdout after S seconds, then exit
+    swarmrt dash --replay RUN_DIR [--speed X]        # a finished run, from its recordings (--once: its end)
 
 It joins the swarm's Zenoh network as one more peer (by default it connects to
 every endpoint the run's processes listen on; ``--zenoh-*`` flags or
@@ -15,10 +16,18 @@ as rejected), and redraws about four times a second, fitted to the terminal's
 height.  A robot shows alive only while its liveliness token is there and sealed
 frames from it keep arriving (``--presence-timeout``, :mod:`swarmrt.runtime.presence`);
 tokens on malformed keys are counted (``bad keys``), and an input whose handling
-raises is counted (``errors``) without ending the dashboard.  Keys: ``q`` quits,
-``p`` pauses the picture (the model keeps up underneath), a digit selects a robot,
-whose detail then takes the arena's place (the same digit again deselects it).
-Ctrl-C exits cleanly; errors are one line on stderr, exit code 2.
+raises is counted (``errors``) without ending the dashboard.  Keys (``?`` shows them): ``q``
+quits, ``p`` pauses the picture (the model keeps up underneath), a digit selects a
+robot, whose detail then takes the arena's place and whose lanes and events alone are
+drawn (the same digit again deselects it), ``f`` filters the event log, the arrows (or
+``hjkl``) scroll it and move the timeline, ``G`` follows the newest again.
+
+``--replay RUN_DIR`` plays a finished run of ``swarmrt up`` from its MCAP recordings
+(:mod:`swarmrt.ops.dashboard._replay`) into the same model and the same view, ``--speed``
+seconds of the run per second (``+`` and ``-`` change it, ``p`` pauses the playback); at
+the recordings' end the run shows ENDED.  With ``--once`` it prints the run's last frame.
+No Zenoh is joined and no key is needed.  Ctrl-C exits cleanly; errors are one line on
+stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -47,7 +56,8 @@ from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
-from swarmrt.ops.dashboard import Model, render
+from swarmrt.ops.dashboard import Model, View, decode, render
+from swarmrt.ops.dashboard._replay import Player, Recording, Replay, load_run
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
@@ -69,6 +79,17 @@ Item = tuple[str, Any, float]  # (what, payload, arrival time in wall seconds)
 
 
 MAX_WIDTH = 10_000  # columns of a rendered frame
+MAX_SPEED = 1e6  # a replay's speed at most
+
+
+def _speed(value: str) -> float:
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError("expected a speed > 0 (1: real time)") from None
+    if not 0 < x <= MAX_SPEED:
+        raise argparse.ArgumentTypeError(f"expected a speed > 0 and at most {MAX_SPEED:g} (1: real time)")
+    return x
 
 
 def parser() -> argparse.ArgumentParser:
@@ -80,6 +101,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", metavar="SPEC", help="the design (default: the run's)")
     p.add_argument(
         "--robots", type=argtypes.robots, metavar="K", help="swarm size (default: the run's, else the spec's)"
+    )
+    p.add_argument(
+        "--replay", metavar="RUN_DIR", help="play a finished run of `swarmrt up` from its recordings (no Zenoh)"
+    )
+    p.add_argument(
+        "--speed",
+        type=argtypes.typed("number", _speed),
+        default=1.0,
+        metavar="X",
+        help="with --replay: seconds of the run per second (default 1)",
     )
     p.add_argument("--once", action="store_true", help="render one frame to stdout after --wait seconds and exit")
     p.add_argument(
@@ -112,6 +143,7 @@ class Target:
     robots: int | None  # the swarm's size (None: the spec's)
     zenoh: ZenohOptions  # how to join the swarm's Zenoh network
     presence_timeout_s: float = PRESENCE_TIMEOUT_S  # silence after which a robot shows down
+    origin_s: float | None = None  # the run's start on the swarm's clock (run.json's start_at_ns), in seconds
 
 
 def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
@@ -181,11 +213,13 @@ def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
     found = _run_endpoints(run, tls_name, f"{Path(args.run_dir) / 'run.json'}") if run else None
     opts = options_from_args(args, env, tls_name) if flags or from_env or found is None else found
-    return Target(swarm, key, spec_path, robots, opts, float(timeout))
+    start = run.get("start_at_ns")
+    origin = start / 1e9 if isinstance(start, int) and not isinstance(start, bool) and start > 0 else None
+    return Target(swarm, key, spec_path, robots, opts, float(timeout), origin)
 
 
 class KeyReader:
-    """Single key presses from stdin on a thread (cbreak mode when stdin is a terminal), into ``sink``."""
+    """Key presses from stdin on a thread (cbreak mode when stdin is a terminal), into ``sink`` (by :func:`decode`)."""
 
     def __init__(self, sink: Callable[[str], None]) -> None:
         self.sink = sink
@@ -222,8 +256,8 @@ class KeyReader:
                 return
             if not data:
                 return  # end of input: keep running without keys
-            for ch in data.decode(errors="ignore"):
-                self.sink(ch)
+            for key in decode(data.decode(errors="ignore")):
+                self.sink(key)
 
     def close(self) -> None:
         """Stop reading and give the terminal its settings back."""
@@ -249,14 +283,13 @@ class Dash:
         self.k = target.robots or spec.robots
         self.target = target
         cfg = WorldConfig()
-        self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal)
+        self.model = Model(spec, self.k, swarm=target.swarm, half=cfg.half, goal=cfg.goal, origin=target.origin_s)
         self.opener = Opener(target.key, target.swarm, self.k, now_ns=time.time_ns)
         self.presence = PresenceTracker(self.k, target.presence_timeout_s, who="dash")
         self.world_opener = WorldOpener(target.key, target.swarm, self.k, now_ns=time.time_ns)
         self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self.transport: ZenohTransport | None = None
-        self.selected: int | None = None
-        self.paused = False
+        self.view = View()
         self.dirty = False  # redraw now (a key was pressed)
         self.quit = threading.Event()
 
@@ -338,21 +371,16 @@ class Dash:
             elif what == "msg":
                 m.on_message(env, now)
 
-    def on_key(self, ch: str) -> None:
-        """A key press: ``q`` quits, ``p`` or space pauses, a digit selects (or deselects) a robot."""
+    def on_key(self, key: str) -> None:
+        """A key press (a character, or a name from :func:`decode`): the view changes (:meth:`View.key`)."""
         self.dirty = True
-        if ch in ("q", "Q"):
+        self.view = self.view.key(key, self.k)
+        if self.view.quit:
             self.quit.set()
-        elif ch in ("p", "P", " "):
-            self.paused = not self.paused
-        elif ch.isdigit():
-            n = int(ch)
-            if n < self.k:
-                self.selected = None if self.selected == n else n
 
     def frame(self) -> Any:
         """The dashboard as it stands now, to print."""
-        return render(self.model.snapshot(time.time()), selected=self.selected, paused=self.paused)
+        return render(self.model.snapshot(time.time()), self.view)
 
     def once(self, wait: float, width: int | None) -> None:
         """Listen for ``wait`` seconds, then print one frame ``width`` columns wide (None: the terminal's)."""
@@ -380,10 +408,83 @@ class Dash:
                     if now >= next_at or self.dirty:
                         next_at = now + period
                         self.dirty = False
-                        if not self.paused:  # paused: the same picture, the model keeps up underneath
+                        if not self.view.paused:  # paused: the same picture, the model keeps up underneath
                             snap = self.model.snapshot(time.time())
-                        frame = render(snap, selected=self.selected, paused=self.paused, height=console.size.height)
+                        frame = render(snap, self.view, height=console.size.height)
                         live.update(frame, refresh=True)
+                    self.quit.wait(0.02)
+        finally:
+            reader.close()
+
+
+class ReplayDash:
+    """A finished run's recordings, a :class:`Model`, frames out: the same view as :class:`Dash`, on a virtual clock.
+
+    ``recording`` is the run (:func:`load_run`), played ``speed`` seconds of the run per second
+    of ``clock`` (a monotonic clock, injected for tests).
+    """
+
+    def __init__(self, recording: Recording, speed: float, clock: Callable[[], float] = time.monotonic) -> None:
+        spec = load_spec(recording.spec_path)
+        self.k = recording.robots or spec.robots
+        cfg = WorldConfig()
+        self.model = Model(spec, self.k, swarm=recording.swarm, half=cfg.half, goal=cfg.goal, origin=recording.origin)
+        self.replay = Replay(recording, self.model)
+        self.player = Player(recording, speed, clock)
+        self.view = View(speed=speed)
+        self.keys: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.quit = threading.Event()
+
+    def on_key(self, key: str) -> None:
+        """A key press: the view changes, and with it the playback's speed and pause."""
+        self.view = self.view.key(key, self.k)
+        if self.view.speed is not None and self.view.speed != self.player.speed:
+            self.player.set_speed(self.view.speed)
+        self.player.set_paused(self.view.paused)
+        if self.view.quit:
+            self.quit.set()
+
+    def mode(self) -> str:
+        """The header's word on the replay: where it is, of how long, at what speed."""
+        rec = self.replay.recording
+        t0 = rec.origin if rec.origin is not None else rec.start
+        where = "ended" if self.replay.done else f"{self.player.position() - t0:.1f}s"
+        return f"REPLAY {where} of {rec.end - t0:.1f}s ×{self.player.speed:g}"
+
+    def frame(self, height: int | None = None) -> Any:
+        """Feed the model up to the player's position and draw it there."""
+        pos = self.player.position()
+        self.replay.feed(pos)
+        return render(self.model.snapshot(pos), self.view, height=height, mode=self.mode())
+
+    def once(self, width: int | None) -> None:
+        """Play the whole run at once and print its last frame, ``width`` columns wide (None: the terminal's)."""
+        end = self.replay.recording.end
+        self.replay.feed(end)
+        frame = render(self.model.snapshot(end), self.view, mode=self.mode())
+        Console(width=width).print(frame)
+
+    def live(self) -> None:
+        """Play the run in the terminal, redrawn about four times a second, until a quit (the end stays shown)."""
+        reader = KeyReader(self.keys.put)
+        reader.start()
+        console = Console()
+        try:
+            with Live(self.frame(console.size.height), console=console, auto_refresh=False, screen=True) as live:
+                period = 1.0 / REFRESH_HZ
+                next_at = 0.0
+                while not self.quit.is_set():
+                    dirty = False
+                    while True:
+                        try:
+                            self.on_key(self.keys.get_nowait())
+                        except queue.Empty:
+                            break
+                        dirty = True
+                    now = time.monotonic()
+                    if now >= next_at or dirty:
+                        next_at = now + period
+                        live.update(self.frame(console.size.height), refresh=True)
                     self.quit.wait(0.02)
         finally:
             reader.close()
@@ -410,6 +511,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(list(argv) if argv is not None else None)
     dash: Dash | None = None
     try:
+        if args.replay is not None:
+            player = ReplayDash(load_run(args.replay), args.speed)
+            with _sigint_sets(player.quit):
+                if args.once:
+                    player.once(args.width)
+                else:
+                    player.live()
+            return 0
         dash = Dash(resolve(args, dict(os.environ)))
         with _sigint_sets(dash.quit):
             dash.connect()
