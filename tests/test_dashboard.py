@@ -289,6 +289,7 @@ def test_the_run_ends_when_every_robot_stopped_and_time_in_state_stops_counting(
     assert "RUN ENDED at 3.2s: the meta-state was never seen illegal" in text
     assert "LEGAL (" not in text
     assert "run ended: every robot stopped" in text
+    assert "(none yet)" not in text  # no verdict will come: the verdicts panel says none, not "none yet"
     assert row_of(text, 0)[2] == "2.0s"
 
 

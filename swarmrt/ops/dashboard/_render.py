@@ -179,7 +179,7 @@ _WARN_VERDICTS = frozenset({"stall", "unconfirmed-path", "round-without-master",
 def _verdicts_panel(snap: Snapshot) -> Panel:
     lines: list[Text] = []
     if not snap.verdicts:
-        lines.append(Text("(none yet)", style="dim"))
+        lines.append(Text("(none)" if snap.ended is not None else "(none yet)", style="dim"))
     for v in snap.verdicts:
         style = "red" if v.verdict in _BAD_VERDICTS else ("yellow" if v.verdict in _WARN_VERDICTS else "")
         lines.append(
