@@ -122,17 +122,47 @@ the checker a partition is seen by every robot at once and cuts every message
 across it until the heal, and a crash or a restart is seen by every robot at
 once (the perfect detector) or, with pools and ``--detector late``, by each robot
 when it likes.
+
+Where the code is
+-----------------
+This module names the protocol's API.  The values (kinds, phases, messages, the
+durable record, the effects) are in :mod:`swarmrt.core._consensus_values`;
+:class:`Core` is here, with its inputs and queries, and inherits the protocol's
+steps from its two layers: the ballots of a round up to its decision
+(:mod:`swarmrt.core._consensus_ballots`), and the round's completion, ``STATUS`` and
+``RESYNC`` (:mod:`swarmrt.core._consensus_rounds`).
 """
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Hashable
 from dataclasses import dataclass, field, replace
-from typing import Any, NamedTuple
 
+from swarmrt.core._consensus_ballots import _RULES
+from swarmrt.core._consensus_rounds import _Rounds
+from swarmrt.core._consensus_values import (
+    DURABLE_FIELDS,
+    MSG_FIELDS,
+    NO_BALLOT,
+    Ballot,
+    Decision,
+    Durable,
+    Effect,
+    Kind,
+    Msg,
+    Persist,
+    Phase,
+    Role,
+    Send,
+    SetTimer,
+    Timer,
+    Variant,
+    _owner,
+    majority,
+    priority,
+    queue,
+)
 from swarmrt.core.renaming import Renaming
-from swarmrt.core.variants import RULES, Rules
 
 __all__ = [
     "CORE_FIELDS",
@@ -157,186 +187,6 @@ __all__ = [
     "queue",
 ]
 
-
-class Kind(enum.IntEnum):
-    """What a message is: the consensus kinds (SYNC .. STATUS) and the swarm's other kinds.
-
-    One enum for the whole swarm, so that a consensus message and the envelope that carries it
-    have the same kind; the values are the wire's (:mod:`swarmrt.wire`), so they never change.
-    The consensus core sends and handles SYNC .. STATUS only.
-    """
-
-    SYNC = 1
-    ACK = 2
-    NACK = 3
-    ACCEPT = 4
-    ACCEPTED = 5
-    DECIDE = 6
-    PATH = 7
-    RESYNC = 8
-    STATUS = 9
-    PLAIN = 20  # a message on a spec channel that no consensus block owns
-    TRANSITION = 30  # a robot FSM transition, for the supervisor
-    CLOCK = 31  # a robot's watermark on its state key: no transition stamped before its HLC is still to come
-    STATS = 35  # a robot's heartbeat: its counters, links and the faults in force
-    VERDICT = 40  # from the supervisor
-    FAULT = 50  # from an operator's fault-injection tool
-
-
-class Phase(enum.IntEnum):
-    """Where one robot is in its current round (the state diagram above)."""
-
-    IDLE = 0  # not in a round yet (no traffic of the current round seen)
-    WAITING = 1  # in the round as a follower: waiting for the master's path
-    PREPARING = 2  # candidate, phase 1
-    PROPOSING = 3  # candidate, phase 2
-    MASTER = 4  # decided master: computing the path
-    RESYNCING = 5  # restarted: asking the swarm where it is
-    HOLDING = 6  # held rounds: the master sent its path and still holds the round, until it releases it
-    FOLLOWING = 7  # held rounds: a follower has the master's path and waits for the release
-
-
-class Role(enum.IntEnum):
-    """What a :class:`Decision` tells the robot's FSM about its part in a round."""
-
-    MASTER = 1  # this robot finds the path of the round
-    FOLLOWER = 2  # this robot follows ``master``'s path (``path`` set)
-    LOST = 3  # this candidate will not be master: wait for the path
-    JOINED = 4  # a round is running: a robot that is free should wait for its path
-    RELEASED = 5  # held rounds: the master released the round (it is complete here)
-
-
-class Timer(enum.IntEnum):
-    """The timers a core sets and cancels (:class:`SetTimer`); their expiry is :meth:`Core.timeout`."""
-
-    RETRY = 1  # a candidate retransmits SYNC / ACCEPT to who has not answered
-    WAIT = 2  # a follower asks for the path it has not received
-    RESYNC = 3  # a restarted robot asks again where the swarm is
-
-
-class Variant(enum.Enum):
-    """The protocol a core runs: the correct one, or a deliberately broken one, to show that the checker catches it.
-
-    Where each broken one deviates is in :mod:`swarmrt.core.variants`.
-    """
-
-    CORRECT = "correct"
-    ACK_TWICE = "ack-twice"  # ack every SYNC as if it were the first of the round: two masters get acks
-    AMNESIA = "amnesia"  # forget promises and accepts on restart
-    IGNORE_ACCEPTED = "ignore-accepted"  # always propose yourself, ignoring accepted values
-    MINORITY = "minority"  # decide on half the swarm instead of a majority
-
-
-Ballot = tuple[int, int]  # (attempt, priority)
-NO_BALLOT: Ballot = (-1, -1)
-
-
-class Msg(NamedTuple):
-    """One consensus message, as it travels between robots; the fields a kind does not use are at their defaults."""
-
-    kind: Kind  # what the message is
-    src: int  # the sender
-    dst: int  # -1: every other robot
-    round: int  # the round it belongs to (every message carries its round)
-    ballot: Ballot = (0, 0)  # SYNC/ACK/NACK/ACCEPT/ACCEPTED/DECIDE: the ballot it is about
-    master: int = -1  # ACK: accepted master; ACCEPT/ACCEPTED/DECIDE/PATH: the master; STATUS: decided master
-    path: Hashable = None  # PATH: the path; STATUS: the last completed round's path
-    extra_ballot: Ballot = (-1, -1)  # ACK: the ballot of the accepted value (or none); NACK: the promise
-    last_round: int = -1  # STATUS: the sender's last completed round
-    last_master: int = -1  # STATUS: that round's master
-    restarted: bool = False  # RESYNC: from a robot that restarted (always answered), not a lookup
-
-    def renamed(self, rn: Renaming) -> Msg:
-        """This message in a state renamed by ``rn`` (:mod:`swarmrt.core.renaming`; fields: :data:`MSG_FIELDS`)."""
-        return self._replace(
-            src=rn.robot(self.src),
-            dst=rn.robot(self.dst),
-            round=rn.round(self.round),
-            master=rn.robot(self.master),
-            path=rn.path(self.path),
-            last_round=rn.record(self.last_round),
-            last_master=rn.robot(self.last_master),
-        )
-
-
-# What each field of Msg holds under renaming (roles: swarmrt.core.renaming.ROLES).  Ballots are kept: their
-# priority is relative to the round, which the renaming shifts together with the ids.
-MSG_FIELDS = {
-    "kind": "kept",
-    "src": "robot",
-    "dst": "robot",
-    "round": "round",
-    "ballot": "kept",
-    "master": "robot",
-    "path": "path",
-    "extra_ballot": "kept",
-    "last_round": "record",
-    "last_master": "robot",
-    "restarted": "kept",
-}
-
-
-@dataclass(frozen=True)
-class Durable:
-    """What a robot keeps across a crash (written before the sends that rely on it)."""
-
-    round: int = 0  # the round the acceptor record below is of
-    promised: Ballot | None = None  # the highest ballot promised in that round
-    accepted: tuple[Ballot, int] | None = None  # (ballot, master) accepted last in that round
-    led: int = -1  # the last round whose path this robot sent as master
-    path: Hashable = None  # that round's path: a restarted master still has it to relay
-
-    def renamed(self, rn: Renaming) -> Durable:
-        """This record in a state renamed by ``rn`` (fields: :data:`DURABLE_FIELDS`)."""
-        acc = self.accepted
-        return Durable(
-            round=rn.record(self.round),
-            promised=self.promised,
-            accepted=None if acc is None else (acc[0], rn.robot(acc[1])),
-            led=rn.record(self.led),
-            path=rn.path(self.path),
-        )
-
-
-# accepted: (ballot, master), the master renamed.
-DURABLE_FIELDS = {"round": "record", "promised": "kept", "accepted": "composite", "led": "record", "path": "path"}
-
-
-@dataclass(frozen=True)
-class Send:
-    """Effect: send ``msg`` (to ``msg.dst``, or to every other robot)."""
-
-    msg: Msg
-
-
-@dataclass(frozen=True)
-class Persist:
-    """Effect: write ``durable`` to stable storage, before any send that follows it."""
-
-    durable: Durable
-
-
-@dataclass(frozen=True)
-class SetTimer:
-    """Effect: (re)start ``timer``, or cancel it."""
-
-    timer: Timer
-    on: bool = True  # False: cancel
-
-
-@dataclass(frozen=True)
-class Decision:
-    """Effect: tell the robot's FSM its ``role`` in ``round``, with the round's ``master`` and ``path`` when known."""
-
-    role: Role
-    round: int
-    master: int = -1  # -1: not known yet
-    path: Hashable = None  # FOLLOWER and RELEASED: the master's path
-
-
-Effect = Send | Persist | SetTimer | Decision
-
-
 # best: (ballot, master); last: (record round, master, path): each part renamed by its role.
 CORE_FIELDS = {
     "me": "robot",
@@ -359,23 +209,8 @@ CORE_FIELDS = {
 }
 
 
-def majority(k: int) -> int:
-    """The smallest number of robots out of ``k`` that any two such sets share one of."""
-    return k // 2 + 1
-
-
-def priority(robot: int, round_: int, k: int) -> int:
-    """The priority of ``robot`` in round ``round_`` of a ring of ``k``: ``k - 1`` at the head of the queue."""
-    return k - 1 - ((robot - round_) % k)
-
-
-def queue(round_: int, k: int) -> tuple[int, ...]:
-    """The priority queue of a round: head first."""
-    return tuple((round_ + i) % k for i in range(k))
-
-
 @dataclass(frozen=True)
-class Core:
+class Core(_Rounds):
     """One robot's consensus state.  Immutable and hashable, so the checker can store it.
 
     A field that means nothing in the current phase is at its default there:
@@ -383,11 +218,14 @@ class Core:
     PREPARING, ``proposal`` outside PROPOSING, ``candidate`` and ``waiting_on`` in
     MASTER.  So two robots in the same situation have equal cores (the checker
     stores one state for them), and a stale value can never be read by mistake.
+
+    The inputs and queries are defined here; the protocol's steps, in the layers it
+    inherits (the module docstring, "Where the code is").
     """
 
     me: int  # this robot's id
     k: int  # robots in the swarm
-    durable: Durable = Durable()  # what this robot keeps across a crash
+    durable: Durable = Durable()  # what this robot keeps across a crash  # noqa: RUF009 (frozen: one shared default)
     round: int = 0  # rounds below this one are complete for this robot
     phase: Phase = Phase.IDLE
     candidate: bool = False  # this robot wants to find the path of ``round``
@@ -602,223 +440,7 @@ class Core:
         """The priority queue of this robot's current round: head first."""
         return queue(self.round, self.k)
 
-    # ------------------------------------------------------------------ rules
-
-    @property
-    def _rules(self) -> Rules:
-        """Where this core's variant deviates from the protocol (:mod:`swarmrt.core.variants`)."""
-        return _RULES[self.variant]
-
-    def _quorum(self) -> int:
-        return self._rules.quorum(self.k, majority(self.k))
-
-    def _prepare(self, attempt: int) -> tuple[Core, tuple[Effect, ...]]:
-        ballot = (attempt, priority(self.me, self.round, self.k))
-        durable = self._durable_round()
-        if durable.promised is not None and durable.promised > ballot:
-            ballot = (durable.promised[0] + 1, ballot[1])
-        accepted = durable.accepted
-        durable = replace(durable, promised=ballot)
-        core = replace(
-            self,
-            durable=durable,
-            phase=Phase.PREPARING,
-            ballot=ballot,
-            votes=frozenset({self.me}),
-            best=accepted,
-            proposal=-1,
-            waiting_on=-1,
-        )
-        effects: list[Effect] = [
-            Persist(durable),
-            Send(Msg(Kind.SYNC, self.me, -1, self.round, ballot)),
-            SetTimer(Timer.RETRY),
-        ]
-        core, more = core._maybe_propose()
-        return core, (*effects, *more)
-
-    def _durable_round(self) -> Durable:
-        if self.durable.round == self.round:
-            return self.durable
-        return Durable(round=self.round, led=self.durable.led, path=self.durable.path)
-
-    def _on_sync(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        durable = self._durable_round()
-        # A ballot equal to our promise is a retransmission: our ACK may have been lost, so answer again.
-        if durable.promised is not None and self._rules.refuses(durable.promised, msg.ballot):
-            return self, (
-                Send(Msg(Kind.NACK, self.me, msg.src, self.round, msg.ballot, extra_ballot=durable.promised)),
-            )
-        durable = replace(durable, promised=msg.ballot)
-        acc = self._rules.reported(durable.accepted)
-        ack = Msg(
-            Kind.ACK,
-            self.me,
-            msg.src,
-            self.round,
-            msg.ballot,
-            master=acc[1] if acc else -1,
-            extra_ballot=acc[0] if acc else NO_BALLOT,
-        )
-        core = replace(self, durable=durable)
-        effects: list[Effect] = [Persist(durable), Send(ack)]
-        core, more = core._yield_to(msg.src, msg.ballot)
-        return core, (*effects, *more)
-
-    def _standing_down(self, **fields: Any) -> Core:
-        """Out of the running in this round (``fields`` say where to): the candidate's fields at their defaults."""
-        return replace(self, ballot=None, votes=frozenset(), best=None, proposal=-1, **fields)
-
-    def _take_over(self, seen: Ballot) -> tuple[Core, tuple[Effect, ...]]:
-        """The robot whose ballot we wait on (``seen``, if known) is down and nothing is decided: take over."""
-        record = self._durable_round().promised  # (a record of an earlier round promises nothing here)
-        promised = record[0] if record else 0
-        attempt = max(promised, self.ballot[0] if self.ballot else 0, seen[0])
-        return replace(self, candidate=True)._prepare(attempt + 1)
-
-    def _yield_to(self, owner: int, ballot: Ballot) -> tuple[Core, tuple[Effect, ...]]:
-        """A higher ballot than ours is out there: wait for its owner (take over if it is seen down already)."""
-        if self.phase in (Phase.PREPARING, Phase.PROPOSING):
-            if self.ballot is not None and ballot > self.ballot:
-                if owner in self.down:
-                    return self._take_over(ballot)
-                core = self._standing_down(phase=Phase.WAITING, waiting_on=owner)
-                return core, (SetTimer(Timer.RETRY, on=False), SetTimer(Timer.WAIT), Decision(Role.LOST, self.round))
-            return self, ()
-        effects: tuple[Effect, ...] = ()
-        if self.phase is Phase.IDLE:
-            core = replace(self, phase=Phase.WAITING, waiting_on=owner)
-            effects = (SetTimer(Timer.WAIT), Decision(Role.JOINED, self.round))
-        elif self.phase is Phase.WAITING and self.master < 0:
-            core = replace(self, waiting_on=owner)
-        else:
-            return self, ()
-        if owner in core.down:  # a late message from a robot that is gone: no peer_down will come
-            core, more = core._take_over(ballot)
-            effects = (*effects, *more)
-        return core, effects
-
-    def _on_ack(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase is not Phase.PREPARING or msg.ballot != self.ballot:
-            return self, ()
-        best = self.best
-        if msg.extra_ballot != NO_BALLOT and (best is None or msg.extra_ballot > best[0]):
-            best = (msg.extra_ballot, msg.master)
-        return replace(self, votes=self.votes | {msg.src}, best=best)._maybe_propose()
-
-    def _maybe_propose(self) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase is not Phase.PREPARING or len(self.votes) < self._quorum():
-            return self, ()
-        assert self.ballot is not None
-        value = self._rules.proposal(self.best, self.me)
-        durable = self._durable_round()
-        if durable.promised is not None and durable.promised > self.ballot:
-            return self, ()
-        durable = replace(durable, promised=self.ballot, accepted=(self.ballot, value))
-        core = replace(
-            self, durable=durable, phase=Phase.PROPOSING, votes=frozenset({self.me}), best=None, proposal=value
-        )
-        effects: list[Effect] = [
-            Persist(durable),
-            Send(Msg(Kind.ACCEPT, self.me, -1, self.round, self.ballot, value)),
-            SetTimer(Timer.RETRY),
-        ]
-        core, more = core._maybe_decide()
-        return core, (*effects, *more)
-
-    def _on_nack(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase not in (Phase.PREPARING, Phase.PROPOSING) or msg.ballot != self.ballot:
-            return self, ()
-        owner = _owner(msg.extra_ballot, self.round, self.k)
-        return self._yield_to(owner, msg.extra_ballot)
-
-    def _on_accept(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        durable = self._durable_round()
-        if durable.promised is not None and self._rules.refuses(durable.promised, msg.ballot):
-            return self, (
-                Send(Msg(Kind.NACK, self.me, msg.src, self.round, msg.ballot, extra_ballot=durable.promised)),
-            )
-        durable = replace(durable, promised=msg.ballot, accepted=(msg.ballot, msg.master))
-        core = replace(self, durable=durable)
-        effects: list[Effect] = [
-            Persist(durable),
-            Send(Msg(Kind.ACCEPTED, self.me, msg.src, self.round, msg.ballot, msg.master)),
-        ]
-        core, more = core._yield_to(msg.src, msg.ballot)
-        return core, (*effects, *more)
-
-    def _on_accepted(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase is not Phase.PROPOSING or msg.ballot != self.ballot:
-            return self, ()
-        return replace(self, votes=self.votes | {msg.src})._maybe_decide()
-
-    def _maybe_decide(self) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase is not Phase.PROPOSING or len(self.votes) < self._quorum():
-            return self, ()
-        return self._decided(self.proposal, announce=True)
-
-    def _decided(self, master: int, *, announce: bool) -> tuple[Core, tuple[Effect, ...]]:
-        """The round's master is known here."""
-        off = SetTimer(Timer.RETRY, on=False)
-        if master == self.me:
-            if self.durable.led >= self.round:  # sent this round's path before a crash
-                return self, ()
-            ours = self._standing_down(phase=Phase.MASTER, master=master, candidate=False, waiting_on=-1)
-            return ours, (
-                off,
-                SetTimer(Timer.WAIT, on=False),
-                Decision(Role.MASTER, self.round, master),
-            )
-        effects: list[Effect] = [off]
-        if announce:
-            effects.append(Send(Msg(Kind.DECIDE, self.me, -1, self.round, self.ballot or (0, 0), master)))
-        was = self.phase
-        core = self._standing_down(phase=Phase.WAITING, master=master, waiting_on=master)
-        effects.append(SetTimer(Timer.WAIT))
-        if was in (Phase.PREPARING, Phase.PROPOSING):
-            effects.append(Decision(Role.LOST, self.round, master))
-        elif was is Phase.IDLE:
-            effects.append(Decision(Role.JOINED, self.round, master))
-        return core, tuple(effects)
-
-    def _on_decide(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.master >= 0 or self.phase in (Phase.MASTER, Phase.HOLDING):
-            return self, ()
-        return self._decided(msg.master, announce=False)
-
-    def _on_path(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if msg.src != msg.master or self.phase in (Phase.MASTER, Phase.HOLDING, Phase.FOLLOWING):
-            return self, ()
-        if self.hold:  # the round goes on until its master releases it
-            core = self._standing_down(phase=Phase.FOLLOWING, master=msg.master, waiting_on=msg.master)
-            return core, (
-                SetTimer(Timer.RETRY, on=False),
-                SetTimer(Timer.WAIT),
-                Decision(Role.FOLLOWER, self.round, msg.master, msg.path),
-            )
-        return self._follow(msg.master, msg.path)
-
-    def _followed(self) -> Durable:
-        """The durable record once this robot completed its round as a follower: the next round's, fresh.
-
-        Without it a restarted follower would resume in the round it had completed and, hearing first
-        from a peer that missed that round, could resynchronise to it: its view of the queue would go
-        back.  (The acceptor record of a completed round is no longer needed: a robot still in that
-        round gets the outcome as a STATUS.)
-        """
-        return Durable(round=self.round + 1, led=self.durable.led, path=self.durable.path)
-
-    def _follow(self, master: int, path: Hashable) -> tuple[Core, tuple[Effect, ...]]:
-        """The round is complete here as a follower's (with held rounds: released by its master)."""
-        durable = self._followed()
-        done = self._complete(master, path, durable)
-        role = Role.RELEASED if self.hold else Role.FOLLOWER
-        return done, (
-            Persist(durable),
-            SetTimer(Timer.RETRY, on=False),
-            SetTimer(Timer.WAIT, on=False),
-            Decision(role, self.round, master, path),
-        )
+    # ------------------------------------------------------------------ what makes new cores, and dispatch
 
     def _complete(self, master: int, path: Hashable, durable: Durable) -> Core:
         return Core(
@@ -830,82 +452,6 @@ class Core:
             last=(self.round, master, path),
             variant=self.variant,
             hold=self.hold,
-        )
-
-    def _status(self, to: int) -> Msg:
-        last = self.last
-        return Msg(
-            Kind.STATUS,
-            self.me,
-            to,
-            self.round,
-            master=self.master,
-            path=last[2] if last else None,
-            last_round=last[0] if last else -1,
-            last_master=last[1] if last else -1,
-        )
-
-    def _on_status(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        if self.phase in (Phase.MASTER, Phase.HOLDING):
-            return self, ()
-        core: Core = self
-        effects: list[Effect] = []
-        resyncing = core.phase is Phase.RESYNCING
-        if msg.last_round >= core.round and msg.last_master >= 0:
-            # the swarm completed our round, or a later one, without us: that outcome is ours
-            if core.phase in (Phase.WAITING, Phase.PREPARING, Phase.PROPOSING, Phase.FOLLOWING):
-                core, more = replace(core, round=msg.last_round)._follow(msg.last_master, msg.path)
-                effects.extend(more)
-            else:
-                core = replace(core, round=msg.last_round)
-                durable = core._followed()
-                core = core._complete(msg.last_master, msg.path, durable)
-                effects.append(Persist(durable))
-        if msg.round > core.round:
-            core = core._moved_on(msg.round)
-        if resyncing:
-            heard = self.heard | {msg.src}
-            core = replace(core, phase=Phase.RESYNCING, heard=heard)
-            if msg.round == core.round and msg.master == core.me and core.durable.led < core.round:
-                return core._resume_master(effects)
-            if len(heard) + 1 >= majority(core.k):
-                # A robot that joined this round while resynchronising (an ACCEPT or SYNC it answered)
-                # waits on that round's path again: its FSM already follows the round.
-                joined = core.waiting_on >= 0
-                core = replace(core, phase=Phase.WAITING if joined else Phase.IDLE, heard=frozenset())
-                effects.append(SetTimer(Timer.RESYNC, on=False))
-                if msg.round == core.round and msg.master >= 0:
-                    core, more = core._decided(msg.master, announce=False)
-                    effects.extend(more)
-                elif core.candidate:
-                    core, more = core._prepare(0)
-                    effects.extend(more)
-                elif joined:
-                    effects.append(SetTimer(Timer.WAIT))
-        elif msg.round == core.round and msg.master >= 0 and core.master < 0:
-            core, more = core._decided(msg.master, announce=False)
-            effects.extend(more)
-        return core, tuple(effects)
-
-    def _resume_master(self, effects: list[Effect]) -> tuple[Core, tuple[Effect, ...]]:
-        """Restarted as the decided master of the swarm's round: find the path again."""
-        core = replace(self, phase=Phase.IDLE, heard=frozenset())
-        core, more = core._decided(self.me, announce=False)
-        return core, (*effects, SetTimer(Timer.RESYNC, on=False), *more)
-
-    def _moved_on(self, round_: int) -> Core:
-        """Jump to a later round: everything of the old one is over for us."""
-        return replace(
-            self,
-            round=round_,
-            phase=Phase.IDLE if self.phase is not Phase.RESYNCING else self.phase,
-            candidate=False,
-            ballot=None,
-            votes=frozenset(),
-            best=None,
-            proposal=-1,
-            master=-1,
-            waiting_on=-1,
         )
 
     def _while_resyncing(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
@@ -922,49 +468,6 @@ class Core:
             effects = tuple(e for e in effects if not (isinstance(e, SetTimer) and e.timer is Timer.WAIT))
         return core, effects
 
-    def _answer_resync(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        """A restarted robot always gets our status; a lookup only when we know more than it does.
-
-        A lookup names the master when its sender knows it: a robot of that round that does not
-        learns it here (it may be the master itself, whose ACCEPT and DECIDE were lost).
-        """
-        core: Core = self
-        effects: tuple[Effect, ...] = ()
-        learn = msg.round == self.round and msg.master >= 0 and self.master < 0 and not msg.restarted
-        if learn and self.phase not in (Phase.RESYNCING, Phase.MASTER, Phase.HOLDING):
-            core, effects = self._decided(msg.master, announce=False)
-        if core.phase is Phase.HOLDING and msg.round == core.round:
-            # a robot of our held round asks: it may have missed the path, which only we may give
-            path = Msg(Kind.PATH, core.me, msg.src, core.round, master=core.me, path=core.durable.path)
-            effects = (*effects, Send(path))
-        if msg.restarted or core.round > msg.round or (core.round == msg.round and core.master >= 0):
-            return core, (*effects, Send(core._status(msg.src)))
-        return core, effects
-
-    def _stale(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        """A message from a round this robot has completed: tell the sender where we are."""
-        if msg.kind in (Kind.SYNC, Kind.ACCEPT):
-            return self, (Send(self._status(msg.src)),)
-        return self, ()
-
-    def _behind(self, msg: Msg) -> tuple[Core, tuple[Effect, ...]]:
-        """Traffic of a later round: our round completed without us.  Catch up, then handle it."""
-        if self.phase in (Phase.MASTER, Phase.HOLDING):
-            return self, ()
-        first: tuple[Effect, ...] = ()
-        if self.phase is Phase.FOLLOWING:  # a later round: ours was released
-            first = (Decision(Role.RELEASED, self.round, self.master),)
-        core, more = self._moved_on(msg.round).receive(msg)
-        return core, (SetTimer(Timer.RETRY, on=False), *first, *more)
-
-
-def _owner(ballot: Ballot, round_: int, k: int) -> int:
-    """The robot whose priority in ``round_`` is ``ballot[1]``."""
-    return (round_ + (k - 1 - ballot[1])) % k
-
-
-# Each variant's rules (swarmrt.core.variants), by its Variant.
-_RULES: dict[Variant, Rules] = {v: RULES[v.value] for v in Variant}
 
 _HANDLERS = {
     Kind.SYNC: Core._on_sync,

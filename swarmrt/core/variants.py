@@ -21,7 +21,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, ClassVar
 
 if TYPE_CHECKING:
-    from swarmrt.core.consensus import Ballot, Durable
+    from swarmrt.core._consensus_values import Ballot, Durable
 
 __all__ = ["RULES", "AckTwice", "Amnesia", "IgnoreAccepted", "Minority", "Rules"]
 
