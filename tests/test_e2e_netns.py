@@ -24,7 +24,8 @@ from harness.netns import NetnsLab, available
 
 from swarmrt.core.faults import Fault
 from swarmrt.ops.inject import Injector
-from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
+from swarmrt.runtime.judge import safety_violated
+from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.monitor import DISAGREEMENTS
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.wire import load_key
@@ -87,7 +88,9 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
         dropped = sum(lab.dropped(i) for i in range(K)) if faults == "kernel" and not netem else None
         for i in range(K):
             lab.clear(i)
-    summary = s.summary()
+    typed = s.run_summary()
+    summary = typed.to_dict()
+    summary["unsafe"] = safety_violated(typed)
     report = Path(summary["report"]).read_text()
     verdicts = json.loads(report)["verdicts"]
     summary["verdict_kinds"] = {v["verdict"] for v in verdicts}
@@ -99,7 +102,7 @@ def _run(lab: NetnsLab, tmp: Path, spec: str, substrate: str, seconds: float, fa
 def test_kernel_faults_and_emulated_faults_give_the_same_verdicts(lab: NetnsLab, tmp_path: Path) -> None:
     runs = {f: _run(lab, tmp_path / f, CORRECTED, "physical", 16, f, seed=21) for f in ("kernel", "app")}
     for f, s in runs.items():
-        assert not safety_violated(s), (f, s["safety_verdicts"])
+        assert not s["unsafe"], (f, s["safety_verdicts"])
         assert s["rounds_completed"] >= 2, (f, s["rounds_completed"])
         assert not (s["verdict_kinds"] & SAFETY), (f, s["verdict_kinds"])
     # the faults really happened: the kernel dropped packets, the robots dropped messages
@@ -122,7 +125,7 @@ def test_the_flawed_design_is_caught_across_hosts_under_both_kinds_of_fault(lab:
         for attempt in range(3):
             s = _run(lab, tmp_path / f"{f}-{attempt}", FLAWED, "physical", 7, f, seed=15)
             runs.append(s)
-            if safety_violated(s):
+            if s["unsafe"]:
                 break
-        assert safety_violated(s), (f, [r["illegal_meta_states"] for r in runs], s)
+        assert s["unsafe"], (f, [r["illegal_meta_states"] for r in runs], s)
         assert "illegal-meta-state" in s["verdict_kinds"], (f, s["verdict_kinds"])

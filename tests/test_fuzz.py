@@ -26,8 +26,8 @@ import yaml
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.judge import SAFETY_VERDICTS
 from swarmrt.runtime.substrate import Profile, load_profile
-from swarmrt.sim.engine import SAFETY_VERDICTS
 from swarmrt.sim.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, schedule, seeds_of, shrink, to_yaml
 from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 

@@ -22,8 +22,10 @@ import zenoh
 
 from swarmrt.core.errors import UsageError
 from swarmrt.runtime.certs import CertSet, generate
-from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated, stop_process
+from swarmrt.runtime.judge import safety_violated
+from swarmrt.runtime.launch import Swarm, UpOptions, stop_process
 from swarmrt.runtime.router import insert_entries, main, router_config, tls_config_entries
+from swarmrt.runtime.summary import RunSummary
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
     ZenohTransport,
@@ -154,7 +156,7 @@ def test_swarm_runs_through_the_router(tmp_path: Path) -> None:
             )
         ).run()
     assert summary["rounds_completed"] >= 1, summary
-    assert not safety_violated(summary), summary
+    assert not safety_violated(RunSummary.from_dict(summary)), summary
     assert summary["crashes"] == 0, summary
 
 

@@ -20,8 +20,9 @@ import pytest
 
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import Spec, load_spec
+from swarmrt.runtime.judge import SAFETY_VERDICTS
 from swarmrt.runtime.substrate import Profile, load_profile
-from swarmrt.sim.engine import SAFETY_VERDICTS, Sim, SimResult
+from swarmrt.sim.engine import Sim, SimResult
 from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 
 pytestmark = pytest.mark.timeout(120)

@@ -32,7 +32,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     """``swarmrt up``: run one swarm over Zenoh, print its summary; 1 if it was unsafe, 128 + a signal that ended it."""
-    from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated, signals_cancel
+    from swarmrt.runtime.judge import safety_violated
+    from swarmrt.runtime.launch import Swarm, UpOptions, signals_cancel
 
     opts = UpOptions(
         spec=args.spec,
@@ -59,9 +60,11 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"swarmrt: warning: {line}", file=sys.stderr, flush=True)
     with signals_cancel(swarm):  # Ctrl-C, SIGTERM, SIGHUP: stop every process, write the summary, then exit
         summary = swarm.run()
-    signum = _signal_number(summary["ended_by"])
-    if summary["interrupted"]:
-        why = f"by {summary['ended_by']}" if signum else f"({summary['ended_by']})"
+    run = swarm.result
+    assert run is not None  # run() has finished the swarm
+    signum = _signal_number(run.ended_by)
+    if run.interrupted:
+        why = f"by {run.ended_by}" if signum else f"({run.ended_by})"
         print(
             f"interrupted {why}: the swarm was stopped early; its summary is in {swarm.run_dir / 'summary.json'}",
             file=sys.stderr,
@@ -69,29 +72,29 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "robot_stats"}, indent=2))
     else:
-        print(f"{summary['design']} on {summary['substrate']}: {summary['robots']} robots, seed {summary['seed']}")
+        print(f"{run.design} on {run.substrate}: {run.robots} robots, seed {run.seed}")
         for key in ("rounds_completed", "illegal_meta_states", "consensus_disagreements", "stalls", "crashes"):
-            print(f"  {key.replace('_', ' '):<24} {summary[key]}")
-        print(f"  {'messages sent/rejected':<24} {summary['messages_sent']} / {summary['messages_rejected']}")
-        for ex in summary.get("exits", []):
+            print(f"  {key.replace('_', ' '):<24} {getattr(run.counts, key)}")
+        print(f"  {'messages sent/rejected':<24} {run.messages_sent} / {run.messages_rejected}")
+        for ex in run.exits:
             said = f": {ex['said']}" if ex.get("said") else ""
             print(f"  {ex['name']} ended at {ex['t_s']:.1f} s, not by the launcher ({ex['how']}){said}")
-        for iv in summary["illegal_intervals"]:
+        for iv in run.counts.illegal_intervals:
             print(
                 f"  illegal: {iv['invariant']} robots {iv['robots']} {iv['meta_state']} for {iv['duration_ms']:.1f} ms"
             )
-        d = summary["verdict_delay_ms"]
+        d = run.counts.verdict_delay_ms
         if d:
             print(f"  verdict delay p50/p99   {d.get('p50', 0):.2f} / {d.get('p99', 0):.2f} ms")
-        w = summary.get("world") or {}
+        w = run.world
         if w:
             print(f"  episodes completed       {w.get('episodes', w.get('error', '?'))}")
-        if summary.get("video"):
-            print(f"  video                    {summary['video']}")
-        if summary.get("tls"):
-            print(f"  links                    mutual TLS, certificates in {summary['tls']['dir']}")
-        print(f"  run directory            {summary['run_dir']}")
-    if safety_violated(summary):
+        if run.video:
+            print(f"  video                    {run.video}")
+        if run.tls:
+            print(f"  links                    mutual TLS, certificates in {run.tls['dir']}")
+        print(f"  run directory            {run.run_dir}")
+    if safety_violated(run):
         return 1
     return 128 + signum if signum else 0
 

@@ -42,6 +42,7 @@ from swarmrt.lab.designs import SPECS_DIR
 from swarmrt.lab.stats import TrialResult
 from swarmrt.runtime.environment import EnvModel, parse_env_overrides
 from swarmrt.runtime.substrate import BUILTIN_PROFILES, IrLink, Profile, WifiLink, load_profile
+from swarmrt.runtime.summary import RunCounts
 from swarmrt.runtime.timings import untimed_warning
 
 __all__ = [
@@ -61,7 +62,7 @@ __all__ = [
     "scale_overrides",
     "scaled_profile",
     "sim_trial",
-    "timing_from_summary",
+    "timing_from_counts",
     "transition_samples",
     "trial_seeds",
     "untimed_warnings",
@@ -198,9 +199,9 @@ def _param_args(params: Mapping[str, float]) -> dict[str, float | None]:
 # --------------------------------------------------------------------------- measurements
 
 
-def timing_from_summary(summary: Mapping[str, Any]) -> dict[str, tuple[int, float, float]]:
-    """The supervisor summary's ``timing`` as ``"from->to" -> (n, mean_ms, std_ms)``."""
-    raw = summary.get("timing") or {}
+def timing_from_counts(counts: RunCounts) -> dict[str, tuple[int, float, float]]:
+    """The supervisor's ``timing`` (:attr:`RunCounts.timing`) as ``"from->to" -> (n, mean_ms, std_ms)``."""
+    raw = counts.timing or {}
     return {str(key): (int(row["n"]), float(row["mean_ms"]), float(row["std_ms"])) for key, row in sorted(raw.items())}
 
 
@@ -259,21 +260,9 @@ def sim_trial(
     t0 = time.perf_counter()
     result = Sim(spec, profile, seed=seed, world=world, env=model).play(None, duration)
     wall = time.perf_counter() - t0
-    s = result.summary
+    counts = RunCounts.from_mapping(result.summary, "the simulator's summary")
     records = [e for e in result.events if e["kind"] == "transition"]
-    return TrialResult(
-        design=design or spec.name,
-        substrate=profile.substrate,
-        seed=seed,
-        illegal=int(s.get("illegal_meta_states", 0)),
-        disagreements=int(s.get("consensus_disagreements", 0)),
-        rounds=int(s.get("rounds_completed", 0)),
-        timing=timing_from_summary(s),
-        samples=transition_samples(records),
-        params={k: float(v) for k, v in sorted((params or {}).items())},
-        engine="sim",
-        wall_s=wall,
-    )
+    return _trial(design or spec.name, profile.substrate, seed, counts, records, params, "sim", wall)
 
 
 def live_trial(
@@ -315,25 +304,42 @@ def live_trial(
             world=world,
         )
         t0 = time.perf_counter()
-        summary = Swarm(opts).run()
+        swarm = Swarm(opts)
+        swarm.run()
         wall = time.perf_counter() - t0
+        summary = swarm.result
+        assert summary is not None  # run() has finished the swarm
         records: list[dict[str, Any]] = []
-        for path in summary.get("recordings", []):
+        for path in summary.recordings:
             if not Path(path).name.startswith("robot-"):
                 continue  # the supervisor's file repeats the robots' records as it received them
             records.extend(rec for topic, rec, _ in read_records(path) if topic == TRANSITION_TOPIC)
     records.sort(key=lambda r: (int(r["robot"]), int(r.get("restarts", 0)), int(r.get("step", 0))))
+    return _trial(design or spec.name, substrate, seed, summary.counts, records, params, "live", wall)
+
+
+def _trial(
+    design: str,
+    substrate: str,
+    seed: int,
+    counts: RunCounts,
+    records: Iterable[Mapping[str, Any]],
+    params: Mapping[str, float] | None,
+    engine: str,
+    wall: float,
+) -> TrialResult:
+    """A trial's row: what the supervisor counted (``counts``) and the raw samples of the robots' ``records``."""
     return TrialResult(
-        design=design or spec.name,
+        design=design,
         substrate=substrate,
         seed=seed,
-        illegal=int(summary.get("illegal_meta_states", 0)),
-        disagreements=int(summary.get("consensus_disagreements", 0)),
-        rounds=int(summary.get("rounds_completed", 0)),
-        timing=timing_from_summary(summary),
+        illegal=int(counts.illegal_meta_states),
+        disagreements=int(counts.consensus_disagreements),
+        rounds=int(counts.rounds_completed),
+        timing=timing_from_counts(counts),
         samples=transition_samples(records),
         params={k: float(v) for k, v in sorted((params or {}).items())},
-        engine="live",
+        engine=engine,
         wall_s=wall,
     )
 

@@ -42,8 +42,15 @@ from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
 from swarmrt.core.yamlsafe import show
 from swarmrt.ops.inject import RESEND_S, Injector
-from swarmrt.runtime.launch import Swarm, UpOptions, safety_violated
-from swarmrt.runtime.monitor import DISAGREEMENTS
+from swarmrt.runtime.judge import (
+    is_safety_verdict,
+    safety_violated,
+    scenario_exit_code,
+    scenario_failures,
+    scenario_verdict,
+)
+from swarmrt.runtime.launch import Swarm, UpOptions
+from swarmrt.runtime.summary import RunSummary
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.sim.scenario import Action, Scenario, Timeline, load_scenario
 from swarmrt.wire import BROADCAST, Envelope, Opener, Rejected, load_key
@@ -51,7 +58,6 @@ from swarmrt.wire import BROADCAST, Envelope, Opener, Rejected, load_key
 __all__ = ["main", "parser", "play"]
 
 CONFIRM_S = 5.0
-SAFETY = ("illegal-meta-state", *DISAGREEMENTS)
 
 
 @dataclass
@@ -204,7 +210,7 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
                 line = f"[{rel():7.2f} s] {env.body['verdict']}: {env.body['text']}"
                 with lock:
                     played.verdicts.append(line)
-                say(("!! " if env.body["verdict"] in SAFETY else "   ") + line)
+                say(("!! " if is_safety_verdict(env.body["verdict"]) else "   ") + line)
 
         transport.subscribe(keys.ALL_STATES, on_state)
         transport.subscribe(keys.VERDICT, on_verdict)
@@ -232,8 +238,8 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
             transport.close()
         swarm.stop()
     swarm.interrupted |= cancelled.is_set()
-    summary = swarm.summary()
-    return _judge(sc, timeline, played, summary, opts, say)
+    summary = swarm.run_summary()
+    return _report(sc, timeline, played, summary, opts, say)
 
 
 def _carry_out(
@@ -283,62 +289,53 @@ def _targets(item: Fault | Heal) -> set[int] | None:
     return set(item.robots or ()) if isinstance(item, Fault) and item.kind == "skew" else None
 
 
-def _judge(
-    sc: Scenario, tl: Timeline, played: Played, summary: dict[str, Any], opts: UpOptions, say: Any
+def _report(
+    sc: Scenario, tl: Timeline, played: Played, summary: RunSummary, opts: UpOptions, say: Any
 ) -> tuple[dict[str, Any], int]:
-    failures: list[str] = []
-    unfired = tl.waiting()
-    for s in unfired:
-        failures.append(f"step {s.id} never fired ({s.describe()})")
-    heal = tl.last_fault_end
-    live: dict[str, Any] = {"last_fault_end_s": round(heal, 3)}
-    if sc.checks.live_within_s is not None:
-        after = [p for p in played.progress_t if p >= heal]
-        first = min(after) if after else None
-        live.update({"within_s": sc.checks.live_within_s, "first_progress_after_s": first})
-        if first is None:
-            failures.append(f"no progress after the last fault ended at {heal:.1f} s (run of {opts.duration:g} s)")
-        elif first - heal > sc.checks.live_within_s:
-            failures.append(
-                f"progress came {first - heal:.1f} s after the last fault, more than {sc.checks.live_within_s:g} s"
-            )
-    rounds = int(summary.get("rounds_completed", 0))
-    if rounds < sc.checks.min_rounds:
-        failures.append(f"{rounds} rounds completed, fewer than {sc.checks.min_rounds}")
+    """Judge the run (:mod:`swarmrt.runtime.judge`), write ``scenario.json``, say the judgement; (report, exit code)."""
+    failures, live = scenario_failures(
+        unfired=[f"{s.id} ({s.describe()})" for s in tl.waiting()],
+        last_fault_end=tl.last_fault_end,
+        progress_t=played.progress_t,
+        live_within_s=sc.checks.live_within_s,
+        rounds=summary.counts.rounds_completed,
+        min_rounds=sc.checks.min_rounds,
+        duration=opts.duration,
+    )
+    c = summary.counts
     unsafe = safety_violated(summary)
-    code = 1 if unsafe else (3 if failures else 0)
+    code = scenario_exit_code(unsafe, failures)
     report = {
         "scenario": sc.name,
         "file": sc.path,
-        "design": summary.get("design"),
+        "design": summary.design,
         "seed": opts.seed,
         "substrate": opts.substrate,
         "exit_code": code,
         "safety_violated": unsafe,
-        "illegal_meta_states": summary.get("illegal_meta_states", 0),
-        "consensus_disagreements": summary.get("consensus_disagreements", 0),
-        "rounds_completed": rounds,
+        "illegal_meta_states": c.illegal_meta_states,
+        "consensus_disagreements": c.consensus_disagreements,
+        "rounds_completed": c.rounds_completed,
         "failures": failures,
         "liveness": live,
         "played": played.actions,
-        "exits": summary.get("exits", []),
+        "exits": summary.exits,
         "verdicts": played.verdicts,
         "rejected_by_operator": played.rejected,
-        "summary": {k: v for k, v in summary.items() if k not in ("robot_stats", "timing")},
+        "summary": {k: v for k, v in summary.to_dict().items() if k not in ("robot_stats", "timing")},
     }
-    run_dir = Path(summary["run_dir"])
+    run_dir = Path(summary.run_dir)
     (run_dir / "scenario.json").write_text(json.dumps(report, indent=2, default=str))
     say("")
     say(
-        f"== {sc.name} on {summary.get('design')} ({opts.substrate}, seed {opts.seed}): "
-        f"{rounds} rounds, {summary.get('illegal_meta_states', 0)} illegal meta-state(s), "
-        f"{summary.get('consensus_disagreements', 0)} consensus disagreement(s), "
-        f"{summary.get('crashes', 0)} crash(es), {summary.get('rejoins', 0)} rejoin(s)"
+        f"== {sc.name} on {summary.design} ({opts.substrate}, seed {opts.seed}): "
+        f"{c.rounds_completed} rounds, {c.illegal_meta_states} illegal meta-state(s), "
+        f"{c.consensus_disagreements} consensus disagreement(s), "
+        f"{c.crashes} crash(es), {c.rejoins} rejoin(s)"
     )
     for f in failures:
         say(f"   check failed: {f}")
-    verdict = "SAFETY VIOLATED" if unsafe else ("checks failed" if failures else "safe, live, every check passed")
-    say(f"== {verdict} (exit {code}); report: {run_dir / 'scenario.json'}")
+    say(f"== {scenario_verdict(unsafe, failures)} (exit {code}); report: {run_dir / 'scenario.json'}")
     return report, code
 
 

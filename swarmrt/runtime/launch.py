@@ -32,78 +32,31 @@ once the swarm runs is reported, not fatal: breaking robots is allowed.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
-import math
 import os
-import re
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
-from swarmrt.core import argtypes
-from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import load_spec
+from swarmrt.runtime._up_options import UpOptions, derived_swarm, tls_settings
 from swarmrt.runtime.environment import EnvModel, parse_env_overrides
 from swarmrt.runtime.substrate import load_profile
+from swarmrt.runtime.summary import RunEnd, RunInfo, RunSummary, read_run_files
 from swarmrt.runtime.timings import untimed_warning
-from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh, parse_endpoints
+from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh
 from swarmrt.wire import generate_key, write_key
 
 __all__ = ["STOP_SIGNALS", "Swarm", "UpOptions", "signals_cancel", "stop_process"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-@dataclass
-class UpOptions:
-    """What one swarm run is (``swarmrt up``'s flags; the defaults are the command's)."""
-
-    spec: str  # the robot FSM (YAML)
-    robots: int | None = None  # number of robots (default: the spec's)
-    substrate: str = "physical"  # simulation, physical, or a profile file
-    duration: float = 20.0  # seconds the swarm runs
-    seed: int = 1  # seeds every random choice of the run
-    swarm: str = ""  # swarm id (empty: derived from design, substrate, seed and pid)
-    run_dir: str = ""  # where logs, recordings and the report go (empty: runs/<stamp>-<swarm>)
-    sub: list[str] = field(default_factory=list)  # substrate overrides KEY=VALUE
-    env: list[str] = field(default_factory=list)  # environment overrides KEY=VALUE
-    variant: str = "correct"  # the consensus variant (a deliberately broken one, to see it caught)
-    zenoh_mode: str = ""  # multi-host: client|peer
-    zenoh_connect: list[str] = field(default_factory=list)  # multi-host: the router's endpoints
-    start_delay: float | None = None  # seconds between launch and the FSMs' start
-    window_ms: float = 5.0  # the supervisor's HLC reorder window
-    hold_ms: float = 2000.0  # the supervisor holds a transition until every live robot's stream is past it
-    await_supervisor_s: float = 30.0  # a robot publishes its boot only once it sees the supervisor (at most this)
-    stall_s: float | None = None  # default: 10 s, or 60 s in the world (episodes take longer)
-    quiet: bool = True  # the supervisor's verdict lines go to its log file, not the terminal
-    world: bool = False  # run the pymunk world server and put the robots in its arena
-    record_video: str = ""  # with world: an MP4 of the arena seen from above
-    # other hosts (e.g. network namespaces): one listen address and one command prefix per process, in mesh
-    # order (supervisor, world if any, robots); empty: every process on loopback, started as is
-    hosts: list[str] = field(default_factory=list)  # one listen address per process
-    wrap: list[list[str]] = field(default_factory=list)  # one command prefix per process
-    # TLS on every link (peer mesh or router): a directory of `swarmrt certs` with ca.crt and a
-    # certificate per process (supervisor, world, robot-0..K-1); empty: plain TCP
-    tls_dir: str = ""  # the directory of `swarmrt certs` (empty: plain TCP)
-
-
-def derived_swarm(design: str, substrate: str, seed: int, pid: int) -> str:
-    """A swarm id from the run's design, substrate, seed and pid, valid for :func:`swarmrt.core.argtypes.swarm_name`.
-
-    Every process of the swarm gets it as ``--swarm``, so it must pass that check
-    whatever the spec's free-text name: unsafe characters become ``-`` and the
-    design part is cut so that the whole id stays within the bound.
-    """
-    suffix = f"-{seed}-{pid}"
-    head = re.sub(r"[^A-Za-z0-9_.-]+", "-", f"{design}-{Path(substrate).stem}").lstrip(".-")
-    return (head[: argtypes.MAX_NAME - len(suffix)] or "swarm") + suffix
 
 
 def stop_process(p: subprocess.Popen[bytes], grace: float = 3.0, sent: signal.Signals | None = None) -> str:
@@ -157,31 +110,9 @@ class Swarm:
         model = parse_env_overrides(EnvModel(speed=profile.speed), opts.env)
         untimed = untimed_warning(spec, profile, model)
         self.warnings: list[str] = [untimed] if untimed else []  # for the caller to show before the run
-        if opts.variant not in {v.value for v in Variant}:
-            known = ", ".join(v.value for v in Variant)
-            raise UsageError(f"--variant {opts.variant!r}: unknown (known: {known})")
-        if opts.record_video and not opts.world:
-            raise UsageError("--record-video needs --world (the video is the world seen from above)")
-        if not 0 <= opts.duration < math.inf:
-            raise UsageError(f"--duration {opts.duration:g}: must be a finite number of seconds >= 0")
-        if opts.stall_s is not None and not 0 < opts.stall_s < math.inf:
-            raise UsageError(f"--stall-s {opts.stall_s:g}: must be a finite number of seconds > 0")
-        if opts.zenoh_mode not in ("", "peer", "client"):
-            raise UsageError(f"--zenoh-mode {opts.zenoh_mode!r}: expected peer or client")
-        for value in opts.zenoh_connect:  # the processes would each refuse it, after starting
-            parse_endpoints(value, "--zenoh-connect", listen=False)
-        if opts.zenoh_mode == "client" and not opts.zenoh_connect:
-            # without a router to connect to, the processes would join the loopback mesh as peers instead
-            raise UsageError("--zenoh-mode client needs --zenoh-connect ENDPOINT, a Zenoh router's (tcp/HOST:7447)")
-        for flag, ms in (("--window-ms", opts.window_ms), ("--hold-ms", opts.hold_ms)):
-            if not 0 <= ms < math.inf:
-                raise UsageError(f"{flag} {ms:g}: must be a finite number of milliseconds >= 0")
-        n = self.k + (2 if opts.world else 1)
-        for what, v in (("hosts", opts.hosts), ("wrap", opts.wrap)):
-            if v and len(v) != n:
-                raise UsageError(f"{what}: {len(v)} entries for {n} processes (supervisor, world, robots)")
+        opts.check(self.k)
         self.profile = profile
-        self.tls: dict[str, Any] = self._tls_settings() if opts.tls_dir else {}
+        self.tls: dict[str, Any] = tls_settings(opts, self.process_names()) if opts.tls_dir else {}
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.swarm = opts.swarm or derived_swarm(spec.name, opts.substrate, opts.seed, os.getpid())
         self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
@@ -203,40 +134,13 @@ class Swarm:
         self.exits: list[dict[str, Any]] = []  # robots that ended while the swarm ran, not by our hand
         self.process_faults: list[dict[str, Any]] = []
         self.control_dir = self.run_dir / "control"
+        self.result: RunSummary | None = None  # the typed summary, once finish() has written it
 
     # ------------------------------------------------------------------ commands
 
     def process_names(self) -> list[str]:
         """Every process's name, in mesh order: the supervisor, the world server (with ``world``), the robots."""
         return ["supervisor", *(["world"] if self.opts.world else []), *(f"robot-{i}" for i in range(self.k))]
-
-    def _tls_settings(self) -> dict[str, Any]:
-        """What run.json records of the TLS set-up (paths, never key material), checked before any process starts.
-
-        Every process needs ``<name>.crt``/``.key`` of the directory (it listens and connects, so
-        it shows its certificate as a TLS server and, mutual TLS, as a client); a missing one is
-        one line naming it and the ``swarmrt certs`` command that makes them all.
-        """
-        tls_dir = Path(self.opts.tls_dir).resolve()
-        plain = [ep for ep in self.opts.zenoh_connect if not ep.startswith(("tls/", "quic/"))]
-        if plain:
-            raise UsageError(f"--tls-dir with --zenoh-connect {plain[0]}: the router's endpoint must be tls/ too")
-        names = self.process_names()
-        make = f"swarmrt certs --out {self.opts.tls_dir} --hosts {','.join(names)}"
-        if not tls_dir.is_dir():
-            raise UsageError(f"--tls-dir {self.opts.tls_dir}: no such directory; make it with: {make}")
-        for file in ["ca.crt", *(f"{n}{ext}" for n in names for ext in (".crt", ".key"))]:
-            if not (tls_dir / file).is_file():
-                raise UsageError(f"--tls-dir {self.opts.tls_dir}: no {file} there; make them with: {make}")
-        return {
-            "dir": str(tls_dir),
-            "protocol": "tls",
-            "root_ca": str(tls_dir / "ca.crt"),
-            "certificates": {n: str(tls_dir / f"{n}.crt") for n in names},
-            "private_keys": {n: str(tls_dir / f"{n}.key") for n in names},  # paths only
-            "mtls": True,
-            "verify_name_on_connect": True,
-        }
 
     def _zenoh_args(self, index: int) -> list[str]:
         o = self.opts
@@ -330,30 +234,23 @@ class Swarm:
         self.control_dir.mkdir(exist_ok=True)
         self._write_run_json()
 
-    def _write_run_json(self, ended: dict[str, Any] | None = None) -> None:
-        tmp = self.run_dir / "run.json.tmp"
-        tmp.write_text(
-            json.dumps(
-                {
-                    **(ended or {}),
-                    "design": self.design,
-                    "spec": self.spec_path,
-                    "substrate": self.opts.substrate,
-                    "robots": self.k,
-                    "seed": self.opts.seed,
-                    "swarm": self.swarm,
-                    "start_at_ns": self.start_at_ns,
-                    "ports": self.ports,
-                    "commands": {n: p.args for n, p in self.procs.items()},
-                    "pids": {n: p.pid for n, p in self.procs.items()},
-                    "launcher_pid": os.getpid(),
-                    "control": str(self.control_dir),
-                    "tls": self.tls or None,
-                },
-                indent=2,
-            )
-        )
-        os.replace(tmp, self.run_dir / "run.json")
+    def _write_run_json(self, end: RunEnd | None = None) -> None:
+        RunInfo(
+            design=self.design,
+            spec=self.spec_path,
+            substrate=self.opts.substrate,
+            robots=self.k,
+            seed=self.opts.seed,
+            swarm=self.swarm,
+            start_at_ns=self.start_at_ns,
+            ports=self.ports,
+            commands={n: cast(list[str], p.args) for n, p in self.procs.items()},  # as _spawn gave them
+            pids={n: p.pid for n, p in self.procs.items()},
+            launcher_pid=os.getpid(),
+            control=str(self.control_dir),
+            tls=self.tls or None,
+            end=end,
+        ).to_json(self.run_dir / "run.json")
 
     def wait_started(self, timeout: float = 30.0) -> None:
         """Until the FSMs' start time has passed (and no process died on the way)."""
@@ -559,25 +456,19 @@ class Swarm:
             self.ended_by = "duration"
         recovered = self.recover_recordings()
         try:
-            summary = self.summary()
+            summary = self.run_summary()
             missing = ""
         except UsageError as e:
-            summary = self.summary(require_report=False)
             missing = str(e)
-            summary["report_error"] = missing
-        summary["ended_by"] = self.ended_by
-        if recovered:
-            summary["recovered_recordings"] = recovered
+            summary = dataclasses.replace(self.run_summary(require_report=False), report_error=missing)
+        summary = dataclasses.replace(summary, ended_by=self.ended_by, recovered_recordings=recovered)
         path = self.run_dir / "summary.json"
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(summary, indent=2))
-        os.replace(tmp, path)
-        ended = {"ended_by": self.ended_by, "interrupted": self.interrupted, "summary": str(path)}
-        ended["stopped_by"] = dict(self.stopped_by)
-        self._write_run_json(ended)
+        summary.to_json(path)
+        self.result = summary
+        self._write_run_json(RunEnd(self.ended_by, self.interrupted, str(path), dict(self.stopped_by)))
         if missing and not self.interrupted:
             raise UsageError(missing)
-        return summary
+        return summary.to_dict()
 
     def recover_recordings(self) -> list[str]:
         """Finish the MCAP file of every process that died (:mod:`swarmrt.runtime.recover`), one line each.
@@ -602,73 +493,44 @@ class Swarm:
 
     # ------------------------------------------------------------------ the report
 
-    def summary(self, *, require_report: bool = True) -> dict[str, Any]:
-        """The run's summary (``summary.json``): the supervisor's report with the robots' and world's numbers.
+    def run_summary(self, *, require_report: bool = True) -> RunSummary:
+        """The run's summary: the supervisor's report with the robots' and world's numbers (:func:`read_run_files`).
 
         Without the supervisor's report, raise :class:`UsageError` if ``require_report``, else count from zeros.
         """
-        report_path = self.run_dir / "report.json"
-        try:
-            report: dict[str, Any] = json.loads(report_path.read_text())
-        except (OSError, ValueError):
-            if require_report:
-                raise UsageError(
-                    f"{report_path}: the supervisor wrote no report; its log says: {self.log_tail('supervisor')}"
-                ) from None
-            report = {}
-        sent = rejected = 0
-        robot_stats = []
-        for path in sorted(self.run_dir.glob("robot-*.json")):
-            try:
-                s = json.loads(path.read_text())
-            except ValueError:
-                continue
-            robot_stats.append(s)
-            sent += int(s.get("stats", {}).get("sent", 0))
-            rejected += sum(int(v) for v in s.get("rejected", {}).values())
-        rejected += sum(int(v) for v in report.get("rejected", {}).values())
-        recordings = sorted(str(p) for p in self.run_dir.glob("*.mcap"))
-        world: dict[str, Any] = {}
-        if self.opts.world:
-            try:
-                world = json.loads((self.run_dir / "world.json").read_text())
-            except (OSError, ValueError):
-                world = {"error": f"no world report; its log says: {self.log_tail('world')}"}
-            else:  # each episode's duration, the first counted from the swarm's start
-                offset = (int(world.get("started_wall_ns", 0)) - self.start_at_ns) / 1e9
-                ends = [offset + float(t) for t in world.get("episode_end_wall_s", [])]
-                world["episode_s"] = [round(b - a, 3) for a, b in zip([0.0, *ends], ends, strict=False)]
-        return {
-            "design": self.design,
-            "substrate": self.opts.substrate,
-            "robots": self.k,
-            "seed": self.opts.seed,
-            "duration_s": self.opts.duration,
-            "rounds_completed": report.get("rounds_completed", 0),
-            "illegal_meta_states": report.get("illegal_meta_states", 0),
-            "consensus_disagreements": report.get("consensus_disagreements", 0),
-            "stalls": report.get("stalls", 0),
-            "crashes": report.get("crashes", 0),
-            "rejoins": report.get("rejoins", 0),
-            "resyncs": report.get("resyncs", 0),
-            "messages_sent": sent,
-            "messages_rejected": rejected,
-            "illegal_intervals": report.get("illegal_intervals", []),
-            "verdict_delay_ms": report.get("verdict_delay_ms", {}),
-            "timing": report.get("timing", {}),
-            "robot_stats": robot_stats,
-            "run_dir": str(self.run_dir),
-            "report": str(report_path),
-            "recordings": recordings,
-            "stopped_by": dict(self.stopped_by),
-            "exits": list(self.exits),
-            "process_faults": list(self.process_faults),
-            "interrupted": self.interrupted,
-            "ended_by": self.ended_by,
-            "tls": self.tls or None,
-            "world": world,
-            "video": str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
-        }
+        files = read_run_files(
+            self.run_dir,
+            world=self.opts.world,
+            start_at_ns=self.start_at_ns,
+            log_tail=self.log_tail,
+            require_report=require_report,
+        )
+        return RunSummary(
+            design=self.design,
+            substrate=self.opts.substrate,
+            robots=self.k,
+            seed=self.opts.seed,
+            duration_s=self.opts.duration,
+            counts=files.counts,
+            messages_sent=files.messages_sent,
+            messages_rejected=files.messages_rejected,
+            robot_stats=files.robot_stats,
+            run_dir=str(self.run_dir),
+            report=files.report,
+            recordings=files.recordings,
+            stopped_by=dict(self.stopped_by),
+            exits=list(self.exits),
+            process_faults=list(self.process_faults),
+            interrupted=self.interrupted,
+            ended_by=self.ended_by,
+            tls=self.tls or None,
+            world=files.world,
+            video=str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
+        )
+
+    def summary(self, *, require_report: bool = True) -> dict[str, Any]:
+        """:meth:`run_summary` in ``summary.json``'s layout (:meth:`RunSummary.to_dict`)."""
+        return self.run_summary(require_report=require_report).to_dict()
 
 
 @contextlib.contextmanager
@@ -689,8 +551,3 @@ def signals_cancel(swarm: Swarm) -> Iterator[None]:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
-
-
-def safety_violated(summary: dict[str, Any]) -> bool:
-    """Did the run ``summary`` describes reach an illegal meta-state or a consensus disagreement?"""
-    return bool(summary["illegal_meta_states"] or summary["consensus_disagreements"])

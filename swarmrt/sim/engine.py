@@ -57,16 +57,16 @@ from swarmrt.core.hlc import Hlc
 from swarmrt.core.spec import Spec
 from swarmrt.core.transport import MemoryTransport, keys
 from swarmrt.runtime.environment import Environment, EnvModel
-from swarmrt.runtime.monitor import DISAGREEMENTS, Verdict
+from swarmrt.runtime.judge import is_safety_verdict
+from swarmrt.runtime.monitor import Verdict
 from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile
 from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.sim.scenario import Action, Scenario, Timeline
 from swarmrt.wire import BROADCAST, OPERATOR, Opener, Sealer
 
-__all__ = ["SAFETY_VERDICTS", "Sim", "SimResult"]
+__all__ = ["Sim", "SimResult"]
 
-SAFETY_VERDICTS = frozenset({"illegal-meta-state", *DISAGREEMENTS})
 TICK_S = 0.01  # how often the supervisor's monitor is told the time, and the timeline asked what is due
 
 
@@ -96,7 +96,7 @@ class SimResult:
     @property
     def safety_violations(self) -> list[dict[str, Any]]:
         """The verdict lines that are safety violations."""
-        return [v for v in self.verdicts if v["verdict"] in SAFETY_VERDICTS]
+        return [v for v in self.verdicts if is_safety_verdict(v["verdict"])]
 
     @property
     def safe(self) -> bool:

@@ -34,8 +34,9 @@ from typing import Any
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import Spec
+from swarmrt.runtime.judge import judge_sim_run
 from swarmrt.runtime.substrate import Profile
-from swarmrt.sim.engine import SAFETY_VERDICTS, Sim, SimResult
+from swarmrt.sim.engine import Sim, SimResult
 from swarmrt.sim.scenario import Checks, Scenario, Step
 
 __all__ = ["FAULTS", "FuzzConfig", "Outcome", "rounds_pending", "run_seed", "schedule", "shrink", "to_yaml"]
@@ -145,20 +146,6 @@ def rounds_pending(r: SimResult, spec: Spec, fair: float, live_s: float) -> list
     return late
 
 
-def _judge(r: SimResult, spec: Spec, cfg: FuzzConfig) -> tuple[bool, str, str]:
-    bad = [v for v in r.verdicts if v["verdict"] in SAFETY_VERDICTS]
-    if bad:
-        return False, str(bad[0]["verdict"]), str(bad[0]["text"])
-    fair = max(r.last_fault_end_s, 0.0)
-    if spec.consensus is not None:
-        late = rounds_pending(r, spec, fair, cfg.live_s)
-        if late:
-            return False, "liveness", f"a round did not complete within {cfg.live_s:g} s once fair: {late[0]}"
-    elif not r.live_after(fair, cfg.live_s):
-        return False, "liveness", f"no progress within {cfg.live_s:g} s after the last fault ended at {fair:.2f} s"
-    return True, "", ""
-
-
 def run_seed(
     spec: Spec,
     profile: Profile,
@@ -169,12 +156,24 @@ def run_seed(
     robots: int | None = None,
     scenario: Scenario | None = None,
 ) -> Outcome:
-    """One seed: its schedule (or ``scenario``) against the design in the simulator, judged."""
+    """One seed: its schedule (or ``scenario``) against the design in the simulator, judged.
+
+    Judged by :func:`swarmrt.runtime.judge.judge_sim_run`: safe at every step, and live once the
+    last fault has ended (:func:`rounds_pending`, or some progress for a design without consensus).
+    """
     k = robots or spec.robots
     sc = scenario if scenario is not None else schedule(seed, k, cfg)
     r = Sim(spec, profile, robots=k, seed=seed, variant=variant).play(sc, cfg.duration)
-    ok, why, detail = _judge(r, spec, cfg)
-    return Outcome(seed, ok, why, r, sc, detail)
+    fair = max(r.last_fault_end_s, 0.0)
+    j = judge_sim_run(
+        r.verdicts,
+        consensus=spec.consensus is not None,
+        fair=fair,
+        live_s=cfg.live_s,
+        late_rounds=lambda: rounds_pending(r, spec, fair, cfg.live_s),
+        progressed=lambda: r.live_after(fair, cfg.live_s),
+    )
+    return Outcome(seed, j.ok, j.why, r, sc, j.detail)
 
 
 def shrink(failing: Outcome, rerun: Callable[[Scenario], Outcome], *, budget: int = 200) -> tuple[Scenario, int]:
