@@ -6,6 +6,7 @@ bounded in time; every process is stopped by pid when the test ends, pass or fai
 
 from __future__ import annotations
 
+import json
 import signal
 import time
 from pathlib import Path
@@ -16,8 +17,10 @@ from mcap.reader import make_reader
 from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
 from swarmrt.core.transport import keys
+from swarmrt.runtime.judge import safety_violated
 from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.recording import read_records
+from swarmrt.runtime.summary import RunSummary
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.wire import BROADCAST, Sealer, generate_key
 
@@ -43,6 +46,9 @@ def test_flawed_design_on_the_physical_substrate_reaches_an_illegal_meta_state(t
     # seed 15: two robots identify the object within one path-finding time of each other, 0.87 s in
     s = launch(tmp_path, FLAWED, substrate="physical", seed=15, duration=6)
     summary = s.run()
+    written = s.run_dir / "summary.json"  # a real run's file reads back as it was written
+    assert RunSummary.from_json(written).to_dict() == json.loads(written.read_text()) == summary
+    assert safety_violated(RunSummary.from_json(written))
     assert summary["illegal_meta_states"] >= 1, summary
     iv = summary["illegal_intervals"][0]
     assert iv["invariant"] == "one-path-finder"

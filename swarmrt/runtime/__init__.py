@@ -10,6 +10,8 @@
 * ``zenoh_transport`` -- the Zenoh adapter of the transport port.
 * ``router``, ``certs`` -- a Zenoh router in one process; a private CA and TLS certificates.
 * ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
+* ``summary``         -- what a run leaves: ``summary.json`` and ``run.json`` as typed records.
+* ``judge``           -- the rules that judge a run: safety, liveness, exit codes.
 
 Depends on :mod:`swarmrt.core` and :mod:`swarmrt.wire`.
 """

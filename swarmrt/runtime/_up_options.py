@@ -97,13 +97,12 @@ def derived_swarm(design: str, substrate: str, seed: int, pid: int) -> str:
 
 
 def tls_settings(opts: UpOptions, names: list[str]) -> dict[str, Any]:
-    """What run.json records of the TLS set-up of ``opts`` for processes ``names``, checked before any start.
+    """What run.json records of the TLS set-up of ``opts`` (paths, never key material), checked before any start.
 
-    Paths only, never key material.
-
-    Every process needs ``<name>.crt``/``.key`` of the directory (it listens and connects, so
-    it shows its certificate as a TLS server and, mutual TLS, as a client); a missing one is
-    one line naming it and the ``swarmrt certs`` command that makes them all.
+    ``names`` are the processes, in mesh order.  Every process needs ``<name>.crt``/``.key`` of
+    the directory (it listens and connects, so it shows its certificate as a TLS server and,
+    mutual TLS, as a client); a missing one is one line naming it and the ``swarmrt certs``
+    command that makes them all.
     """
     tls_dir = Path(opts.tls_dir).resolve()
     plain = [ep for ep in opts.zenoh_connect if not ep.startswith(("tls/", "quic/"))]

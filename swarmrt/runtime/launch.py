@@ -17,7 +17,10 @@ SIGTERM or SIGHUP (under :func:`signals_cancel`, which ``swarmrt up`` uses), or
 an exception -- every process it started is stopped that way, and the summary
 is written to ``summary.json`` in the run directory, with ``ended_by`` (the
 duration, the signal's name, ``cancelled`` or the error) and ``interrupted``;
-``run.json`` gets the same two fields and how each process was stopped.  What
+``run.json`` gets the same two fields and how each process was stopped.  Both files'
+layouts are :class:`~swarmrt.runtime.summary.RunSummary` and
+:class:`~swarmrt.runtime.summary.RunInfo`; the rules that judge a run are
+:mod:`swarmrt.runtime.judge`'s.  What
 cannot be caught -- a SIGKILL of the launcher, a crash of its interpreter --
 leaves its processes running (they are in sessions of their own, so that a
 Ctrl-C at the terminal reaches the launcher alone, which then stops them).
@@ -418,6 +421,8 @@ class Swarm:
     def run(self) -> dict[str, Any]:
         """Start, run for the duration (or until :meth:`cancel` / Ctrl-C), stop, and summarise.
 
+        Returns the summary in ``summary.json``'s layout; :attr:`result` holds it typed.
+
         The processes are stopped and the summary written (:meth:`finish`) on every way out,
         an exception included (which then propagates).
         """
@@ -443,7 +448,7 @@ class Swarm:
         return summary
 
     def finish(self, failure: BaseException | None = None) -> dict[str, Any]:
-        """After :meth:`stop`: write ``summary.json`` and ``run.json``'s end, return the summary.
+        """After :meth:`stop`: write ``summary.json`` and ``run.json``'s end, return the summary (also :attr:`result`).
 
         A run that ended early (cancelled, a signal, ``failure``) is ``interrupted`` and
         summarised from whatever the supervisor reported (nothing, if it wrote no report);
