@@ -25,6 +25,7 @@ from swarmrt.lab.campaign import (
 from swarmrt.lab.campaign_runner import run_all, verdict
 from swarmrt.lab.records import read_csv, read_json, write_csv
 from swarmrt.lab.stats import IncidenceRow, Running, TimingRow, TrialResult
+from swarmrt.runtime.cluster import DaskRunner
 from swarmrt.runtime.substrate import IrLink, WifiLink, load_profile
 
 TRIALS = 8
@@ -124,11 +125,11 @@ def test_samples_match_the_summary_timing(campaign: tuple[Path, str]) -> None:
     assert checked > 50
 
 
-def test_same_seed_same_trials(campaign: tuple[Path, str], tmp_path: Path) -> None:
-    """Forked workers give the rows the serial campaign wrote (wall time aside)."""
+def test_same_seed_same_trials(campaign: tuple[Path, str], tmp_path: Path, local_runner: DaskRunner) -> None:
+    """Dask workers give the rows the serial campaign wrote (wall time aside)."""
     out, _ = campaign
     tasks = plan(["flawed", "corrected"], ["simulation", "physical"], TRIALS, seed=SEED, duration=DURATION)
-    write_csv(tmp_path / "again.csv", run_all(tasks, jobs=2, quiet=True), TrialResult)
+    write_csv(tmp_path / "again.csv", run_all(tasks, local_runner, quiet=True), TrialResult)
     first = [r for r in _without_wall(out / "trials.csv") if not any(r[k] for k in r if k.startswith("params."))]
     for row in first:
         for k in [k for k in row if k.startswith("params.")]:

@@ -17,6 +17,7 @@ import pytest
 
 from swarmrt.core.consensus import Variant
 from swarmrt.core.spec import load_spec
+from swarmrt.runtime.cluster import DaskRunner, open_runner
 from swarmrt.verify.asynccheck import check_async
 from swarmrt.verify.asyncsem import ONE_MASTER, AsyncOptions, AsyncSystem
 from swarmrt.verify.checker import CheckResult
@@ -47,12 +48,16 @@ def test_below_the_root_each_share_is_a_graph_of_its_own() -> None:
     assert parts[0] | parts[1] == set(whole.order)
 
 
-def test_the_shares_add_up_to_the_one_search_in_this_process_and_in_workers() -> None:
+def test_the_shares_add_up_to_the_one_search_in_this_process_and_in_workers(
+    local_runner: DaskRunner, dask_cluster: str
+) -> None:
     spec = load_spec(CORRECTED)
     one = check_async(spec, robots=2, options=POOLED_CRASH)
-    here = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=1)
-    apart = check_shares(spec, robots=2, options=POOLED_CRASH, jobs=2)
-    for r in (here, apart):
+    here = check_shares(spec, robots=2, options=POOLED_CRASH)
+    apart = check_shares(spec, robots=2, options=POOLED_CRASH, runner=local_runner)
+    with open_runner(cluster=dask_cluster) as runner:
+        far = check_shares(spec, robots=2, options=POOLED_CRASH, runner=runner)
+    for r in (here, apart, far):
         assert r.clean
         assert r.extra["complete"]
         assert r.verdicts() == one.verdicts()
@@ -60,20 +65,21 @@ def test_the_shares_add_up_to_the_one_search_in_this_process_and_in_workers() ->
         assert [s["crashes"] for s in r.extra["shares"]] == [[1, 0], [0, 1]]
         assert sum(s["states"] for s in r.extra["shares"]) == r.states + 1  # the root, in both
         assert r.extra["network"] == one.extra["network"]
-    assert here.extra["jobs"] == 1
-    assert apart.extra["jobs"] == 2
+    assert (here.extra["jobs"], here.extra["where"]) == (1, "in this process")
+    assert (apart.extra["jobs"], apart.extra["where"]) == (2, "on 2 local worker processes")
+    assert (far.extra["jobs"], far.extra["where"]) == (2, f"on the cluster at {dask_cluster}")
 
     def counts(r: CheckResult) -> list[dict[str, object]]:
         return [{key: v for key, v in s.items() if key != "seconds"} for s in r.extra["shares"]]
 
-    assert counts(here) == counts(apart)
+    assert counts(here) == counts(apart) == counts(far)
 
 
-def test_a_counterexample_comes_back_from_the_worker_that_found_it() -> None:
+def test_a_counterexample_comes_back_from_the_worker_that_found_it(local_runner: DaskRunner) -> None:
     """A broken variant is caught with the run of the first share whose search found it, starting with its share."""
     spec = load_spec(CORRECTED)
     broken = AsyncOptions(pool=True, crash=1, rounds=1, variant=Variant.ACK_TWICE, max_states=500)
-    apart = check_shares(spec, robots=2, options=broken, jobs=2)
+    apart = check_shares(spec, robots=2, options=broken, runner=local_runner)
     assert not apart.clean
     assert not apart.extra["complete"]  # each share's search stopped at 500 states
     assert apart.violations[ONE_MASTER] is not None
@@ -83,7 +89,9 @@ def test_a_counterexample_comes_back_from_the_worker_that_found_it() -> None:
             first, _ = cx.steps[0]
             assert (first.kind, first.detail) == ("faults", found[0]), name
             assert name in AsyncSystem(spec, 2, broken).violated(cx.final())
-    assert check_shares(spec, robots=2, options=broken, jobs=1).verdicts() == apart.verdicts()
+    here = check_shares(spec, robots=2, options=broken)
+    assert here.verdicts() == apart.verdicts()
+    assert here.violations == apart.violations  # the same counterexamples, step for step
 
 
 def test_shares_are_checked() -> None:
@@ -96,8 +104,6 @@ def test_shares_are_checked() -> None:
         AsyncSystem(spec, 3, AsyncOptions(pool=True, crash=1, share=(1, 0)))
     with pytest.raises(ValueError, match="needs pools, crash > 0"):
         check_shares(spec, robots=2, options=AsyncOptions(pool=True))
-    with pytest.raises(ValueError, match="jobs 0: expected at least 1"):
-        check_shares(spec, robots=2, options=POOLED_CRASH, jobs=0)
     described = AsyncOptions(pool=True, crash=2, share=(0, 2, 0)).describe()
     assert "only robot 1 2x may crash" in described
 
@@ -112,7 +118,7 @@ def test_check_jobs_on_the_command_line() -> None:
     base = ("check", CORRECTED, "--semantics", "async", "-k", "2", "--rounds", "1", "--pool", "--crash", "1")
     split = swarmrt(*base, "--jobs", "2", "--progress", "0.01")
     assert split.returncode == 0, split.stdout + split.stderr
-    assert "one search per way of sharing out the crashes, 2 at a time in separate processes:" in split.stdout
+    assert "one search per way of sharing out the crashes, 2 at a time on 2 local worker processes:" in split.stdout
     assert "    only robot 0 1x may crash: " in split.stdout
     assert "    only robot 1 1x may crash: " in split.stdout
     labels = {line.split(": searching: ")[0] for line in split.stderr.splitlines()}
@@ -192,14 +198,46 @@ def test_ctrl_c_stops_every_worker() -> None:
     assert out == ""
 
 
-def test_a_worker_killed_is_an_error_and_the_others_stop() -> None:
-    """A worker that dies (the kernel kills it for want of memory, say) ends the search with an error that names it."""
+def _searching(proc: subprocess.Popen[str]) -> list[int]:
+    """The search's worker processes (spawned by their nannies: not multiprocessing's resource tracker)."""
+    return [pid for pid in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+
+
+def _told_again(proc: subprocess.Popen[str], lines: list[str], deadline: float) -> None:
+    """Read stderr into ``lines`` until two workers (the ones started in place of the dead) told their progress."""
+    assert proc.stderr is not None
+    told: set[str] = set()
+    while len(told) < 2 and time.monotonic() < deadline:
+        if select.select([proc.stderr], [], [], 1)[0]:
+            line = proc.stderr.readline()
+            lines.append(line)
+            if ": searching: " in line and any(" left (died or was stopped)" in x for x in lines):
+                told.add(line.split(": searching: ")[0])
+
+
+def test_a_worker_killed_has_its_search_run_again_and_killed_twice_is_an_error_that_names_it() -> None:
+    """A worker that dies (the kernel kills it for want of memory, say): its search runs again; twice, it is named."""
     proc, workers = _split_search_started()
-    searching = [pid for pid in workers if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
-    assert len(searching) == 2, workers  # not multiprocessing's resource tracker
-    out, err = _stopped(proc, workers, lambda: os.kill(searching[0], signal.SIGKILL))
+    lines: list[str] = []
+    seen = set(workers)
+
+    def kill_twice() -> None:
+        for pid in _searching(proc):  # both workers: their searches run again, on the workers started anew
+            os.kill(pid, signal.SIGKILL)
+        _told_again(proc, lines, time.monotonic() + 120)
+        assert proc.poll() is None, "".join(lines)  # it goes on
+        again = _searching(proc)
+        seen.update(again)
+        assert len(again) == 2 and not set(again) & set(workers), (again, workers)
+        for pid in again:  # at least one of the two searches they run was run by a worker killed before
+            os.kill(pid, signal.SIGKILL)
+
+    out, err = _stopped(proc, workers, kill_twice)
+    err = "".join(lines) + err
+    assert sum(" left (died or was stopped); its units run again elsewhere" in x for x in err.splitlines()) >= 2, err
     assert proc.returncode == 2, err
     assert "swarmrt: error: the search where only robot " in err, err
-    assert "(exit code -9" in err, err
+    assert ": lost: each of the 2 worker(s) that ran it died (killed, or out of memory)" in err, err
     assert "Traceback" not in err, err
     assert out == "", err
+    assert not any(Path(f"/proc/{pid}").exists() for pid in seen), seen

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from swarmrt.core.spec import load_spec  # noqa: E402
+from swarmrt.runtime.cluster import open_runner  # noqa: E402
 from swarmrt.verify import covering  # noqa: E402 -- runnable as a script from a checkout
 from swarmrt.verify.asynccheck import check_async  # noqa: E402
 from swarmrt.verify.asyncsem import AsyncOptions  # noqa: E402
@@ -94,7 +95,8 @@ def main() -> int:
                 with _collector_left_on():
                     r = check_async(spec, robots=k, options=opts)
             elif name.endswith("(jobs 2)"):
-                r = check_shares(spec, robots=k, options=opts, jobs=2)
+                with open_runner(jobs=2) as runner:  # its seconds are the searches', not the cluster's start
+                    r = check_shares(spec, robots=k, options=opts, runner=runner)
             else:
                 r = check_async(spec, robots=k, options=opts)
             verdict = ", ".join(n for n, bad in r.verdicts().items() if bad) or "clean"

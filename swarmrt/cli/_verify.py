@@ -78,6 +78,7 @@ ASYNC_FLAGS = (
     "max_lag",
     "max_states",
     "jobs",
+    "cluster",
 )
 
 
@@ -117,15 +118,18 @@ def _check_async(spec: Spec, args: argparse.Namespace, progress: Reporter | None
     )
     if spec.consensus is None and options.variant is not Variant.CORRECT:
         raise UsageError(f"--variant {args.variant} needs a spec with a consensus block")
-    if args.jobs is not None:
+    if args.jobs is not None or args.cluster is not None:
+        flag = f"--jobs {args.jobs}" if args.cluster is None else f"--cluster {args.cluster}"
         if not (args.pool and args.crash):
-            raise UsageError(
-                f"--jobs {args.jobs} needs --pool and --crash: it runs one search per way of sharing out the crashes"
-            )
+            raise UsageError(f"{flag} needs --pool and --crash: it runs one search per way of sharing out the crashes")
+        if args.jobs is not None and args.cluster is not None:
+            raise UsageError(f"--jobs {args.jobs} means nothing with --cluster: the cluster's workers run the searches")
+        from swarmrt.runtime.cluster import open_runner
         from swarmrt.verify.shares import check_shares
 
-        # each worker prints its own progress lines, as often as this search's reporter would
-        return check_shares(spec, options=options, jobs=args.jobs, every=progress.every if progress else 0.0)
+        with open_runner(args.jobs or 1, args.cluster) as runner:
+            # each worker prints its own progress lines, as often as this search's reporter would
+            return check_shares(spec, options=options, runner=runner, every=progress.every if progress else 0.0)
     return check_async(spec, options=options, progress=progress)
 
 

@@ -169,7 +169,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=argtypes.positive(MAX_JOBS),
         metavar="N",
         help="with --pool and --crash: one search per way of sharing out the crashes among the robots, "
-        "N at a time in separate processes (see swarmrt.verify.shares; --max-states then bounds each)",
+        "N at a time on a local Dask cluster of N worker processes (see swarmrt.verify.shares; "
+        "--max-states then bounds each)",
+    )
+    net.add_argument(
+        "--cluster",
+        type=argtypes.scheduler_address,
+        metavar="tcp://HOST:PORT",
+        help="as --jobs, but on the workers of a running Dask scheduler (`dask scheduler`, `dask worker ADDRESS`)",
     )
     net.add_argument(
         "--variant",

@@ -12,7 +12,8 @@ the value, before anything starts:
 * :func:`robots`, :func:`robot_id`, :func:`seed` -- a swarm size, an id, a seed;
 * :func:`log_level`, :func:`choice` -- one of a few words, in any case;
 * :func:`swarm_name` -- a swarm id: a Zenoh key chunk and a file name;
-* :func:`output_dir` -- a directory that exists or can be created, and written.
+* :func:`output_dir` -- a directory that exists or can be created, and written;
+* :func:`scheduler_address` -- a Dask scheduler's ``tcp://HOST:PORT``.
 
 :class:`Parser` prints a usage error as one line that leads with the flag and
 the value and ends with a hint (``(see `prog --help`)``), never the whole usage
@@ -47,6 +48,7 @@ __all__ = [
     "quote",
     "robot_id",
     "robots",
+    "scheduler_address",
     "seconds",
     "seed",
     "swarm_name",
@@ -65,6 +67,10 @@ KEEP = 120
 MAX_ERROR = 600  # characters of an error line, after the cuts
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+# a host name (labels of letters, digits and '-'), an IPv4 address, or an IPv6 address in brackets
+_ADDRESS = re.compile(
+    r"tcp://(?P<host>[A-Za-z0-9](?:[A-Za-z0-9.-]{0,251}[A-Za-z0-9])?|\[[0-9A-Fa-f:.]{2,45}\]):(?P<port>[0-9]{1,5})"
+)
 
 
 def quote(value: str) -> str:
@@ -247,11 +253,20 @@ def output_dir(value: str) -> str:
     return value
 
 
+def scheduler_address(value: str) -> str:
+    """A running Dask scheduler's address, ``tcp://HOST:PORT`` (port 1 to 65535); whether it answers is seen later."""
+    match = _ADDRESS.fullmatch(value)
+    if match is None or not 1 <= int(match["port"]) <= 65535:
+        _fail("expected a scheduler address tcp://HOST:PORT (as `dask scheduler` prints it), port 1 to 65535")
+    return value
+
+
 typed("number", robots)
 typed("number", robot_id)
 typed("number", seed)
 typed("name", swarm_name)
 typed("dir", output_dir)
+typed("word", scheduler_address)
 
 
 def one_line(error: object) -> str:

@@ -2,12 +2,14 @@
 
     swarmrt campaign --trials 40                                  # both designs, both substrates, sim engine
     swarmrt campaign --trials 200 --duration 30 --sweep dt,latency --jobs 2
+    swarmrt campaign --trials 2000 --cluster tcp://10.0.0.5:8786    # on a running Dask scheduler's workers
     swarmrt campaign --designs flawed --substrates physical --trials 6 --duration 6 --engine live
 
 Every (design, substrate) cell runs the same seeds ``--seed .. --seed + trials - 1``
 (:mod:`swarmrt.lab.campaign`); ``--engine sim`` runs them in the deterministic simulator
-(``--jobs`` worker processes), ``--engine live`` as real processes over Zenoh on loopback,
-one swarm at a time.  ``--sweep`` adds, with the sim engine, the cells of every value of
+(on ``--jobs`` worker processes of a local Dask cluster, or on the workers of the running
+scheduler ``--cluster`` names), ``--engine live`` as real processes over Zenoh on loopback,
+one swarm at a time, here.  ``--sweep`` adds, with the sim engine, the cells of every value of
 the swept parameters (``dt``: the paper's deltas times 0.1 .. 10; ``latency``: the
 one-way link latency 0.5 .. 128 ms).
 
@@ -23,10 +25,10 @@ Exit 0: the campaign ran (whatever it found); 2: a usage error (it names the bad
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib.metadata
 import logging
-import multiprocessing
 import platform
 import shlex
 import subprocess
@@ -42,6 +44,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextC
 from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
+from swarmrt.core.units import InProcess, Runner
 from swarmrt.lab.campaign import (
     DESIGNS,
     ENGINES,
@@ -66,6 +69,7 @@ from swarmrt.lab.stats import (
     render_timing_table,
     timing_table,
 )
+from swarmrt.runtime.cluster import open_runner
 
 __all__ = ["main", "parser", "run", "verdict"]
 
@@ -116,8 +120,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--jobs",
         type=argtypes.positive(MAX_JOBS),
-        default=1,
-        help="worker processes for the sim engine (default 1)",
+        help="worker processes of a local Dask cluster for the sim engine (default 1: none)",
+    )
+    p.add_argument(
+        "--cluster",
+        type=argtypes.scheduler_address,
+        metavar="tcp://HOST:PORT",
+        help="run the sim engine's trials on the workers of a running Dask scheduler",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
@@ -142,24 +151,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 # --------------------------------------------------------------------------- running
 
 
-def _execute(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[int, TrialResult]]:
-    """(index, result) of every task: live ones here one by one, sim ones in ``jobs`` forked workers."""
+def _execute(tasks: Sequence[Task], runner: Runner) -> Iterator[tuple[int, TrialResult]]:
+    """(index, result) of every task: live ones here one by one, sim ones by ``runner``, as they complete."""
     live = [(i, t) for i, t in enumerate(tasks) if t.engine == "live"]
     sim = [(i, t) for i, t in enumerate(tasks) if t.engine != "live"]
     for i, t in live:
         yield i, run_task(t)
-    if jobs == 1 or len(sim) <= 1:
-        for i, t in sim:
-            yield i, run_task(t)
-        return
-    pool = multiprocessing.get_context("fork").Pool(jobs)
-    try:
-        chunk = max(1, min(16, len(sim) // (jobs * 8)))
-        for (i, _), r in zip(sim, pool.imap(run_task, [t for _, t in sim], chunksize=chunk), strict=True):
-            yield i, r
-    finally:
-        pool.terminate()
-        pool.join()
+    chunk = max(1, min(16, len(sim) // (runner.workers * 8)))  # short trials go to a worker a few at a time
+    for n, r in runner.run(
+        run_task, [t for _, t in sim], name=lambda n: f"trial {_trial_name(sim[n][1])}", chunk=chunk
+    ):
+        yield sim[n][0], r
+
+
+def _trial_name(t: Task) -> str:
+    return f"{_cell_name(t)} seed {t.seed}"
 
 
 def _cell_name(t: Task) -> str:
@@ -167,8 +173,9 @@ def _cell_name(t: Task) -> str:
     return f"{t.design} / {t.substrate}" + (f" ({extra})" if extra else "") + f" [{t.engine}]"
 
 
-def run_all(tasks: Sequence[Task], jobs: int, quiet: bool = False) -> list[TrialResult]:
-    """Every task's result, in task order, with one progress bar per cell."""
+def run_all(tasks: Sequence[Task], runner: Runner | None = None, quiet: bool = False) -> list[TrialResult]:
+    """Every task's result, in task order, with one progress bar per cell; ``runner`` runs the sim trials."""
+    runner = runner or InProcess()
     results: list[TrialResult | None] = [None] * len(tasks)
     console = Console(stderr=True)
     with Progress(
@@ -186,7 +193,7 @@ def run_all(tasks: Sequence[Task], jobs: int, quiet: bool = False) -> list[Trial
             if key not in cells:
                 total = sum(1 for u in tasks if (*u.cell, u.engine) == key)
                 cells[key] = bar.add_task(_cell_name(t), total=total)
-        for i, r in _execute(tasks, jobs):
+        for i, r in _execute(tasks, runner):
             results[i] = r
             t = tasks[i]
             bar.advance(cells[(*t.cell, t.engine)])
@@ -362,8 +369,10 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     sweep = _names(ns.sweep)
     if ns.engine not in ENGINES:
         raise UsageError(f"unknown engine {ns.engine!r}: expected {' or '.join(ENGINES)}")
-    if ns.jobs < 1:
+    if ns.jobs is not None and ns.jobs < 1:
         raise UsageError(f"--jobs {ns.jobs}: expected at least 1")
+    if ns.jobs is not None and ns.cluster is not None:
+        raise UsageError(f"--jobs {ns.jobs} means nothing with --cluster: the cluster's workers run the trials")
     tasks = plan(
         designs,
         substrates,
@@ -387,7 +396,9 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     except OSError as e:
         raise UsageError(f"--out {argtypes.quote(str(out))}: cannot create it ({e.strerror})") from None
     t0 = time.perf_counter()
-    results = run_all(tasks, ns.jobs, ns.quiet)
+    sim = any(t.engine != "live" for t in tasks)  # live trials run here: no cluster for them
+    with open_runner(ns.jobs or 1, ns.cluster) if sim else contextlib.nullcontext(InProcess()) as runner:
+        results = run_all(tasks, runner, ns.quiet)
     wall = time.perf_counter() - t0
     shown = write_outputs(out, results, tasks, papers, paper)
     command = "swarmrt campaign " + shlex.join(argv) if argv else "swarmrt campaign"
@@ -403,7 +414,8 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         "env": ns.env,
         "sweep": {SWEEP_NAMES[s]: list(SWEEP_GRID[SWEEP_NAMES[s]]) for s in sweep},
         "seeds": trial_seeds(ns.seed, ns.trials),
-        "jobs": ns.jobs,
+        "jobs": ns.jobs or 1,
+        "cluster": ns.cluster,
         "trial_count": len(results),
         "wall_s": round(wall, 3),
         "git_commit": commit,

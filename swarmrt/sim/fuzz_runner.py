@@ -2,6 +2,7 @@
 
     swarmrt fuzz --seeds 1000                         # the corrected design, seeds 1..1000
     swarmrt fuzz --seeds 100000 --jobs 2              # the long run (about 35 min on 2 cores)
+    swarmrt fuzz --seeds 100000 --cluster tcp://10.0.0.5:8786    # on a running Dask scheduler's workers
     swarmrt fuzz --seeds 1000 --variant amnesia       # a broken protocol: found, and shrunk
     swarmrt fuzz --seeds 1 --start 417 --variant amnesia         # replay one seed
     swarmrt fuzz --replay fuzz-failures/amnesia-seed-417.yaml    # replay a shrunk schedule
@@ -15,8 +16,9 @@ See :mod:`swarmrt.sim.fuzz` for what a seed runs and how it is judged.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import logging
-import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -29,6 +31,8 @@ from swarmrt.core import argtypes
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import Spec, load_spec
+from swarmrt.core.units import in_order
+from swarmrt.runtime.cluster import open_runner
 from swarmrt.runtime.substrate import Profile, load_profile
 from swarmrt.sim.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, seeds_of, shrink, summary_line, to_yaml
 from swarmrt.sim.scenario import load_scenario
@@ -39,6 +43,7 @@ DEFAULT_SPEC = "robots/specs/paper_corrected.yaml"
 
 
 MAX_JOBS = 256  # worker processes
+CHUNK = 8  # seeds a worker runs at a time: a seed takes tens of milliseconds, a round trip about one
 
 
 def parser() -> argparse.ArgumentParser:
@@ -66,7 +71,15 @@ def parser() -> argparse.ArgumentParser:
         default=12.0,
         help="progress must come this soon after (default 12 s)",
     )
-    p.add_argument("--jobs", type=argtypes.positive(MAX_JOBS), default=1, help="worker processes (default 1)")
+    p.add_argument(
+        "--jobs", type=argtypes.positive(MAX_JOBS), help="worker processes of a local Dask cluster (default 1: none)"
+    )
+    p.add_argument(
+        "--cluster",
+        type=argtypes.scheduler_address,
+        metavar="tcp://HOST:PORT",
+        help="run the seeds on the workers of a running Dask scheduler (`dask scheduler`, `dask worker ADDRESS`)",
+    )
     p.add_argument("--replay", metavar="FILE", help="run one scenario file (e.g. a shrunk schedule) instead")
     p.add_argument("--shrink-budget", type=argtypes.count(), default=150, help="runs allowed to shrink a failure")
     p.add_argument("--stop-after", type=argtypes.count(), default=1, help="stop after this many failures (0: never)")
@@ -75,18 +88,11 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _init(spec_path: str, substrate: str, cfg: FuzzConfig, variant: str, robots: int | None) -> None:
-    logging.getLogger("swarmrt").setLevel(logging.ERROR)
-    spec = load_spec(spec_path)
-    _WORKER.update(spec=spec, profile=load_profile(substrate, spec), cfg=cfg, variant=Variant(variant), robots=robots)
-
-
-def _one(seed: int) -> tuple[int, bool, str, str, int, float]:
-    w = _WORKER
-    o = run_seed(w["spec"], w["profile"], seed, w["cfg"], variant=w["variant"], robots=w["robots"])
+def _one(
+    spec: Spec, profile: Profile, cfg: FuzzConfig, variant: str, robots: int | None, seed: int
+) -> tuple[int, bool, str, str, int, float]:
+    """One unit: a seed's run, as the values the report needs (the design travels with it, loaded here)."""
+    o = run_seed(spec, profile, seed, cfg, variant=Variant(variant), robots=robots)
     return seed, o.ok, o.why, o.detail, int(o.result.summary.get("rounds_completed", 0)), o.result.speedup
 
 
@@ -104,8 +110,10 @@ def main(argv: list[str]) -> int:
 def _setup(ns: argparse.Namespace) -> tuple[Spec, Profile, FuzzConfig]:
     if ns.variant not in {v.value for v in Variant}:
         raise UsageError(f"--variant {ns.variant!r}: unknown (known: {', '.join(v.value for v in Variant)})")
-    if ns.jobs < 1:
+    if ns.jobs is not None and ns.jobs < 1:
         raise UsageError(f"--jobs {ns.jobs}: expected at least 1")
+    if ns.jobs is not None and ns.cluster is not None:
+        raise UsageError(f"--jobs {ns.jobs} means nothing with --cluster: the cluster's workers run the seeds")
     faults = tuple(f.strip() for f in ns.faults.split(",") if f.strip())
     cfg = FuzzConfig(duration=ns.duration, fair_at=ns.fair_at, live_s=ns.live_s, faults=faults)
     spec = load_spec(ns.spec)
@@ -168,27 +176,19 @@ def run(ns: argparse.Namespace) -> int:
         transient=True,
     ) as bar:
         task = bar.add_task(f"{spec.name} ({variant.value}, {ns.substrate})", total=len(seeds))
-        args = (ns.spec, ns.substrate, cfg, variant.value, ns.robots)
-        if ns.jobs == 1:
-            _init(*args)
-            it: Any = map(_one, seeds)
-            pool = None
-        else:
-            pool = multiprocessing.get_context("fork").Pool(ns.jobs, initializer=_init, initargs=args)
-            it = pool.imap(_one, seeds, chunksize=8)
-        try:
-            for seed, ok, why, detail, r, _speed in it:
-                done += 1
-                rounds += r
-                bar.advance(task)
-                if not ok:
-                    failures.append((seed, why, detail))
-                    if ns.stop_after and len(failures) >= ns.stop_after:
-                        break
-        finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
+        one = functools.partial(_one, spec, profile, cfg, variant.value, ns.robots)
+        with open_runner(ns.jobs or 1, ns.cluster) as runner:
+            # in seed order, as in one process: the run stops at the same first failures
+            results = runner.run(one, seeds, name=lambda i: f"seed {seeds[i]}", chunk=CHUNK)
+            with contextlib.closing(results):  # leaving early cancels the seeds not yet run
+                for seed, ok, why, detail, r, _speed in in_order(results):
+                    done += 1
+                    rounds += r
+                    bar.advance(task)
+                    if not ok:
+                        failures.append((seed, why, detail))
+                        if ns.stop_after and len(failures) >= ns.stop_after:
+                            break
     wall = time.perf_counter() - t0
     sim_s = done * cfg.duration
     print(

@@ -90,10 +90,8 @@ def render_result(result: CheckResult) -> str:
     lines.append(f"  {result.states} meta-states, {result.transitions} transitions, {result.seconds:.3f} s")
     if shares := result.extra.get("shares"):
         jobs = result.extra.get("jobs", 1)
-        lines.append(
-            f"  one search per way of sharing out the crashes, {jobs} at a time"
-            f"{' (in this process)' if jobs == 1 else ' in separate processes'}:"
-        )
+        where = result.extra.get("where", "in this process")
+        lines.append(f"  one search per way of sharing out the crashes, {jobs} at a time {where}:")
         for sh in shares:
             bounded = "" if sh["complete"] else ", bounded"
             lines.append(
