@@ -101,6 +101,25 @@ def test_a_unit_whose_worker_dies_runs_again_and_a_second_death_names_it(
     local_runner.client.wait_for_workers(2, timeout=60)
 
 
+def test_a_run_left_early_on_a_running_scheduler_stops_the_unit_its_worker_runs(dask_cluster: str) -> None:
+    """The worker running a unit of a run given up (Ctrl-C, a failure found) is restarted: the unit runs no more."""
+    with open_runner(cluster=dask_cluster) as runner:
+        assert isinstance(runner, DaskRunner)
+        before = runner.client.run(os.getpid)
+        t0 = time.monotonic()
+        results = runner.run(time.sleep, [0.0, 60.0], name=str)
+        assert next(results) == (0, None)
+        deadline = time.monotonic() + 60
+        while not any(runner.client.processing().values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        results.close()
+        runner.client.wait_for_workers(2, timeout=60)
+        after = runner.client.run(os.getpid)
+        assert time.monotonic() - t0 < 50
+        assert len(set(before.values()) - set(after.values())) == 1, (before, after)  # one restarted, one untouched
+        assert not any(runner.client.processing().values())
+
+
 def _closed_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -10,7 +10,6 @@ import contextlib
 import functools
 import itertools
 import logging
-import multiprocessing
 import os
 import re
 import signal
@@ -18,7 +17,6 @@ import subprocess
 import sys
 from collections.abc import Generator, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 import yaml
@@ -26,9 +24,12 @@ import yaml
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import Spec, load_spec
+from swarmrt.core.units import Runner, in_order
+from swarmrt.runtime.cluster import DaskRunner
 from swarmrt.runtime.substrate import Profile, load_profile
 from swarmrt.sim.engine import SAFETY_VERDICTS
 from swarmrt.sim.fuzz import FAULTS, FuzzConfig, Outcome, run_seed, schedule, seeds_of, shrink, to_yaml
+from swarmrt.sim.fuzz_runner import _one
 from swarmrt.sim.scenario import Scenario, load_scenario, parse_scenario
 
 pytestmark = pytest.mark.timeout(300)
@@ -187,45 +188,21 @@ def test_seeds_of() -> None:
 # --------------------------------------------------------------------------- the corrected design and the broken ones
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _init_worker(variant: str) -> None:
-    for name in ("swarmrt", "world", "robots"):
-        logging.getLogger(name).setLevel(logging.ERROR)
-    spec = load_spec(ROOT / CORRECTED)
-    _WORKER.update(spec=spec, profile=load_profile("physical", spec), variant=Variant(variant), cfg=FuzzConfig())
-
-
-def _probe(seed: int) -> tuple[int, bool, str, str, int]:
-    w = _WORKER
-    o = run_seed(w["spec"], w["profile"], seed, w["cfg"], variant=w["variant"])
-    return seed, o.ok, o.why, o.detail, int(o.result.summary["rounds_completed"])
-
-
 def sweep(
-    variant: Variant, seeds: range, *, stop_at_first: bool
+    variant: Variant, seeds: range, runner: Runner, *, stop_at_first: bool
 ) -> Generator[tuple[int, bool, str, str, int], None, None]:
-    """``run_seed`` over ``seeds`` in seed order, on every core (forked workers, as ``swarmrt fuzz --jobs``)."""
-    jobs = min(4, os.cpu_count() or 1)
-    if jobs == 1:
-        _init_worker(variant.value)
-        for seed in seeds:
-            out = _probe(seed)
-            yield out
+    """``run_seed`` over ``seeds`` in seed order, on ``runner``'s workers (the units of ``swarmrt fuzz --jobs``)."""
+    spec = load_spec(ROOT / CORRECTED)
+    one = functools.partial(_one, spec, load_profile("physical", spec), FuzzConfig(), variant.value, None)
+    with contextlib.closing(runner.run(one, seeds, name=str, chunk=8)) as results:
+        for out in in_order(results):  # in order: the first failure is the lowest seed
+            yield out[:5]
             if stop_at_first and not out[1]:
-                return
-        return
-    ctx = multiprocessing.get_context("fork")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=(variant.value,)) as pool:
-        for out in pool.imap(_probe, seeds, chunksize=4):  # in order: the first failure is the lowest seed
-            yield out
-            if stop_at_first and not out[1]:
-                return  # the with block terminates the workers
+                return  # closing the results cancels the seeds not yet run
 
 
-def test_corrected_design_passes_seeds_1_to_150() -> None:
-    results = list(sweep(Variant.CORRECT, range(1, 151), stop_at_first=False))
+def test_corrected_design_passes_seeds_1_to_150(local_runner: DaskRunner) -> None:
+    results = list(sweep(Variant.CORRECT, range(1, 151), local_runner, stop_at_first=False))
     assert [r[0] for r in results] == list(range(1, 151))
     failed = [(seed, why, detail) for seed, ok, why, detail, _ in results if not ok]
     assert failed == []
@@ -233,9 +210,9 @@ def test_corrected_design_passes_seeds_1_to_150() -> None:
 
 
 @functools.cache
-def first_failure(variant: Variant) -> tuple[int, str, str] | None:
-    """The lowest failing seed of ``variant`` in 1..MAX_SEEDS (seed, why, detail), or None."""
-    with contextlib.closing(sweep(variant, range(1, MAX_SEEDS + 1), stop_at_first=True)) as results:
+def first_failure(variant: Variant, runner: Runner) -> tuple[int, str, str] | None:
+    """The lowest failing seed of ``variant`` in 1..MAX_SEEDS (seed, why, detail), or None (``runner`` runs them)."""
+    with contextlib.closing(sweep(variant, range(1, MAX_SEEDS + 1), runner, stop_at_first=True)) as results:
         for seed, ok, why, detail, _ in results:
             if not ok:
                 return seed, why, detail
@@ -243,8 +220,10 @@ def first_failure(variant: Variant) -> tuple[int, str, str] | None:
 
 
 @pytest.mark.parametrize("variant", BROKEN, ids=[v.value for v in BROKEN])
-def test_each_broken_variant_is_found_within_1000_seeds(spec: Spec, physical: Profile, variant: Variant) -> None:
-    found = first_failure(variant)
+def test_each_broken_variant_is_found_within_1000_seeds(
+    spec: Spec, physical: Profile, variant: Variant, local_runner: DaskRunner
+) -> None:
+    found = first_failure(variant, local_runner)
     assert found is not None, f"{variant.value}: not found in seeds 1..{MAX_SEEDS}"
     seed, why, detail = found
     assert why in SAFETY_VERDICTS or why == "liveness", found
@@ -261,9 +240,9 @@ def test_each_broken_variant_is_found_within_1000_seeds(spec: Spec, physical: Pr
 
 
 @pytest.fixture(scope="module")
-def ack_twice(spec: Spec, physical: Profile) -> tuple[Outcome, Scenario, int]:
+def ack_twice(spec: Spec, physical: Profile, local_runner: DaskRunner) -> tuple[Outcome, Scenario, int]:
     """The first failing ack-twice seed (seed 9 with the sequential schedules, 40 once faults overlap), shrunk."""
-    found = first_failure(Variant.ACK_TWICE)
+    found = first_failure(Variant.ACK_TWICE, local_runner)
     assert found is not None, "ack-twice: not found"
     cfg = FuzzConfig()
     o = run_seed(spec, physical, found[0], cfg, variant=Variant.ACK_TWICE)
@@ -393,6 +372,24 @@ def test_cli_minority_fails_prints_replay_writes_shrunk_yaml_and_replays(tmp_pat
     once = fuzz(*cmd, "--quiet", "--out", str(tmp_path / "again"))
     assert once.returncode == 1, once.stdout + once.stderr
     assert f"seed {seed} FAILED: {why}" in once.stdout
+
+
+def test_cli_jobs_and_cluster_find_what_one_process_finds(tmp_path: Path, dask_cluster: str) -> None:
+    """The same seeds run, the same first failure, the same shrunk schedule: in one process, --jobs 2, --cluster."""
+
+    def found(*flags: str) -> tuple[str, list[str], str]:
+        out = tmp_path / "-".join(flags or ("here",)).replace("/", "_").replace(":", "_")
+        p = fuzz("--variant", "minority", "--seeds", "50", "--quiet", "--out", str(out), *flags)
+        assert p.returncode == 1, p.stdout + p.stderr
+        summary = p.stdout.splitlines()[0].split(" rounds, ")[0]  # without the wall time
+        failed = [line for line in p.stdout.splitlines() if "FAILED" in line]
+        (shrunk,) = out.iterdir()
+        return summary, failed, shrunk.read_text()
+
+    here = found()
+    assert "1 failed" in here[0], here
+    assert found("--jobs", "2") == here
+    assert found("--cluster", dask_cluster) == here
 
 
 @pytest.mark.parametrize(

@@ -10,6 +10,7 @@
 * ``transport`` -- the transport port, the key layout, and the in-memory adapter.
 * ``faults``    -- injected network and clock faults as pure values.
 * ``ratelog``   -- logging that a flood cannot drown.
+* ``units``     -- the units port: independent units of work run somewhere, their results as they come.
 
 Nothing here imports another subpackage of swarmrt.
 """

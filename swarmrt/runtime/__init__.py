@@ -10,6 +10,7 @@
 * ``zenoh_transport`` -- the Zenoh adapter of the transport port.
 * ``router``, ``certs`` -- a Zenoh router in one process; a private CA and TLS certificates.
 * ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
+* ``cluster``         -- the Dask adapter of the units port: a local cluster or a running scheduler's workers.
 
 Depends on :mod:`swarmrt.core` and :mod:`swarmrt.wire`.
 """

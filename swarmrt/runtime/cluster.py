@@ -13,9 +13,11 @@ named.  On a running scheduler that count is the scheduler's own setting (Dask's
 default is 3; ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=1 dask scheduler``
 makes it the same).  Every worker that leaves while units run is reported on stderr.
 
-Whatever ends a run (its results, an error, Ctrl-C), the units not done are cancelled
+Whatever ends a run (its results, an error, Ctrl-C), the units not done are cancelled,
 and the local cluster is closed: its worker processes are stopped by their nanny, and
-a worker whose parent is gone stops itself.
+a worker whose parent is gone stops itself.  On a running scheduler the workers still
+running one of its units are restarted by their nannies (a running unit cannot be
+stopped otherwise); the others go on serving.
 """
 
 from __future__ import annotations
@@ -59,7 +61,10 @@ def _batch(fn: Callable[[A], R], units: list[A], level: int) -> list[R]:
 
 
 class DaskRunner:
-    """The units on a Dask client's workers: a local cluster's (``cluster`` given, closed with it) or a scheduler's."""
+    """The units on the workers of a Dask ``client``: a local ``cluster``'s (closed with it), or a running scheduler's.
+
+    ``where`` says where they run, in the words of a report (``on 2 local worker processes``).
+    """
 
     def __init__(self, client: Client, where: str, cluster: LocalCluster | None = None) -> None:
         self.client = client
@@ -107,7 +112,21 @@ class DaskRunner:
                 yield from zip(part, out, strict=True)
         finally:
             if pending:
-                self.client.cancel(list(pending), force=True)
+                self._stop(pending)
+
+    def _stop(self, pending: set[Future[list[R]]]) -> None:
+        """Cancel the units not done; on a running scheduler, restart the workers still running one.
+
+        A unit that runs cannot be stopped in its thread: cancelled, it would run on to its
+        end (hours, for a search) on a scheduler's worker.  Its nanny starts the worker anew.
+        A local cluster's workers are stopped with the cluster instead.
+        """
+        keys = {f.key for f in pending}
+        busy = [] if self._cluster is not None else [w for w, ks in self.client.processing().items() if keys & set(ks)]
+        self.client.cancel(list(pending), force=True)
+        if busy:
+            print(f"swarmrt: restarting {len(busy)} worker(s) to stop the units they run", file=sys.stderr)
+            self.client.restart_workers(busy, timeout=CLOSE_S, raise_for_error=False)
 
     def _report_departures(self) -> None:
         now = set(self._worker_addresses())
