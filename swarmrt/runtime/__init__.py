@@ -12,6 +12,7 @@
 * ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
 * ``summary``         -- what a run leaves: ``summary.json`` and ``run.json`` as typed records.
 * ``judge``           -- the rules that judge a run: safety, liveness, exit codes.
+* ``cluster``         -- the Dask adapter of the units port: a local cluster or a running scheduler's workers.
 
 Depends on :mod:`swarmrt.core` and :mod:`swarmrt.wire`.
 """
