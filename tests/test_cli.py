@@ -257,3 +257,20 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     assert "states" in err, err
     assert "Traceback" not in err, err
     assert out == ""  # no verdict for a search cut short
+
+
+@pytest.mark.parametrize("symmetry", ["on", "off"])
+def test_a_csp_search_that_cannot_fit_says_so_and_stops_at_its_memory_budget(symmetry: str) -> None:
+    """k=1000: the bound is told before the search, which stops at its budget with one line, not a MemoryError."""
+    spec = ROOT / "robots" / "specs" / "paper_flawed.yaml"
+    run = swarmrt("check", spec, "--robots", "1000", "--symmetry", symmetry, "--max-memory", "0.25", timeout=90)
+    assert run.returncode == 2, run.stderr
+    assert run.stdout == ""  # no verdict
+    note, stopped = run.stderr.splitlines()
+    assert note.startswith("note: 1000 robots of 4 states have up to "), note
+    assert ("167,668,501 meta-states" if symmetry == "on" else "10^602 meta-states") in note
+    assert stopped.startswith("swarmrt check: stopped: the search held "), stopped
+    assert stopped.endswith("past its memory budget of 0.2 GB (--max-memory); no verdict"), stopped
+    small = swarmrt("check", spec, "--robots", "3", "--max-memory", "0.25")
+    assert small.returncode == 1  # the flawed design's verdicts, as without a budget
+    assert small.stderr == ""  # a search that fits the budget gets no note

@@ -9,7 +9,7 @@ import pytest
 
 from swarmrt.core.spec import load_spec
 from swarmrt.verify.checker import check
-from swarmrt.verify.progress import EVERY, Reporter, peak_memory
+from swarmrt.verify.progress import EVERY, MemoryGuard, Reporter, SearchTooLarge, csp_bound, peak_memory
 
 CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
 
@@ -68,3 +68,24 @@ def test_a_reporter_told_the_memory_held_prints_it() -> None:
     reporter(10, 4096)
     assert out.getvalue() == "searching: 10 states, 4,096 transitions, 2 s (5 states/s), 3.5 GB\n"
     assert peak_memory() > 2**20  # this process holds more than a MiB
+
+
+def test_the_memory_guard_stops_a_search_past_its_budget_and_passes_the_figures_on() -> None:
+    held = [100]
+    told: list[tuple[int, int]] = []
+    guard = MemoryGuard(1000, lambda: held[0], lambda s, t: told.append((s, t)))
+    guard(10, 4096)
+    held[0] = 1001
+    with pytest.raises(SearchTooLarge) as stopped:
+        guard(20, 8192)
+    assert told == [(10, 4096), (20, 8192)]
+    assert (stopped.value.states, stopped.value.transitions, stopped.value.held) == (20, 8192, 1001)
+    assert "no verdict" in str(stopped.value)
+    with pytest.raises(ValueError):
+        MemoryGuard(0, lambda: 0)
+
+
+def test_the_csp_bound_counts_the_counter_vectors_or_the_tuples() -> None:
+    assert csp_bound(4, 3, symmetry=True) == 20  # C(6, 3): how many robots in each of 4 states
+    assert csp_bound(4, 3, symmetry=False) == 64
+    assert csp_bound(6, 1000, symmetry=False) == 6**1000  # exact, however large

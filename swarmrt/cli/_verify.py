@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import Spec, load_spec
-from swarmrt.verify.progress import Reporter, peak_memory
+from swarmrt.verify.progress import MemoryGuard, Reporter, SearchTooLarge, available_memory, csp_bound, peak_memory
 
 if TYPE_CHECKING:
     from swarmrt.verify.certify import Certificate
@@ -23,6 +23,37 @@ if TYPE_CHECKING:
 __all__ = ["ASYNC_FLAGS", "PROGRESS_S", "cmd_check", "cmd_csp", "cmd_repair"]
 
 PROGRESS_S = 10.0  # seconds between two progress lines of a search on a terminal
+BUDGET_SHARE = 0.8  # of the memory the machine can give, a csp search's default budget
+# bytes a csp meta-state takes with its transitions, measured (flawed paper design, k=120 with
+# symmetry: 302,621 states in 165 MB; k=10 without: 1,048,576 states in 950 MB): for the estimate only
+BYTES_PER_STATE = {True: 600, False: 1000}
+
+
+def _budget(args: argparse.Namespace) -> int | None:
+    """The csp search's memory budget in bytes: --max-memory, else a share of what the machine can give."""
+    if args.max_memory is not None:
+        return int(args.max_memory * 2**30)
+    free = available_memory()
+    return int(free * BUDGET_SHARE) if free else None
+
+
+def _big(n: int) -> str:
+    """A count as digits, or as a power of ten once it has more than 15 digits (4**1000 is a float's overflow)."""
+    return f"{n:,}" if n < 10**15 else f"10^{len(str(n)) - 1}"
+
+
+def _size_note(spec: Spec, symmetry: bool, budget: int | None) -> str | None:
+    """A line on the search's size, when its bound does not fit the budget (None when it does)."""
+    bound = csp_bound(len(spec.states), spec.robots, symmetry=symmetry)
+    need = bound * BYTES_PER_STATE[symmetry]
+    if budget is None or need <= budget:
+        return None
+    how = "the counter abstraction's bound" if symmetry else "a state per robot, without symmetry"
+    return (
+        f"note: {spec.robots} robots of {len(spec.states)} states have up to {_big(bound)} meta-states ({how}), "
+        f"about {_big(need // 2**30)} GB, more than the memory budget of {budget / 2**30:.1f} GB: the search "
+        "stops if it passes the budget (--max-memory GB sets it)"
+    )
 
 
 def _load(args: argparse.Namespace) -> Spec:
@@ -49,7 +80,15 @@ def cmd_check(args: argparse.Namespace) -> int:
             faults = [f"--{n.replace('_', '-')}" for n in ASYNC_FLAGS if getattr(args, n) not in (None, False, 0)]
             if faults:
                 raise UsageError(f"{', '.join(faults)} {'needs' if len(faults) == 1 else 'need'} --semantics async")
-            result = check(spec, symmetry=args.symmetry == "on", progress=reporter)
+            symmetry = args.symmetry == "on"
+            budget = _budget(args)
+            if (note := _size_note(spec, symmetry, budget)) is not None:
+                print(note, file=sys.stderr, flush=True)
+            hook = MemoryGuard(budget, peak_memory, reporter) if budget else reporter
+            result = check(spec, symmetry=symmetry, progress=hook)
+    except SearchTooLarge as exc:
+        print(f"swarmrt check: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         where = f" after {reporter.line()}" if reporter is not None and reporter.transitions else ""
         print(f"interrupted: the search stopped{where}; no verdict", file=sys.stderr)

@@ -114,6 +114,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="on",
         help="csp: counter abstraction; async: rotation of the ring (default on)",
     )
+    p.add_argument(
+        "--max-memory",
+        type=argtypes.gigabytes(),
+        metavar="GB",
+        help="csp: stop the search, with no verdict, once it holds more than GB "
+        "(default: 80%% of the memory the machine can give)",
+    )
     p.add_argument("--cutoff", action="store_true", help="csp: also settle the verdicts for every k where possible")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(

@@ -158,6 +158,16 @@ def seconds(*, strict: bool = False, maximum: float = MAX_SECONDS) -> Callable[[
     return typed("number", parse)
 
 
+def gigabytes(*, maximum: float = 1e6) -> Callable[[str], float]:
+    """Finite gigabytes, > 0, at most ``maximum``."""
+
+    def parse(value: str) -> float:
+        return _number(value, "GB", strict=True, maximum=maximum)
+
+    parse.__name__ = "gigabytes"
+    return typed("number", parse)
+
+
 def milliseconds(*, strict: bool = False, maximum: float = MAX_SECONDS * 1000.0) -> Callable[[str], float]:
     """Finite milliseconds, >= 0 (``strict``: > 0), at most ``maximum``."""
 

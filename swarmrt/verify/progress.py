@@ -9,11 +9,23 @@ it got.
 
 from __future__ import annotations
 
+import math
 import resource
 from collections.abc import Callable
 from typing import TextIO
 
-__all__ = ["EVERY", "Progress", "Reporter", "peak_memory"]
+from swarmrt.core.errors import SwarmError
+
+__all__ = [
+    "EVERY",
+    "MemoryGuard",
+    "Progress",
+    "Reporter",
+    "SearchTooLarge",
+    "available_memory",
+    "csp_bound",
+    "peak_memory",
+]
 
 EVERY = 1 << 12  # transitions between two calls of a search's progress hook (a power of two)
 
@@ -68,6 +80,74 @@ class Reporter:
         return text
 
 
+def available_memory() -> int | None:
+    """The bytes of memory this machine can still give (Linux: ``MemAvailable``), or None where it cannot say."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
 def peak_memory() -> int:
     """The most memory (resident) this process has held so far, in bytes (Linux counts it in KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def csp_bound(states: int, robots: int, *, symmetry: bool) -> int:
+    """The most meta-states ``robots`` copies of an FSM of ``states`` states can have under csp semantics.
+
+    With symmetry (the counter abstraction) a meta-state is how many robots are in each state:
+    ``C(robots + states - 1, states - 1)``; without it, a state per robot: ``states ** robots``.
+    An upper bound: a design reaches only some of them.
+    """
+    if symmetry:
+        return math.comb(robots + states - 1, states - 1)
+    bound: int = states**robots
+    return bound
+
+
+class SearchTooLarge(SwarmError):
+    """A search stopped because it held more memory than its budget: it has no verdict.
+
+    Args:
+        states: the meta-states it had stored.
+        transitions: the transitions it had taken.
+        held: the bytes the process held.
+        budget: the bytes it might hold.
+    """
+
+    def __init__(self, states: int, transitions: int, held: int, budget: int) -> None:
+        self.states, self.transitions, self.held, self.budget = states, transitions, held, budget
+        super().__init__(
+            f"stopped: the search held {states:,} meta-states and {transitions:,} transitions in "
+            f"{held / 2**30:.1f} GB, past its memory budget of {budget / 2**30:.1f} GB (--max-memory); no verdict"
+        )
+
+
+class MemoryGuard:
+    """A search's progress hook that stops it, with :class:`SearchTooLarge`, once it holds over ``budget`` bytes.
+
+    Args:
+        budget: the bytes the search may hold (> 0).
+        memory: the bytes this process holds (injected, so that a test drives it).
+        then: a progress hook to call first (a :class:`Reporter`), or None.
+
+    A search calls its hook every :data:`EVERY` transitions, so it stops within that many of the budget.
+    """
+
+    def __init__(self, budget: int, memory: Callable[[], int], then: Progress | None = None) -> None:
+        if budget <= 0:
+            raise ValueError(f"a memory budget of {budget} bytes: expected a positive number")
+        self.budget, self.memory, self.then = budget, memory, then
+
+    def __call__(self, states: int, transitions: int) -> None:
+        """The hook: pass the figures on, then stop the search if it holds more than the budget."""
+        if self.then is not None:
+            self.then(states, transitions)
+        held = self.memory()
+        if held > self.budget:
+            raise SearchTooLarge(states, transitions, held, self.budget)
