@@ -73,6 +73,36 @@ def test_violation_at_k100_names_two_robots_and_folds_the_rest() -> None:
     assert "robots 2..99 stay in idle throughout" in text
 
 
+def test_a_counterexample_where_many_robots_move_is_a_list_and_the_table_on_request() -> None:
+    """k=40: the deadlock needs every robot; 40 columns would be wider than any screen."""
+    r = check(FLAWED, robots=40, symmetry=True)
+    dead = r.deadlock
+    assert isinstance(dead, Counterexample)
+    listed = render_counterexample(dead).splitlines()
+    table = render_counterexample(dead, wide=True).splitlines()
+    assert listed[0] == "   0  40 in idle"
+    assert listed[1] == "   1  robot 0: locate → detection"
+    assert len(listed) == len(dead.steps) + 4  # start, steps, the reached meta-state, the key, the note
+    assert listed[-3].startswith("   =  the meta-state reached: 40 in ")
+    assert "`swarmrt check --wide` prints it" in listed[-2]
+    assert max(len(line) for line in listed) < 120
+    assert table[0].split("│")[40].strip() == "robot 39"  # the table, one column per robot
+    assert sum(len(line) for line in listed) * 10 < sum(len(line) for line in table)
+    assert "robots 0..39" not in "\n".join(listed)  # a step moves one robot here
+
+
+def test_robots_that_take_the_same_transition_in_one_step_are_one_group() -> None:
+    spec = parse_spec(BROADCAST_CALL)
+    r = check(spec, robots=10, symmetry=True)
+    cx = r.violations["few-coming"]
+    assert isinstance(cx, Counterexample)
+    lines = render_counterexample(cx).splitlines()
+    assert lines[0] == "   0  10 in idle"
+    assert lines[1] == "   1  robot 0: decide → calling"
+    assert lines[2] == "   2  robot 0: call! → coming; robots 1..9: call? → coming", lines
+    assert lines[3] == "   =  the meta-state reached: 10 in coming"
+
+
 def test_timeline_shows_each_move() -> None:
     r = check(FLAWED, robots=3, symmetry=False)
     viol = r.violations["one-path-finder"]
@@ -84,6 +114,23 @@ def test_timeline_shows_each_move() -> None:
     assert "detect → path_finding" in body
     assert "2 robots in {path_finding} where at most 1 may be" in body
 
+
+BROADCAST_CALL = """\
+name: callers
+robots: 10
+initial: idle
+states: [idle, calling, coming]
+channels: {call: broadcast}
+transitions:
+  - {from: idle, event: decide, to: calling}
+  - {from: calling, send: call, to: coming}
+  - {from: idle, receive: call, to: coming}
+  - {from: coming, event: done, to: idle}
+  - {from: calling, receive: call, to: calling}
+  - {from: coming, receive: call, to: coming}
+invariants:
+  - {name: few-coming, at_most: 8, of: [coming]}
+"""
 
 UNICAST = """\
 name: token

@@ -98,7 +98,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:
-        print(render_result(result))
+        print(render_result(result, wide=args.wide))
     return 0 if result.clean else 1
 
 

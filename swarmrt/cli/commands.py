@@ -115,6 +115,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="csp: counter abstraction; async: rotation of the ring (default on)",
     )
     p.add_argument(
+        "--wide",
+        action="store_true",
+        help="print every counterexample as a table of one column per robot, however many robots move "
+        "(more than 8 are told as a list of steps)",
+    )
+    p.add_argument(
         "--max-memory",
         type=argtypes.gigabytes(),
         metavar="GB",

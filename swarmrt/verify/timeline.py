@@ -4,34 +4,85 @@ One column per robot, one row per step; a cell shows the transition the robot
 took in that step (``event → state``, ``path! → state`` for a send,
 ``path? → state`` for a receive) and stays empty when the robot did not move.
 Robots that never move are folded into one line below the table, so a k=100
-counterexample stays as narrow as the robots that matter.
+counterexample stays as narrow as the robots that matter.  When more than
+:data:`MAX_COLUMNS` robots move, a table would be wider than any screen (at k=1000
+it was 44 MB), so the counterexample is told as a list instead: one line per step,
+the robots that moved alike in one group, and the meta-states as how many robots
+are in each state; ``wide=True`` (``swarmrt check --wide``) prints the table.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from swarmrt.core.spec import Action
+from swarmrt.core.spec import Action, Transition
 from swarmrt.verify.checker import CheckResult, Counterexample, Witness
 from swarmrt.verify.semantics import Meta, Step
 
-__all__ = ["render_counterexample", "render_result"]
+__all__ = ["MAX_COLUMNS", "render_counterexample", "render_result"]
+
+MAX_COLUMNS = 8  # robots that move, at most, for a table of one column per robot (unless wide)
 
 
 def _cell(step: Step, robot: int) -> str:
     for mv in step.moves:
         if mv.robot == robot:
-            t = mv.transition
-            mark = {Action.EVENT: "", Action.SEND: "!", Action.RECEIVE: "?"}[t.action]
-            return f"{t.label}{mark} → {t.dst}"
+            return _move(mv.transition)
     return ""
 
 
-def render_counterexample(cx: Counterexample, *, headline: str = "") -> str:
-    """``cx`` as a table of steps by robot, under ``headline`` if given, with a key to its marks."""
+def _move(t: Transition) -> str:
+    mark = {Action.EVENT: "", Action.SEND: "!", Action.RECEIVE: "?"}[t.action]
+    return f"{t.label}{mark} → {t.dst}"
+
+
+def _counts(cx: Counterexample, meta: Meta) -> str:
+    held: dict[int, int] = {}
+    for r in range(cx.robots):
+        held[meta[r]] = held.get(meta[r], 0) + 1
+    return ", ".join(f"{n} in {cx.states[s]}" for s, n in sorted(held.items(), key=lambda sn: (-sn[1], sn[0])))
+
+
+def _listed(cx: Counterexample, moved: int, headline: str) -> str:
+    """``cx`` as one line per step (robots that took the same transition in one group), for wide swarms."""
+    out = [headline] if headline else []
+    out.append(f"   0  {_counts(cx, cx.initial)}")
+    for n, (step, _meta) in enumerate(cx.steps, start=1):
+        out.append(f"{n:>4}  {_step_line(step)}")
+    out.append(f"   =  the meta-state reached: {_counts(cx, cx.final())}")
+    for n, (step, _meta) in enumerate(cx.loop, start=len(cx.steps) + 1):
+        out.append(f"↻{n:>3}  {_step_line(step)}")
+    out.append(
+        f"({moved} robots move, too many for a table of one column each: `swarmrt check --wide` prints it"
+        + ("; ↻ : a loop without progress" if cx.loop else "")
+        + ")"
+    )
+    if cx.note:
+        out.append(cx.note)
+    return "\n".join(out)
+
+
+def _step_line(step: Step) -> str:
+    groups: dict[Transition, list[int]] = {}
+    for mv in step.moves:
+        groups.setdefault(mv.transition, []).append(mv.robot)
+    parts = []
+    for t, rs in groups.items():
+        who = f"robot {rs[0]}" if len(rs) == 1 else f"robots {_ranges(sorted(rs))}"
+        parts.append(f"{who}: {_move(t)}")
+    return "; ".join(parts)
+
+
+def render_counterexample(cx: Counterexample, *, headline: str = "", wide: bool = False) -> str:
+    """``cx`` as a table of steps by robot, under ``headline`` if given, with a key to its marks.
+
+    More than :data:`MAX_COLUMNS` robots that move are told as a list, one line per step, unless ``wide``.
+    """
     all_steps: Sequence[tuple[Step, Meta]] = cx.steps + cx.loop
     k = cx.robots
     moved = sorted({mv.robot for step, _ in all_steps for mv in step.moves})
+    if len(moved) > MAX_COLUMNS and not wide:
+        return _listed(cx, len(moved), headline)
     shown = moved or [0]
     cols = [f"robot {r}" for r in shown]
     rows: list[tuple[str, list[str]]] = [("0", [cx.states[cx.initial[r]] for r in shown])]
@@ -74,8 +125,8 @@ def _ranges(ids: Sequence[int]) -> str:
     return ", ".join(str(r[0]) if len(r) == 1 else f"{r[0]}..{r[-1]}" for r in runs)
 
 
-def render_result(result: CheckResult) -> str:
-    """The verdicts of one check, each failing one with its timeline."""
+def render_result(result: CheckResult, *, wide: bool = False) -> str:
+    """The verdicts of one check, each failing one with its timeline (``wide``: tables for any number of robots)."""
     from swarmrt.verify.asynccheck import AsyncCounterexample, render_async
     from swarmrt.verify.asyncsem import describe_share
 
@@ -131,7 +182,7 @@ def render_result(result: CheckResult) -> str:
     for title, cx in verdicts:
         if isinstance(cx, Counterexample):
             head = f"shortest counterexample: {title}, {len(cx.steps)} step(s)"
-            lines += ["", render_counterexample(cx, headline=head)]
+            lines += ["", render_counterexample(cx, headline=head, wide=wide)]
         elif isinstance(cx, AsyncCounterexample):
             shortest = "" if result.extra.get("covering") else "shortest "  # the covering search is depth first
             head = f"{shortest}counterexample: {title}, {len(cx.steps)} step(s)"
