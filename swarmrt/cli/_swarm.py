@@ -16,16 +16,25 @@ __all__ = ["cmd_paper", "cmd_recover", "cmd_snapshot", "cmd_up"]
 
 def cmd_paper(args: argparse.Namespace) -> int:
     """``swarmrt paper``: the paper's experiment end to end (:func:`swarmrt.lab.paper.run`)."""
+    from swarmrt.core.errors import UsageError
     from swarmrt.lab.paper import PaperOptions, run
+    from swarmrt.lab.world_campaign import FULL_TRIALS, default_jobs
 
+    if args.full and args.world_trials is not None:
+        raise UsageError(
+            f"paper: --world-trials {args.world_trials} with --full: --full runs {FULL_TRIALS} seeds a cell;"
+            " --world-trials sizes the small campaign, without --full"
+        )
     options = PaperOptions(
         duration=args.duration,
         seed=args.seed,
         campaign=args.campaign,
         robots=args.robots,
         skip_verify=args.skip_verify,
-        world_trials=args.world_trials,
+        world_trials=4 if args.world_trials is None else args.world_trials,
         world_duration=args.world_duration,
+        full=args.full,
+        jobs=args.jobs or default_jobs(),
     )
     return run(options)
 

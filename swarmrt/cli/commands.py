@@ -222,8 +222,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--world-trials",
         type=_count,
-        default=4,
         help="seeds per design x substrate of the mission in the simulator's world (default 4; 0: skip)",
+    )
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="the full world campaign: seeds enough per design x substrate for +-5-point intervals up to 10 %%",
+    )
+    p.add_argument(
+        "--jobs",
+        type=argtypes.positive(256),
+        help="worker processes of the world trials in the simulator (default: this machine's cores)",
     )
     p.add_argument(
         "--world-duration",

@@ -8,7 +8,8 @@
 * the experiment: flawed and corrected x simulation and physical, four swarms of real processes
   over Zenoh on loopback, side by side, then the same robot code over many seeds in the
   deterministic simulator;
-* the mission in the pymunk world (four swarms), and its trials in the simulator;
+* the mission in the pymunk world (four swarms), and its trials in the simulator (with ``full``, the
+  world campaign of :mod:`swarmrt.lab.world_campaign`, sized for +-5-point intervals);
 * the calibrated and modelled incidences (:mod:`swarmrt.lab.paper_evidence`), then the paper's
   claims judged from everything measured (:mod:`swarmrt.lab.claims`).
 """
@@ -25,7 +26,7 @@ from swarmrt.core.errors import SwarmError
 from swarmrt.core.spec import load_spec
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
 
-__all__ = ["PAPER_RUNS", "TABLE_I", "PaperOptions", "run"]
+__all__ = ["PAPER_RUNS", "TABLE_I", "PaperOptions", "run", "world_plan"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,8 @@ class PaperOptions:
     skip_verify: bool = False  # only run the swarms
     world_trials: int = 4  # seeds per design x substrate of the mission in the simulator's world (0: none)
     world_duration: float = 90.0  # seconds per mission in the world (0: no mission over Zenoh)
+    full: bool = False  # the full world campaign instead of the small one (swarmrt.lab.world_campaign)
+    jobs: int = 1  # worker processes of the world trials in the simulator
 
 
 def run(options: PaperOptions) -> int:
@@ -111,9 +114,12 @@ def _paper(options: PaperOptions, stages: _Stages) -> int:
     if options.world_duration > 0:
         stages.begin("the mission in the world (four swarms)")
         mission = _paper_mission(options, evidence)
-    if options.world_trials > 0:
-        stages.begin("the world trials in the simulator")
-        evidence.extend(world_cells(options.world_trials, options.world_duration or 90.0, options.seed, options.robots))
+    plan = world_plan(options)
+    if plan is not None:
+        stages.begin("the full world campaign" if options.full else "the world trials in the simulator")
+        trials, first = plan
+        duration = options.world_duration or 90.0
+        evidence.extend(world_cells(trials, duration, first, options.robots, options.jobs, full=options.full))
     stages.begin("the calibrated and modelled incidences")
     evidence.extend(calibrated_cells(options.campaign, options.world_duration or 90.0, options.robots))
     evidence.extend(model_cells(options.robots))
@@ -129,6 +135,21 @@ def _paper(options: PaperOptions, stages: _Stages) -> int:
         print("        meta-state (two path finders) and none in the corrected design, for every k and under async")
         print("        faults; the corrected design reached none in any run above")
     return 0
+
+
+def world_plan(options: PaperOptions) -> tuple[int, int] | None:
+    """The world campaign in the simulator that ``options`` ask for, as (runs per cell, first seed); None for none.
+
+    ``--full`` runs :data:`~swarmrt.lab.world_campaign.FULL_TRIALS` seeds a cell from seed 1, the seeds
+    ``swarmrt campaign --world`` runs; the small campaign runs ``world_trials`` seeds from ``seed``.
+    """
+    if options.full:
+        from swarmrt.lab.world_campaign import FULL_TRIALS
+
+        return FULL_TRIALS, 1
+    if options.world_trials > 0:
+        return options.world_trials, options.seed
+    return None
 
 
 def _paper_verify(evidence: list[Any]) -> int:
@@ -404,14 +425,15 @@ def _paper_experiment(options: PaperOptions, evidence: list[Any]) -> int:
 def _paper_campaign(options: PaperOptions, runs: list[tuple[Path, str]], evidence: list[Any]) -> None:
     """How often the race shows: the same robot code in the deterministic simulator, over many seeds."""
     from swarmrt.lab.claims import Cell
-    from swarmrt.lab.paper_evidence import PER_OBJECT, design_of, object_hit
+    from swarmrt.lab.paper_evidence import PER_OBJECT, design_of, interval_columns, object_hit
     from swarmrt.runtime.substrate import load_profile
     from swarmrt.sim.localswarm import LocalSwarm
 
     n = options.campaign
     print("\n== how often: the same robot code in the deterministic simulator (in-memory bus, virtual clock),")
     print(f"   seeds 1..{n}, {options.duration:g} s of swarm time each")
-    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'illegal episodes':>16} {'rounds':>7}")
+    head = f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15} {'width':>9}"
+    print(head + f" {'illegal episodes':>16} {'rounds':>7}")
     for path, sub in runs:
         spec = load_spec(path)
         profile = load_profile(sub, spec)
@@ -425,7 +447,8 @@ def _paper_campaign(options: PaperOptions, runs: list[tuple[Path, str]], evidenc
             objects += object_hit(sim)
             episodes += summary["illegal_meta_states"]
             rounds += summary["rounds_completed"]
-        print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {episodes:>16} {rounds:>7}")
-        evidence.append(Cell("abstract", design_of(spec.name), sub, hit, n))
+        cell = Cell("abstract", design_of(spec.name), sub, hit, n)
+        print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {interval_columns(cell)} {episodes:>16} {rounds:>7}")
+        evidence.append(cell)
         if design_of(spec.name) == "flawed":
             evidence.append(Cell("abstract" + PER_OBJECT, "flawed", sub, objects, n))

@@ -26,12 +26,14 @@ from swarmrt.lab.claims import Cell, ClaimVerdict, judge, render, summary_line
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
 from swarmrt.lab.race import double_finder, episode_race_probability, episodes, transition_events
 from swarmrt.lab.race_check import model_for
+from swarmrt.lab.stats import wilson
 from swarmrt.runtime.substrate import load_profile
 
 __all__ = [
     "PER_OBJECT",
     "calibrated_cells",
     "design_of",
+    "interval_columns",
     "model_cells",
     "object_hit",
     "print_claims",
@@ -53,35 +55,71 @@ def object_hit(swarm: Any) -> bool:
     return any(double_finder(e) for e in episodes(transition_events(swarm.records, swarm.config.start_at_ns)))
 
 
-def world_cells(trials: int, duration: float, seed: int, robots: int) -> list[Cell]:
-    """The mission in the world (simulator), both designs x both substrates, seeds ``seed..seed+trials-1``."""
-    from swarmrt.sim.engine import Sim
+def world_cells(
+    trials: int, duration: float, seed: int, robots: int, jobs: int = 1, *, full: bool = False
+) -> list[Cell]:
+    """The mission in the world (simulator), both designs x both substrates, seeds ``seed..seed+trials-1``.
 
-    print("\n== how often, in the world: the mission in the deterministic simulator (pymunk world, virtual clock),")
-    print(f"   {trials} seeds ({seed}..{seed + trials - 1}) per design x substrate, {duration:g} s each")
-    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15} {'episodes':>8}")
-    cells = []
+    ``jobs`` worker processes run the trials (:mod:`swarmrt.lab.world_campaign`); the table gives each
+    cell's interval and its width, against the +-5 points that ``--full`` is sized for.
+    """
+    from swarmrt.lab import world_campaign as wc
+
+    what = "the full world campaign" if full else "how often, in the world"
+    print(f"\n== {what}: the mission in the deterministic simulator (pymunk world, virtual clock),")
+    seeds = f"{trials} seeds ({seed}..{seed + trials - 1}) per design x substrate"
+    print(f"   {seeds}, {duration:g} s each, {jobs} worker process{'es' if jobs > 1 else ''}")
+    tasks = wc.plan(trials, seed=seed, duration=duration, robots=robots)
     t0 = time.perf_counter()
-    for path in (PAPER_FLAWED, PAPER_CORRECTED):
-        spec = load_spec(path)
-        for sub in SUBSTRATES:
-            profile = load_profile(sub, spec)
-            hits = objects = delivered = 0
-            for s in range(seed, seed + trials):
-                r = Sim(spec, profile, robots=robots, seed=s, world=True).play(None, duration)
-                hits += r.summary.get("illegal_meta_states", 0) > 0
-                delivered += sum(1 for e in r.events if e["kind"] == "transition" and e["label"] == "transported")
-                if design_of(spec.name) == "flawed":
-                    objects += any(double_finder(e) for e in episodes(r.events))
-            cell = Cell("world", design_of(spec.name), sub, hits, trials)
-            _, lo, hi = cell.interval
-            iv = f"{100 * lo:.0f}-{100 * hi:.0f} %"
-            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {iv:>15} {delivered // robots:>8}")
-            cells.append(cell)
-            if design_of(spec.name) == "flawed":
-                cells.append(Cell("world" + PER_OBJECT, "flawed", sub, objects, trials))
-    print(f"   ({time.perf_counter() - t0:.0f} s; an interval this wide tells apart only large differences)")
-    return cells
+    done = wc.run_campaign(tasks, jobs, _progress if full else None)
+    wall = time.perf_counter() - t0
+    got = wc.cells(done, "world", PER_OBJECT)
+    head = f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15} {'width':>9}"
+    print(head + f" {'episodes':>8}")
+    for cell in got:
+        if cell.source != "world":
+            continue
+        name = "paper-flawed" if cell.design == "flawed" else "paper-corrected"
+        delivered = sum(t.episodes for t in done if t.task.design == cell.design and t.task.substrate == cell.substrate)
+        print(f"{name:<16} {cell.substrate:<11} {f'{cell.hits}/{cell.n}':>17} {interval_columns(cell)} {delivered:>8}")
+    cpu = sum(t.cpu_s for t in done)
+    print(
+        f"   ({wall:.0f} s wall, {cpu:.0f} s CPU in the workers, {cpu / max(1, len(done)):.2f} s CPU a run; "
+        + _width_note(got, trials)
+        + ")"
+    )
+    return got
+
+
+def interval_columns(cell: Cell) -> str:
+    """A cell's Wilson 95 % interval and its half-width, as two right-aligned table columns (15 and 9 wide)."""
+    _, lo, hi = cell.interval
+    return f"{f'{100 * lo:.1f}-{100 * hi:.1f} %':>15} {f'+-{50 * (hi - lo):.1f} pt':>9}"
+
+
+def _progress(done: int, total: int) -> None:
+    """One line every tenth of a long campaign, so a reader sees it move."""
+    step = max(1, total // 10)
+    if done % step == 0 or done == total:
+        print(f"   {done}/{total} runs", flush=True)
+
+
+def _width_note(cells: Sequence[Cell], trials: int) -> str:
+    """Whether these intervals are as narrow as ``--full`` is sized for: +-5 points for an incidence above zero."""
+    from swarmrt.lab.world_campaign import DESIGN_INCIDENCE, FULL_TRIALS, HALF_WIDTH, half_width
+
+    above = [c for c in cells if c.source == "world" and c.hits > 0]
+    widest = max((half_width(c.hits, c.n) for c in above), default=None)
+    target = f"+-{100 * HALF_WIDTH:.0f} points"
+    if widest is None:
+        return f"no incidence above zero; with none, 0/{trials} has an upper end of {100 * wilson(0, trials)[2]:.1f} %"
+    verdict = "within" if widest <= HALF_WIDTH + 1e-12 else "wider than"
+    sized = (
+        f"{FULL_TRIALS} runs a cell give {target} up to {100 * DESIGN_INCIDENCE:.0f} %"
+        if trials < FULL_TRIALS
+        else f"sized for {target} up to {100 * DESIGN_INCIDENCE:.0f} %"
+    )
+    return f"the widest interval above zero is +-{100 * widest:.1f} points, {verdict} {target}; {sized}"
 
 
 def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
@@ -96,7 +134,7 @@ def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
         return []
     print("\n== how often, in the abstract environment calibrated from the world (sightings, transport and")
     print(f"   object gaps as the world measured them): seeds 1..{trials}, {duration:g} s each")
-    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15}")
+    print(f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15} {'width':>9}")
     cells = []
     for path in (PAPER_FLAWED, PAPER_CORRECTED):
         spec = load_spec(path)
@@ -109,8 +147,7 @@ def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
                 if design_of(spec.name) == "flawed":
                     objects += any(double_finder(e) for e in episodes(r.events))
             cell = Cell("calibrated", design_of(spec.name), sub, hits, trials)
-            _, lo, hi = cell.interval
-            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {f'{100 * lo:.0f}-{100 * hi:.0f} %':>15}")
+            print(f"{spec.name:<16} {sub:<11} {f'{hits}/{trials}':>17} {interval_columns(cell)}")
             cells.append(cell)
             if design_of(spec.name) == "flawed":
                 cells.append(Cell("calibrated" + PER_OBJECT, "flawed", sub, objects, trials))
