@@ -423,6 +423,30 @@ def test_protocol_rejections_name_their_reason():
     assert opener.open(raw_frame([1, SWARM, "cmd", 0, 1, T, good_cmd])).seq == 1
 
 
+def test_every_bad_pose_is_refused_and_named() -> None:
+    # a pose is checked in one quick test; what fails is named only when it fails
+    T = 10**18
+    state = state_of(World(WorldConfig(robots=3), 1))
+    cases = [
+        ("robots", 1, 0, 1e5),
+        ("robots", 2, 1, -math.inf),
+        ("robots", 0, 2, math.nan),
+        ("robots", 0, 2, 10.5),
+        ("robots", 1, 1, 1),
+        ("decoys", 0, 0, math.inf),
+        ("decoys", 0, 1, 2),
+    ]
+    for field, i, j, value in cases:
+        opener = WorldOpener(KEY, SWARM, 3, now_ns=lambda: T)
+        poses = [list(p) for p in state[field]]
+        poses[i][j] = value
+        with pytest.raises(WorldRejected, match=rf"body\.{field}\[{i}\]\[{j}\]") as e:
+            opener.open(raw_frame([1, SWARM, "state", WORLD, 5, T, {**state, field: poses}]))
+        assert e.value.reason == "bad-body"
+    good = WorldOpener(KEY, SWARM, 3, now_ns=lambda: T).open(raw_frame([1, SWARM, "state", WORLD, 5, T, state]))
+    assert good.body["robots"] == tuple(tuple(p) for p in state["robots"])
+
+
 def test_the_sealer_refuses_what_a_receiver_would_refuse():
     robot = WorldSealer(KEY, SWARM, 0, first_seq=1)
     server = WorldSealer(KEY, SWARM, WORLD)

@@ -171,6 +171,8 @@ class WorldRejected(Rejected):
 
 
 def _float(v: object, where: str, bound: float) -> float:
+    if type(v) is float and -bound <= v <= bound:  # the common case, first (NaN fails the comparison)
+        return v
     if type(v) is not float:
         raise SchemaError(where, f"expected a float, got {type(v).__name__}")
     if not math.isfinite(v) or abs(v) > bound:
@@ -178,7 +180,24 @@ def _float(v: object, where: str, bound: float) -> float:
     return v
 
 
+def _pose_ok(v: object) -> bool:
+    """Whether ``v`` is a valid pose: the test of :func:`_pose`, without naming what fails (it runs on every pose)."""
+    if type(v) is not tuple or len(v) != 3:
+        return False
+    x, y, th = v
+    return (
+        type(x) is float
+        and type(y) is float
+        and type(th) is float
+        and -COORD_MAX <= x <= COORD_MAX
+        and -COORD_MAX <= y <= COORD_MAX
+        and -10.0 <= th <= 10.0
+    )
+
+
 def _pose(v: object, where: str) -> Pose:
+    if _pose_ok(v):
+        return v  # type: ignore[return-value]  # a tuple of three floats, checked
     if type(v) is not tuple or len(v) != 3:
         raise SchemaError(where, f"expected [x, y, theta], got {short_repr(v)}")
     return (
@@ -195,7 +214,7 @@ def _poses(v: object, where: str, lo: int, hi: int) -> tuple[Pose, ...]:
         raise SchemaError(
             where, f"{len(v)} poses, expected {lo}..{hi}" if lo != hi else f"{len(v)} poses, expected {lo}"
         )
-    return tuple(_pose(p, f"{where}[{i}]") for i, p in enumerate(v))
+    return tuple(p if _pose_ok(p) else _pose(p, f"{where}[{i}]") for i, p in enumerate(v))
 
 
 def _jpeg(v: object, where: str) -> bytes:
@@ -316,9 +335,11 @@ def _coerce(kind: str, body: Mapping[str, Any]) -> dict[str, Any]:
         if key in _FLOAT_KEYS and isinstance(v, int) and not isinstance(v, bool):
             v = float(v)
         elif key in ("robots", "decoys") and isinstance(v, list | tuple):
-            v = tuple(tuple(_num(x) for x in p) if isinstance(p, list | tuple) else p for p in v)
+            v = tuple(
+                tuple(x if type(x) is float else _num(x) for x in p) if isinstance(p, list | tuple) else p for p in v
+            )
         elif key == "target" and isinstance(v, list | tuple):
-            v = tuple(_num(x) for x in v)
+            v = tuple(x if type(x) is float else _num(x) for x in v)
         elif key == "jpeg" and isinstance(v, bytearray | memoryview):
             v = bytes(v)
         out[key] = v

@@ -372,7 +372,8 @@ class World:
 
     @staticmethod
     def _pose(body: pymunk.Body) -> Pose:
-        return (float(body.position.x), float(body.position.y), wrap_angle(float(body.angle)))
+        p = body.position  # a new Vec2d on every read: read it once
+        return (float(p.x), float(p.y), wrap_angle(float(body.angle)))
 
     def poses(self) -> dict[int, Pose]:
         """Every robot's pose, by robot id."""
