@@ -8,10 +8,13 @@ delay from the object's appearance to its sighting) and draws, per substrate,
   path finders at all (:mod:`swarmrt.lab.race`, Monte-Carlo);
 * the simulator's count of the first kind, each run's first object, with 95 %
   Wilson intervals, at a few points (the abstract environment, traced);
+* the paper's regime: robots that "simultaneously detect an object", sightings within one
+  camera frame of each other (shaded);
 * the closed form's crossover (above it the physical substrate races more
-  often) and the world's calibrated operating point (``profiles/world_env.yaml``).
+  often) and the world's calibrated operating point (``profiles/world_env.yaml``): the
+  sighting spreads the world measured, and the model's race there (stars).
 
-    python tools/race_sweep.py --out docs/figures/race_sweep.png --seeds 100
+    python tools/race_sweep.py --out docs/figures/race_sweep.png --seeds 100   # and .svg, .csv beside it
 """
 
 from __future__ import annotations
@@ -33,7 +36,9 @@ from swarmrt.lab.stats import wilson
 from swarmrt.runtime.calibration import calibrated_env
 from swarmrt.runtime.environment import EnvModel
 from swarmrt.runtime.substrate import load_profile
+from world.scene import WorldConfig
 
+CAMERA_HZ = WorldConfig.camera_hz  # the world's camera: frames a second
 COLOURS = {"simulation": "tab:blue", "physical": "tab:red"}
 
 
@@ -53,7 +58,7 @@ def main() -> int:
     checked = [0.0, 30.0, 300.0, 3000.0]
     rows = []
     t0 = time.perf_counter()
-    fig = Figure(figsize=(8.0, 4.8), dpi=100)
+    fig = Figure(figsize=(9.0, 6.2), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     xs = [max(g, 1.0) for g in grid]
@@ -99,27 +104,62 @@ def main() -> int:
             else:  # none seen: the interval's upper end, as a bound
                 ax.plot([max(s, 1.0)], [hi], "v", color=c)
     ax.plot([], [], "o", color="grey", label="simulator, first object, 95 % interval (v: none seen, upper end)")
+    # The paper's regime: "if two or more robots simultaneously detect an object", i.e. sightings
+    # within one camera frame of each other, with Table I's identification times doing the rest.
+    frame_ms = 1000.0 / CAMERA_HZ
+    ax.axvspan(0.8, frame_ms, color="gold", alpha=0.25, lw=0)
+    ax.fill_between(
+        [],
+        [],
+        [],
+        color="gold",
+        alpha=0.25,
+        lw=0,
+        label=f"the paper's regime: robots detect simultaneously (within a frame, {frame_ms:.0f} ms)",
+    )
     x = claim2_crossover_ms(0.02, 31.16, 1390.8, 116.1)
     if x is not None:
-        ax.axvline(x, color="grey", ls="--", lw=1)
-        ax.text(x * 1.1, 2e-3, f"closed-form crossover\n{x:.0f} ms: above it\nphysical races more", fontsize=7)
+        ax.axvline(
+            x, color="grey", ls="--", lw=1, label=f"closed-form crossover ({x:.0f} ms): right of it physical races more"
+        )
     try:
-        spreads = {sub: calibrated_env(sub).duration_ms("locate")[1] for sub in ("simulation", "physical")}
-        for sub, sd in spreads.items():
-            ax.axvline(sd, color=COLOURS[sub], ls="-.", lw=1)
-        text = "\n".join(f"{sub}: ± {sd / 1000:.1f} s" for sub, sd in spreads.items())
-        ax.text(min(spreads.values()) * 0.9, 0.02, f"the world's sightings\n{text}", fontsize=7, ha="right")
+        envs = {sub: calibrated_env(sub) for sub in ("simulation", "physical")}
     except SwarmError as e:  # no calibration file: the figure is still worth drawing
         print(f"no calibrated operating point: {e}")
+        envs = {}
+    for sub, env in envs.items():
+        sd = env.duration_ms("locate")[1]
+        model = model_for(spec, load_profile(sub, spec), env)
+        hits, n = episode_race_probability(model, args.model_n)
+        ax.axvline(sd, color=COLOURS[sub], ls="-.", lw=1)
+        ax.plot([sd], [hits / n], "*", color=COLOURS[sub], ms=11, mec="black", mew=0.5)
+        rows.append(
+            {
+                "substrate": sub,
+                "sighting_std_ms": sd,
+                "source": "model, calibrated",
+                "instant": hits / n,
+                "per_object": episode_race_probability(model, args.model_n, per_object=True)[0] / n,
+                "n": n,
+            }
+        )
+    if envs:
+        spreads = ", ".join(f"{sub} ± {e.duration_ms('locate')[1] / 1000:.1f} s" for sub, e in envs.items())
+        ax.plot([], [], "-.", color="grey", lw=1, label=f"the world's sighting spread, calibrated ({spreads})")
+        ax.plot(
+            [], [], "*", color="grey", ms=11, mec="black", mew=0.5, label="model there, with the calibrated environment"
+        )
     ax.set_xscale("log")
     ax.set_xlabel("spread of the robots' sightings (std of each robot's delay, ms; 0 drawn at 1)")
     ax.set_ylabel("share of objects")
     ax.set_yscale("log")
     ax.set_ylim(5e-4, 1.2)
     ax.set_title("The flawed design's race against the sighting spread (Table I timing)", fontsize=10)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+    fig.subplots_adjust(left=0.08, right=0.97, top=0.94, bottom=0.26)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out)
+    fig.savefig(args.out.with_suffix(".svg"))
     with args.out.with_suffix(".csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
