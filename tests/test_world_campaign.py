@@ -71,3 +71,11 @@ def test_workers_give_what_one_process_gives_in_plan_order() -> None:
     assert seen(two) == seen(wc.run_campaign(tasks, 1))
     assert calls == [(1, 2), (2, 2)]
     assert all(t.cpu_s > 0 for t in two)
+
+
+def test_every_campaign_table_prints_its_intervals_width() -> None:
+    from swarmrt.lab.claims import Cell
+    from swarmrt.lab.paper_evidence import interval_columns
+
+    assert interval_columns(Cell("world", "flawed", "simulation", 13, 136)).split() == ["5.7-15.7", "%", "+-5.0", "pt"]
+    assert interval_columns(Cell("world", "flawed", "simulation", 0, 4)).split() == ["0.0-49.0", "%", "+-24.5", "pt"]
