@@ -131,7 +131,8 @@ def run_trial(task: WorldTask) -> WorldTrial:
     from swarmrt.runtime.substrate import load_profile
     from swarmrt.sim.engine import Sim
 
-    logging.getLogger("swarmrt").setLevel(logging.ERROR)
+    for name in ("swarmrt", "robots", "world"):  # a robot's fallbacks, 544 runs of them, are not the result
+        logging.getLogger(name).setLevel(logging.ERROR)
     spec = load_spec(task.spec_path)
     profile = load_profile(task.substrate, spec)
     t0 = time.process_time()
