@@ -1,10 +1,13 @@
 """The evidence ``swarmrt paper`` gathers beyond its live swarms, and the claims it prints.
 
-Two small measurements, each printed with the width of its intervals so a
-reader sees how much (or how little) they can tell apart:
+Measurements beyond the swarms, each printed with the width of its intervals
+so a reader sees how much (or how little) they can tell apart:
 
 * :func:`world_cells` -- the mission in the pymunk world, in the deterministic
-  simulator: both designs x both substrates, ``trials`` seeds each;
+  simulator: both designs x both substrates, ``trials`` seeds each, in worker
+  processes (:mod:`swarmrt.lab.world_campaign`; ``--full`` sizes it by the
+  Wilson interval);
+* :func:`calibrated_cells` -- the abstract environment with the world's timing;
 * :func:`model_cells` -- the race model (:mod:`swarmrt.lab.race`) of the flawed
   design with the environment the world calibrated
   (:mod:`swarmrt.runtime.calibration`), per episode.
