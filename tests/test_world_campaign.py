@@ -7,6 +7,7 @@ import math
 import pytest
 
 from swarmrt.cli import commands as cli
+from swarmrt.core.units import InProcess, Runner
 from swarmrt.lab import world_campaign as wc
 from swarmrt.lab.paper import PaperOptions, world_plan
 from swarmrt.lab.stats import wilson
@@ -59,16 +60,16 @@ def test_cells_count_runs_per_design_and_substrate() -> None:
     assert ("world/object", "corrected", "simulation") not in got
 
 
-def test_workers_give_what_one_process_gives_in_plan_order() -> None:
+def test_workers_give_what_one_process_gives_in_plan_order(local_runner: Runner) -> None:
     tasks = wc.plan(1, seed=3, duration=4.0)[:2]
 
     def seen(trials: list[wc.WorldTrial]) -> list[tuple[object, ...]]:
         return [(t.task, t.illegal, t.double, t.episodes) for t in trials]
 
     calls: list[tuple[int, int]] = []
-    two = wc.run_campaign(tasks, 2, lambda done, total: calls.append((done, total)))
+    two = wc.run_campaign(tasks, local_runner, lambda done, total: calls.append((done, total)))
     assert [t.task for t in two] == tasks
-    assert seen(two) == seen(wc.run_campaign(tasks, 1))
+    assert seen(two) == seen(wc.run_campaign(tasks, InProcess()))
     assert calls == [(1, 2), (2, 2)]
     assert all(t.cpu_s > 0 for t in two)
 

@@ -63,18 +63,20 @@ def world_cells(
 ) -> list[Cell]:
     """The mission in the world (simulator), both designs x both substrates, seeds ``seed..seed+trials-1``.
 
-    ``jobs`` worker processes run the trials (:mod:`swarmrt.lab.world_campaign`); the table gives each
-    cell's interval and its width, against the +-5 points that ``--full`` is sized for.
+    ``jobs`` worker processes of a local Dask cluster run the trials (:mod:`swarmrt.lab.world_campaign`);
+    the table gives each cell's interval and its width, against the +-5 points that ``--full`` is sized for.
     """
     from swarmrt.lab import world_campaign as wc
+    from swarmrt.runtime.cluster import open_runner
 
     what = "the full world campaign" if full else "how often, in the world"
     print(f"\n== {what}: the mission in the deterministic simulator (pymunk world, virtual clock),")
     seeds = f"{trials} seeds ({seed}..{seed + trials - 1}) per design x substrate"
-    print(f"   {seeds}, {duration:g} s each, {jobs} worker process{'es' if jobs > 1 else ''}")
     tasks = wc.plan(trials, seed=seed, duration=duration, robots=robots)
     t0 = time.perf_counter()
-    done = wc.run_campaign(tasks, jobs, _progress if full else None)
+    with open_runner(jobs) as runner:
+        print(f"   {seeds}, {duration:g} s each, {runner.where}")
+        done = wc.run_campaign(tasks, runner, _progress if full else None)
     wall = time.perf_counter() - t0
     got = wc.cells(done, "world", PER_OBJECT)
     head = f"{'design':<16} {'substrate':<11} {'runs with illegal':>17} {'95 % interval':>15} {'width':>9}"

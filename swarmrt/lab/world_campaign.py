@@ -12,7 +12,8 @@ The episodes (objects) of one run are not: they share the arena, and the next ob
 the robots stand together in the goal, so their sightings cluster.
 
 :func:`plan` is pure (the trials a campaign would run); :func:`run_trial` runs one trial and is
-what each worker does; :func:`run_campaign` runs them in ``jobs`` forked workers, in plan order;
+what each worker does; :func:`run_campaign` runs them on a runner of :mod:`swarmrt.core.units` (in this process, or on a
+Dask cluster: ``--jobs``), in plan order;
 :func:`cells` turns the trials into the claims' cells.  A trial here is the same simulator run as
 ``swarmrt campaign --world`` makes for the same design, substrate, seed and duration.
 """
@@ -20,13 +21,12 @@ what each worker does; :func:`run_campaign` runs them in ``jobs`` forked workers
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
-import signal
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from swarmrt.core.units import Runner, in_order
 from swarmrt.lab.claims import Cell
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
 from swarmrt.lab.stats import wilson
@@ -156,41 +156,28 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _worker_signals() -> None:
-    # Ctrl-C reaches the whole process group: the parent stops the pool, so the workers ignore it;
-    # SIGTERM (what Pool.terminate sends) ends a worker at once, whatever handler it inherited.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGHUP, signal.SIG_DFL)
-
-
 def run_campaign(
-    tasks: Sequence[WorldTask], jobs: int, progress: Callable[[int, int], None] | None = None
+    tasks: Sequence[WorldTask], runner: Runner, progress: Callable[[int, int], None] | None = None
 ) -> list[WorldTrial]:
-    """Every task's trial, in task order, in ``jobs`` forked workers (here, one by one, with ``jobs == 1``).
+    """Every task's trial, in task order, run by ``runner`` (:mod:`swarmrt.core.units`: in this process or on Dask).
 
-    ``progress(done, total)`` is called after each trial.  However it ends, the workers are stopped.
+    ``progress(done, total)`` is called after each trial, in task order.
     """
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"run_campaign: jobs must be an int >= 1, found {jobs!r}")
     out: list[WorldTrial] = []
-    for trial in _trials(tasks, jobs):
+    name = _namer(tasks)
+    for trial in in_order(runner.run(run_trial, tasks, name)):
         out.append(trial)
         if progress is not None:
             progress(len(out), len(tasks))
     return out
 
 
-def _trials(tasks: Sequence[WorldTask], jobs: int) -> Iterator[WorldTrial]:
-    if jobs == 1 or len(tasks) <= 1:
-        yield from map(run_trial, tasks)
-        return
-    pool = multiprocessing.get_context("fork").Pool(min(jobs, len(tasks)), initializer=_worker_signals)
-    try:
-        yield from pool.imap(run_trial, tasks, chunksize=1)  # runs take seconds: no need to batch them
-    finally:
-        pool.terminate()
-        pool.join()
+def _namer(tasks: Sequence[WorldTask]) -> Callable[[int], str]:
+    def name(i: int) -> str:
+        t = tasks[i]
+        return f"the world run of the {t.design} design on {t.substrate}, seed {t.seed}"
+
+    return name
 
 
 def cells(trials: Sequence[WorldTrial], source: str = "world", per_object: str = "/object") -> list[Cell]:
