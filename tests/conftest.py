@@ -1,4 +1,5 @@
-"""Fixtures shared by test modules: the Dask clusters the parallel runs use (each costs seconds to start)."""
+"""Fixtures shared by test modules: the Dask clusters the parallel runs use (each costs seconds to start), and
+the process's signal handlers, the same after every test as before it."""
 
 from __future__ import annotations
 
@@ -19,6 +20,22 @@ from swarmrt.runtime.cluster import DaskRunner, open_runner
 BIN = Path(sys.executable).parent
 START_S = 60.0  # a scheduler and its workers up, on a loaded machine
 STOP_S = 15.0
+
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@pytest.fixture(autouse=True)
+def same_signal_handlers() -> Iterator[None]:
+    """A test that runs a process's main in this process (``robots.process.main``) installs its handlers
+    for SIGINT, SIGTERM and SIGHUP; they are put back after it.  Left, they reached the workers that later
+    tests fork: a worker stopped with SIGTERM raised in its task instead of ending, and the pool's join
+    waited for it until the test's timeout."""
+    saved = {s: signal.getsignal(s) for s in _SIGNALS}
+    yield
+    for s, handler in saved.items():
+        if signal.getsignal(s) is not handler:
+            signal.signal(s, handler)
 
 
 @pytest.fixture(scope="session")
