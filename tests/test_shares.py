@@ -222,19 +222,29 @@ def test_a_worker_killed_has_its_search_run_again_and_killed_twice_is_an_error_t
     seen = set(workers)
 
     def kill_twice() -> None:
-        for pid in _searching(proc):  # both workers: their searches run again, on the workers started anew
-            os.kill(pid, signal.SIGKILL)
+        # one worker: its search runs again (a unit is lost only once two workers died with it on them).
+        # Killing both at once is a race: the scheduler may hand the first one's search to the second
+        # in the instant before the second dies, and that search has then died twice.
+        first = _searching(proc)
+        os.kill(first[0], signal.SIGKILL)
         _told_again(proc, lines, time.monotonic() + 120)
         assert proc.poll() is None, "".join(lines)  # it goes on
-        again = _searching(proc)
-        seen.update(again)
-        assert len(again) == 2 and not set(again) & set(workers), (again, workers)
-        for pid in again:  # at least one of the two searches they run was run by a worker killed before
-            os.kill(pid, signal.SIGKILL)
+        for _ in range(4):  # then every worker, round by round, until a search has died twice
+            again = _searching(proc)
+            seen.update(again)
+            assert first[0] not in again, (again, first)
+            for pid in again:
+                os.kill(pid, signal.SIGKILL)
+            ended = time.monotonic() + 60
+            while proc.poll() is None and time.monotonic() < ended and set(_searching(proc)) <= set(again):
+                time.sleep(0.2)
+            if proc.poll() is not None:
+                return
 
     out, err = _stopped(proc, workers, kill_twice)
     err = "".join(lines) + err
-    assert sum(" left (died or was stopped); its units run again elsewhere" in x for x in err.splitlines()) >= 2, err
+    # the first death is told before its search runs again; the run may end on the next deaths before telling them
+    assert sum(" left (died or was stopped); its units run again elsewhere" in x for x in err.splitlines()) >= 1, err
     assert proc.returncode == 2, err
     assert "swarmrt: error: the search where only robot " in err, err
     assert ": lost: each of the 2 worker(s) that ran it died (killed, or out of memory)" in err, err
