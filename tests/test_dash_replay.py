@@ -196,3 +196,16 @@ def test_a_real_recorded_run_replays_to_its_reports_verdicts(
     assert "RUN ENDED at" in out and seen in out
     for v in report["verdicts"][-8:]:
         assert f"{v['verdict']}: {v['text']}"[:60] in out
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", "{not json", '"a string"'])
+def test_a_run_json_that_is_not_an_object_is_one_line_for_inject_and_dash(tmp_path: Path, text: str) -> None:
+    """`swarmrt inject restart N --run-dir` read run.json as a dict: a JSON array there ended in an AttributeError."""
+    from swarmrt.core.errors import UsageError
+    from swarmrt.ops.inject import request_process_fault
+
+    (tmp_path / "run.json").write_text(text)
+    with pytest.raises(UsageError, match=r"run\.json"):
+        request_process_fault(tmp_path, "restart", 1, timeout=1.0)
+    with pytest.raises(UsageError, match=r"run\.json"):
+        load_run(tmp_path)

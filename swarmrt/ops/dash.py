@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import queue
 import select
@@ -57,7 +56,7 @@ from swarmrt.core.errors import SwarmError, UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.core.transport import keys
 from swarmrt.ops.dashboard import Model, View, decode, render
-from swarmrt.ops.dashboard._replay import Player, Recording, Replay, load_run
+from swarmrt.ops.dashboard._replay import Player, Recording, Replay, load_run, read_run_json
 from swarmrt.runtime.presence import Change, PresenceTracker
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
@@ -184,15 +183,7 @@ def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash
     key_file = args.key_file
     if args.run_dir:
         run_dir = Path(args.run_dir)
-        path = run_dir / "run.json"
-        try:
-            run = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise UsageError(f"--run-dir {args.run_dir!r}: no run.json there (is it a run of `swarmrt up`?)") from None
-        except (OSError, ValueError) as e:
-            raise UsageError(f"{path}: cannot read it ({e})") from None
-        if not isinstance(run, dict):
-            raise UsageError(f"{path}: expected a JSON object")
+        run = read_run_json(run_dir, "--run-dir")
         if key_file is None:
             key_file = str(run_dir / "swarm.key")
     swarm = args.swarm or run.get("swarm")

@@ -54,6 +54,7 @@ from swarmrt.core.faults import (
 from swarmrt.core.hlc import HlcClock
 from swarmrt.core.transport import Transport, keys
 from swarmrt.ops.dash import resolve
+from swarmrt.ops.dashboard._replay import read_run_json
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags
 from swarmrt.wire import BROADCAST, OPERATOR, Opener, Rejected, Sealer
 
@@ -175,10 +176,7 @@ class Injector:
 
 def request_process_fault(run_dir: Path, action: str, robot: int, timeout: float = 15.0) -> str:
     """Ask the launcher of ``run_dir`` to ``action`` robot ``robot``; its answer, or UsageError."""
-    try:
-        run = json.loads((run_dir / "run.json").read_text())
-    except (OSError, ValueError) as e:
-        raise UsageError(f"--run-dir {str(run_dir)!r}: cannot read its run.json ({e})") from None
+    run = read_run_json(run_dir, "--run-dir")
     control = Path(str(run.get("control") or run_dir / "control"))
     launcher = run.get("launcher_pid")
     if not control.is_dir() or not isinstance(launcher, int):

@@ -98,17 +98,26 @@ def _items(path: Path, out: list[Item]) -> None:
             raise UsageError(f"{path}: record {n} on {topic}: not a {topic} record ({e!r})") from None
 
 
+def read_run_json(run_dir: str | Path, flag: str) -> dict[str, Any]:
+    """``run_dir``'s run.json as an object; a missing or unreadable one is a :class:`UsageError` naming ``flag``."""
+    path = Path(run_dir) / "run.json"
+    try:
+        run = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{flag} {str(run_dir)!r}: no run.json there (is it a run of `swarmrt up`?)") from None
+    except (OSError, ValueError) as e:
+        raise UsageError(f"{path}: cannot read it ({e})") from None
+    if not isinstance(run, dict):
+        raise UsageError(f"{path}: expected a JSON object")
+    return run
+
+
 def load_run(run_dir: str | Path) -> Recording:
     """The run recorded in ``run_dir`` (see the module docstring); a bad directory is a :class:`UsageError`."""
     d = Path(run_dir)
     path = d / "run.json"
-    try:
-        run = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UsageError(f"--replay {str(run_dir)!r}: no run.json there (is it a run of `swarmrt up`?)") from None
-    except (OSError, ValueError) as e:
-        raise UsageError(f"{path}: cannot read it ({e})") from None
-    if not isinstance(run, dict) or not isinstance(run.get("spec"), str):
+    run = read_run_json(run_dir, "--replay")
+    if not isinstance(run.get("spec"), str):
         raise UsageError(f"{path}: expected a JSON object naming the run's spec")
     files = sorted(p for p in d.glob("robot-*.mcap") if _ROBOT_FILE.fullmatch(p.name))
     if (d / "supervisor.mcap").exists():
