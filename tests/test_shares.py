@@ -198,9 +198,17 @@ def test_ctrl_c_stops_every_worker() -> None:
     assert out == ""
 
 
+def _cmdline(pid: int) -> bytes:
+    """The command line of ``pid``; empty once it has ended (a process may end between listing and reading)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def _searching(proc: subprocess.Popen[str]) -> list[int]:
     """The search's worker processes (spawned by their nannies: not multiprocessing's resource tracker)."""
-    return [pid for pid in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    return [pid for pid in _children(proc.pid) if b"spawn_main" in _cmdline(pid)]
 
 
 def _told_again(proc: subprocess.Popen[str], lines: list[str], deadline: float) -> None:
