@@ -7,12 +7,12 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
-import zenoh
 
 from swarmrt.cli.commands import build_parser
 from swarmrt.core.spec import load_spec
@@ -23,9 +23,9 @@ from swarmrt.runtime.zenoh_transport import options_from_args
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
-KEY_FILE = "/run/secrets/swarm_key"
+KEY_FILE = "/secrets/swarm.key"
 SWARMRT_SERVICES = ["world", "supervisor", "robot-0", "robot-1", "robot-2", "dashboard"]
-CERTS = "/certs"  # where the services see ./certs
+CERTS = "/secrets/certs"  # where the services see the certificates init makes
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
 
 
@@ -60,8 +60,13 @@ def _parse(cmd: list[str]) -> tuple[str, argparse.Namespace]:
             from swarmrt.runtime.supervisor import parser as supervisor_parser
 
             return "supervisor", supervisor_parser().parse_args(cmd[2:])
+        if cmd[:2] == ["swarmrt", "router"]:
+            from swarmrt.runtime.router import parser as router_parser
+
+            return "router", router_parser().parse_args(cmd[2:])
         if cmd[:2] == ["swarmrt", "dash"]:
             from swarmrt.ops import dash
+
             return "dash", dash.parser().parse_args(cmd[2:])
         if cmd[:1] == ["swarmrt"]:
             return cmd[1], build_parser().parse_args(cmd[1:])
@@ -79,15 +84,20 @@ def _flags(cmd: list[str]) -> dict[str, list[str]]:
     return out
 
 
+def _init_hosts() -> list[str]:
+    """The hosts the init service makes certificates for (its ``hosts=`` line)."""
+    script = "\n".join(_compose()["services"]["init"]["command"])
+    m = re.search(r"^\s*hosts=(\S+)$", script, re.M)
+    assert m, "the init service names the hosts it makes certificates for"
+    return m.group(1).split(",")
+
+
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory: pytest.TempPathFactory) -> CertSet:
-    """What `swarmrt certs --out certs --hosts router,...` (the command in the header) makes, in a tmp dir."""
+    """What the init service's `swarmrt certs --out /secrets/certs --hosts ...` makes, in a tmp dir."""
     if shutil.which("openssl") is None:
         pytest.skip("swarmrt certs needs the openssl command line")
-    header = COMPOSE.read_text().split("\nx-swarmrt", 1)[0]
-    m = re.search(r"swarmrt certs --out certs --hosts (\S+)", header)
-    assert m, "the header documents the `swarmrt certs` command"
-    hosts = m.group(1).split(",")
+    hosts = _init_hosts()
     assert sorted(hosts) == sorted(["router", *SWARMRT_SERVICES])
     return generate(tmp_path_factory.mktemp("compose") / "certs", hosts)
 
@@ -104,48 +114,80 @@ def _mapped(env: dict[str, str], certs: CertSet) -> dict[str, str]:
 def test_services_and_shared_settings() -> None:
     doc = _compose()
     services = doc["services"]
-    assert set(services) == {"router", *SWARMRT_SERVICES}
+    assert set(services) == {"init", "router", *SWARMRT_SERVICES}
     router = services["router"]
-    assert router["image"].startswith("eclipse/zenoh:")
-    assert router["command"][router["command"].index("--listen") + 1] == "tls/0.0.0.0:7447"
-    assert "./certs:/certs:ro" in router["volumes"]
-    cfg = dict(a.removeprefix("--cfg=").split(":", 1) for a in router["command"] if a.startswith("--cfg="))
-    assert cfg["transport/link/tls/listen_certificate"] == '"/certs/router.crt"'
-    assert cfg["transport/link/tls/listen_private_key"] == '"/certs/router.key"'
-    assert cfg["transport/link/tls/root_ca_certificate"] == '"/certs/ca.crt"'
-    assert cfg["transport/link/tls/enable_mtls"] == "true"
-    assert cfg["transport/link/tx/lease"] == "1000"
-    assert cfg["transport/link/tx/keep_alive"] == "4"
-    config = zenoh.Config()  # zenohd's --cfg KEY:VALUE takes json5 values, as insert_json5 does
-    for key, value in cfg.items():
-        config.insert_json5(key, value)
-    assert doc["secrets"]["swarm_key"]["file"] == "./swarm.key"
+    assert router["image"] == "swarmrt:latest"  # the same Zenoh as every client; no registry image to pull
+    program, args = _parse(router["command"])
+    assert program == "router"
+    assert args.listen == ["tls/0.0.0.0:7447"] and args.mtls
+    assert (args.tls_cert, args.tls_key, args.tls_root_ca) == (
+        f"{CERTS}/router.crt",
+        f"{CERTS}/router.key",
+        f"{CERTS}/ca.crt",
+    )
+    assert router["ports"] == ["127.0.0.1:7447:7447"]  # the host's loopback unless SWARMRT_ROUTER_HOST says
+    assert "secrets:/secrets:ro" in router["volumes"]
+    assert "socket.create_connection(('127.0.0.1', 7447)" in router["healthcheck"]["test"][1]
+    assert router["depends_on"] == {"init": {"condition": "service_completed_successfully"}}
+    assert "secrets:/secrets" in services["init"]["volumes"]
+    assert set(doc["volumes"]) == {"runs", "secrets"}
+    for name in ("init", "router", *SWARMRT_SERVICES):
+        limits = services[name]["ulimits"]  # containers start only with these at most this machine's
+        assert limits["nofile"]["hard"] <= 20000 and "nproc" in limits, name
     for name in SWARMRT_SERVICES:
         svc = services[name]
         assert svc["image"] == "swarmrt:latest"
         assert svc["build"] == "."
         assert svc["environment"]["SWARMRT_ZENOH_MODE"] == "client"
         assert svc["environment"]["SWARMRT_ZENOH_CONNECT"] == "tls/router:7447"
-        assert svc["environment"]["SWARMRT_ZENOH_TLS_ROOT_CA"] == "/certs/ca.crt"
-        assert svc["environment"]["SWARMRT_ZENOH_TLS_CERT"] == f"/certs/{name}.crt"
-        assert svc["environment"]["SWARMRT_ZENOH_TLS_KEY"] == f"/certs/{name}.key"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_ROOT_CA"] == f"{CERTS}/ca.crt"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_CERT"] == f"{CERTS}/{name}.crt"
+        assert svc["environment"]["SWARMRT_ZENOH_TLS_KEY"] == f"{CERTS}/{name}.key"
         assert svc["environment"]["SWARMRT_ZENOH_TLS_MTLS"] == "1"
-        assert "./certs:/certs:ro" in svc["volumes"]
+        assert "secrets:/secrets:ro" in svc["volumes"]
         assert "runs:/runs" in svc["volumes"]
+        assert "./robots/specs:/specs:ro" in svc["volumes"]
         assert "PYTHONUNBUFFERED" in svc["environment"]
-        assert svc["secrets"] == ["swarm_key"]
-        assert "router" in svc["depends_on"]
+        assert svc["depends_on"] == {
+            "init": {"condition": "service_completed_successfully"},
+            "router": {"condition": "service_healthy"},
+        }
         assert _flags(svc["command"])["--key-file"] == [KEY_FILE]
+        if name.startswith("robot-") or name == "supervisor":  # healthy once it records
+            assert svc["healthcheck"]["test"] == ["CMD", "test", "-s", f"/runs/compose/{name}.mcap"], name
     assert services["dashboard"]["tty"] is True
     assert services["dashboard"]["stdin_open"] is True
+    assert services["dashboard"]["profiles"] == ["tools"]  # run by `docker-compose run`, not started by `up`
 
 
-def test_dockerfile_installs_the_project() -> None:
-    text = (ROOT / "Dockerfile").read_text()
-    assert re.search(r"^FROM python:3\.11-slim\b", text, re.M)
-    assert re.search(r"^RUN pip install \.", text, re.M)
-    ignored = (ROOT / ".dockerignore").read_text().split()
-    assert {".venv", ".git", "runs", "*.key"} <= set(ignored)
+def test_init_makes_what_is_missing_and_keeps_what_is_there(tmp_path: Path) -> None:
+    """The init service's script, run here against a directory for /secrets: it makes, then keeps."""
+    if shutil.which("openssl") is None:
+        pytest.skip("swarmrt certs needs the openssl command line")
+    script = _compose()["services"]["init"]["command"][2].replace("$$", "$").replace("/secrets", str(tmp_path))
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    first = subprocess.run(["sh", "-ec", script], capture_output=True, text=True, env=env, timeout=120, check=False)
+    assert first.returncode == 0, first.stderr
+    assert "made the swarm key" in first.stdout and "made the certificates" in first.stdout, first.stdout
+    key = (tmp_path / "swarm.key").read_text()
+    assert len(bytes.fromhex(key.strip())) == 32
+    assert (tmp_path / "swarm.key").stat().st_mode & 0o077 == 0
+    assert {f"{h}.crt" for h in _init_hosts()} <= {p.name for p in (tmp_path / "certs").iterdir()}
+    ca = (tmp_path / "certs" / "ca.crt").read_bytes()
+    second = subprocess.run(["sh", "-ec", script], capture_output=True, text=True, env=env, timeout=120, check=False)
+    assert second.returncode == 0, second.stderr
+    assert "made" not in second.stdout, second.stdout
+    assert (tmp_path / "swarm.key").read_text() == key
+    assert (tmp_path / "certs" / "ca.crt").read_bytes() == ca
+
+
+def test_dotenv_holds_every_setting_with_the_compose_files_defaults() -> None:
+    """The settings in one place: .env names every variable compose.yaml reads, with the same default."""
+    defaults = dict(_VAR.findall(COMPOSE.read_text()))
+    dotenv = dict(
+        line.split("=", 1) for line in (ROOT / ".env").read_text().splitlines() if line and not line.startswith("#")
+    )
+    assert dotenv == defaults
 
 
 @pytest.mark.parametrize("env", [{}, {"SWARMRT_SPEC": "robots/specs/paper_flawed.yaml", "SWARMRT_SEED": "7"}])
@@ -243,7 +285,6 @@ def test_docker_compose_config(tmp_path: Path) -> None:
     if exe is None:
         pytest.skip("docker-compose is not installed (Debian: apt-get install docker-compose)")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SWARMRT_", "ZENOH_", "COMPOSE_"))}
-    env["SWARMRT_KEY_FILE"] = str(tmp_path / "swarm.key")
     proc = subprocess.run(
         [exe, "--project-directory", str(ROOT), "-f", str(COMPOSE), "config"],
         capture_output=True,
@@ -254,10 +295,10 @@ def test_docker_compose_config(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     resolved = yaml.safe_load(proc.stdout)
-    ours = _compose({"SWARMRT_KEY_FILE": env["SWARMRT_KEY_FILE"]})
+    ours = _compose()
     assert set(resolved["services"]) == set(ours["services"])
     for name, svc in resolved["services"].items():
         assert [str(a) for a in svc["command"]] == ours["services"][name]["command"], name
         if name in SWARMRT_SERVICES:  # the per-service environment merged over the shared one
             assert {k: str(v) for k, v in svc["environment"].items()} == ours["services"][name]["environment"]
-    assert resolved["secrets"]["swarm_key"]["file"] == env["SWARMRT_KEY_FILE"]
+    assert set(resolved["volumes"]) == {"runs", "secrets"}

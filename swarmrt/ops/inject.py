@@ -12,15 +12,16 @@
     swarmrt inject --run-dir DIR reorder 0.3 [--for S]
     swarmrt inject --run-dir DIR skew 2 300        # robot 2's HLC runs 300 ms ahead
     swarmrt inject --run-dir DIR pause-world 5     # the world server hangs for 5 s
+    swarmrt inject --compose compose.yaml kill 1   # the same process faults under docker-compose
 
 Network and clock faults go to the robots as sealed ``FAULT`` envelopes on
 ``fault/net`` (``fault/world`` for the world); the tool then waits until every
 live robot's heartbeat (``robot/<n>/stats``) lists the fault, resending the
 command meanwhile (a robot applies a command it already has once), and says
 which robots did not confirm.  Process faults are requests to the launcher of
-the run (``swarmrt up``), which signals its own pids; without ``--run-dir``
-(e.g. a compose deployment) use ``docker-compose kill -s SIGKILL robot-1`` or
-``docker-compose pause robot-1`` instead.  Exit codes: 0 done and confirmed, 1
+the run (``swarmrt up``), which signals its own pids; under docker-compose,
+``--compose FILE`` has the engine kill, pause, unpause or start the robot's
+container (:mod:`swarmrt.ops.compose_faults`).  Exit codes: 0 done and confirmed, 1
 done but not confirmed by every live robot, 2 a usage error.
 """
 
@@ -53,6 +54,7 @@ from swarmrt.core.faults import (
 )
 from swarmrt.core.hlc import HlcClock
 from swarmrt.core.transport import Transport, keys
+from swarmrt.ops import compose_faults
 from swarmrt.ops.dash import resolve
 from swarmrt.ops.dashboard._replay import read_run_json
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags
@@ -228,6 +230,11 @@ def parser() -> argparse.ArgumentParser:
         description="Inject a fault into a running swarm (see `swarmrt scenario` for whole timelines).",
     )
     p.add_argument("--run-dir", metavar="DIR", help="a run directory of `swarmrt up` (run.json, swarm.key)")
+    p.add_argument(
+        "--compose",
+        metavar="FILE",
+        help="a compose file of a running deployment: process faults go to the robot-N containers",
+    )
     p.add_argument("--swarm", type=argtypes.swarm_name, help="the swarm id (default: the run's)")
     p.add_argument("--key-file", help="the swarm key (default: the run's, else $SWARMRT_KEY)")
     p.add_argument("--spec", help="the robot FSM (default: the run's)")
@@ -315,8 +322,28 @@ def main(argv: list[str]) -> int:
         return 2
 
 
+def _under_compose(ns: argparse.Namespace) -> int:
+    """A process fault to a robot's container of the compose deployment ``ns.compose``."""
+    if ns.fault not in PROCESS:
+        raise UsageError(
+            f"--compose takes the process faults ({', '.join(PROCESS)}); {ns.fault} goes to the robots over "
+            "Zenoh: drop --compose and join the router (--key-file, --zenoh-connect and the TLS flags)"
+        )
+    if ns.run_dir:
+        raise UsageError("--compose and --run-dir: give one (a compose deployment, or a run of `swarmrt up`)")
+    program = compose_faults.compose_program()
+    compose = Path(ns.compose)
+    ids = compose_faults.robot_services(compose, program)
+    what = build(ns, max(ids) + 1)
+    assert isinstance(what, tuple)  # a process fault, checked above
+    print(compose_faults.process_fault(compose, *what, program))
+    return 0
+
+
 def run(ns: argparse.Namespace) -> int:
     """Inject the fault ``ns`` asks for: 0 when done and confirmed, 1 when not every live robot confirmed it."""
+    if ns.compose is not None:
+        return _under_compose(ns)
     target = resolve(ns, dict(os.environ), tls_name="inject")
     from swarmrt.core.spec import load_spec
 
