@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from harness.run_json import write_run_json
 from rich.console import Console
 
 from swarmrt.ops import dash
@@ -61,9 +62,7 @@ def _transition(robot: int, src: str, dst: str, label: str, step: int, at_s: flo
 def _write_run(d: Path, *, cut_robot_1: bool = False) -> Path:
     """A flawed-design run of 10 s: robots 0 and 1 path finding at once from 4.5 s to 5.001 s, all stop at 10 s."""
     d.mkdir(parents=True)
-    (d / "run.json").write_text(
-        json.dumps({"spec": str(FLAWED), "robots": 3, "swarm": "replay-test", "start_at_ns": START})
-    )
+    write_run_json(d, spec=str(FLAWED), robots=3, swarm="replay-test", start_at_ns=START)
     boot, stop = ("idle", "idle", "boot", 0.0), ("path_following", "path_following", "stop", 10.0)
     moves = {
         0: [boot, ("idle", "detection", "locate", 2.0), ("detection", "path_finding", "detect", 4.0),
@@ -157,7 +156,7 @@ def test_bad_replay_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.
     err = capsys.readouterr().err.strip()
     assert err.startswith("dash: error: --replay") and "no run.json" in err and "\n" not in err
     (tmp_path / "empty").mkdir()
-    (tmp_path / "empty" / "run.json").write_text(json.dumps({"spec": str(CORRECTED)}))
+    write_run_json(tmp_path / "empty", spec=str(CORRECTED))
     assert dash.main(["--replay", str(tmp_path / "empty"), "--once"]) == 2
     assert "no recordings there" in capsys.readouterr().err
     (tmp_path / "empty" / "robot-0.mcap").write_text("not mcap")

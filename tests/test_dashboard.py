@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from harness.run_json import write_run_json
 from rich.console import Console
 
 from swarmrt.core.consensus import Kind
@@ -37,6 +38,7 @@ from swarmrt.ops.dashboard import (
     timeline_lines,
 )
 from swarmrt.runtime.launch import Swarm, UpOptions
+from swarmrt.runtime.run_info import Links, RunNetwork
 from swarmrt.wire import BROADCAST, OPERATOR, SUPERVISOR, Envelope, Opener, Sealer, generate_key
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -799,20 +801,7 @@ def _run_dir(tmp_path: Path, key: bytes) -> Path:
     run = tmp_path / "run"
     run.mkdir()
     (run / "swarm.key").write_text(key.hex())
-    cmd = ["python", "-m", "robots", "--zenoh-mode", "peer", "--zenoh-listen", "tcp/127.0.0.1:17001"]
-    (run / "run.json").write_text(
-        json.dumps(
-            {
-                "spec": str(CORRECTED),
-                "robots": 3,
-                "swarm": SWARM,
-                "commands": {
-                    "supervisor": [*cmd[:-1], "tcp/127.0.0.1:17000"],
-                    "robot-0": [*cmd, "--zenoh-connect", "tcp/127.0.0.1:17000"],
-                },
-            }
-        )
-    )
+    write_run_json(run, spec=str(CORRECTED), robots=3, swarm=SWARM)
     return run
 
 
@@ -826,6 +815,54 @@ def test_the_adapter_reads_the_run_directory(tmp_path: Path) -> None:
     assert t.zenoh.listen == ()
     t = dash.resolve(_args(run_dir=run, zenoh_connect="tcp/127.0.0.1:7447"), {})
     assert t.zenoh.connect == ("tcp/127.0.0.1:7447",)
+
+
+def test_the_adapter_joins_the_clients_of_a_router_through_the_router(tmp_path: Path) -> None:
+    key = generate_key()
+    run = _run_dir(tmp_path, key)
+    router = Links(listen=(), connect=("tcp/10.0.0.9:7447",))
+    write_run_json(run, spec=str(CORRECTED), swarm=SWARM, ports=None, network=RunNetwork("client", {"robot-0": router}))
+    t = dash.resolve(_args(run_dir=run), {})
+    assert (t.zenoh.mode, t.zenoh.connect, t.zenoh.listen) == ("client", ("tcp/10.0.0.9:7447",), ())
+
+
+def _old_run_json(run: Path) -> dict[str, Any]:
+    """run.json as the launcher wrote it before it recorded the network: the endpoints only in the commands."""
+    obj: dict[str, Any] = json.loads((run / "run.json").read_text())
+    del obj["network"]
+    return obj
+
+
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        (_old_run_json, "run.json: network: missing (this file records no endpoints"),
+        (lambda run: {**_old_run_json(run), "network": {"mode": "mesh", "links": {}}}, "network.mode: expected one of"),
+        (
+            lambda run: {**_old_run_json(run), "network": {"mode": "peer", "links": {}}},
+            "network: no process of the run listens or connects",
+        ),
+        (
+            lambda run: {**_old_run_json(run), "network": {"mode": "peer", "links": {"robot-0": {"listen": [7]}}}},
+            "network.links.robot-0.listen[0]: expected a string, found 7",
+        ),
+    ],
+)
+def test_an_old_or_corrupted_run_json_is_one_line_and_exit_2_for_dash_and_inject(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], change: Any, says: str
+) -> None:
+    from swarmrt.ops import inject
+
+    run = _run_dir(tmp_path, generate_key())
+    (run / "run.json").write_text(json.dumps(change(run)))
+    for main, prog in ((dash.main, "dash"), (inject.main, "swarmrt inject")):
+        args = ["--run-dir", str(run), "--once"] if prog == "dash" else ["--run-dir", str(run), "restart", "1"]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"{prog}: error: {run / 'run.json'}: "), err
+        assert says in err
+        assert "\n" not in err
+        assert "Traceback" not in err
 
 
 def test_the_adapter_reports_errors_as_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -28,8 +28,9 @@ from swarmrt.runtime.judge import (
 )
 from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.monitor import DISAGREEMENTS
+from swarmrt.runtime.run_info import RunInfo, RunNetwork
 from swarmrt.runtime.substrate import load_profile
-from swarmrt.runtime.summary import RunCounts, RunInfo, RunSummary
+from swarmrt.runtime.summary import RunCounts, RunSummary
 from swarmrt.sim.engine import Sim
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
@@ -183,3 +184,19 @@ def test_the_rules() -> None:
     assert (j.ok, j.why) == (False, "liveness")
     assert j.detail == "no progress within 2 s after the last fault ended at 1.00 s"
     assert judge_sim_run([], consensus=True, fair=0, live_s=2, late_rounds=late, progressed=lambda: False).ok
+
+
+@pytest.mark.parametrize("connect", [[], ["tcp/127.0.0.1:7447"]])
+def test_run_jsons_network_is_what_each_process_was_told(tmp_path: Path, connect: list[str]) -> None:
+    """The network record is what dash and inject join by: each process's endpoints as its command line has them."""
+    swarm = Swarm(UpOptions(spec=FLAWED, robots=3, run_dir=str(tmp_path / "run"), zenoh_connect=connect), [1, 2, 3, 4])
+    commands = [swarm.supervisor_cmd(), *(swarm.robot_cmd(r) for r in range(3))]
+    for index, cmd in enumerate(commands):
+        links = swarm.links(index)
+        assert cmd[cmd.index("--zenoh-mode") + 1] == swarm.zenoh_mode == ("client" if connect else "peer")
+        given = {f: cmd[cmd.index(f) + 1].split(",") if f in cmd else [] for f in ("--zenoh-listen", "--zenoh-connect")}
+        assert given == {"--zenoh-listen": list(links.listen), "--zenoh-connect": list(links.connect)}, index
+    mesh = tuple(f"tcp/127.0.0.1:{p}" for p in (1, 2, 3, 4))
+    network = RunNetwork(swarm.zenoh_mode, {str(i): swarm.links(i) for i in range(4)})
+    assert network.join() == (("client", tuple(connect)) if connect else ("peer", mesh))
+    assert swarm.network().links == {}  # nothing started: no process to record

@@ -23,6 +23,7 @@ from typing import Any
 
 import pytest
 import zenoh
+from harness.run_json import mesh_network, tls_record, write_run_json
 
 from swarmrt.core.errors import UsageError
 from swarmrt.runtime.certs import generate
@@ -104,8 +105,9 @@ def test_dash_and_inject_join_a_tls_run_with_their_own_certificates(tmp_path: Pa
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "swarm.key").write_text("00" * 32)
-    run = {"swarm": "s", "spec": CORRECTED, "robots": 3, "ports": [7001, 7002], "tls": {"dir": str(certs.out)}}
-    (run_dir / "run.json").write_text(json.dumps(run))
+    names = ["supervisor", "robot-0"]
+    network = mesh_network([7001, 7002], names, tls=True)
+    write_run_json(run_dir, spec=str(CORRECTED), ports=[7001, 7002], network=network, tls=tls_record(certs.out, names))
     target = resolve(parser().parse_args(["--run-dir", str(run_dir)]), {})
     assert target.zenoh.connect == ("tls/127.0.0.1:7001", "tls/127.0.0.1:7002")
     assert target.zenoh.tls_cert == str(certs.cert("dash").resolve())
@@ -116,6 +118,23 @@ def test_dash_and_inject_join_a_tls_run_with_their_own_certificates(tmp_path: Pa
         f"{run_dir / 'run.json'}: the run is over TLS; its tls.dir {certs.out}: no inject.crt there; "
         f"make it with: swarmrt certs --out {certs.out} --hosts inject"
     )
+
+
+def test_dash_joins_the_tls_clients_of_a_router_with_its_certificate(tmp_path: Path) -> None:
+    """Reading the endpoints from the command lines, a run of a router's clients was joined without TLS."""
+    from swarmrt.ops.dash import parser, resolve
+    from swarmrt.runtime.run_info import Links, RunNetwork
+
+    certs = generate(tmp_path / "certs", "dash")
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "swarm.key").write_text("00" * 32)
+    network = RunNetwork("client", {"robot-0": Links((), ("tls/127.0.0.1:7447",))})
+    write_run_json(run_dir, spec=str(CORRECTED), ports=None, network=network, tls=tls_record(certs.out, ["robot-0"]))
+    target = resolve(parser().parse_args(["--run-dir", str(run_dir)]), {})
+    assert (target.zenoh.mode, target.zenoh.connect) == ("client", ("tls/127.0.0.1:7447",))
+    assert target.zenoh.tls_cert == str(certs.cert("dash").resolve())
+    assert target.zenoh.tls_mtls
 
 
 # ---------------------------------------------------------------------------------------------- a real run
@@ -203,6 +222,7 @@ def test_a_swarm_over_tls_completes_rounds_and_outsiders_read_nothing(tmp_path: 
     for name, cmd in run["commands"].items():
         listen = cmd[cmd.index("--zenoh-listen") + 1]
         assert listen.startswith("tls/127.0.0.1:"), (name, listen)
+        assert run["network"]["links"][name]["listen"] == [listen]  # the record says what the process was given
         assert cmd[cmd.index("--zenoh-tls-name") + 1] == name
     tls = run["tls"]
     assert tls["root_ca"] == str(certs.ca_cert.resolve())

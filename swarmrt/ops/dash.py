@@ -58,6 +58,7 @@ from swarmrt.core.transport import keys
 from swarmrt.ops.dashboard import Model, View, decode, render
 from swarmrt.ops.dashboard._replay import Player, Recording, Replay, load_run, read_run_json
 from swarmrt.runtime.presence import Change, PresenceTracker
+from swarmrt.runtime.run_info import RunInfo
 from swarmrt.runtime.zenoh_transport import (
     ZenohOptions,
     ZenohTransport,
@@ -145,54 +146,32 @@ class Target:
     origin_s: float | None = None  # the run's start on the swarm's clock (run.json's start_at_ns), in seconds
 
 
-def _flag_values(cmd: Sequence[str], flag: str) -> list[str]:
-    return [cmd[i + 1] for i, a in enumerate(cmd[:-1]) if a == flag]
-
-
-def _run_endpoints(run: dict[str, Any], tls_name: str = "dash", where: str = "run.json") -> ZenohOptions | None:
-    """How the run's processes meet: a router they are clients of, else every endpoint they listen on.
+def _run_endpoints(run: RunInfo, tls_name: str = "dash", where: str = "run.json") -> ZenohOptions:
+    """How to join the run's processes, from run.json's network record (:meth:`RunNetwork.join`).
 
     A run over TLS (``run.json``'s ``tls``) is joined with certificate ``tls_name`` of its TLS directory.
     """
-    ports = run.get("ports")
-    if isinstance(ports, list) and ports and all(isinstance(p, int) for p in ports):
-        tls = run.get("tls")
-        if isinstance(tls, dict) and isinstance(tls.get("dir"), str):
-            options = tls_dir_options(tls["dir"], tls_name, f"{where}: the run is over TLS; its tls.dir")
-            return ZenohOptions(connect=tuple(f"tls/127.0.0.1:{p}" for p in ports), **options)
-        return ZenohOptions(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports))
-    commands = run.get("commands")
-    if not isinstance(commands, dict):
-        return None
-    listen: list[str] = []
-    for cmd in commands.values():
-        if not isinstance(cmd, list) or not all(isinstance(a, str) for a in cmd):
-            continue
-        if "client" in _flag_values(cmd, "--zenoh-mode"):
-            routers = [ep for v in _flag_values(cmd, "--zenoh-connect") for ep in v.split(",") if ep]
-            if routers:
-                return ZenohOptions(mode="client", connect=tuple(routers))
-        for v in _flag_values(cmd, "--zenoh-listen"):
-            listen += [ep for ep in v.split(",") if ep and ep not in listen]
-    return ZenohOptions(connect=tuple(listen)) if listen else None
+    mode, connect = run.network.join(where)
+    tls = tls_dir_options(run.tls.dir, tls_name, f"{where}: the run is over TLS; its tls.dir") if run.tls else {}
+    return ZenohOptions(mode=mode, connect=connect, **tls)
 
 
 def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash") -> Target:
     """The swarm, key, spec and Zenoh options from the flags and the run directory (``tls_name``: whose cert)."""
-    run: dict[str, Any] = {}
+    run: RunInfo | None = None
     key_file = args.key_file
     if args.run_dir:
         run_dir = Path(args.run_dir)
         run = read_run_json(run_dir, "--run-dir")
         if key_file is None:
             key_file = str(run_dir / "swarm.key")
-    swarm = args.swarm or run.get("swarm")
+    swarm = args.swarm or (run.swarm if run else None)
     if not isinstance(swarm, str) or not swarm:
         raise UsageError("no swarm id: give --run-dir DIR or --swarm ID")
-    spec_path = args.spec or run.get("spec")
+    spec_path = args.spec or (run.spec if run else None)
     if not isinstance(spec_path, str) or not spec_path:
         raise UsageError("no design: give --spec SPEC (or --run-dir of a run that names it)")
-    robots = args.robots if args.robots is not None else run.get("robots")
+    robots = args.robots if args.robots is not None else (run.robots if run else None)
     if robots is not None and (not isinstance(robots, int) or isinstance(robots, bool) or robots < 1):
         raise UsageError(f"--robots {robots!r}: expected an integer >= 1")
     timeout = getattr(args, "presence_timeout", PRESENCE_TIMEOUT_S)
@@ -202,10 +181,11 @@ def resolve(args: argparse.Namespace, env: dict[str, str], tls_name: str = "dash
     names = ("mode", "connect", "listen", "lease_ms", "tls_root_ca", "tls_cert", "tls_key", "tls_mtls", "tls_dir")
     flags = any(getattr(args, f"zenoh_{n}", None) is not None for n in names)
     from_env = any(v.startswith("SWARMRT_ZENOH_") for v in env)
-    found = _run_endpoints(run, tls_name, f"{Path(args.run_dir) / 'run.json'}") if run else None
-    opts = options_from_args(args, env, tls_name) if flags or from_env or found is None else found
-    start = run.get("start_at_ns")
-    origin = start / 1e9 if isinstance(start, int) and not isinstance(start, bool) and start > 0 else None
+    if run is None or flags or from_env:
+        opts = options_from_args(args, env, tls_name)
+    else:
+        opts = _run_endpoints(run, tls_name, str(Path(args.run_dir) / "run.json"))
+    origin = run.start_at_ns / 1e9 if run and run.start_at_ns > 0 else None
     return Target(swarm, key, spec_path, robots, opts, float(timeout), origin)
 
 

@@ -177,9 +177,8 @@ class Injector:
 def request_process_fault(run_dir: Path, action: str, robot: int, timeout: float = 15.0) -> str:
     """Ask the launcher of ``run_dir`` to ``action`` robot ``robot``; its answer, or UsageError."""
     run = read_run_json(run_dir, "--run-dir")
-    control = Path(str(run.get("control") or run_dir / "control"))
-    launcher = run.get("launcher_pid")
-    if not control.is_dir() or not isinstance(launcher, int):
+    control, launcher = Path(run.control), run.launcher_pid
+    if not control.is_dir():
         raise UsageError(f"{run_dir}: this run has no launcher control directory (is it a run of `swarmrt up`?)")
     try:
         os.kill(launcher, 0)

@@ -10,7 +10,8 @@
 * ``zenoh_transport`` -- the Zenoh adapter of the transport port.
 * ``router``, ``certs`` -- a Zenoh router in one process; a private CA and TLS certificates.
 * ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
-* ``summary``         -- what a run leaves: ``summary.json`` and ``run.json`` as typed records.
+* ``summary``         -- what a run leaves: ``summary.json`` as a typed record.
+* ``run_info``        -- what a run is: ``run.json`` (processes, endpoints, TLS) as a typed record.
 * ``judge``           -- the rules that judge a run: safety, liveness, exit codes.
 * ``cluster``         -- the Dask adapter of the units port: a local cluster or a running scheduler's workers.
 

@@ -12,11 +12,11 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from swarmrt.core import argtypes
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
+from swarmrt.runtime.run_info import RunTls
 from swarmrt.runtime.zenoh_transport import parse_endpoints
 
 __all__ = ["UpOptions", "derived_swarm", "tls_settings"]
@@ -96,7 +96,7 @@ def derived_swarm(design: str, substrate: str, seed: int, pid: int) -> str:
     return (head[: argtypes.MAX_NAME - len(suffix)] or "swarm") + suffix
 
 
-def tls_settings(opts: UpOptions, names: list[str]) -> dict[str, Any]:
+def tls_settings(opts: UpOptions, names: list[str]) -> RunTls:
     """What run.json records of the TLS set-up of ``opts`` (paths, never key material), checked before any start.
 
     ``names`` are the processes, in mesh order.  Every process needs ``<name>.crt``/``.key`` of
@@ -114,12 +114,12 @@ def tls_settings(opts: UpOptions, names: list[str]) -> dict[str, Any]:
     for file in ["ca.crt", *(f"{n}{ext}" for n in names for ext in (".crt", ".key"))]:
         if not (tls_dir / file).is_file():
             raise UsageError(f"--tls-dir {opts.tls_dir}: no {file} there; make them with: {make}")
-    return {
-        "dir": str(tls_dir),
-        "protocol": "tls",
-        "root_ca": str(tls_dir / "ca.crt"),
-        "certificates": {n: str(tls_dir / f"{n}.crt") for n in names},
-        "private_keys": {n: str(tls_dir / f"{n}.key") for n in names},  # paths only
-        "mtls": True,
-        "verify_name_on_connect": True,
-    }
+    return RunTls(
+        dir=str(tls_dir),
+        protocol="tls",
+        root_ca=str(tls_dir / "ca.crt"),
+        certificates={n: str(tls_dir / f"{n}.crt") for n in names},
+        private_keys={n: str(tls_dir / f"{n}.key") for n in names},  # paths only
+        mtls=True,
+        verify_name_on_connect=True,
+    )

@@ -19,7 +19,7 @@ is written to ``summary.json`` in the run directory, with ``ended_by`` (the
 duration, the signal's name, ``cancelled`` or the error) and ``interrupted``;
 ``run.json`` gets the same two fields and how each process was stopped.  Both files'
 layouts are :class:`~swarmrt.runtime.summary.RunSummary` and
-:class:`~swarmrt.runtime.summary.RunInfo`; the rules that judge a run are
+:class:`~swarmrt.runtime.run_info.RunInfo`; the rules that judge a run are
 :mod:`swarmrt.runtime.judge`'s.  What
 cannot be caught -- a SIGKILL of the launcher, a crash of its interpreter --
 leaves its processes running (they are in sessions of their own, so that a
@@ -51,8 +51,9 @@ from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import load_spec
 from swarmrt.runtime._up_options import UpOptions, derived_swarm, tls_settings
 from swarmrt.runtime.environment import EnvModel, parse_env_overrides
+from swarmrt.runtime.run_info import Links, RunEnd, RunInfo, RunNetwork, RunTls
 from swarmrt.runtime.substrate import load_profile
-from swarmrt.runtime.summary import RunEnd, RunInfo, RunSummary, read_run_files
+from swarmrt.runtime.summary import RunSummary, read_run_files
 from swarmrt.runtime.timings import untimed_warning
 from swarmrt.runtime.zenoh_transport import free_tcp_ports, mesh
 from swarmrt.wire import generate_key, write_key
@@ -115,7 +116,7 @@ class Swarm:
         self.warnings: list[str] = [untimed] if untimed else []  # for the caller to show before the run
         opts.check(self.k)
         self.profile = profile
-        self.tls: dict[str, Any] = tls_settings(opts, self.process_names()) if opts.tls_dir else {}
+        self.tls: RunTls | None = tls_settings(opts, self.process_names()) if opts.tls_dir else None
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.swarm = opts.swarm or derived_swarm(spec.name, opts.substrate, opts.seed, os.getpid())
         self.run_dir = Path(opts.run_dir or Path("runs") / f"{stamp}-{self.swarm}").resolve()
@@ -145,20 +146,36 @@ class Swarm:
         """Every process's name, in mesh order: the supervisor, the world server (with ``world``), the robots."""
         return ["supervisor", *(["world"] if self.opts.world else []), *(f"robot-{i}" for i in range(self.k))]
 
-    def _zenoh_args(self, index: int) -> list[str]:
-        o = self.opts
-        tls = ["--zenoh-tls-dir", self.tls["dir"], "--zenoh-tls-name", self.process_names()[index]] if self.tls else []
-        if o.zenoh_connect:
-            return ["--zenoh-mode", o.zenoh_mode or "client", "--zenoh-connect", ",".join(o.zenoh_connect), *tls]
+    @property
+    def zenoh_mode(self) -> str:
+        """The Zenoh mode of every process: peers of a mesh, or (``--zenoh-connect``) a router's clients."""
+        return (self.opts.zenoh_mode or "client") if self.opts.zenoh_connect else "peer"
+
+    def links(self, index: int) -> Links:
+        """The endpoints process ``index`` (in mesh order) listens on and connects to."""
+        if self.opts.zenoh_connect:
+            return Links(listen=(), connect=tuple(self.opts.zenoh_connect))
         assert self.ports is not None
         opts = mesh(self.ports, self.opts.hosts)[index]  # one link per pair of processes
 
         def link(ep: str) -> str:  # the same mesh, each link a TLS link
             return "tls/" + ep.partition("/")[2] if self.tls else ep
 
-        args = ["--zenoh-mode", "peer", "--zenoh-listen", link(opts.listen[0])]
-        if opts.connect:
-            args += ["--zenoh-connect", ",".join(map(link, opts.connect))]
+        return Links(listen=tuple(map(link, opts.listen)), connect=tuple(map(link, opts.connect)))
+
+    def network(self) -> RunNetwork:
+        """How the started processes meet, as run.json records it (what :meth:`_zenoh_args` gave each one)."""
+        started = [(i, n) for i, n in enumerate(self.process_names()) if n in self.procs]
+        return RunNetwork(mode=self.zenoh_mode, links={n: self.links(i) for i, n in started})
+
+    def _zenoh_args(self, index: int) -> list[str]:
+        tls = ["--zenoh-tls-dir", self.tls.dir, "--zenoh-tls-name", self.process_names()[index]] if self.tls else []
+        links = self.links(index)
+        args = ["--zenoh-mode", self.zenoh_mode]
+        if links.listen:
+            args += ["--zenoh-listen", ",".join(links.listen)]
+        if links.connect:
+            args += ["--zenoh-connect", ",".join(links.connect)]
         return args + tls
 
     def supervisor_cmd(self) -> list[str]:
@@ -247,11 +264,12 @@ class Swarm:
             swarm=self.swarm,
             start_at_ns=self.start_at_ns,
             ports=self.ports,
+            network=self.network(),
             commands={n: cast(list[str], p.args) for n, p in self.procs.items()},  # as _spawn gave them
             pids={n: p.pid for n, p in self.procs.items()},
             launcher_pid=os.getpid(),
             control=str(self.control_dir),
-            tls=self.tls or None,
+            tls=self.tls,
             end=end,
         ).to_json(self.run_dir / "run.json")
 
@@ -528,7 +546,7 @@ class Swarm:
             process_faults=list(self.process_faults),
             interrupted=self.interrupted,
             ended_by=self.ended_by,
-            tls=self.tls or None,
+            tls=self.tls.to_dict() if self.tls else None,
             world=files.world,
             video=str(Path(self.opts.record_video).resolve()) if self.opts.record_video else None,
         )

@@ -1,8 +1,9 @@
-"""What a run leaves behind, typed: its summary (``summary.json``) and its process table (``run.json``).
+"""What a run leaves behind, typed: its summary (``summary.json``).
 
-``swarmrt up`` (:class:`swarmrt.runtime.launch.Swarm`) writes both files into the run
-directory; the campaign, the scenario runner and the tests read them back.  The JSON layout
-is the contract, so :class:`RunSummary` and :class:`RunInfo` read and write exactly it:
+``swarmrt up`` (:class:`swarmrt.runtime.launch.Swarm`) writes it into the run directory, beside
+its process table ``run.json`` (:mod:`swarmrt.runtime.run_info`); the campaign, the scenario
+runner and the tests read them back.  The JSON layout is the contract, so :class:`RunSummary`
+reads and writes exactly it:
 ``from_dict(to_dict())`` is the identity and ``to_json`` writes the bytes the launcher always
 wrote.  Reading a file that is not such a summary fails with one line naming the file and the
 key path of the first thing wrong (``summary.json: exits[1].t_s: expected a number, found 'x'``).
@@ -20,114 +21,17 @@ recordings) into the parts of a summary the launcher does not know itself.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeAlias
+from typing import Any
 
 from swarmrt.core.errors import UsageError
-from swarmrt.core.yamlsafe import show
+from swarmrt.runtime._json_shapes import OBJECTS, Shape, check, load_object, no_other_keys, take, write_atomically
 
-__all__ = ["RunCounts", "RunEnd", "RunFiles", "RunInfo", "RunSummary", "read_run_files"]
+__all__ = ["RunCounts", "RunFiles", "RunSummary", "read_run_files"]
 
-# A JSON value's expected shape: a base name, or ("list" | "dict" | "optional", shape) for a container of it.
-_Shape: TypeAlias = str | tuple[str, "_Shape"]
-
-
-def _is_int(v: object) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-_BASE: dict[str, tuple[Callable[[object], bool], str]] = {
-    "int": (_is_int, "an integer"),
-    "number": (lambda v: _is_int(v) or isinstance(v, float), "a number"),
-    "str": (lambda v: isinstance(v, str), "a string"),
-    "bool": (lambda v: isinstance(v, bool), "true or false"),
-    "object": (lambda v: isinstance(v, dict), "an object"),
-    "any": (lambda v: True, "a JSON value"),
-}
-
-
-def _describe(shape: _Shape) -> str:
-    if isinstance(shape, str):
-        return _BASE[shape][1]
-    how, inner = shape
-    if how == "optional":
-        return f"{_describe(inner)} or null"
-    return f"a list of {_describe(inner)}" if how == "list" else f"an object of {_describe(inner)}"
-
-
-def _check(value: object, shape: _Shape, path: str, where: str) -> None:
-    """Raise :class:`UsageError` (``where: path: expected ...``) unless ``value`` has ``shape``."""
-
-    def wrong() -> UsageError:
-        return UsageError(f"{where}: {path}: expected {_describe(shape)}, found {show(value)}")
-
-    if isinstance(shape, str):
-        if not _BASE[shape][0](value):
-            raise wrong()
-        return
-    how, inner = shape
-    if how == "optional":
-        if value is not None:
-            try:
-                _check(value, inner, path, where)
-            except UsageError:
-                raise wrong() from None
-    elif how == "list":
-        if not isinstance(value, list):
-            raise wrong()
-        for i, item in enumerate(value):
-            _check(item, inner, f"{path}[{i}]", where)
-    else:
-        if not isinstance(value, dict):
-            raise wrong()
-        for key, item in value.items():
-            _check(item, inner, f"{path}.{key}", where)
-
-
-def _take(obj: Mapping[str, Any], shapes: Mapping[str, _Shape], where: str, prefix: str = "") -> dict[str, Any]:
-    """The values of ``shapes``' keys in ``obj``, each checked; a missing key is one line naming it."""
-    out: dict[str, Any] = {}
-    for key, shape in shapes.items():
-        if key not in obj:
-            raise UsageError(f"{where}: {prefix}{key}: missing")
-        _check(obj[key], shape, prefix + key, where)
-        out[key] = obj[key]
-    return out
-
-
-def _no_other_keys(obj: Mapping[str, Any], known: Sequence[str], where: str, what: str) -> None:
-    for key in obj:
-        if key not in known:
-            raise UsageError(f"{where}: {key}: not a key of {what}")
-
-
-def _load_object(path: str | Path) -> dict[str, Any]:
-    """The JSON object in file ``path``; an unreadable file, or one that is not a JSON object, is one line."""
-    try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise UsageError(f"{path}: cannot read it ({e.strerror or e})") from None
-    try:
-        obj = json.loads(text)
-    except ValueError as e:
-        raise UsageError(f"{path}: not JSON ({e})") from None
-    if not isinstance(obj, dict):
-        raise UsageError(f"{path}: expected a JSON object, found {show(obj)}")
-    return obj
-
-
-def _write_atomically(path: Path, tmp: Path, obj: Mapping[str, Any]) -> None:
-    """Write ``obj`` as indented JSON to ``tmp``, then rename it over ``path`` (a reader sees old or new)."""
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
-
-
-_OBJECTS: _Shape = ("list", "object")
-
-_COUNT_SHAPES: dict[str, _Shape] = {
+_COUNT_SHAPES: dict[str, Shape] = {
     "rounds_completed": "int",
     "illegal_meta_states": "int",
     "consensus_disagreements": "int",
@@ -135,7 +39,7 @@ _COUNT_SHAPES: dict[str, _Shape] = {
     "crashes": "int",
     "rejoins": "int",
     "resyncs": "int",
-    "illegal_intervals": _OBJECTS,
+    "illegal_intervals": OBJECTS,
     "verdict_delay_ms": "object",
     "timing": "object",
 }
@@ -171,7 +75,7 @@ class RunCounts:
 
         ``where`` names the source in the one-line error for a missing or malformed key.
         """
-        return cls(**_take(obj, _COUNT_SHAPES, where))
+        return cls(**take(obj, _COUNT_SHAPES, where))
 
     @classmethod
     def from_report(cls, report: Mapping[str, Any]) -> RunCounts:
@@ -190,7 +94,7 @@ class RunCounts:
         )
 
 
-_SUMMARY_SHAPES: dict[str, _Shape] = {
+_SUMMARY_SHAPES: dict[str, Shape] = {
     "design": "str",
     "substrate": "str",
     "robots": "int",
@@ -201,20 +105,20 @@ _SUMMARY_SHAPES: dict[str, _Shape] = {
     "messages_sent": "int",
     "messages_rejected": "int",
     **{k: _COUNT_SHAPES[k] for k in ("illegal_intervals", "verdict_delay_ms", "timing")},
-    "robot_stats": _OBJECTS,
+    "robot_stats": OBJECTS,
     "run_dir": "str",
     "report": "str",
     "recordings": ("list", "str"),
     "stopped_by": ("dict", "str"),
-    "exits": _OBJECTS,
-    "process_faults": _OBJECTS,
+    "exits": OBJECTS,
+    "process_faults": OBJECTS,
     "interrupted": "bool",
     "ended_by": "str",
     "tls": ("optional", "object"),
     "world": "object",
     "video": ("optional", "str"),
 }
-_SUMMARY_OPTIONAL: dict[str, _Shape] = {"report_error": "str", "recovered_recordings": ("list", "str")}
+_SUMMARY_OPTIONAL: dict[str, Shape] = {"report_error": "str", "recovered_recordings": ("list", "str")}
 
 
 @dataclass(frozen=True)
@@ -266,11 +170,11 @@ class RunSummary:
         Every key of the layout must be there with a value of its type, and no other key; the
         first that is not is one line: ``where: key.path: expected ..., found ...``.
         """
-        _no_other_keys(obj, [*_SUMMARY_SHAPES, *_SUMMARY_OPTIONAL], where, "a run's summary")
-        values = _take(obj, _SUMMARY_SHAPES, where)
+        no_other_keys(obj, [*_SUMMARY_SHAPES, *_SUMMARY_OPTIONAL], where, "a run's summary")
+        values = take(obj, _SUMMARY_SHAPES, where)
         for key, shape in _SUMMARY_OPTIONAL.items():
             if key in obj:
-                _check(obj[key], shape, key, where)
+                check(obj[key], shape, key, where)
                 values[key] = obj[key]
         counts = RunCounts(**{k: values.pop(k) for k in _COUNT_SHAPES})
         return cls(counts=counts, **values)
@@ -278,7 +182,7 @@ class RunSummary:
     @classmethod
     def from_json(cls, path: str | Path) -> RunSummary:
         """Read ``summary.json`` at ``path``; a malformed file is one line naming it and the key path."""
-        return cls.from_dict(_load_object(path), str(path))
+        return cls.from_dict(load_object(path), str(path))
 
     def to_dict(self) -> dict[str, Any]:
         """The summary in ``summary.json``'s layout, keys in the file's order (fresh lists and dicts)."""
@@ -323,121 +227,7 @@ class RunSummary:
     def to_json(self, path: str | Path) -> None:
         """Write the summary to ``path`` (indented JSON, through ``<stem>.tmp`` so no reader sees half of it)."""
         p = Path(path)
-        _write_atomically(p, p.with_suffix(".tmp"), self.to_dict())
-
-
-_END_SHAPES: dict[str, _Shape] = {
-    "ended_by": "str",
-    "interrupted": "bool",
-    "summary": "str",
-    "stopped_by": ("dict", "str"),
-}
-_INFO_SHAPES: dict[str, _Shape] = {
-    "design": "str",
-    "spec": "str",
-    "substrate": "str",
-    "robots": "int",
-    "seed": "int",
-    "swarm": "str",
-    "start_at_ns": "int",
-    "ports": ("optional", ("list", "int")),
-    "commands": ("dict", ("list", "str")),
-    "pids": ("dict", "int"),
-    "launcher_pid": "int",
-    "control": "str",
-    "tls": ("optional", "object"),
-}
-
-
-@dataclass(frozen=True)
-class RunEnd:
-    """How a run ended, as ``run.json`` says once it has: ``ended_by``, ``interrupted``, ``stopped_by``.
-
-    ``summary`` is the path of the run's ``summary.json``; ``stopped_by`` maps each process's
-    name to the signal that stopped it (or ``exited``, or how it died).
-    """
-
-    ended_by: str
-    interrupted: bool
-    summary: str
-    stopped_by: Mapping[str, str]
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """A run's process table, as the launcher keeps it current in ``run.json``.
-
-    The swarm: ``design``, the ``spec`` file, ``substrate``, ``robots``, ``seed``, the ``swarm``
-    id, ``start_at_ns`` (the wall time the FSMs start at).  Its processes: ``ports`` (the peer
-    mesh's TCP ports in mesh order; None when the processes are clients of a router),
-    ``commands`` and ``pids`` by process name, the ``launcher_pid`` and its ``control``
-    directory (where ``swarmrt inject`` drops process-fault requests), ``tls`` (the TLS set-up's
-    paths, None on plain TCP).  ``end`` is how the run ended (None while it runs); in the file
-    its keys come first.
-    """
-
-    design: str
-    spec: str
-    substrate: str
-    robots: int
-    seed: int
-    swarm: str
-    start_at_ns: int
-    ports: Sequence[int] | None
-    commands: Mapping[str, Sequence[str]]
-    pids: Mapping[str, int]
-    launcher_pid: int
-    control: str
-    tls: Mapping[str, Any] | None
-    end: RunEnd | None = None
-
-    @classmethod
-    def from_dict(cls, obj: Mapping[str, Any], where: str = "run.json") -> RunInfo:
-        """The process table that ``obj`` (a parsed ``run.json``) holds; ``where`` names it in errors.
-
-        The end's keys are all there or none; any other missing, malformed or unknown key is one
-        line naming it.
-        """
-        _no_other_keys(obj, [*_INFO_SHAPES, *_END_SHAPES], where, "a run's run.json")
-        end = RunEnd(**_take(obj, _END_SHAPES, where)) if any(k in obj for k in _END_SHAPES) else None
-        return cls(end=end, **_take(obj, _INFO_SHAPES, where))
-
-    @classmethod
-    def from_json(cls, path: str | Path) -> RunInfo:
-        """Read ``run.json`` at ``path``; a malformed file is one line naming it and the key path."""
-        return cls.from_dict(_load_object(path), str(path))
-
-    def to_dict(self) -> dict[str, Any]:
-        """The process table in ``run.json``'s layout, keys in the file's order (the end's first)."""
-        out: dict[str, Any] = {}
-        if self.end is not None:
-            out.update(
-                ended_by=self.end.ended_by,
-                interrupted=self.end.interrupted,
-                summary=self.end.summary,
-                stopped_by=dict(self.end.stopped_by),
-            )
-        out.update(
-            design=self.design,
-            spec=self.spec,
-            substrate=self.substrate,
-            robots=self.robots,
-            seed=self.seed,
-            swarm=self.swarm,
-            start_at_ns=self.start_at_ns,
-            ports=list(self.ports) if self.ports is not None else None,
-            commands={n: list(c) for n, c in self.commands.items()},
-            pids=dict(self.pids),
-            launcher_pid=self.launcher_pid,
-            control=self.control,
-            tls=dict(self.tls) if self.tls is not None else None,
-        )
-        return out
-
-    def to_json(self, path: str | Path) -> None:
-        """Write the table to ``path`` (indented JSON, through ``<name>.tmp`` so no reader sees half of it)."""
-        p = Path(path)
-        _write_atomically(p, p.with_name(p.name + ".tmp"), self.to_dict())
+        write_atomically(p, p.with_suffix(".tmp"), self.to_dict())
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,6 @@ second, pausable.  The model cannot tell a replay from a live swarm, so the same
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,6 +26,7 @@ from swarmrt.core.errors import UsageError
 from swarmrt.ops.dashboard._model import Model
 from swarmrt.runtime.monitor import Event
 from swarmrt.runtime.recording import EVENT_TOPIC, TRANSITION_TOPIC, VERDICT_TOPIC, read_records
+from swarmrt.runtime.run_info import RunInfo
 
 __all__ = ["Item", "Player", "Recording", "Replay", "load_run"]
 
@@ -98,27 +98,22 @@ def _items(path: Path, out: list[Item]) -> None:
             raise UsageError(f"{path}: record {n} on {topic}: not a {topic} record ({e!r})") from None
 
 
-def read_run_json(run_dir: str | Path, flag: str) -> dict[str, Any]:
-    """``run_dir``'s run.json as an object; a missing or unreadable one is a :class:`UsageError` naming ``flag``."""
+def read_run_json(run_dir: str | Path, flag: str) -> RunInfo:
+    """``run_dir``'s run.json, typed; a missing, unreadable or malformed one is a :class:`UsageError`.
+
+    ``flag`` (``--run-dir``, ``--replay``) names where the directory came from when it has no
+    run.json at all.
+    """
     path = Path(run_dir) / "run.json"
-    try:
-        run = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UsageError(f"{flag} {str(run_dir)!r}: no run.json there (is it a run of `swarmrt up`?)") from None
-    except (OSError, ValueError) as e:
-        raise UsageError(f"{path}: cannot read it ({e})") from None
-    if not isinstance(run, dict):
-        raise UsageError(f"{path}: expected a JSON object")
-    return run
+    if not path.exists():
+        raise UsageError(f"{flag} {str(run_dir)!r}: no run.json there (is it a run of `swarmrt up`?)")
+    return RunInfo.from_json(path)
 
 
 def load_run(run_dir: str | Path) -> Recording:
     """The run recorded in ``run_dir`` (see the module docstring); a bad directory is a :class:`UsageError`."""
     d = Path(run_dir)
-    path = d / "run.json"
     run = read_run_json(run_dir, "--replay")
-    if not isinstance(run.get("spec"), str):
-        raise UsageError(f"{path}: expected a JSON object naming the run's spec")
     files = sorted(p for p in d.glob("robot-*.mcap") if _ROBOT_FILE.fullmatch(p.name))
     if (d / "supervisor.mcap").exists():
         files.append(d / "supervisor.mcap")
@@ -128,13 +123,11 @@ def load_run(run_dir: str | Path) -> Recording:
     for f in files:
         _items(f, items)
     items.sort(key=lambda it: it.at)
-    robots = run.get("robots")
-    start = run.get("start_at_ns")
     return Recording(
-        spec_path=run["spec"],
-        robots=robots if isinstance(robots, int) and not isinstance(robots, bool) and robots >= 1 else None,
-        swarm=str(run.get("swarm", "")),
-        origin=start / 1e9 if isinstance(start, int) and not isinstance(start, bool) and start > 0 else None,
+        spec_path=run.spec,
+        robots=run.robots if run.robots >= 1 else None,
+        swarm=run.swarm,
+        origin=run.start_at_ns / 1e9 if run.start_at_ns > 0 else None,
         items=tuple(items),
     )
 
