@@ -132,8 +132,10 @@ def bench_consensus(
             spec=CORRECTED, robots=3, substrate="physical", duration=duration, sub=sub, run_dir=str(base / "consensus")
         )
     )
-    summary = s.run()  # start, run, and stop by pid in its own finally
-    t = summary["timing"].get("consensus->path_finding", {})
+    s.run()  # start, run, and stop by pid in its own finally
+    assert s.result is not None  # run() returned: its summary is written
+    counts = s.result.counts
+    t = counts.timing.get("consensus->path_finding", {})
     won = rounds_from_logs(s.run_dir)
     lat = [w["ms"] for w in won]
     hops = [w["first_hop_ms"] for w in won if w["first_hop_ms"] is not None]
@@ -142,9 +144,9 @@ def bench_consensus(
         "robots": 3,
         "duration_s": duration,
         "sub": sub,
-        "rounds_completed": summary["rounds_completed"],
-        "illegal_meta_states": summary["illegal_meta_states"],
-        "consensus_disagreements": summary["consensus_disagreements"],
+        "rounds_completed": counts.rounds_completed,
+        "illegal_meta_states": counts.illegal_meta_states,
+        "consensus_disagreements": counts.consensus_disagreements,
         "supervisor_timing": {"n": t.get("n", 0), "mean_ms": r3(t.get("mean_ms")), "std_ms": r3(t.get("std_ms"))},
         "rounds_from_logs": {
             "n": len(lat),
@@ -188,7 +190,7 @@ def bench_consensus(
     row(
         "consensus",
         "rounds / illegal / disagreements",
-        f"{summary['rounds_completed']} / {summary['illegal_meta_states']} / {summary['consensus_disagreements']}",
+        f"{counts.rounds_completed} / {counts.illegal_meta_states} / {counts.consensus_disagreements}",
     )
     row(
         "consensus",

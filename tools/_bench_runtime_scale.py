@@ -82,7 +82,8 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
         alive_at_end = not dead
     finally:
         s.stop()
-    summary = s.summary()
+    summary = s.run_summary()
+    counts = summary.counts
     boots = boot_offsets(s.run_dir, s.start_at_ns)
     robots_rss = [max(v) for n, v in rss.items() if n.startswith("robot-")]
     robots_mean = [statistics.fmean(v) for n, v in rss.items() if n.startswith("robot-")]
@@ -91,10 +92,10 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     robot_cpu = [cpu_last[n] - cpu_first.get(n, cpu_last[n]) for n in cpu_last if n.startswith("robot-")]
     stable = (
         alive_at_end
-        and summary["rounds_completed"] >= 1
-        and summary["illegal_meta_states"] == 0
-        and summary["consensus_disagreements"] == 0
-        and summary["stalls"] == 0
+        and counts.rounds_completed >= 1
+        and counts.illegal_meta_states == 0
+        and counts.consensus_disagreements == 0
+        and counts.stalls == 0
     )
     return {
         "robots": k,
@@ -103,15 +104,15 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
         "stable": stable,
         "all_alive": alive_at_end,
         "dead": dead,
-        "rounds_completed": summary["rounds_completed"],
-        "illegal_meta_states": summary["illegal_meta_states"],
-        "consensus_disagreements": summary["consensus_disagreements"],
-        "stalls": summary["stalls"],
-        "crashes": summary["crashes"],
-        "lost_events": json.loads(Path(summary["report"]).read_text()).get("lost_events"),
-        "messages_sent": summary["messages_sent"],
-        "messages_rejected": summary["messages_rejected"],
-        "verdict_delay_ms": summary["verdict_delay_ms"],
+        "rounds_completed": counts.rounds_completed,
+        "illegal_meta_states": counts.illegal_meta_states,
+        "consensus_disagreements": counts.consensus_disagreements,
+        "stalls": counts.stalls,
+        "crashes": counts.crashes,
+        "lost_events": json.loads(Path(summary.report).read_text()).get("lost_events"),
+        "messages_sent": summary.messages_sent,
+        "messages_rejected": summary.messages_rejected,
+        "verdict_delay_ms": dict(counts.verdict_delay_ms),
         "robot_rss_max_mb": r3(max(robots_rss) if robots_rss else None),
         "robot_rss_mean_mb": r3(statistics.fmean(robots_mean) if robots_mean else None),
         "supervisor_rss_max_mb": r3(max(rss.get("supervisor", [0.0]))),
@@ -126,7 +127,7 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
         "samples": len(loads),
         "booted_after_start": sum(1 for b in boots if b > 0),
         "last_boot_after_start_ms": r3(max(boots) if boots else None),
-        "stopped_by": summary["stopped_by"].get("supervisor"),
+        "stopped_by": summary.stopped_by.get("supervisor"),
     }
 
 

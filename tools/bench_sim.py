@@ -95,7 +95,7 @@ def one_run(substrate: str, seconds: float, world: bool, seed: int = 1) -> dict[
         "x_cpu_time": round(seconds / cpu, 1) if cpu > 0 else None,
         "events": len(r.events),
         "events_per_wall_s": round(len(r.events) / wall),
-        "rounds_completed": r.summary["rounds_completed"],
+        "rounds_completed": r.counts.rounds_completed,
         "safe": r.safe,
     }
 
@@ -159,7 +159,7 @@ def bench_fuzz(n: int) -> dict[str, Any]:
         "seeds_per_cpu_s": round(n / cpu, 2) if cpu > 0 else None,
         "x_real_time": round(x, 1),
         "faults": sum(len(o.scenario.steps) for o in outcomes),
-        "rounds_completed": sum(o.result.summary["rounds_completed"] for o in outcomes),
+        "rounds_completed": sum(o.result.counts.rounds_completed for o in outcomes),
         "failed_seeds": failed,
         "target_x": FUZZ_TARGET,
         "pass": x >= FUZZ_TARGET,

@@ -129,7 +129,7 @@ def mission(spec: Spec, substrate: str, seeds: range, duration: float) -> dict[s
     first_finder: list[float] = []
     for seed in seeds:
         r = Sim(spec, profile, seed=seed, world=True, trace=True).play(None, duration)
-        runs_illegal += r.summary.get("illegal_meta_states", 0) > 0
+        runs_illegal += r.counts.illegal_meta_states > 0
         found = episodes(r.events)
         eps.extend(found)
         trans = sorted((e for e in r.events if e["kind"] == "transition"), key=lambda e: e["t"])

@@ -59,7 +59,7 @@ def main() -> int:
         eps: list[Episode] = []
         for seed in range(1, args.seeds + 1):
             r = Sim(spec, profile, seed=seed, env=env, world=args.world, trace=True).play(None, args.duration)
-            runs_illegal += r.summary.get("illegal_meta_states", 0) > 0
+            runs_illegal += r.counts.illegal_meta_states > 0
             eps.extend(episodes(r.events))
         gaps = [abs(c.located - e.located) for e in eps for c in e.contenders]
         race_gaps = [abs(c.located - e.located) for e in eps if e.kind == "illegal" for c in e.racers]

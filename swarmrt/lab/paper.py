@@ -20,11 +20,15 @@ import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarmrt.core.errors import SwarmError
 from swarmrt.core.spec import load_spec
 from swarmrt.lab.designs import PAPER_CORRECTED, PAPER_FLAWED
+
+if TYPE_CHECKING:  # the runtime is imported when a swarm runs, not when the command line is read
+    from swarmrt.runtime.launch import Swarm
+    from swarmrt.runtime.summary import RunSummary
 
 __all__ = ["PAPER_RUNS", "TABLE_I", "PaperOptions", "run", "world_plan"]
 
@@ -223,7 +227,7 @@ PAPER_RUNS = [(spec, sub) for spec in (PAPER_FLAWED, PAPER_CORRECTED) for sub in
 
 def _four_swarms(
     options: PaperOptions, duration: float, *, world: bool
-) -> tuple[list[tuple[Path, str]], dict[int, dict[str, Any]], dict[int, str]]:
+) -> tuple[list[tuple[Path, str]], dict[int, RunSummary], dict[int, str]]:
     """Flawed and corrected x simulation and physical, side by side; their summaries by index into the runs."""
     from swarmrt.runtime.launch import Swarm, UpOptions
 
@@ -248,11 +252,11 @@ def _four_swarms(
     return PAPER_RUNS, results, errors
 
 
-def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+def _side_by_side(swarms: list[Swarm]) -> tuple[dict[int, RunSummary], dict[int, str]]:
     """Run swarms at once, one thread each; Ctrl-C stops them all, then goes on up (KeyboardInterrupt)."""
     import threading
 
-    results: dict[int, dict[str, Any]] = {}
+    results: dict[int, RunSummary] = {}
     errors: dict[int, str] = {}
 
     # Waiting is on events, not on Thread.join: a Ctrl-C that interrupts join() on Python 3.11 can mark
@@ -262,7 +266,10 @@ def _side_by_side(swarms: list[Any]) -> tuple[dict[int, dict[str, Any]], dict[in
 
     def go(i: int) -> None:
         try:
-            results[i] = swarms[i].run()
+            swarms[i].run()
+            result = swarms[i].result
+            assert result is not None  # run() returned: its summary is written
+            results[i] = result
         except SwarmError as e:
             errors[i] = str(e)
         finally:
@@ -309,19 +316,20 @@ TABLE_I = (
 )
 
 
-def _pooled(stats: list[dict[str, Any]]) -> tuple[int, float, float] | None:
-    """Pool (n, mean, std) measurements into one."""
-    stats = [st for st in stats if st and st.get("n")]
-    n = sum(int(st["n"]) for st in stats)
+def _pooled(stats: list[tuple[int, float, float] | None]) -> tuple[int, float, float] | None:
+    """Pool (n, mean, std) measurements into one (None and empty ones are none)."""
+    rows = [st for st in stats if st is not None and st[0]]
+    n = sum(k for k, _, _ in rows)
     if n == 0:
         return None
-    mean = sum(st["n"] * st["mean_ms"] for st in stats) / n
-    ss = sum((st["n"] - 1) * st["std_ms"] ** 2 + st["n"] * (st["mean_ms"] - mean) ** 2 for st in stats)
+    mean = sum(k * m for k, m, _ in rows) / n
+    ss = sum((k - 1) * sd**2 + k * (m - mean) ** 2 for k, m, sd in rows)
     return n, mean, (ss / (n - 1)) ** 0.5 if n > 1 else 0.0
 
 
 def _paper_mission(options: PaperOptions, evidence: list[Any]) -> int:
     """The whole mission in the pymunk world: both designs x both substrates, four swarms at once."""
+    from swarmrt.lab.campaign import timing_from_counts
 
     secs = options.world_duration
     print(f"\n== the mission in the world: a pymunk world server, a supervisor and {options.robots} robots per swarm,")
@@ -334,18 +342,18 @@ def _paper_mission(options: PaperOptions, evidence: list[Any]) -> int:
         if r is None:
             print(f"{spec.stem:<16} {sub:<11} failed: {errors.get(i)}")
             continue
-        w = r.get("world") or {}
+        w = r.world
         n = int(w.get("episodes", 0))
         durations = w.get("episode_s") or []
         per = f"{sum(durations) / len(durations):.1f}" if durations else "-"
-        line = f"{r['design']:<16} {sub:<11} {n:>8} {per:>9}"
-        print(line + f" {r['illegal_meta_states']:>20} {r['consensus_disagreements']:>13}")
+        line = f"{r.design:<16} {sub:<11} {n:>8} {per:>9}"
+        print(line + f" {r.counts.illegal_meta_states:>20} {r.counts.consensus_disagreements:>13}")
     print("\n   Table I, the paper's (mean ± delta, ms) beside the times measured in these runs (mean ± std, n):")
     print(f"   {'':<8} {'':<27} {'paper sim':>17} {'measured sim':>24} {'paper phys':>19} {'measured phys':>24}")
     for row, name, sim, phys, keys in TABLE_I:
         cells = []
         for sub in ("simulation", "physical"):
-            found = [r["timing"].get(k, {}) for i, r in results.items() for k in keys if runs[i][1] == sub]
+            found = [timing_from_counts(r.counts).get(k) for i, r in results.items() for k in keys if runs[i][1] == sub]
             pooled = _pooled(found)
             cells.append("-" if pooled is None else f"{pooled[1]:.1f} ± {pooled[2]:.1f} ({pooled[0]})")
         print(
@@ -357,12 +365,13 @@ def _paper_mission(options: PaperOptions, evidence: list[Any]) -> int:
     print("   robots' own motion)")
     print("recordings (MCAP per process, world.json, report.json):")
     for _, r in sorted(results.items()):
-        print(f"   {r['run_dir']}/")
+        print(f"   {r.run_dir}/")
     _live_cells(evidence, "world-live", runs, results)
     if errors or len(results) != len(runs):
         return 1
-    clean = all(results[i]["illegal_meta_states"] == 0 and results[i]["consensus_disagreements"] == 0 for i in (2, 3))
-    moved = all(int((results[i].get("world") or {}).get("episodes", 0)) >= 1 for i in (2, 3))
+    counts = [results[i].counts for i in (2, 3)]
+    clean = all(c.illegal_meta_states == 0 and c.consensus_disagreements == 0 for c in counts)
+    moved = all(int(results[i].world.get("episodes", 0)) >= 1 for i in (2, 3))
     if not clean:
         print("mission: the corrected design was not clean")
     if not moved:
@@ -370,13 +379,13 @@ def _paper_mission(options: PaperOptions, evidence: list[Any]) -> int:
     return 0 if clean and moved else 1
 
 
-def _live_cells(evidence: list[Any], source: str, runs: list[tuple[Path, str]], results: dict[int, Any]) -> None:
+def _live_cells(evidence: list[Any], source: str, runs: list[tuple[Path, str]], results: dict[int, RunSummary]) -> None:
     from swarmrt.lab.claims import Cell
     from swarmrt.lab.paper_evidence import design_of
 
     for i, (spec, sub) in enumerate(runs):
         if i in results:
-            evidence.append(Cell(source, design_of(spec.stem), sub, int(results[i]["illegal_meta_states"] > 0), 1))
+            evidence.append(Cell(source, design_of(spec.stem), sub, int(results[i].counts.illegal_meta_states > 0), 1))
 
 
 def _paper_experiment(options: PaperOptions, evidence: list[Any]) -> int:
@@ -393,26 +402,26 @@ def _paper_experiment(options: PaperOptions, evidence: list[Any]) -> int:
             print(f"{spec.stem:<16} {sub:<11} failed: {errors.get(i)}")
             continue
         print(
-            f"{r['design']:<16} {sub:<11} {r['rounds_completed']:>6} {r['illegal_meta_states']:>20}"
-            f" {r['consensus_disagreements']:>13} {r['messages_sent']:>9} {r['messages_rejected']:>8}"
+            f"{r.design:<16} {sub:<11} {r.counts.rounds_completed:>6} {r.counts.illegal_meta_states:>20}"
+            f" {r.counts.consensus_disagreements:>13} {r.messages_sent:>9} {r.messages_rejected:>8}"
         )
     for _, r in sorted(results.items()):
-        for iv in r["illegal_intervals"][:3]:
-            where = f"{r['design']} / {r['substrate']}"
+        for iv in r.counts.illegal_intervals[:3]:
+            where = f"{r.design} / {r.substrate}"
             print(f"   {where}: {iv['invariant']} robots {iv['robots']} for {iv['duration_ms']:.1f} ms")
     print("recordings (MCAP, one per process; open them in Foxglove):")
     for _, r in sorted(results.items()):
-        print(f"   {r['run_dir']}/  ({len(r['recordings'])} files, report.json)")
+        print(f"   {r.run_dir}/  ({len(r.recordings)} files, report.json)")
     _live_cells(evidence, "live", runs, results)
     if options.campaign:
         _paper_campaign(options, runs, evidence)
     if errors or len(results) != len(runs):
         return 1
-    flawed_bad = results[1]["illegal_meta_states"] > 0  # physical: evidence for claim 1, not a guarantee
+    flawed_bad = results[1].counts.illegal_meta_states > 0  # physical: evidence for claim 1, not a guarantee
     corrected_ok = all(
-        results[i]["illegal_meta_states"] == 0
-        and results[i]["consensus_disagreements"] == 0
-        and results[i]["rounds_completed"] > 0
+        results[i].counts.illegal_meta_states == 0
+        and results[i].counts.consensus_disagreements == 0
+        and results[i].counts.rounds_completed > 0
         for i in (2, 3)
     )
     if not flawed_bad:
@@ -427,6 +436,7 @@ def _paper_campaign(options: PaperOptions, runs: list[tuple[Path, str]], evidenc
     from swarmrt.lab.claims import Cell
     from swarmrt.lab.paper_evidence import PER_OBJECT, design_of, interval_columns, object_hit
     from swarmrt.runtime.substrate import load_profile
+    from swarmrt.runtime.summary import RunCounts
     from swarmrt.sim.localswarm import LocalSwarm
 
     n = options.campaign
@@ -442,11 +452,11 @@ def _paper_campaign(options: PaperOptions, runs: list[tuple[Path, str]], evidenc
             sim = LocalSwarm(spec, profile, robots=options.robots, seed=seed)
             sim.start()
             sim.run_for(options.duration)
-            summary = sim.finish()
-            hit += summary["illegal_meta_states"] > 0
+            counts = RunCounts.from_mapping(sim.finish(), "the simulator's summary")
+            hit += counts.illegal_meta_states > 0
             objects += object_hit(sim)
-            episodes += summary["illegal_meta_states"]
-            rounds += summary["rounds_completed"]
+            episodes += counts.illegal_meta_states
+            rounds += counts.rounds_completed
         cell = Cell("abstract", design_of(spec.name), sub, hit, n)
         print(f"{spec.name:<16} {sub:<11} {f'{hit}/{n}':>17} {interval_columns(cell)} {episodes:>16} {rounds:>7}")
         evidence.append(cell)

@@ -148,7 +148,7 @@ def calibrated_cells(trials: int, duration: float, robots: int) -> list[Cell]:
             hits = objects = 0
             for s in range(1, trials + 1):
                 r = Sim(spec, profile, robots=robots, seed=s, env=envs[sub]).play(None, duration)
-                hits += r.summary.get("illegal_meta_states", 0) > 0
+                hits += r.counts.illegal_meta_states > 0
                 if design_of(spec.name) == "flawed":
                     objects += any(double_finder(e) for e in episodes(r.events))
             cell = Cell("calibrated", design_of(spec.name), sub, hits, trials)

@@ -61,6 +61,7 @@ from swarmrt.runtime.judge import is_safety_verdict
 from swarmrt.runtime.monitor import Verdict
 from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile
+from swarmrt.runtime.summary import RunCounts
 from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.sim.scenario import Action, Scenario, Timeline
 from swarmrt.wire import BROADCAST, OPERATOR, Opener, Sealer
@@ -87,6 +88,11 @@ class SimResult:
     last_fault_end_s: float = 0.0  # when the last fault of the timeline ended (0: none)
     progress_s: list[float] = field(default_factory=list)  # the times of the spec's progress labels
     unfired: list[str] = field(default_factory=list)  # the timeline's steps that never fired
+
+    @property
+    def counts(self) -> RunCounts:
+        """What the simulated supervisor counted, typed (the counts of :attr:`summary`)."""
+        return RunCounts.from_mapping(self.summary, "the simulator's summary")
 
     @property
     def speedup(self) -> float:
