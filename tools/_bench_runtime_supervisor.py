@@ -232,10 +232,14 @@ def crash_verdicts(run_dir: Path, robot: int) -> list[dict[str, Any]]:
     ]
 
 
-def crash_verdict(run_dir: Path, robot: int, nth: int = 0) -> dict[str, Any] | None:
-    """The ``nth`` (from 0) ``crash`` verdict about ``robot``, or None."""
-    found = crash_verdicts(run_dir, robot)
-    return found[nth] if len(found) > nth else None
+def crash_verdict(run_dir: Path, robot: int, since_ns: int) -> dict[str, Any] | None:
+    """The first ``crash`` verdict about ``robot`` that starts at or after ``since_ns`` (wall ns), or None.
+
+    Matched by time, not by count: a restart can bring a crash verdict of its own (the
+    restarted robot's token, then frames of a newer incarnation), so the nth verdict is not
+    the nth kill's.
+    """
+    return next((v for v in crash_verdicts(run_dir, robot) if int(v["start"][0]) >= since_ns), None)
 
 
 def bench_detect(base: Path, quick: bool, kills: int = 5) -> dict[str, Any]:
@@ -265,7 +269,7 @@ def bench_detect(base: Path, quick: bool, kills: int = 5) -> dict[str, Any]:
                 deadline = time.monotonic() + 5.0
                 while v is None and time.monotonic() < deadline:
                     time.sleep(0.02)
-                    v = crash_verdict(s.run_dir, robot, nth)
+                    v = crash_verdict(s.run_dir, robot, t0)
                 sample = {
                     "robot": robot,
                     "signal": signal.Signals(sig).name,
