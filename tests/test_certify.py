@@ -205,9 +205,7 @@ def test_repair_prints_what_it_verified_and_exits_0_when_nothing_fails(tmp_path:
         ["async", "3"],
     ]
     assert f"{ASYNC_FAULTS}  complete" in table[7]
-    assert (table[7].endswith(
-        "safe (deadlock and livelock not judged with message pools)"
-    ))
+    assert table[7].endswith("safe (deadlock and livelock not judged with message pools)")
     assert f"{ASYNC_FAULTS}  bounded" in table[8]
     assert table[8].endswith("no violation within 2,000 states")
     summary = next(ln for ln in lines if ln.startswith("verified: one-gate-corrected: "))

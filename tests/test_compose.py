@@ -62,6 +62,7 @@ def _parse(cmd: list[str]) -> tuple[str, argparse.Namespace]:
             return "supervisor", supervisor_parser().parse_args(cmd[2:])
         if cmd[:2] == ["swarmrt", "dash"]:
             from swarmrt.ops import dash
+
             return "dash", dash.parser().parse_args(cmd[2:])
         if cmd[:1] == ["swarmrt"]:
             return cmd[1], build_parser().parse_args(cmd[1:])

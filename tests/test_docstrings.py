@@ -33,10 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("swarmrt", "robots", "world")
 
 # Modules (paths from the repository root) whose public definitions are not all documented yet.
-PENDING: frozenset[str] = frozenset(
-    {
-    }
-)
+PENDING: frozenset[str] = frozenset({})
 
 
 def _modules() -> list[str]:

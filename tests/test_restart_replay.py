@@ -136,9 +136,7 @@ def test_a_restarted_robot_rejects_replays_of_what_was_sent_to_it_before_its_cra
     s.run_for(2.0)
     assert node.opener.rejected["replay"] - rejected == len(captured)
     assert s.nodes[0] is not None
-    assert (s.nodes[0].opener.rejected["replay"] >= len(captured) - len(
-        [k for k, _ in captured if k == keys.msg(1)]
-    ))
+    assert s.nodes[0].opener.rejected["replay"] >= len(captured) - len([k for k, _ in captured if k == keys.msg(1)])
     summary = s.finish()
     assert summary["consensus_disagreements"] == 0
     assert summary["illegal_meta_states"] == 0

@@ -24,4 +24,3 @@ def test_plain_ids_are_read() -> None:
 def test_the_router_discards_oversized_messages_as_every_session_does() -> None:
     config = router_config(["tcp/127.0.0.1:7447"])
     assert int(config.get_json("transport/link/rx/max_message_size")) == RX_MAX_MESSAGE
-
