@@ -6,7 +6,8 @@
     swarmrt dash --replay RUN_DIR [--speed X]        # a finished run, from its recordings (--once: its end)
 
 It joins the swarm's Zenoh network as one more peer (by default it connects to
-every endpoint the run's processes listen on; ``--zenoh-*`` flags or
+every endpoint the run's processes listen on or, when they are a router's clients,
+joins as a client of that router, as run.json's network record names them; ``--zenoh-*`` flags or
 ``SWARMRT_ZENOH_*`` choose otherwise), subscribes to ``robot/*/state``,
 ``robot/*/alive``, the robots' heartbeats ``robot/*/stats`` (counters, the link
 matrix, the faults in force), ``verdict``, the operator's fault commands on
