@@ -44,7 +44,7 @@ FREE_TEXT = {
     "router": {"listen", "tls_root_ca", "tls_cert", "tls_key"},
     "certs": {"hosts"},
     "dash": {"run_dir", "replay", "key_file", "spec", *ZENOH},
-    "inject": {"run_dir", "key_file", "spec", "only", "args", *ZENOH},
+    "inject": {"run_dir", "compose", "key_file", "spec", "only", "args", *ZENOH},
     "scenario": {"file", "spec", "substrate"},
     "fuzz": {"faults", "spec", "substrate", "replay"},
     "campaign": {"designs", "substrates", "sweep", "env"},

@@ -93,3 +93,10 @@ def test_an_engine_that_fails_is_one_line_with_its_last_words(compose: Path) -> 
 
     with pytest.raises(UsageError, match=r"docker-compose refused it: ERROR: no such project$"):
         robot_services(compose, PROGRAM, refuses)
+
+
+@pytest.mark.parametrize("name", ["x" * 5000, "a\0b", "/proc/x/y", "/dev/null", "/"])
+def test_a_compose_file_that_cannot_be_read_is_one_line(name: str) -> None:
+    with pytest.raises(UsageError, match=r"^--compose .*: (no such file|cannot be read .*)$") as e:
+        robot_services(Path(name), PROGRAM, Engine({}))
+    assert len(str(e.value)) < 300

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from swarmrt.core.argtypes import one_line, quote
 from swarmrt.core.errors import UsageError
 from swarmrt.ops.dashboard._model import Model
 from swarmrt.runtime.monitor import Event
@@ -105,8 +106,12 @@ def read_run_json(run_dir: str | Path, flag: str) -> RunInfo:
     run.json at all.
     """
     path = Path(run_dir) / "run.json"
-    if not path.exists():
-        raise UsageError(f"{flag} {str(run_dir)!r}: no run.json there (is it a run of `swarmrt up`?)")
+    try:
+        there = path.is_file()
+    except (OSError, ValueError) as e:  # a name too long, a NUL in it
+        raise UsageError(f"{flag} {quote(str(run_dir))}: cannot be read ({one_line(e)})") from None
+    if not there:
+        raise UsageError(f"{flag} {quote(str(run_dir))}: no run.json there (is it a run of `swarmrt up`?)")
     return RunInfo.from_json(path)
 
 
