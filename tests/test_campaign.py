@@ -125,11 +125,16 @@ def test_samples_match_the_summary_timing(campaign: tuple[Path, str]) -> None:
     assert checked > 50
 
 
-def test_same_seed_same_trials(campaign: tuple[Path, str], tmp_path: Path, local_runner: DaskRunner) -> None:
-    """Dask workers give the rows the serial campaign wrote (wall time aside)."""
+def test_same_seed_same_trials(
+    campaign: tuple[Path, str], tmp_path: Path, local_runner: DaskRunner, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Dask workers give the rows the serial campaign wrote (wall time aside), with a heartbeat on stderr."""
     out, _ = campaign
     tasks = plan(["flawed", "corrected"], ["simulation", "physical"], TRIALS, seed=SEED, duration=DURATION)
-    write_csv(tmp_path / "again.csv", run_all(tasks, local_runner, quiet=True), TrialResult)
+    write_csv(tmp_path / "again.csv", run_all(tasks, local_runner, quiet=True, progress=1e-6), TrialResult)
+    beats = [line for line in capsys.readouterr().err.splitlines() if line.startswith("campaign: ")]
+    assert beats  # at most one a microsecond: one after nearly every trial
+    assert beats[-1].startswith(f"campaign: {len(tasks)}/{len(tasks)} trials, "), beats
     first = [r for r in _without_wall(out / "trials.csv") if not any(r[k] for k in r if k.startswith("params."))]
     for row in first:
         for k in [k for k in row if k.startswith("params.")]:

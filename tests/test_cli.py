@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from swarmrt.cli._verify import PROGRESS_S
+
 ROOT = Path(__file__).resolve().parent.parent
 FLAWED = ROOT / "robots" / "specs" / "paper_flawed.yaml"
 
@@ -220,15 +222,16 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     lines = told.stderr.splitlines()
     assert lines, told.stderr
     assert all(line.startswith("searching: ") and " states, " in line for line in lines), told.stderr
-    quiet = swarmrt(*small, "--no-covering")  # stderr is no terminal here: no progress unless asked
+    quiet = swarmrt(*small, "--no-covering")  # a search that ends within the default interval: nothing extra
     assert quiet.returncode == 0, quiet.stderr
     assert quiet.stderr == "", quiet.stderr
     bad = swarmrt(*small, "--progress", "-1")
     assert bad.returncode == 2
     assert "--progress -1: expected a number of seconds >= 0" in bad.stderr
-    # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress
+    # a search far too long to end here (k=3 with a crash): stopped with SIGINT once it told its progress;
+    # no --progress, and stderr is a pipe, not a terminal: the default heartbeat comes all the same
     cmd = [sys.executable, "-m", "swarmrt", "check", str(corrected), "--semantics", "async", "-k", "3"]
-    cmd += ["--rounds", "1", "--pool", "--crash", "1", "--progress", "0.2"]
+    cmd += ["--rounds", "1", "--pool", "--crash", "1"]
     # as a terminal's foreground job: SIGINT at its default, even when this test runs where it is
     # ignored (a background job of a shell script inherits SIGINT ignored, and so would the search)
     proc = subprocess.Popen(
@@ -241,11 +244,14 @@ def test_check_progress_lines_and_an_interrupted_search(tmp_path: Path) -> None:
     )
     try:
         assert proc.stderr is not None
-        first, deadline = "", time.monotonic() + 60
+        started = time.monotonic()
+        first, deadline = "", started + 60
         while not first.startswith("searching: ") and time.monotonic() < deadline:
             if select.select([proc.stderr], [], [], 1)[0]:
                 first = proc.stderr.readline()
         assert first.startswith("searching: "), first
+        assert time.monotonic() - started >= PROGRESS_S  # not before the interval has passed
+        assert first.endswith(" GB\n"), first  # the memory held
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:

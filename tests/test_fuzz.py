@@ -329,8 +329,12 @@ SUMMARY = re.compile(
 
 def test_cli_corrected_design_20_seeds_passes(tmp_path: Path) -> None:
     out = tmp_path / "failures"
-    p = fuzz("--seeds", "20", "--quiet", "--out", str(out))
+    p = fuzz("--seeds", "20", "--quiet", "--out", str(out), "--progress", "0.05")
     assert p.returncode == 0, p.stdout + p.stderr
+    # off a terminal, a heartbeat on stderr instead of the bar
+    beats = [line for line in p.stderr.splitlines() if line.startswith("fuzz: ")]
+    assert beats, p.stderr
+    assert all(re.fullmatch(r"fuzz: \d+/20 seeds, [\d.]+ seeds/s, [\d.]+ GB, \d+ s", b) for b in beats), beats
     m = SUMMARY.search(p.stdout)
     assert m, p.stdout
     assert m.groups() == ("20", "1", "paper-corrected", "correct", "physical", "0")

@@ -9,7 +9,8 @@ import pytest
 
 from swarmrt.core.spec import load_spec
 from swarmrt.verify.checker import check
-from swarmrt.verify.progress import EVERY, MemoryGuard, Reporter, SearchTooLarge, csp_bound, peak_memory
+from swarmrt.core.heartbeat import HEARTBEAT_S, Heartbeat, heartbeat_every
+from swarmrt.verify.progress import EVERY, MemoryGuard, Progress, Reporter, SearchTooLarge, csp_bound, peak_memory
 
 CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
 
@@ -89,3 +90,54 @@ def test_the_csp_bound_counts_the_counter_vectors_or_the_tuples() -> None:
     assert csp_bound(4, 3, symmetry=True) == 20  # C(6, 3): how many robots in each of 4 states
     assert csp_bound(4, 3, symmetry=False) == 64
     assert csp_bound(6, 1000, symmetry=False) == 6**1000  # exact, however large
+
+
+def test_a_heartbeat_tells_units_done_rate_memory_and_seconds_at_most_every_period() -> None:
+    """fuzz and campaign: a line per period of the injected clock, none for a run shorter than one."""
+    out, clock = io.StringIO(), Clock()
+    beat = Heartbeat(out, 10.0, clock, "fuzz", "seeds", total=1000, memory=lambda: 3 * 2**29)
+    for done in range(1, 50):
+        clock.now += 0.2  # 49 seeds in 9.8 s: still under one period
+        beat(done)
+    assert out.getvalue() == ""
+    clock.now += 0.2
+    beat(50)
+    clock.now += 5
+    beat(60)
+    assert out.getvalue() == "fuzz: 50/1,000 seeds, 5.0 seeds/s, 1.5 GB, 10 s\n"
+    clock.now += 5
+    beat(70)
+    assert out.getvalue().splitlines()[1] == "fuzz: 70/1,000 seeds, 3.5 seeds/s, 1.5 GB, 20 s"
+
+
+def test_a_heartbeat_without_a_total_or_memory_says_only_what_it_knows() -> None:
+    out, clock = io.StringIO(), Clock()
+    beat = Heartbeat(out, 1.0, clock, "campaign", "trials", memory=None)
+    clock.now += 4
+    beat(2)
+    assert out.getvalue() == "campaign: 2 trials, 0.5 trials/s, 4 s\n"
+    with pytest.raises(ValueError, match="a heartbeat every 0 s"):
+        Heartbeat(out, 0, clock, "campaign", "trials")
+
+
+def test_the_default_period_holds_off_a_terminal_and_gives_way_to_a_drawn_bar() -> None:
+    assert heartbeat_every(None) == HEARTBEAT_S  # off a terminal as on one: a search in a CI log beats too
+    assert heartbeat_every(None, bar=True) == 0.0  # a live progress bar already shows the run
+    assert heartbeat_every(2.5, bar=True) == 2.5  # asked for: given
+    assert heartbeat_every(0.0) == 0.0  # --progress 0: none
+
+
+def test_a_repair_certification_reports_each_of_its_searches() -> None:
+    """Every search certify runs (csp per k, then async) gets a hook of its own, labelled."""
+    from swarmrt.verify.certify import certify
+
+    asked: list[str] = []
+    seen: dict[str, int] = {}
+
+    def progress(label: str) -> Progress:
+        asked.append(label)
+        return lambda states, transitions: seen.__setitem__(label, states)
+
+    certify(load_spec(CORRECTED), max_robots=3, max_states=5_000, complete_cap=5_000, progress=progress)
+    assert asked == ["csp k=2", "csp k=3", "async k=2", "async k=3"]
+    assert "async k=3" in seen  # a search big enough to call its hook did

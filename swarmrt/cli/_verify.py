@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.heartbeat import HEARTBEAT_S, heartbeat_every
 from swarmrt.core.spec import Spec, load_spec
 from swarmrt.verify.progress import MemoryGuard, Reporter, SearchTooLarge, available_memory, csp_bound, peak_memory
 
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
 
 __all__ = ["ASYNC_FLAGS", "PROGRESS_S", "cmd_check", "cmd_csp", "cmd_repair"]
 
-PROGRESS_S = 10.0  # seconds between two progress lines of a search on a terminal
+PROGRESS_S = HEARTBEAT_S  # seconds between two progress lines of a search, on a terminal or off one
 BUDGET_SHARE = 0.8  # of the memory the machine can give, a csp search's default budget
 # bytes a csp meta-state takes with its transitions, measured (flawed paper design, k=120 with
 # symmetry: 302,621 states in 165 MB; k=10 without: 1,048,576 states in 950 MB): for the estimate only
@@ -71,7 +72,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from swarmrt.verify.timeline import render_result
 
     spec = _load(args)
-    every = args.progress if args.progress is not None else (PROGRESS_S if sys.stderr.isatty() else 0.0)
+    every = heartbeat_every(args.progress)
     reporter = Reporter(sys.stderr, every, time.monotonic, memory=peak_memory) if every > 0 else None
     try:
         if args.semantics == "async":
@@ -195,7 +196,7 @@ def cmd_repair(args: argparse.Namespace) -> int:
         )
     for note in result.notes:
         print(f"note: {note}")
-    every = args.progress if args.progress is not None else (PROGRESS_S if sys.stderr.isatty() else 0.0)
+    every = heartbeat_every(args.progress)
 
     def progress(label: str) -> Reporter | None:
         return Reporter(sys.stderr, every, time.monotonic, label=label, memory=peak_memory) if every > 0 else None

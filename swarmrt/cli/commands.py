@@ -133,8 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--progress",
         type=_seconds,
         metavar="S",
-        help=f"a progress line on stderr every S seconds while the search runs (default: every {PROGRESS_S:g} s "
-        "on a terminal, else none; 0: none)",
+        help=f"a progress line on stderr every S seconds while the search runs (default {PROGRESS_S:g}, "
+        "on a terminal or off one; a search that ends sooner prints none; 0: none)",
     )
     net = p.add_argument_group("async semantics")
     net.add_argument("--loss", action="store_true", help="any message may be lost")
@@ -212,7 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quick", action="store_true", help="skip the async checks (the real consensus code under faults)")
     p.add_argument(
-        "--progress", type=_seconds, metavar="S", help="a progress line on stderr every S seconds of an async search"
+        "--progress",
+        type=_seconds,
+        metavar="S",
+        help="a progress line on stderr every S seconds of each search that verifies the repair "
+        f"(default {PROGRESS_S:g}, on a terminal or off one; 0: none)",
     )
     p.set_defaults(handler=cmd_repair)
 

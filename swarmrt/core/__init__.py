@@ -11,6 +11,7 @@
 * ``transport`` -- the transport port, the key layout, and the in-memory adapter.
 * ``faults``    -- injected network and clock faults as pure values.
 * ``ratelog``   -- logging that a flood cannot drown.
+* ``heartbeat`` -- a line every so many seconds of a long run of units (seeds, trials), off a terminal too.
 * ``units``     -- the units port: independent units of work run somewhere, their results as they come.
 
 Nothing here imports another subpackage of swarmrt.

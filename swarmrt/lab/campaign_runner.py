@@ -43,6 +43,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextC
 
 from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.heartbeat import HEARTBEAT_S, Heartbeat, heartbeat_every
 from swarmrt.core.spec import load_spec
 from swarmrt.core.units import InProcess, Runner
 from swarmrt.lab.campaign import (
@@ -129,6 +130,13 @@ def parser() -> argparse.ArgumentParser:
         help="run the sim engine's trials on the workers of a running Dask scheduler",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--progress",
+        type=argtypes.seconds(),
+        metavar="S",
+        help=f"a line on stderr every S seconds: trials done, trials/s, memory, seconds (default {HEARTBEAT_S:g} "
+        "where no progress bar is drawn: off a terminal or with --quiet; 0: none)",
+    )
     return p
 
 
@@ -173,11 +181,19 @@ def _cell_name(t: Task) -> str:
     return f"{t.design} / {t.substrate}" + (f" ({extra})" if extra else "") + f" [{t.engine}]"
 
 
-def run_all(tasks: Sequence[Task], runner: Runner | None = None, quiet: bool = False) -> list[TrialResult]:
-    """Every task's result, in task order, with one progress bar per cell; ``runner`` runs the sim trials."""
+def run_all(
+    tasks: Sequence[Task], runner: Runner | None = None, quiet: bool = False, progress: float | None = None
+) -> list[TrialResult]:
+    """Every task's result, in task order, with one progress bar per cell; ``runner`` runs the sim trials.
+
+    ``progress`` is the ``--progress`` flag: the seconds between two heartbeat lines on stderr
+    (None: the default of :func:`~swarmrt.core.heartbeat.heartbeat_every`; 0: none).
+    """
     runner = runner or InProcess()
     results: list[TrialResult | None] = [None] * len(tasks)
     console = Console(stderr=True)
+    every = heartbeat_every(progress, bar=console.is_terminal and not quiet)
+    beat = Heartbeat(sys.stderr, every, time.monotonic, "campaign", "trials", len(tasks)) if every > 0 else None
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -193,10 +209,12 @@ def run_all(tasks: Sequence[Task], runner: Runner | None = None, quiet: bool = F
             if key not in cells:
                 total = sum(1 for u in tasks if (*u.cell, u.engine) == key)
                 cells[key] = bar.add_task(_cell_name(t), total=total)
-        for i, r in _execute(tasks, runner):
+        for n, (i, r) in enumerate(_execute(tasks, runner), 1):
             results[i] = r
             t = tasks[i]
             bar.advance(cells[(*t.cell, t.engine)])
+            if beat is not None:
+                beat(n)
     done = [r for r in results if r is not None]
     if len(done) != len(tasks):
         raise RuntimeError(f"{len(tasks) - len(done)} trial(s) produced no result")
@@ -398,7 +416,7 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     t0 = time.perf_counter()
     sim = any(t.engine != "live" for t in tasks)  # live trials run here: no cluster for them
     with open_runner(ns.jobs or 1, ns.cluster) if sim else contextlib.nullcontext(InProcess()) as runner:
-        results = run_all(tasks, runner, ns.quiet)
+        results = run_all(tasks, runner, ns.quiet, ns.progress)
     wall = time.perf_counter() - t0
     shown = write_outputs(out, results, tasks, papers, paper)
     command = "swarmrt campaign " + shlex.join(argv) if argv else "swarmrt campaign"

@@ -30,6 +30,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from swarmrt.core import argtypes
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import SwarmError, UsageError
+from swarmrt.core.heartbeat import HEARTBEAT_S, Heartbeat, heartbeat_every
 from swarmrt.core.spec import Spec, load_spec
 from swarmrt.core.units import in_order
 from swarmrt.runtime.cluster import open_runner
@@ -85,6 +86,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-after", type=argtypes.count(), default=1, help="stop after this many failures (0: never)")
     p.add_argument("--out", type=argtypes.output_dir, help="where shrunk schedules go (default fuzz-failures)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--progress",
+        type=argtypes.seconds(),
+        metavar="S",
+        help=f"a line on stderr every S seconds: seeds done, seeds/s, memory, seconds (default {HEARTBEAT_S:g} "
+        "where no progress bar is drawn: off a terminal or with --quiet; 0: none)",
+    )
     return p
 
 
@@ -166,6 +174,8 @@ def run(ns: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     rounds = 0
     done = 0
+    every = heartbeat_every(ns.progress, bar=console.is_terminal and not ns.quiet)
+    beat = Heartbeat(sys.stderr, every, time.monotonic, "fuzz", "seeds", len(seeds)) if every > 0 else None
     with Progress(
         TextColumn("[bold]fuzz[/] {task.description}"),
         BarColumn(),
@@ -185,6 +195,8 @@ def run(ns: argparse.Namespace) -> int:
                     done += 1
                     rounds += r
                     bar.advance(task)
+                    if beat is not None:
+                        beat(done)
                     if not ok:
                         failures.append((seed, why, detail))
                         if ns.stop_after and len(failures) >= ns.stop_after:

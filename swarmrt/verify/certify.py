@@ -216,9 +216,9 @@ def _k(row: Verified) -> str:
     return f"k={row.robots}" if row.robots.isdigit() else row.robots
 
 
-def _csp_row(spec: Spec, k: int, clock: Callable[[], float]) -> Verified:
+def _csp_row(spec: Spec, k: int, clock: Callable[[], float], progress: Progress | None = None) -> Verified:
     start = clock()
-    result = check(spec, robots=k, symmetry=True)
+    result = check(spec, robots=k, symmetry=True, progress=progress)
     failed = tuple(n for n, bad in result.verdicts().items() if bad)
     return Verified("csp", str(k), "none", Search.COMPLETE, result.states, clock() - start, failed, result=result)
 
@@ -300,7 +300,10 @@ def certify(
     """
     if max_robots < 2 or max_states < 1 or complete_cap < 1:
         raise ValueError(f"certify: expected max_robots >= 2 and positive budgets, found {max_robots}, {max_states}")
-    rows: list[Verified] = [_csp_row(spec, k, clock) for k in range(2, max_robots + 1)]
+    rows: list[Verified] = [
+        _csp_row(spec, k, clock, progress(f"csp k={k}") if progress is not None else None)
+        for k in range(2, max_robots + 1)
+    ]
     if any(r.failed for r in rows):
         rows.append(
             Verified("csp", "every k", "none", Search.NOT_RUN, note=f"it already fails for some k <= {max_robots}")

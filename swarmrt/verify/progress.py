@@ -10,11 +10,11 @@ it got.
 from __future__ import annotations
 
 import math
-import resource
 from collections.abc import Callable
 from typing import TextIO
 
 from swarmrt.core.errors import SwarmError
+from swarmrt.core.heartbeat import peak_memory
 
 __all__ = [
     "EVERY",
@@ -90,11 +90,6 @@ def available_memory() -> int | None:
     except (OSError, ValueError, IndexError):
         return None
     return None
-
-
-def peak_memory() -> int:
-    """The most memory (resident) this process has held so far, in bytes (Linux counts it in KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 def csp_bound(states: int, robots: int, *, symmetry: bool) -> int:
