@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -78,6 +79,11 @@ def test_corrected_design_survives_every_shipped_scenario(tmp_path: Path, name: 
     confirmed = [a for a in report["played"] if "confirmed" in a]
     assert len(confirmed) == len(sent)
     assert "== safe, live, every check passed (exit 0)" in run.stdout
+    # told as it went, in seconds since the run's start: each step, the heal and the recovery; no raw HLC
+    assert re.search(r"^>> t=\+\d+\.\ds ", run.stdout, re.M), run.stdout[-3000:]
+    assert re.search(r"^== t=\+\d+\.\ds (healed|no fault left to end)", run.stdout, re.M), run.stdout[-3000:]
+    assert re.search(r"^== t=\+\d+\.\ds recovered: robot \d ", run.stdout, re.M), run.stdout[-3000:]
+    assert not re.search(r"\(\d{12,}, \d+\)", run.stdout), run.stdout[-3000:]
 
 
 def test_a_killed_master_is_a_crash_and_a_rejoin_and_the_partition_is_seen_by_the_robots(tmp_path: Path) -> None:

@@ -53,6 +53,7 @@ from swarmrt.runtime.launch import Swarm, UpOptions
 from swarmrt.runtime.summary import RunSummary
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.sim.scenario import Action, Scenario, Timeline, load_scenario
+from swarmrt.sim.scenario_story import Story, at, swarm_times
 from swarmrt.wire import BROADCAST, Envelope, Opener, Rejected, load_key
 
 __all__ = ["main", "parser", "play"]
@@ -207,7 +208,7 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
         def on_verdict(key_: str, payload: bytes) -> None:
             env = opened(payload, Kind.VERDICT)
             if env is not None:
-                line = f"[{rel():7.2f} s] {env.body['verdict']}: {env.body['text']}"
+                line = f"{at(rel())} {env.body['verdict']}: {swarm_times(str(env.body['text']), swarm.start_at_ns)}"
                 with lock:
                     played.verdicts.append(line)
                 say(("!! " if is_safety_verdict(env.body["verdict"]) else "   ") + line)
@@ -216,16 +217,21 @@ def play(sc: Scenario, opts: UpOptions, *, echo: bool = True) -> tuple[dict[str,
         transport.subscribe(keys.VERDICT, on_verdict)
         swarm.wait_started()
         end = time.monotonic() + opts.duration
+        story = Story()
         while time.monotonic() < end and not cancelled.is_set():
             t = rel()
+            _tell(say, story.tick(t, timeline.last_fault_end, timeline.settled()))
             with lock:
                 batch, seen[:] = list(seen), []
             for robot, dst, label in batch:
                 timeline.saw(t, robot, dst)
                 if label in progress:
                     played.progress_t.append(t)
+                    _tell(say, story.progressed(t, robot, label))
             for action in timeline.due(t):
+                story.fired(action)
                 _carry_out(action, t, swarm, inj, pending, played, say)
+            _tell(say, story.tick(t, timeline.last_fault_end, timeline.settled()))
             _confirm(inj, pending, played, say, t)
             swarm.note_exits()
             swarm.serve_control()
@@ -264,7 +270,7 @@ def _carry_out(
     except (UsageError, OSError) as e:
         rec["outcome"] = f"failed: {e}"
     played.actions.append(rec)
-    say(f">> [{t:7.2f} s] {a.step.id}: {rec['what']} -- {rec['outcome']}")
+    say(f">> {at(t)} {a.step.id}: {rec['what']} -- {rec['outcome']}")
 
 
 def _confirm(inj: Injector, pending: list[_Pending], played: Played, say: Any, t: float) -> None:
@@ -276,13 +282,19 @@ def _confirm(inj: Injector, pending: list[_Pending], played: Played, say: Any, t
         if not missing:
             pending.remove(p)
             played.actions.append({"t_s": round(t, 3), "confirmed": name, "after_s": round(now - p.first, 3)})
+            say(f"   {at(t)} {name}: confirmed by the robots' heartbeats, {now - p.first:.1f} s after it was sent")
         elif now - p.first > CONFIRM_S:
             pending.remove(p)
             played.actions.append({"t_s": round(t, 3), "unconfirmed": name, "robots": missing})
-            say(f"!! [{t:7.2f} s] {name}: not confirmed by robot(s) {', '.join(map(str, missing))}")
+            say(f"!! {at(t)} {name}: not confirmed by robot(s) {', '.join(map(str, missing))}")
         elif now - p.last > RESEND_S:
             inj.publish(p.item)
             p.last = now
+
+
+def _tell(say: Any, line: str | None) -> None:
+    if line is not None:
+        say(line)
 
 
 def _targets(item: Fault | Heal) -> set[int] | None:

@@ -522,6 +522,10 @@ class Timeline:
         """Nothing is left to fire and nothing to undo."""
         return not self._pending and not self._undo
 
+    def settled(self) -> bool:
+        """Some step has fired, and no fault waits for its undoing (a ``restart`` after a ``kill``, a ``cont``)."""
+        return bool(self.fired) and not self._undo
+
     def waiting(self) -> list[Step]:
         """Steps not yet fired (``when`` steps whose state never came)."""
         return list(self._pending)
