@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from swarmrt.core.heartbeat import HEARTBEAT_S, Heartbeat, heartbeat_every
 from swarmrt.core.spec import load_spec
 from swarmrt.verify.checker import check
-from swarmrt.core.heartbeat import HEARTBEAT_S, Heartbeat, heartbeat_every
 from swarmrt.verify.progress import EVERY, MemoryGuard, Progress, Reporter, SearchTooLarge, csp_bound, peak_memory
 
 CORRECTED = Path(__file__).resolve().parent.parent / "robots" / "specs" / "paper_corrected.yaml"
