@@ -307,23 +307,35 @@ def test_transports_join_a_tls_router_from_their_flags(certs: tuple[CertSet, Cer
             assert b.opts.tls_mtls is mtls
             assert _transport_exchange(a, b), "no sample crossed the TLS router within 10 s"
             assert _transport_exchange(b, a)
-            # never admitted: a client trusting another CA; with mTLS, one without a certificate or with a rogue one
-            strangers = [argv("localhost", None, ca=rogue.ca_cert)]
+            # never admitted: a client trusting another CA; with mTLS, one without a certificate or with a rogue
+            # one; each refusal says what was refused and why
+            strangers = [(argv("localhost", None, ca=rogue.ca_cert), f"not signed by {rogue.ca_cert}")]
             if mtls:
-                strangers += [argv("localhost", None), argv("localhost", "robot-0", cs=rogue)]
-            for stranger in strangers:
-                _never_exchanges(_process_opts(stranger), a)
+                strangers += [
+                    (argv("localhost", None), "the router demands a client certificate (mutual TLS) and this process"),
+                    (
+                        argv("localhost", "robot-0", cs=rogue),
+                        f"the router refused this process's certificate {rogue.cert('robot-0')} (TLS alert: ",
+                    ),
+                ]
+            for stranger, says in strangers:
+                _never_exchanges(_process_opts(stranger), a, says)
         finally:
             b.close()
             a.close()
 
 
-def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3.0) -> None:
-    """A client with ``opts`` neither receives from nor sends to ``member`` within ``wait`` seconds."""
+def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, says: str, wait: float = 3.0) -> None:
+    """A client with ``opts`` neither receives from nor sends to ``member`` within ``wait`` seconds.
+
+    Refused at the handshake, the session does not open, and the error ``says`` why, in one line.
+    """
     try:
         t = ZenohTransport("tls", opts)
-    except UsageError as exc:  # refused at the handshake: the session does not open
-        assert "cannot reach a Zenoh router" in str(exc), exc
+    except UsageError as exc:
+        assert f"zenoh connect endpoint {opts.connect[0]!r}: cannot open a session: " in str(exc), exc
+        assert says in str(exc), exc
+        assert "\n" not in str(exc), exc
         return
     try:  # it opened after all: it must still never see a sample of the swarm
         got: queue.Queue[bytes] = queue.Queue()
@@ -337,6 +349,17 @@ def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3
     finally:
         t.close()
     pytest.fail(f"a client with {opts} opened a session through the TLS router")
+
+
+def test_a_client_with_no_router_there_is_told_that_nothing_listens() -> None:
+    (port,) = free_tcp_ports(1)
+    for proto in ("tcp", "tls"):
+        with pytest.raises(UsageError) as ei:
+            ZenohTransport("x", ZenohOptions(mode="client", connect=(f"{proto}/127.0.0.1:{port}",)))
+        assert str(ei.value) == (
+            f"zenoh connect endpoint '{proto}/127.0.0.1:{port}': cannot open a session: "
+            f"nothing listens at 127.0.0.1:{port} (is the router running there?)"
+        )
 
 
 def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -90,6 +90,7 @@ The modules (private; this package names the API):
 
 * ``_options`` -- :class:`ZenohOptions` and how they come from the environment and the flags;
 * ``_session`` -- the Zenoh config of the options, and opening the session;
+* ``_refusal`` -- why a client's session did not open: its router's endpoint probed, in one sentence;
 * ``_mesh``    -- loopback topologies: free ports, a full mesh of peers;
 * ``_adapter`` -- :class:`ZenohTransport`: publishing, subscriptions and presence.
 """

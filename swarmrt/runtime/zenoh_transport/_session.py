@@ -11,6 +11,7 @@ import zenoh
 
 from swarmrt.core.errors import UsageError
 from swarmrt.runtime.zenoh_transport._options import TLS_PROTOCOLS, ZenohOptions, check_file
+from swarmrt.runtime.zenoh_transport._refusal import why_refused
 from swarmrt.wire import MAX_FRAME
 
 __all__ = [
@@ -98,7 +99,8 @@ def open_session(opts: ZenohOptions) -> Any:
     """A Zenoh session opened with :func:`zenoh_config` of ``opts``; a failure is a :class:`UsageError` in words.
 
     The words name a listen endpoint that cannot be bound, or the router a client cannot reach
-    (and, over TLS, the certificates it may be missing), or else the whole configuration.
+    and why (:func:`~swarmrt.runtime.zenoh_transport._refusal.why_refused`: nothing listens, a
+    certificate refused, and whose), or else the whole configuration.
     """
     config = zenoh_config(opts)
     try:
@@ -110,11 +112,16 @@ def open_session(opts: ZenohOptions) -> Any:
                 reason = "address already in use" if "in use" in text else text
                 raise UsageError(f"zenoh listen endpoint {ep!r}: cannot listen: {reason}") from None
         if opts.mode == "client":
-            hint = "is zenohd running there?"
-            if any(ep.partition("/")[0] in TLS_PROTOCOLS for ep in opts.connect):
-                hint += " does the TLS root CA sign its certificate" + (", and it ours?" if opts.tls_mtls else "?")
+            # Zenoh says only "Unable to connect": probe each endpoint to name what was refused and why
+            for ep in opts.connect:
+                why = why_refused(
+                    ep, root_ca=opts.tls_root_ca, cert=opts.tls_cert, key=opts.tls_key, mtls=opts.tls_mtls
+                )
+                if why is not None:
+                    raise UsageError(f"zenoh connect endpoint {ep!r}: cannot open a session: {why}") from None
             raise UsageError(
-                f"zenoh connect endpoints {list(opts.connect)!r}: cannot reach a Zenoh router ({hint}): {text}"
+                f"zenoh connect endpoints {list(opts.connect)!r}: cannot open a session with a Zenoh router "
+                f"(it listens and the TLS handshake passes, if any): {text}"
             ) from None
         raise UsageError(
             f"zenoh session (mode {opts.mode}, listen {list(opts.listen)}, connect {list(opts.connect)}): "
