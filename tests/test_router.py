@@ -40,8 +40,11 @@ SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"
 
 
 @contextmanager
-def router(*args: str, timeout: float = 20.0) -> Iterator[subprocess.Popen[str]]:
-    """A ``swarmrt router`` process, once it says it listens; stopped by pid (SIGINT first) afterwards."""
+def router(*args: str, timeout: float = 20.0, log: list[str] | None = None) -> Iterator[subprocess.Popen[str]]:
+    """A ``swarmrt router`` process, once it says it listens; stopped by pid (SIGINT first) afterwards.
+
+    ``log`` receives every line it printed after it said it listens, once it has stopped.
+    """
     p = subprocess.Popen(
         [sys.executable, "-m", "swarmrt.runtime.router", *args],
         stdout=subprocess.PIPE,
@@ -80,6 +83,8 @@ def router(*args: str, timeout: float = 20.0) -> Iterator[subprocess.Popen[str]]
         while not lines.empty():
             rest.append(lines.get())
         assert rest[-1:] == ["swarmrt router: stopped"], rest
+        if log is not None:
+            log.extend(rest)
     finally:
         if p.poll() is None:
             stop_process(p)  # type: ignore[arg-type]  # text mode: the same process handle
@@ -211,7 +216,8 @@ def test_tls_router_admits_and_refuses(certs: tuple[CertSet, CertSet], mtls: boo
     (port,) = free_tcp_ports(1)
     flags = ["--tls-cert", str(ours.cert("router")), "--tls-key", str(ours.key("router"))]
     flags += ["--tls-root-ca", str(ours.ca_cert)] + (["--mtls"] if mtls else [])
-    with router("--listen", f"tls/127.0.0.1:{port}", *flags):
+    log: list[str] = []
+    with router("--listen", f"tls/127.0.0.1:{port}", *flags, log=log):
 
         def entries(who: str, cs: CertSet = ours) -> list[tuple[str, Any]]:
             own = {"connect_cert": cs.cert(who), "connect_key": cs.key(who)} if mtls else {}
@@ -234,6 +240,21 @@ def test_tls_router_admits_and_refuses(certs: tuple[CertSet, CertSet], mtls: boo
             _refused(port, tls_config_entries(root_ca=ours.ca_cert))
             rogue_cert = {"connect_cert": rogue.cert("robot-0"), "connect_key": rogue.key("robot-0")}
             _refused(port, tls_config_entries(root_ca=ours.ca_cert, mtls=True, **rogue_cert))
+        time.sleep(0.5)  # the router's last log lines
+    # the router told each session it accepted and closed, and each it refused, with why
+    accepted = [line for line in log if line.startswith("swarmrt router: accepted a session: ")]
+    closed = [line for line in log if line.startswith("swarmrt router: closed a session: ")]
+    assert len(accepted) == len(closed) == 2, log
+    assert all(" from tls/127.0.0.1:" in line for line in accepted + closed), log
+    names = sorted(line.rpartition("(certificate of ")[2].rstrip(")") for line in accepted if "certificate of" in line)
+    assert names == (["robot-0", "robot-1"] if mtls else []), log
+    refused = [line.removeprefix("swarmrt router: refused a TLS session: ") for line in log if "refused a TLS" in line]
+    distrust = [r for r in refused if r.startswith("the client refused this router's certificate (TLS alert ")]
+    assert len(distrust) >= 2, log  # no CA, and another CA
+    if mtls:
+        assert "the client showed no certificate, and mutual TLS (--mtls) demands one" in refused, log
+        assert any(r.startswith("the client's certificate is not signed by the CA this router trusts") for r in refused)
+    assert not [line for line in log if "zenoh_link_tls" in line or "Hint:" in line], log  # Zenoh's raw lines
 
 
 # ------------------------------------------------------------------------------ swarmrt processes over TLS
@@ -349,6 +370,15 @@ def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, says: str, wait
     finally:
         t.close()
     pytest.fail(f"a client with {opts} opened a session through the TLS router")
+
+
+def test_the_router_listens_on_loopback_unless_told_otherwise() -> None:
+    from swarmrt.runtime.router import _listen_endpoints, parser
+
+    assert _listen_endpoints(None) == ("tcp/127.0.0.1:7447",)
+    assert parser().parse_args([]).listen is None  # no flag: the default above
+    text = " ".join(parser().format_help().split())
+    assert "(default tcp/127.0.0.1:7447: this machine only; tcp/0.0.0.0:7447 or tls/0.0.0.0:7447 serves" in text
 
 
 def test_a_client_with_no_router_there_is_told_that_nothing_listens() -> None:

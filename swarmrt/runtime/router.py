@@ -7,11 +7,18 @@ It is a zenoh-python session in ``mode: router``: scouting and gossip off, so
 it only links to the clients that connect to it.
 
 ``--listen`` takes endpoints (repeatable or comma-separated; default
-``tcp/0.0.0.0:7447``).  A ``tls/`` endpoint needs ``--tls-cert`` and
-``--tls-key`` (see ``swarmrt certs``); ``--mtls`` also makes every client show a
-certificate signed by ``--tls-root-ca``.  The router prints one line once it
-listens, runs until SIGINT or SIGTERM, and closes its session.  A bad endpoint
-or a port in use is a one-line error and exit code 2.
+``tcp/127.0.0.1:7447``: this machine only, so that a router started without
+thought serves no other host; ``tcp/0.0.0.0:7447`` serves every interface).
+A ``tls/`` endpoint needs ``--tls-cert`` and ``--tls-key`` (see ``swarmrt certs``);
+``--mtls`` also makes every client show a certificate signed by ``--tls-root-ca``.
+
+The router prints one line once it listens, and one per session it accepts and
+closes (the client's Zenoh id, its address and, under mutual TLS, the name its
+certificate bears), from Zenoh's link events.  A TLS session refused at the
+handshake never becomes a link: only Zenoh's Rust log warns of it, on stdout, which
+the router reads through a pipe and tells as one line saying what was refused and
+why (:mod:`swarmrt.runtime.router_log`).  It runs until SIGINT or SIGTERM, and
+closes its session.  A bad endpoint or a port in use is a one-line error and exit code 2.
 
 :func:`tls_config_entries` gives the Zenoh 1.x json5 keys for TLS, for a
 listener as well as for a client (``ZenohOptions`` has no TLS fields yet);
@@ -21,6 +28,7 @@ listener as well as for a client (``ZenohOptions`` has no TLS fields yet);
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -35,11 +43,12 @@ import zenoh
 
 from swarmrt.core import argtypes
 from swarmrt.core.errors import UsageError
+from swarmrt.runtime.router_log import LOG_FILTER, ZenohLog, link_line
 from swarmrt.runtime.zenoh_transport import RX_MAX_MESSAGE, parse_endpoints, zenoh_message
 
 __all__ = ["DEFAULT_LISTEN", "insert_entries", "main", "parser", "router_config", "tls_config_entries"]
 
-DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"  # loopback: serving other hosts is asked for, never a default
 _TLS_PROTOCOLS = ("tls", "quic")  # the links that take their certificates from transport/link/tls
 
 
@@ -135,7 +144,8 @@ def parser() -> argparse.ArgumentParser:
         "--listen",
         action="append",
         metavar="ENDPOINTS",
-        help=f"endpoint(s) to listen on, repeatable or comma-separated (default {DEFAULT_LISTEN})",
+        help=f"endpoint(s) to listen on, repeatable or comma-separated (default {DEFAULT_LISTEN}: this machine "
+        "only; tcp/0.0.0.0:7447 or tls/0.0.0.0:7447 serves other hosts)",
     )
     p.add_argument("--tls-root-ca", metavar="FILE", help="CA certificate that clients' certificates must chain to")
     p.add_argument("--tls-cert", metavar="FILE", help="the router's certificate, for tls/ endpoints")
@@ -155,7 +165,7 @@ def _listen_endpoints(values: Sequence[str] | None) -> tuple[str, ...]:
     for value in values or [DEFAULT_LISTEN]:
         eps.extend(parse_endpoints(value, "--listen", listen=True))
     if not eps:
-        raise UsageError("--listen: expected at least one endpoint like tcp/0.0.0.0:7447")
+        raise UsageError("--listen: expected at least one endpoint like tcp/127.0.0.1:7447")
     return tuple(dict.fromkeys(eps))
 
 
@@ -183,6 +193,13 @@ def _open(args: argparse.Namespace) -> tuple[Any, tuple[str, ...]]:
         raise UsageError(f"cannot start the router on {', '.join(listen)}: {text}") from None
 
 
+def _tell_link(event: Any) -> None:
+    """Zenoh's link event: a session accepted (PUT) or closed (DELETE), told in one line."""
+    link = event.link
+    line = link_line(event.kind == zenoh.SampleKind.PUT, str(link.zid), str(link.dst), link.auth_identifier)
+    print(line, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``swarmrt router``: run the router until SIGINT or SIGTERM; the exit status (2: usage)."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -198,17 +215,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         except UsageError as exc:
             print(f"swarmrt router: error: {argtypes.one_line(exc)}", file=sys.stderr)
             return 2
-        try:
-            mode = " (mutual TLS)" if args.mtls else ""
-            print(f"swarmrt router: listening on {', '.join(listen)}{mode} (zid {session.info.zid()})", flush=True)
-            while not stop.wait(0.5):
-                pass
-        finally:
+        with contextlib.ExitStack() as logs:
+            if any(ep.partition("/")[0] in _TLS_PROTOCOLS for ep in listen):
+                # a refused handshake is told only in Zenoh's Rust log, on stdout: read it, cut to TLS warnings
+                logs.enter_context(ZenohLog())
+                zenoh.init_log_from_env_or(LOG_FILTER)
             try:
-                session.close()
-            except zenoh.ZError as exc:
-                print(f"swarmrt router: warning: close: {zenoh_message(exc)}", file=sys.stderr)
-        print("swarmrt router: stopped", flush=True)
+                mode = " (mutual TLS)" if args.mtls else ""
+                print(f"swarmrt router: listening on {', '.join(listen)}{mode} (zid {session.info.zid()})", flush=True)
+                links = session.info.declare_link_events_listener(_tell_link)
+                while not stop.wait(0.5):
+                    pass
+                links.undeclare()
+            finally:
+                try:
+                    session.close()
+                except zenoh.ZError as exc:
+                    print(f"swarmrt router: warning: close: {zenoh_message(exc)}", file=sys.stderr)
+            print("swarmrt router: stopped", flush=True)
         return 0
     finally:
         for sig, handler in previous.items():
