@@ -17,8 +17,10 @@ from world.render import (
     column_of_bearing,
     decode_frame,
     encode_frame,
+    id_box,
     render_camera,
     render_topdown,
+    topdown_scale,
 )
 from world.scene import (
     DECOY_RGBS,
@@ -320,6 +322,24 @@ def test_topdown_draws_robots_decoys_paths_and_labels() -> None:
     assert np.array_equal(render_topdown(s, 300), plain)
     with pytest.raises(ValueError):
         render_topdown(s, 8)
+
+
+@pytest.mark.parametrize("theta", [0.0, math.pi / 2, 2.5, -2.0, math.pi, -0.7])
+def test_a_robot_id_drawn_beside_its_disc_is_clear_of_the_disc_and_its_heading_tick(theta: float) -> None:
+    """For figures (swarmrt snapshot): on the disc, the heading tick crossed the id; beside it, nothing does."""
+    r = robot(7, 0.3, -0.4, theta)
+    s, size = scene(r), 600
+    margin, scale = topdown_scale(s.half, size)
+    cx, cy = margin + (r.x + s.half) * scale, margin + (s.half - r.y) * scale
+    radius = r.size * scale  # the disc, and the tick from its centre to its rim
+    x0, y0, x1, y1 = id_box(r, s.half, size)
+    nearest = (min(max(cx, x0), x1) - cx, min(max(cy, y0), y1) - cy)
+    assert math.hypot(*nearest) > radius, (theta, (x0, y0, x1, y1))
+    beside = render_topdown(s, size, ids="beside")
+    assert (beside[y0 : y1 + 1, x0 : x1 + 1] == 255).all(axis=-1).any(), "the id is written in its box"
+    # on the disc (the live maps' way), the id's pixels lie where the tick is drawn
+    rows, cols = np.nonzero((render_topdown(s, size) == 255).all(axis=-1))
+    assert (np.hypot(cols - cx, rows - cy) < radius).all()
 
 
 def test_render_speed() -> None:

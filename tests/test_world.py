@@ -17,6 +17,7 @@ from typing import Any
 
 import cv2
 import msgpack
+import numpy as np
 import pytest
 
 from swarmrt.core.clock import VirtualClock
@@ -24,6 +25,7 @@ from swarmrt.core.consensus import Kind
 from swarmrt.core.errors import UsageError
 from swarmrt.core.transport import MemoryBus, MemoryTransport
 from swarmrt.wire import generate_key, write_key
+from world._snapshot_legend import BAR_RGB, PANEL_PX, scale_bar
 from world.protocol import (
     DOMAIN,
     MAX_JPEG,
@@ -36,8 +38,8 @@ from world.protocol import (
     command_of,
     wkeys,
 )
-from world.render import decode_frame, encode_frame
-from world.scene import Command, WorldConfig, wrap_angle
+from world.render import decode_frame, encode_frame, id_box, topdown_scale
+from world.scene import GOAL_RGB, Command, WorldConfig, wrap_angle
 from world.server import (
     COMMAND_TIMEOUT_S,
     MAX_CATCHUP,
@@ -49,7 +51,7 @@ from world.server import (
     state_body,
 )
 from world.sim import GOAL_CLEARANCE, World, in_rect
-from world.snapshot import snapshot
+from world.snapshot import SNAPSHOT_PX, figure, snapshot
 
 ROOT = Path(__file__).resolve().parent.parent
 KEY = bytes(range(32))
@@ -672,14 +674,39 @@ def test_snapshot_writes_a_png_and_refuses_an_unwritable_path(tmp_path):
     out = snapshot(tmp_path / "arena.png", robots=4, seed=2, substrate="physical")
     img = cv2.imread(str(out))
     assert img is not None
-    assert img.shape[2] == 3
-    assert img.shape[0] == img.shape[1]
+    assert img.shape == (SNAPSHOT_PX, SNAPSHOT_PX + PANEL_PX, 3)  # the map, and its legend beside it
+    assert np.array_equal(cv2.cvtColor(img, cv2.COLOR_BGR2RGB), figure(4, 2, "physical"))
     with pytest.raises(UsageError, match="does not exist"):
         snapshot(tmp_path / "missing" / "arena.png")
     with pytest.raises(UsageError, match=r"\.png"):
         snapshot(tmp_path / "arena.txt")
     with pytest.raises(UsageError, match="substrate"):
         snapshot(tmp_path / "a.png", substrate="mars")
+
+
+def test_the_snapshot_has_a_legend_of_its_marks_a_true_scale_bar_and_robot_ids_clear_of_their_ticks():
+    scene = World(WorldConfig.for_substrate("simulation", 5), 3).scene()
+    img = figure(5, 3, "simulation")
+    arena, panel = img[:, :SNAPSHOT_PX], img[:, SNAPSHOT_PX:]
+    margin, px_per_m = topdown_scale(scene.half, SNAPSHOT_PX)
+    robots = [t for t in scene.things if t.kind == "robot"]
+    assert len(robots) == 5
+    for r in robots:  # each id is written beside its disc, where neither the disc nor its tick reaches
+        x0, y0, x1, y1 = id_box(r, scene.half, SNAPSHOT_PX)
+        cx, cy = margin + (r.x + scene.half) * px_per_m, margin + (scene.half - r.y) * px_per_m
+        assert math.hypot(min(max(cx, x0), x1) - cx, min(max(cy, y0), y1) - cy) > r.size * px_per_m
+        assert (arena[y0 : y1 + 1, x0 : x1 + 1] == 255).all(axis=-1).any(), r.ident
+    # the legend shows each kind of thing in the colour the map drew it
+    for rgb in {t.rgb for t in scene.things} | {GOAL_RGB}:
+        assert (panel == rgb).all(axis=-1).any(), rgb
+        assert (arena == rgb).all(axis=-1).any(), rgb
+    # the scale bar is a round length at the map's own scale: 1 m here, 142.5 px at 600 px for 4 m
+    metres, px = scale_bar(px_per_m, PANEL_PX - 24)
+    assert (metres, px) == (1.0, round(px_per_m))
+    runs = [int((row == BAR_RGB).all(axis=-1).sum()) for row in panel]
+    assert max(runs) == px
+    with pytest.raises(ValueError, match="no scale bar fits"):
+        scale_bar(1000.0, 20)
 
 
 # ------------------------------------------------------------------------------------------ a real process

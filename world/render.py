@@ -27,6 +27,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -40,9 +41,11 @@ __all__ = [
     "decode_frame",
     "encode_frame",
     "focal_px",
+    "id_box",
     "path_colour",
     "render_camera",
     "render_topdown",
+    "topdown_scale",
 ]
 
 SKY_RGB = (72, 74, 80)  # above the walls: a dark, unsaturated ceiling (perception ignores it)
@@ -363,24 +366,56 @@ def path_colour(ident: int) -> tuple[int, int, int]:
     return _PATH_COLOURS[ident % len(_PATH_COLOURS)]
 
 
+def topdown_scale(half: float, size_px: int) -> tuple[int, float]:
+    """The top-down map's margin in pixels and its scale in pixels a metre, for an arena of ``half`` m."""
+    margin = max(4, size_px // 40)
+    return margin, (size_px - 2 * margin) / (2.0 * half)
+
+
+def _font_scale(size_px: int) -> float:
+    return max(0.3, size_px / 1200)
+
+
+ID_GAP_PX = 3  # between a robot's disc and its id, when the id is drawn beside it
+
+
+def id_box(robot: Thing, half: float, size_px: int) -> tuple[int, int, int, int]:
+    """Where :func:`render_topdown` with ``ids="beside"`` writes ``robot``'s id: (x0, y0, x1, y1) pixels.
+
+    Beside the disc, on the side opposite its heading, so that the heading tick (from the
+    centre to the rim, along the heading) never crosses it.
+    """
+    margin, scale = topdown_scale(half, size_px)
+    (tw, th), _ = cv2.getTextSize(str(robot.ident), cv2.FONT_HERSHEY_SIMPLEX, _font_scale(size_px), 1)
+    # the box's centre, pushed back from the rim by half the box's extent along the heading, and a gap
+    c, s = math.cos(robot.theta), math.sin(robot.theta)
+    reach = robot.size * scale + ID_GAP_PX + (abs(c) * tw + abs(s) * th) / 2 + 1
+    cx = margin + (robot.x + half) * scale - c * reach
+    cy = margin + (half - robot.y) * scale + s * reach
+    x0, y0 = round(cx - tw / 2), round(cy - th / 2)
+    return x0, y0, x0 + tw, y0 + th
+
+
 def render_topdown(
     scene: Scene,
     size_px: int = 400,
     *,
     paths: Mapping[int, Sequence[tuple[float, float]]] | None = None,
     labels: Mapping[int, str] | None = None,
+    ids: Literal["centre", "beside"] = "centre",
 ) -> np.ndarray:
     """A ``size_px x size_px x 3`` uint8 RGB map of the arena, north up.
 
     Floor, goal zone, walls, decoys, the target, robots (a disc, a heading tick
     and the id), then each robot's ``paths`` entry as a polyline and its
     ``labels`` entry (e.g. its FSM state) beside it.  Labels are drawn in
-    OpenCV's Hershey font, which has ASCII only.
+    OpenCV's Hershey font, which has ASCII only.  ``ids``: each robot's id on its
+    disc (``centre``, for small live maps), or outlined beside it opposite its
+    heading (``beside``, at :func:`id_box`: for figures, where the tick must not cross it).
     """
     if size_px < 16:
         raise ValueError(f"size_px must be at least 16, got {size_px}")
-    margin = max(4, size_px // 40)
-    scale = (size_px - 2 * margin) / (2.0 * scene.half)
+    margin, scale = topdown_scale(scene.half, size_px)
     img = np.empty((size_px, size_px, 3), dtype=np.uint8)
     img[:] = (40, 40, 44)
 
@@ -401,7 +436,7 @@ def render_topdown(
     cv2.rectangle(img, lo, hi, WALL_RGB, max(2, size_px // 100), cv2.LINE_AA, _SHIFT)
 
     order = {"decoy": 0, "target": 1, "robot": 2}
-    font_scale = max(0.3, size_px / 1200)
+    font_scale = _font_scale(size_px)
     for t in sorted(scene.things, key=lambda th: order[th.kind]):
         if t.shape == "circle":
             cv2.circle(img, pt(t.x, t.y), round(t.size * scale * _ONE), t.rgb, -1, cv2.LINE_AA, _SHIFT)
@@ -416,6 +451,11 @@ def render_topdown(
             tip = (t.x + t.size * math.cos(t.theta), t.y + t.size * math.sin(t.theta))
             cv2.line(img, pt(t.x, t.y), pt(*tip), (250, 250, 250), max(1, size_px // 200), cv2.LINE_AA, _SHIFT)
             text = str(t.ident)
+            if ids == "beside":
+                x0, _, _, y1 = id_box(t, scene.half, size_px)
+                for ink, thickness in (((0, 0, 0), 3), ((255, 255, 255), 1)):  # outlined: legible on any floor
+                    cv2.putText(img, text, (x0, y1), cv2.FONT_HERSHEY_SIMPLEX, font_scale, ink, thickness, cv2.LINE_AA)
+                continue
             (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 1)
             cx, cy = ipt(t.x, t.y)
             cv2.putText(

@@ -1,4 +1,8 @@
-"""A picture of a freshly seeded arena from above, as a PNG (``swarmrt snapshot``)."""
+"""A picture of a freshly seeded arena from above, as a PNG (``swarmrt snapshot``).
+
+The map (robots with their heading tick and, beside the disc, their id) and, on its
+right, a legend of its marks with a scale bar and what was drawn (``_snapshot_legend``).
+"""
 
 from __future__ import annotations
 
@@ -6,16 +10,28 @@ import os
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from swarmrt.core.errors import UsageError
-from world.render import render_topdown
+from world._snapshot_legend import legend_panel
+from world.render import render_topdown, topdown_scale
 from world.scene import WorldConfig
 from world.sim import World
 
-__all__ = ["SNAPSHOT_PX", "snapshot"]
+__all__ = ["SNAPSHOT_PX", "figure", "snapshot"]
 
 SNAPSHOT_PX = 600
 SUBSTRATES = ("simulation", "physical")
+
+
+def figure(robots: int, seed: int, substrate: str, size_px: int = SNAPSHOT_PX) -> np.ndarray:
+    """The RGB picture ``snapshot`` writes: the arena seeded with ``seed``, its legend and scale bar beside it."""
+    scene = World(WorldConfig.for_substrate(substrate, robots), seed).scene()
+    arena = render_topdown(scene, size_px, ids="beside")
+    _margin, px_per_m = topdown_scale(scene.half, size_px)
+    side = 2 * scene.half
+    caption = (f"seed {seed}, {robots} robot{'s' if robots != 1 else ''}", f"{substrate}, arena {side:g} x {side:g} m")
+    return np.hstack([arena, legend_panel(scene, size_px, px_per_m, caption)])
 
 
 def snapshot(path: str | os.PathLike[str], *, robots: int = 3, seed: int = 1, substrate: str = "simulation") -> Path:
@@ -40,8 +56,7 @@ def snapshot(path: str | os.PathLike[str], *, robots: int = 3, seed: int = 1, su
         raise UsageError(f"snapshot {str(out)!r}: the directory {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
         raise UsageError(f"snapshot {str(out)!r}: permission denied")
-    world = World(WorldConfig.for_substrate(substrate, robots), seed)
-    img = render_topdown(world.scene(), SNAPSHOT_PX)
+    img = figure(robots, seed, substrate)
     try:
         ok = cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     except cv2.error:

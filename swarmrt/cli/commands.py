@@ -288,7 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", metavar="RUN_DIR|FILE.mcap", help="a run directory (its *.mcap) or files")
     p.set_defaults(handler=cmd_recover)
 
-    p = sub.add_parser("snapshot", help="write a PNG of a freshly seeded arena, seen from above")
+    p = sub.add_parser(
+        "snapshot", help="write a PNG of a freshly seeded arena, seen from above, with a legend and a scale bar"
+    )
     p.add_argument("output", nargs="?", default="arena.png", metavar="FILE.png")
     p.add_argument("--robots", "-k", type=_robots, default=3)
     p.add_argument("--seed", type=argtypes.seed, default=1)
