@@ -272,7 +272,10 @@ def test_a_csp_search_that_cannot_fit_says_so_and_stops_at_its_memory_budget(sym
     run = swarmrt("check", spec, "--robots", "1000", "--symmetry", symmetry, "--max-memory", "0.25", timeout=90)
     assert run.returncode == 2, run.stderr
     assert run.stdout == ""  # no verdict
-    note, stopped = run.stderr.splitlines()
+    lines = run.stderr.splitlines()
+    # a search that runs past the heartbeat's interval (on a loaded machine) tells its progress too
+    note, stopped = [line for line in lines if not line.startswith("searching: ")]
+    assert all(" states, " in line for line in lines if line.startswith("searching: ")), lines
     assert note.startswith("note: 1000 robots of 4 states have up to "), note
     assert ("167,668,501 meta-states" if symmetry == "on" else "10^602 meta-states") in note
     assert stopped.startswith("swarmrt check: stopped: the search held "), stopped
