@@ -34,6 +34,7 @@ from swarmrt.runtime.zenoh_transport import (
     options_from_args,
     zenoh_config,
 )
+from swarmrt.runtime.zenoh_transport._refusal import why_refused
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"
@@ -390,6 +391,13 @@ def test_a_client_with_no_router_there_is_told_that_nothing_listens() -> None:
             f"zenoh connect endpoint '{proto}/127.0.0.1:{port}': cannot open a session: "
             f"nothing listens at 127.0.0.1:{port} (is the router running there?)"
         )
+
+
+def test_a_refusal_is_probed_only_where_tcp_can_reach() -> None:
+    """QUIC and UDP endpoints have no TCP listener to probe: no guess is made about them."""
+    assert why_refused("quic/127.0.0.1:1") is None
+    assert why_refused("udp/127.0.0.1:1") is None
+    assert why_refused("tcp/127.0.0.1:1") == "nothing listens at 127.0.0.1:1 (is the router running there?)"
 
 
 def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -64,10 +64,10 @@ def why_refused(
 
     ``root_ca``, ``cert``, ``key`` and ``mtls`` are the session's TLS options (the
     certificate is shown only with ``mtls``, as Zenoh does).  A ``tcp/`` endpoint is only
-    checked for something listening.
+    checked for something listening; other protocols (``quic/``, ``udp/``) are not probed.
     """
     where = _host_port(endpoint)
-    if where is None:
+    if where is None or endpoint.partition("/")[0] not in ("tcp", "tls"):  # quic, udp: no TCP to probe
         return None
     host, port = where
     try:
