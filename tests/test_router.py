@@ -34,14 +34,18 @@ from swarmrt.runtime.zenoh_transport import (
     options_from_args,
     zenoh_config,
 )
+from swarmrt.runtime.zenoh_transport._refusal import why_refused
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "robots" / "specs" / "paper_corrected.yaml"
 
 
 @contextmanager
-def router(*args: str, timeout: float = 20.0) -> Iterator[subprocess.Popen[str]]:
-    """A ``swarmrt router`` process, once it says it listens; stopped by pid (SIGINT first) afterwards."""
+def router(*args: str, timeout: float = 20.0, log: list[str] | None = None) -> Iterator[subprocess.Popen[str]]:
+    """A ``swarmrt router`` process, once it says it listens; stopped by pid (SIGINT first) afterwards.
+
+    ``log`` receives every line it printed after it said it listens, once it has stopped.
+    """
     p = subprocess.Popen(
         [sys.executable, "-m", "swarmrt.runtime.router", *args],
         stdout=subprocess.PIPE,
@@ -80,6 +84,8 @@ def router(*args: str, timeout: float = 20.0) -> Iterator[subprocess.Popen[str]]
         while not lines.empty():
             rest.append(lines.get())
         assert rest[-1:] == ["swarmrt router: stopped"], rest
+        if log is not None:
+            log.extend(rest)
     finally:
         if p.poll() is None:
             stop_process(p)  # type: ignore[arg-type]  # text mode: the same process handle
@@ -211,7 +217,8 @@ def test_tls_router_admits_and_refuses(certs: tuple[CertSet, CertSet], mtls: boo
     (port,) = free_tcp_ports(1)
     flags = ["--tls-cert", str(ours.cert("router")), "--tls-key", str(ours.key("router"))]
     flags += ["--tls-root-ca", str(ours.ca_cert)] + (["--mtls"] if mtls else [])
-    with router("--listen", f"tls/127.0.0.1:{port}", *flags):
+    log: list[str] = []
+    with router("--listen", f"tls/127.0.0.1:{port}", *flags, log=log):
 
         def entries(who: str, cs: CertSet = ours) -> list[tuple[str, Any]]:
             own = {"connect_cert": cs.cert(who), "connect_key": cs.key(who)} if mtls else {}
@@ -234,6 +241,21 @@ def test_tls_router_admits_and_refuses(certs: tuple[CertSet, CertSet], mtls: boo
             _refused(port, tls_config_entries(root_ca=ours.ca_cert))
             rogue_cert = {"connect_cert": rogue.cert("robot-0"), "connect_key": rogue.key("robot-0")}
             _refused(port, tls_config_entries(root_ca=ours.ca_cert, mtls=True, **rogue_cert))
+        time.sleep(0.5)  # the router's last log lines
+    # the router told each session it accepted and closed, and each it refused, with why
+    accepted = [line for line in log if line.startswith("swarmrt router: accepted a session: ")]
+    closed = [line for line in log if line.startswith("swarmrt router: closed a session: ")]
+    assert len(accepted) == len(closed) == 2, log
+    assert all(" from tls/127.0.0.1:" in line for line in accepted + closed), log
+    names = sorted(line.rpartition("(certificate of ")[2].rstrip(")") for line in accepted if "certificate of" in line)
+    assert names == (["robot-0", "robot-1"] if mtls else []), log
+    refused = [line.removeprefix("swarmrt router: refused a TLS session: ") for line in log if "refused a TLS" in line]
+    distrust = [r for r in refused if r.startswith("the client refused this router's certificate (TLS alert ")]
+    assert len(distrust) >= 2, log  # no CA, and another CA
+    if mtls:
+        assert "the client showed no certificate, and mutual TLS (--mtls) demands one" in refused, log
+        assert any(r.startswith("the client's certificate is not signed by the CA this router trusts") for r in refused)
+    assert not [line for line in log if "zenoh_link_tls" in line or "Hint:" in line], log  # Zenoh's raw lines
 
 
 # ------------------------------------------------------------------------------ swarmrt processes over TLS
@@ -307,23 +329,35 @@ def test_transports_join_a_tls_router_from_their_flags(certs: tuple[CertSet, Cer
             assert b.opts.tls_mtls is mtls
             assert _transport_exchange(a, b), "no sample crossed the TLS router within 10 s"
             assert _transport_exchange(b, a)
-            # never admitted: a client trusting another CA; with mTLS, one without a certificate or with a rogue one
-            strangers = [argv("localhost", None, ca=rogue.ca_cert)]
+            # never admitted: a client trusting another CA; with mTLS, one without a certificate or with a rogue
+            # one; each refusal says what was refused and why
+            strangers = [(argv("localhost", None, ca=rogue.ca_cert), f"not signed by {rogue.ca_cert}")]
             if mtls:
-                strangers += [argv("localhost", None), argv("localhost", "robot-0", cs=rogue)]
-            for stranger in strangers:
-                _never_exchanges(_process_opts(stranger), a)
+                strangers += [
+                    (argv("localhost", None), "the router demands a client certificate (mutual TLS) and this process"),
+                    (
+                        argv("localhost", "robot-0", cs=rogue),
+                        f"the router refused this process's certificate {rogue.cert('robot-0')} (TLS alert: ",
+                    ),
+                ]
+            for stranger, says in strangers:
+                _never_exchanges(_process_opts(stranger), a, says)
         finally:
             b.close()
             a.close()
 
 
-def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3.0) -> None:
-    """A client with ``opts`` neither receives from nor sends to ``member`` within ``wait`` seconds."""
+def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, says: str, wait: float = 3.0) -> None:
+    """A client with ``opts`` neither receives from nor sends to ``member`` within ``wait`` seconds.
+
+    Refused at the handshake, the session does not open, and the error ``says`` why, in one line.
+    """
     try:
         t = ZenohTransport("tls", opts)
-    except UsageError as exc:  # refused at the handshake: the session does not open
-        assert "cannot reach a Zenoh router" in str(exc), exc
+    except UsageError as exc:
+        assert f"zenoh connect endpoint {opts.connect[0]!r}: cannot open a session: " in str(exc), exc
+        assert says in str(exc), exc
+        assert "\n" not in str(exc), exc
         return
     try:  # it opened after all: it must still never see a sample of the swarm
         got: queue.Queue[bytes] = queue.Queue()
@@ -337,6 +371,33 @@ def _never_exchanges(opts: ZenohOptions, member: ZenohTransport, wait: float = 3
     finally:
         t.close()
     pytest.fail(f"a client with {opts} opened a session through the TLS router")
+
+
+def test_the_router_listens_on_loopback_unless_told_otherwise() -> None:
+    from swarmrt.runtime.router import _listen_endpoints, parser
+
+    assert _listen_endpoints(None) == ("tcp/127.0.0.1:7447",)
+    assert parser().parse_args([]).listen is None  # no flag: the default above
+    text = " ".join(parser().format_help().split())
+    assert "(default tcp/127.0.0.1:7447: this machine only; tcp/0.0.0.0:7447 or tls/0.0.0.0:7447 serves" in text
+
+
+def test_a_client_with_no_router_there_is_told_that_nothing_listens() -> None:
+    (port,) = free_tcp_ports(1)
+    for proto in ("tcp", "tls"):
+        with pytest.raises(UsageError) as ei:
+            ZenohTransport("x", ZenohOptions(mode="client", connect=(f"{proto}/127.0.0.1:{port}",)))
+        assert str(ei.value) == (
+            f"zenoh connect endpoint '{proto}/127.0.0.1:{port}': cannot open a session: "
+            f"nothing listens at 127.0.0.1:{port} (is the router running there?)"
+        )
+
+
+def test_a_refusal_is_probed_only_where_tcp_can_reach() -> None:
+    """QUIC and UDP endpoints have no TCP listener to probe: no guess is made about them."""
+    assert why_refused("quic/127.0.0.1:1") is None
+    assert why_refused("udp/127.0.0.1:1") is None
+    assert why_refused("tcp/127.0.0.1:1") == "nothing listens at 127.0.0.1:1 (is the router running there?)"
 
 
 def test_certs_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
