@@ -60,4 +60,3 @@ def test_a_session_line_names_the_client_its_address_and_its_certificate() -> No
     assert link_line(False, "b2a1e6", "tcp/127.0.0.1:48308", None) == (
         "swarmrt router: closed a session: b2a1e6 from tcp/127.0.0.1:48308"
     )
-

@@ -101,9 +101,8 @@ def why_refused(
                     )
                 except OSError:
                     pass
-                return (
-                    "the router closed the connection after the TLS handshake"
-                    + ("" if showed else " (it may demand a client certificate: mutual TLS)")
+                return "the router closed the connection after the TLS handshake" + (
+                    "" if showed else " (it may demand a client certificate: mutual TLS)"
                 )
         except ssl.SSLCertVerificationError as exc:
             ca = root_ca or "the system's CAs"
