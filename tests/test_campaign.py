@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -74,6 +75,7 @@ def test_writes_every_file_and_they_parse(campaign: tuple[Path, str]) -> None:
     assert len(trials) == cells * TRIALS
     assert {r.seed for r in trials} == set(range(SEED, SEED + TRIALS))
     assert {r.engine for r in trials} == {"sim"}
+    assert {r.robots for r in trials} == {3}  # the specs' swarm
     table = read_csv(out / "table1.csv", TimingRow)
     assert table
     assert all(not r.params for r in table)
@@ -221,6 +223,41 @@ def test_bad_arguments_exit_2_naming_them(
 def test_bad_numbers_exit_2(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert swarmrt_main(["campaign", *args, "--out", str(tmp_path / "x")]) == 2
     assert args[0] in capsys.readouterr().err
+
+
+def test_robots_sizes_every_trial_and_is_recorded(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "k5"
+    args = ["--designs", "corrected", "--substrates", "physical", "--trials", "2", "--duration", "3", "--quiet"]
+    assert swarmrt_main(["campaign", *args, "--robots", "5", "--out", str(out)]) == 0
+    assert "campaign: 2 trials of 5 robots (2 seeds 1..2 per cell)" in capsys.readouterr().out
+    trials = read_csv(out / "trials.csv", TrialResult)
+    assert [r.robots for r in trials] == [5, 5]  # actual before --robots: every trial ran the spec's 3
+    assert json.loads((out / "campaign.json").read_text())["robots"] == 5
+    # the same seeds at k=3 are other runs (more robots make other rounds)
+    assert swarmrt_main(["campaign", *args, "--out", str(tmp_path / "k3")]) == 0
+    assert [r.robots for r in read_csv(tmp_path / "k3" / "trials.csv", TrialResult)] == [3, 3]
+    tasks = plan(["corrected"], ["physical"], 1, robots=7)
+    assert [t.robots for t in tasks] == [7]
+    assert run_task(dataclasses.replace(tasks[0], duration=1.0)).robots == 7
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--robots", "1"], "--robots 1: expected 2 to 1000 robots"),
+        (["--robots", "1001"], "--robots"),
+        (["--robots", "ten"], "--robots"),
+        (["--robots", "65", "--world"], "--robots 65 with --world: the world server takes at most 64 robots"),
+    ],
+)
+def test_bad_robots_exit_2_in_one_line(
+    args: list[str], fragment: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert swarmrt_main(["campaign", *args, "--trials", "1", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()
 
 
 def test_design_by_path(tmp_path: Path) -> None:

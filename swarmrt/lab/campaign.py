@@ -37,7 +37,7 @@ from types import MappingProxyType
 from typing import Any
 
 from swarmrt.core.errors import UsageError
-from swarmrt.core.spec import Spec, load_spec
+from swarmrt.core.spec import MAX_ROBOTS, Spec, load_spec
 from swarmrt.lab.designs import SPECS_DIR
 from swarmrt.lab.stats import TrialResult
 from swarmrt.runtime.environment import EnvModel, parse_env_overrides
@@ -53,6 +53,7 @@ __all__ = [
     "SWEEP_GRID",
     "SWEEP_NAMES",
     "Task",
+    "check_robots",
     "design_label",
     "design_path",
     "is_paper_design",
@@ -131,6 +132,19 @@ def check_substrate(name: str) -> str:
     if name not in SUBSTRATES:
         raise UsageError(f"unknown substrate {name!r}: expected {' or '.join(SUBSTRATES)}")
     return name
+
+
+def check_robots(robots: int | None, world: bool = False) -> None:
+    """Refuse, as :class:`UsageError` naming ``--robots``, a swarm size no trial can run (None: each spec's)."""
+    if robots is None:
+        return
+    if isinstance(robots, bool) or not isinstance(robots, int) or not 2 <= robots <= MAX_ROBOTS:
+        raise UsageError(f"--robots {robots!r}: expected 2 to {MAX_ROBOTS} robots (a swarm needs at least 2)")
+    if world:
+        from world.server import MAX_ROBOTS as WORLD_MAX
+
+        if robots > WORLD_MAX:
+            raise UsageError(f"--robots {robots} with --world: the world server takes at most {WORLD_MAX} robots")
 
 
 def trial_seeds(seed: int, trials: int) -> list[int]:
@@ -249,20 +263,22 @@ def sim_trial(
     *,
     design: str | None = None,
     env: Sequence[str] = (),
+    robots: int | None = None,
 ) -> TrialResult:
     """One trial in the deterministic simulator; ``profile`` is used as given (already scaled).
 
-    ``env`` holds ``--env KEY=VALUE`` overrides of the environment model, as ``swarmrt up`` takes them.
+    ``env`` holds ``--env KEY=VALUE`` overrides of the environment model, as ``swarmrt up`` takes them;
+    ``robots`` is the swarm's size (default: the spec's).
     """
     from swarmrt.sim.engine import Sim
 
     model = parse_env_overrides(EnvModel(speed=profile.speed), env)
     t0 = time.perf_counter()
-    result = Sim(spec, profile, seed=seed, world=world, env=model).play(None, duration)
+    result = Sim(spec, profile, robots=robots, seed=seed, world=world, env=model).play(None, duration)
     wall = time.perf_counter() - t0
     counts = RunCounts.from_mapping(result.summary, "the simulator's summary")
     records = [e for e in result.events if e["kind"] == "transition"]
-    return _trial(design or spec.name, profile.substrate, seed, counts, records, params, "sim", wall)
+    return _trial(design or spec.name, profile.substrate, seed, counts, records, params, "sim", wall, result.robots)
 
 
 def live_trial(
@@ -276,11 +292,13 @@ def live_trial(
     design: str | None = None,
     run_dir: str | Path | None = None,
     env: Sequence[str] = (),
+    robots: int | None = None,
 ) -> TrialResult:
     """One trial as real processes over Zenoh on loopback (costs ``duration`` + a few seconds).
 
     ``params`` reach every robot process as substrate overrides (:func:`scale_overrides`).
     Without ``run_dir`` the run's files go to a temporary directory that is removed after.
+    ``robots`` is the swarm's size (default: the spec's).
     """
     from swarmrt.runtime.launch import Swarm, UpOptions
     from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
@@ -302,6 +320,7 @@ def live_trial(
             sub=overrides,
             env=list(env),
             world=world,
+            robots=robots,
         )
         t0 = time.perf_counter()
         swarm = Swarm(opts)
@@ -315,7 +334,7 @@ def live_trial(
                 continue  # the supervisor's file repeats the robots' records as it received them
             records.extend(rec for topic, rec, _ in read_records(path) if topic == TRANSITION_TOPIC)
     records.sort(key=lambda r: (int(r["robot"]), int(r.get("restarts", 0)), int(r.get("step", 0))))
-    return _trial(design or spec.name, substrate, seed, summary.counts, records, params, "live", wall)
+    return _trial(design or spec.name, substrate, seed, summary.counts, records, params, "live", wall, swarm.k)
 
 
 def _trial(
@@ -327,6 +346,7 @@ def _trial(
     params: Mapping[str, float] | None,
     engine: str,
     wall: float,
+    robots: int,
 ) -> TrialResult:
     """A trial's row: what the supervisor counted (``counts``) and the raw samples of the robots' ``records``."""
     return TrialResult(
@@ -341,6 +361,7 @@ def _trial(
         params={k: float(v) for k, v in sorted((params or {}).items())},
         engine=engine,
         wall_s=wall,
+        robots=robots,
     )
 
 
@@ -360,6 +381,7 @@ class Task:
     params: dict[str, float] = field(default_factory=dict)  # the sweep's parameters
     world: bool = False  # the mission in the pymunk world
     env: tuple[str, ...] = ()  # environment overrides KEY=VALUE, as `swarmrt up --env`
+    robots: int | None = None  # the swarm's size (None: the spec's)
 
     @property
     def cell(self) -> tuple[str, str, tuple[tuple[str, float], ...]]:
@@ -378,14 +400,17 @@ def plan(
     sweep: Sequence[str] = (),
     world: bool = False,
     env: Sequence[str] = (),
+    robots: int | None = None,
 ) -> list[Task]:
     """Every trial of a campaign, cell by cell: the baseline cells, then each sweep value's cells.
 
     Names are checked here (``UsageError`` naming the bad one): designs (:func:`design_path`),
-    substrates, the engine, the sweep names (``dt``, ``latency``) and the ``env`` overrides.
-    Sweeps run with the sim engine whatever ``engine`` is.
+    substrates, the engine, the sweep names (``dt``, ``latency``), the ``env`` overrides and the
+    swarm size ``robots`` (default: each spec's; at least 2, and at most the world server's with
+    ``world``).  Sweeps run with the sim engine whatever ``engine`` is.
     """
     parse_env_overrides(EnvModel(), env)
+    check_robots(robots, world)
     if engine not in ENGINES:
         raise UsageError(f"unknown engine {engine!r}: expected {' or '.join(ENGINES)}")
     if not designs:
@@ -405,7 +430,7 @@ def plan(
         params_list.extend(("sim", {param: v}) for v in SWEEP_GRID[param])
     seeds = trial_seeds(seed, trials)
     return [
-        Task(design_label(d), paths[d], s, k, duration, eng, dict(p), world, tuple(env))
+        Task(design_label(d), paths[d], s, k, duration, eng, dict(p), world, tuple(env), robots)
         for eng, p in params_list
         for d in designs
         for s in substrates
@@ -429,6 +454,7 @@ def run_task(task: Task) -> TrialResult:
             task.world,
             design=task.design,
             env=task.env,
+            robots=task.robots,
         )
     spec = _SPECS.get(task.spec_path)
     if spec is None:
@@ -439,4 +465,14 @@ def run_task(task: Task) -> TrialResult:
         base = load_profile(task.substrate, spec)
         profile = _PROFILES[key] = scaled_profile(base, **_param_args(task.params))
     logging.getLogger("swarmrt").setLevel(logging.ERROR)
-    return sim_trial(spec, profile, task.seed, task.duration, task.params, task.world, design=task.design, env=task.env)
+    return sim_trial(
+        spec,
+        profile,
+        task.seed,
+        task.duration,
+        task.params,
+        task.world,
+        design=task.design,
+        env=task.env,
+        robots=task.robots,
+    )

@@ -106,6 +106,12 @@ def parser() -> argparse.ArgumentParser:
         default=30.0,
         help="seconds of swarm time per trial (default 30)",
     )
+    p.add_argument(
+        "--robots",
+        "-k",
+        type=argtypes.robots,
+        help="robots per swarm, 2 to 1000 (at most 64 with --world; default: each spec's)",
+    )
     p.add_argument("--world", action="store_true", help="run the pymunk world too (much slower)")
     p.add_argument(
         "--env",
@@ -383,6 +389,7 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         sweep=sweep,
         world=ns.world,
         env=ns.env,
+        robots=ns.robots,
     )
     for line in untimed_warnings(tasks):
         print(f"swarmrt campaign: warning: {line}", file=sys.stderr, flush=True)
@@ -410,6 +417,7 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
         "engine": ns.engine,
         "trials": ns.trials,
         "duration_s": ns.duration,
+        "robots": ns.robots,  # None: each spec's
         "world": ns.world,
         "env": ns.env,
         "sweep": {SWEEP_NAMES[s]: list(SWEEP_GRID[SWEEP_NAMES[s]]) for s in sweep},
@@ -425,8 +433,9 @@ def run(ns: argparse.Namespace, argv: Sequence[str] = ()) -> int:
     }
     write_json(out / "campaign.json", meta)
     sim_s = sum(t.duration for t in tasks)
+    size = f" of {ns.robots} robots" if ns.robots else ""
     print(
-        f"campaign: {len(results)} trials ({ns.trials} seeds {ns.seed}..{ns.seed + ns.trials - 1} per cell), "
+        f"campaign: {len(results)} trials{size} ({ns.trials} seeds {ns.seed}..{ns.seed + ns.trials - 1} per cell), "
         f"{sim_s:.0f} s of swarm time in {wall:.1f} s; files in {out}/"
     )
     if paper:

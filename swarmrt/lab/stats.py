@@ -224,6 +224,7 @@ class TrialResult:
     params: dict[str, float] = field(default_factory=dict)
     engine: str = "sim"  # one of ENGINES: the simulator or real processes
     wall_s: float = 0.0  # the trial's wall-clock duration, in seconds
+    robots: int = 0  # robots in the swarm that ran (0: not recorded)
 
     def __post_init__(self) -> None:
         for name in ("illegal", "disagreements", "rounds"):
