@@ -400,6 +400,8 @@ def test_cli_jobs_and_cluster_find_what_one_process_finds(tmp_path: Path, dask_c
         (["--faults", "loss,bogus"], "bogus"),
         (["--jobs", "0"], "--jobs 0"),
         (["--fair-at", "40"], "fair_at 40"),
+        (["--robots", "1"], "--robots 1: fuzzing needs a swarm of at least 2 robots"),  # was: "fault 'f5': ..."
+        (["--robots", "1001"], "expected at most 1000 robots"),
     ],
 )
 def test_cli_usage_errors_exit_2(tmp_path: Path, args: list[str], fragment: str) -> None:
@@ -418,6 +420,23 @@ def test_cli_replay_runs_the_design_the_file_names(tmp_path: Path) -> None:
     p = fuzz("--replay", str(path))
     assert p.returncode == 1, p.stdout + p.stderr  # actual: 0, the corrected design was run
     assert "illegal-meta-state" in p.stdout
+
+
+def test_cli_replay_runs_the_swarm_size_the_file_names(tmp_path: Path) -> None:
+    # a shrunk schedule found with --robots 5 kills robot 4: replayed at the spec's 3 robots it would not run
+    sc = parse_scenario({"name": "k5", "steps": [{"id": "f0", "at": 1.0, "do": "kill", "robot": 4, "for": 1.0}]})
+    text = to_yaml(sc, CORRECTED, "physical", 3, 30.0, "correct", robots=5)
+    assert yaml.safe_load(text)["swarm"]["robots"] == 5
+    assert "robots" not in yaml.safe_load(to_yaml(sc, CORRECTED, "physical", 3, 30.0, "correct"))["swarm"]
+    path = tmp_path / "k5.yaml"
+    path.write_text(text)
+    p = fuzz("--replay", str(path))
+    assert p.returncode == 0, p.stdout + p.stderr  # actual before: 2, "robot 4 is not in a swarm of 3"
+    assert p.stdout.startswith("seed 3: ok"), p.stdout
+    path.write_text(text.replace("robots: 5", "robots: 1"))
+    bad = fuzz("--replay", str(path))
+    assert bad.returncode == 2, bad.stdout + bad.stderr
+    assert f"{path}: swarm.robots: expected 2 to 1000 robots, found 1" in bad.stderr, bad.stderr
 
 
 def test_cli_a_failure_that_needs_no_fault_still_replays(tmp_path: Path) -> None:

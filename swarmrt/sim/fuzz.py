@@ -207,8 +207,19 @@ def shrink(failing: Outcome, rerun: Callable[[Scenario], Outcome], *, budget: in
     return best, runs
 
 
-def to_yaml(sc: Scenario, spec_path: str, substrate: str, seed: int, duration: float, variant: str) -> str:
-    """The schedule as a scenario file (for ``swarmrt fuzz --replay`` and ``swarmrt scenario``)."""
+def to_yaml(
+    sc: Scenario,
+    spec_path: str,
+    substrate: str,
+    seed: int,
+    duration: float,
+    variant: str,
+    robots: int | None = None,
+) -> str:
+    """The schedule as a scenario file (for ``swarmrt fuzz --replay`` and ``swarmrt scenario``).
+
+    ``robots``: the swarm's size, written when it is not the spec's (None), so the file replays the same swarm.
+    """
     import yaml
 
     def step(s: Step) -> dict[str, Any]:
@@ -219,10 +230,14 @@ def to_yaml(sc: Scenario, spec_path: str, substrate: str, seed: int, duration: f
             d["for"] = s.for_s
         return d
 
+    swarm: dict[str, Any] = {"spec": spec_path, "substrate": substrate, "seed": seed, "duration": duration}
+    swarm["variant"] = variant
+    if robots is not None:
+        swarm["robots"] = robots
     doc = {
         "name": sc.name,
         "about": sc.about,
-        "swarm": {"spec": spec_path, "substrate": substrate, "seed": seed, "duration": duration, "variant": variant},
+        "swarm": swarm,
         "steps": [step(s) for s in sc.steps],
         "checks": {"live_within_s": sc.checks.live_within_s} if sc.checks.live_within_s else {},
     }

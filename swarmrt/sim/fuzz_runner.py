@@ -60,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--spec", default=DEFAULT_SPEC, help="the design (default the corrected paper design)")
     p.add_argument("--substrate", default="physical", help="simulation, physical or a profile file")
-    p.add_argument("--robots", type=argtypes.robots, help="swarm size (default the spec's)")
+    p.add_argument("--robots", "-k", type=argtypes.robots, help="swarm size, 2 to 1000 (default the spec's)")
     p.add_argument(
         "--duration", type=argtypes.seconds(strict=True), default=30.0, help="virtual seconds per seed (default 30)"
     )
@@ -117,6 +117,10 @@ def _setup(ns: argparse.Namespace) -> tuple[Spec, Profile, FuzzConfig]:
     faults = tuple(f.strip() for f in ns.faults.split(",") if f.strip())
     cfg = FuzzConfig(duration=ns.duration, fair_at=ns.fair_at, live_s=ns.live_s, faults=faults)
     spec = load_spec(ns.spec)
+    k = ns.robots or spec.robots
+    if k < 2:  # the schedules partition the swarm into groups and crash robots while the others go on
+        where = f"--robots {k}" if ns.robots else f"{ns.spec}: robots: {k}"
+        raise UsageError(f"{where}: fuzzing needs a swarm of at least 2 robots")
     return spec, load_profile(ns.substrate, spec), cfg
 
 
@@ -151,6 +155,11 @@ def run(ns: argparse.Namespace) -> int:
         ns.substrate = str(sw.get("substrate", ns.substrate))
         ns.variant = str(sw.get("variant", ns.variant))
         ns.duration = float(sw.get("duration", ns.duration))
+        if "robots" in sw:
+            k = sw["robots"]
+            if isinstance(k, bool) or not isinstance(k, int) or not 2 <= k <= argtypes.MAX_ROBOTS:
+                raise UsageError(f"{ns.replay}: swarm.robots: expected 2 to {argtypes.MAX_ROBOTS} robots, found {k!r}")
+            ns.robots = k
         if sc.checks.live_within_s is not None:
             ns.live_s = sc.checks.live_within_s
     spec, profile, cfg = _setup(ns)
@@ -208,7 +217,7 @@ def run(ns: argparse.Namespace) -> int:
         out = Path(ns.out or "fuzz-failures")
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"{variant.value}-seed-{seed}.yaml"
-        text = to_yaml(small, ns.spec, ns.substrate, seed, cfg.duration, variant.value)
+        text = to_yaml(small, ns.spec, ns.substrate, seed, cfg.duration, variant.value, robots=ns.robots)
         path.write_text(text)
         print(f"  shrunk from {len(first.scenario.steps)} to {len(small.steps)} fault(s) in {used} runs: {path}")
         for s in small.steps:
