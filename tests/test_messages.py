@@ -342,6 +342,22 @@ def test_the_consensus_kinds_are_sync_to_status() -> None:
     assert (Kind.PLAIN, Kind.TRANSITION, Kind.VERDICT, Kind.FAULT) == (20, 30, 40, 50)
 
 
+def test_a_swarm_of_1000_fits_a_heartbeat_and_a_verdict() -> None:
+    # a robot of 1,000 hears 999 peers; at 258 robots the heartbeat's links failed to seal ("at most 256")
+    links = [[i, 5, 1, 2, 3.5] for i in range(1, 1000)]
+    stats = {**VALID_BODIES[Kind.STATS], "links": links}
+    big = Opener(KEY, SWARM, 1000)
+    env = big.open(Sealer(KEY, SWARM, 0, EPOCH).seal(BROADCAST, Kind.STATS, 0, Hlc(NOW, 0), stats))
+    assert len(env.body["links"]) == 999
+    verdict = {**VALID_BODIES[Kind.VERDICT], "robots": list(range(1000))}
+    env = big.open(Sealer(KEY, SWARM, SUPERVISOR, EPOCH).seal(BROADCAST, Kind.VERDICT, 0, Hlc(NOW, 0), verdict))
+    assert env.body["robots"] == tuple(range(1000))
+    with pytest.raises(ValueError, match="1001 robots, at most 1000"):
+        Sealer(KEY, SWARM, SUPERVISOR, EPOCH).seal(
+            BROADCAST, Kind.VERDICT, 0, Hlc(NOW, 0), {**verdict, "robots": list(range(1001))}
+        )
+
+
 def test_to_consensus_refuses_other_kinds() -> None:
     env = opener().open(Sealer(KEY, SWARM, 0, EPOCH).seal(1, Kind.PLAIN, 0, Hlc(NOW, 0), VALID_BODIES[Kind.PLAIN]))
     with pytest.raises(ValueError, match="PLAIN"):
@@ -390,7 +406,7 @@ def test_seq_counts_from_one_and_a_refused_seal_does_not_use_one() -> None:
         (Kind.TRANSITION, {**VALID_BODIES[Kind.TRANSITION], "src": ""}, "body.src"),
         (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "text": "t" * 2049}, "body.text"),
         (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "robots": [0, -1]}, "body.robots[1]"),
-        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "robots": list(range(257))}, "body.robots"),
+        (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "robots": list(range(1001))}, "body.robots"),
         (Kind.VERDICT, {**VALID_BODIES[Kind.VERDICT], "end": [1, 2, 3]}, "body.end"),
         (Kind.FAULT, {"action": "a", "args": {"k": [1]}}, "body.args.k"),
         (Kind.FAULT, {"action": "a", "args": {f"k{i}": i for i in range(33)}}, "body.args"),
@@ -725,7 +741,7 @@ BAD_BY_CHECK: dict[str, list[Any]] = {
     "bool": [0, 1, None, "true", 1.0, []],
     "pair": [[0], [0, 0, 0], [-2, 0], [0, -2], [0, True], [0.5, 0], "00", None, 7, {"a": 0}, [2**63, 0]],
     "hlc": [[1], [1, 2, 3], [-1, 0], [0, -1], [True, 0], "1,2", [2**63, 0], [0, 1.0]],
-    "robots": [[-1], [True], list(range(257)), "0,1", [1.0], None, [[0]], {"0": 0}],
+    "robots": [[-1], [True], list(range(1001)), "0,1", [1.0], None, [[0]], {"0": 0}],
     "path": [
         [[[[[1]]]]],
         [1, [2, [3, [4, [5]]]]],
@@ -768,7 +784,7 @@ BAD_BY_CHECK["links"] = [
     [[0, 0, 0, 0, -1.0]],
     [[0, 0, 0, 0, float("nan")]],
     [[0, 0, True, 0, 0.0]],
-    [[0, 0, 0, 0, 0.0]] * 257,
+    [[0, 0, 0, 0, 0.0]] * 1001,
     "0,1,2,3,4",
     None,
     [None],

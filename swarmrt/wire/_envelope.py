@@ -11,6 +11,7 @@ from typing import Any, ClassVar
 
 from swarmrt.core.consensus import Kind
 from swarmrt.core.hlc import Hlc
+from swarmrt.core.spec import MAX_ROBOTS
 
 __all__ = [
     "BROADCAST",
@@ -72,7 +73,7 @@ PATH_STR_MAX = 256
 PATH_DEPTH_MAX = 4
 PATH_LEAVES_MAX = 4096
 TEXT_MAX = 2048
-VERDICT_ROBOTS_MAX = 256
+VERDICT_ROBOTS_MAX = MAX_ROBOTS  # a verdict's robots, a heartbeat's links: every robot a swarm may have
 FAULT_ARGS_MAX = 32
 FAULT_STR_MAX = 1024
 
