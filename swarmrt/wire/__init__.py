@@ -43,13 +43,13 @@ below that name a robot, a round or a ballot part may use -1 for "none".
 * ``CLOCK`` (on the robot's state key, while it has no transition to publish): ``restarts: int >= 0``,
   ``step: int >= 0``: the robot's incarnation and its transitions so far.  Its HLC is a watermark:
   every transition stamped before it has been published, so the supervisor need wait no longer for them;
-* ``VERDICT``: ``verdict: str (1..64)``, ``text: str (<= 2048)``, ``robots: [int >= 0] (<= 256)``,
+* ``VERDICT``: ``verdict: str (1..64)``, ``text: str (<= 2048)``, ``robots: [int >= 0] (<= 1000)``,
   ``round: int``, ``start: [wall, logical]``, ``end: [wall, logical] | nil``;
 * ``FAULT``: ``action: str (1..64)``, ``args: {str (1..64): nil|bool|int|float|str (<= 1024)}`` (<= 32);
 * ``STATS`` (a robot's heartbeat, about once a second): ``state: str (1..64)``, ``restarts: int >= 0``,
   ``step: int >= 0``, ``sent, received, rejected: int >= 0``, ``skew_ms: float``,
   ``links: [[src: int >= 0, delivered: int >= 0, lost: int >= 0, faulted: int >= 0, delay_ms: float >= 0]]``
-  (<= 256; per sender, counted since the robot started; ``delay_ms`` is the mean emulated delay),
+  (<= 1000; per sender, counted since the robot started; ``delay_ms`` is the mean emulated delay),
   ``faults: [[id: str (1..64), text: str (<= 1024), left_s: float >= 0 | nil]]`` (<= 32; the faults in force).
 
 Every array decodes as a tuple, so decoded paths are hashable.
