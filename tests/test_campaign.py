@@ -247,7 +247,7 @@ def test_robots_sizes_every_trial_and_is_recorded(tmp_path: Path, capsys: pytest
         (["--robots", "1"], "--robots 1: expected 2 to 1000 robots"),
         (["--robots", "1001"], "--robots"),
         (["--robots", "ten"], "--robots"),
-        (["--robots", "65", "--world"], "--robots 65 with --world: the world server takes at most 64 robots"),
+        (["--robots", "65", "--world"], "--robots 65 with the world: the world server takes at most 64 robots"),
     ],
 )
 def test_bad_robots_exit_2_in_one_line(

@@ -141,10 +141,9 @@ def check_robots(robots: int | None, world: bool = False) -> None:
     if isinstance(robots, bool) or not isinstance(robots, int) or not 2 <= robots <= MAX_ROBOTS:
         raise UsageError(f"--robots {robots!r}: expected 2 to {MAX_ROBOTS} robots (a swarm needs at least 2)")
     if world:
-        from world.server import MAX_ROBOTS as WORLD_MAX
+        from swarmrt.sim.engine import check_world_robots
 
-        if robots > WORLD_MAX:
-            raise UsageError(f"--robots {robots} with --world: the world server takes at most {WORLD_MAX} robots")
+        check_world_robots(robots, "--robots")
 
 
 def trial_seeds(seed: int, trials: int) -> list[int]:

@@ -65,9 +65,17 @@ from swarmrt.sim.localswarm import LocalSwarm
 from swarmrt.sim.scenario import Action, Scenario, Timeline
 from swarmrt.wire import BROADCAST, OPERATOR, Opener, Sealer
 
-__all__ = ["Sim", "SimResult"]
+__all__ = ["Sim", "SimResult", "check_world_robots"]
 
 TICK_S = 0.01  # how often the supervisor's monitor is told the time, and the timeline asked what is due
+
+
+def check_world_robots(robots: int, what: str = "robots") -> None:
+    """Refuse, as :class:`UsageError` naming ``what``, a swarm larger than the world server takes."""
+    from world.server import MAX_ROBOTS
+
+    if robots > MAX_ROBOTS:
+        raise UsageError(f"{what} {robots} with the world: the world server takes at most {MAX_ROBOTS} robots")
 
 
 @dataclass
@@ -163,6 +171,7 @@ class Sim(LocalSwarm):
         self.t0 = 0.0
         self.started = False
         if world:
+            check_world_robots(self.k)
             self._start_world()
 
     def _post(self, fn: Callable[[], None]) -> None:
