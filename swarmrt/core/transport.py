@@ -133,6 +133,14 @@ class Transport(Protocol):
         """
         ...
 
+    def heard(self, key: str) -> bool:
+        """Whether a publication on ``key`` could reach a subscriber now; an adapter that cannot tell says True.
+
+        A publisher may skip building what no one would receive (the heartbeat of a robot whose
+        peers do not listen to heartbeats, in the simulator).
+        """
+        ...
+
     def declare_presence(self, key: str) -> None:
         """Announce this process alive at ``key`` until :meth:`close` (or its death)."""
         ...
@@ -165,6 +173,9 @@ def _match(e: list[str], k: list[str]) -> bool:
     return False
 
 
+_Sub = tuple["MemoryTransport", str, SampleHandler, bool]  # (endpoint, full key expression, handler, remote_only)
+
+
 class MemoryBus:
     """One in-process bus shared by :class:`MemoryTransport` endpoints (tests and the simulator).
 
@@ -173,18 +184,43 @@ class MemoryBus:
     """
 
     def __init__(self) -> None:
-        self._subs: list[tuple[MemoryTransport, str, SampleHandler, bool]] = []
+        # subscriptions in subscription order (the order handlers are called in); exact key expressions by key,
+        # wildcard ones apart, so that a publish costs its receivers, not a scan of every subscription
+        # (a swarm of k holds about 4k, nearly all exact: its robots' inboxes)
+        self._exact: dict[str, list[tuple[int, _Sub]]] = {}
+        self._wild: list[tuple[int, _Sub]] = []
+        self._order = 0
+        self._routes: dict[str, tuple[_Sub, ...]] = {}  # key -> its subscriptions, in order (closed ones included)
         self._watchers: list[tuple[MemoryTransport, str, PresenceHandler]] = []
         self._tokens: dict[str, int] = {}  # key -> how many endpoints hold it
         self.published = 0
 
+    def _subscribe(self, sub: _Sub) -> None:
+        self._order += 1
+        expr = sub[1]
+        if "*" in expr:
+            self._wild.append((self._order, sub))
+            self._routes.clear()
+        else:
+            self._exact.setdefault(expr, []).append((self._order, sub))
+            self._routes.pop(expr, None)
+
+    def _route(self, full_key: str) -> tuple[_Sub, ...]:
+        route = self._routes.get(full_key)
+        if route is None:
+            found = [*self._exact.get(full_key, ()), *(w for w in self._wild if keyexpr_matches(w[1][1], full_key))]
+            route = self._routes[full_key] = tuple(sub for _, sub in sorted(found, key=lambda x: x[0]))
+        return route
+
+    def _heard(self, origin: MemoryTransport, full_key: str) -> bool:
+        return any(not t.closed and not (remote_only and t is origin) for t, _, _, remote_only in self._route(full_key))
+
     def _publish(self, origin: MemoryTransport, full_key: str, payload: bytes) -> None:
         self.published += 1
-        for t, expr, handler, remote_only in list(self._subs):
+        for t, _, handler, remote_only in self._route(full_key):  # a snapshot: what subscribes meanwhile waits
             if t.closed or (remote_only and t is origin):
                 continue
-            if keyexpr_matches(expr, full_key):
-                handler(t.relative(full_key), payload)
+            handler(t.relative(full_key), payload)
 
     def _presence(self, full_key: str, alive: bool) -> None:
         n = self._tokens.get(full_key, 0) + (1 if alive else -1)
@@ -216,12 +252,16 @@ class MemoryTransport:
         if not self.closed:
             self.bus._publish(self, self.prefix + key, payload)
 
+    def heard(self, key: str) -> bool:
+        """Whether a publication on ``key`` now would reach a handler (exactly: the bus knows its subscribers)."""
+        return not self.closed and self.bus._heard(self, self.prefix + key)
+
     def subscribe(self, keyexpr: str, handler: SampleHandler, *, remote_only: bool = False) -> None:
         """Call ``handler(relative key, payload)`` for each sample matching ``keyexpr``.
 
         With ``remote_only``, samples this endpoint published itself are left out.
         """
-        self.bus._subs.append((self, self.prefix + keyexpr, handler, remote_only))
+        self.bus._subscribe((self, self.prefix + keyexpr, handler, remote_only))
 
     def declare_presence(self, key: str) -> None:
         """Hold a presence token on ``key`` until :meth:`close`."""

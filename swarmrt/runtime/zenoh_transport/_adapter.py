@@ -107,6 +107,10 @@ class ZenohTransport:
             lambda s: s.declare_subscriber(self.prefix + keyexpr, on_sample, allowed_origin=origin),
         )
 
+    def heard(self, key: str) -> bool:
+        """True: a subscriber anywhere on the network may join at any moment (a robot process builds every beat)."""
+        return True
+
     def declare_presence(self, key: str) -> None:
         """Hold a liveliness token on ``key`` until :meth:`close` or this process dies."""
         self._declare(self._tokens, lambda s: s.liveliness().declare_token(self.prefix + key))
