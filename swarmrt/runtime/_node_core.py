@@ -172,8 +172,15 @@ class _NodeCore:
         }
 
     def _publish_stats(self) -> None:
-        frame = self.sealer.seal(BROADCAST, Kind.STATS, self._round(), self.hlc.now(), self.stats_body())
-        self.transport.publish(keys.stats(self.me), frame)
+        key = keys.stats(self.me)
+        round_, hlc = self._round(), self.hlc.now()  # the clock ticks whether or not anyone listens
+        if not self.transport.heard(key):
+            # no one listens (the simulator, whose robots trust tokens alone): a beat of a swarm of k names k - 1
+            # links, and building it cost O(k) per robot per second for nothing; its seq is used up all the same
+            self.sealer.skip()
+            return
+        frame = self.sealer.seal(BROADCAST, Kind.STATS, round_, hlc, self.stats_body())
+        self.transport.publish(key, frame)
 
     def _on_timer(self, timer: Timer, handle: Handle) -> None:
         if self.stopped or self.timers.get(timer) is not handle:

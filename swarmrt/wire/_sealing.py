@@ -84,6 +84,13 @@ class Sealer:
         """The seq of the last frame sealed (0 before the first)."""
         return self._seq
 
+    def skip(self) -> None:
+        """Use up the next seq without sealing: for a frame that no one would receive, so that the frames after
+        it carry the seqs they would carry had it been sealed (receivers accept gaps in a sender's seqs)."""
+        if self._seq >= U64_MAX:
+            raise ValueError(f"seq exhausted for epoch {self.epoch}: start a new epoch")
+        self._seq += 1
+
     def seal(self, receiver: int, kind: Kind, round: int, hlc: Hlc, body: Mapping[str, Any]) -> bytes:
         """One frame with the next seq; :class:`ValueError` (naming the field / key path) for bad input."""
         fast = self._fast.get(kind) if type(kind) is Kind else None
