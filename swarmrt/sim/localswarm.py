@@ -21,7 +21,7 @@ from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvMod
 from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.substrate import Profile, Substrate
-from swarmrt.wire import Opener, Sealer, generate_key
+from swarmrt.wire import Decoded, Opener, Sealer, generate_key
 
 __all__ = ["LocalSwarm"]
 
@@ -68,7 +68,9 @@ class LocalSwarm:
         self.monitor = Monitor(spec, self.k, window_ns=window_ns, stall_ns=stall_ns)
         self.verdicts: list[Verdict] = []
         self.watch = MemoryTransport(self.bus, self.swarm)
-        self.opener = Opener(self.key, self.swarm, self.k)
+        # every opener here is one swarm's, so a frame is authenticated and decoded once, not once per receiver
+        self.decoded = Decoded(self.key, self.swarm, self.k)
+        self.opener = Opener(self.key, self.swarm, self.k, shared=self.decoded)
         self.watch.subscribe(keys.ALL_STATES, self._on_state)
         self.watch.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.records: list[dict[str, Any]] = []
@@ -85,7 +87,7 @@ class LocalSwarm:
             clock=self.clock,
             transport=MemoryTransport(self.bus, self.swarm),
             sealer=Sealer(self.key, self.swarm, robot, self.epochs[robot]),
-            opener=Opener(self.key, self.swarm, self.k),
+            opener=Opener(self.key, self.swarm, self.k, shared=self.decoded),
             substrate=Substrate(self.profile, self.seed, robot),  # as the robot process: --seed
             environment=environment or AbstractEnvironment(self.seed, robot, self.k, self.env),
             store=self.stores[robot],

@@ -136,7 +136,7 @@ from swarmrt.wire._envelope import (
     Rejected,
 )
 from swarmrt.wire._keys import KEY_BYTES, KEY_ENV, generate_key, load_key, write_key
-from swarmrt.wire._opening import Opener, no_ext, strict_pairs, unseal
+from swarmrt.wire._opening import Decoded, Opener, no_ext, strict_pairs, unseal
 from swarmrt.wire._schema import SchemaError, check_int, short_repr
 from swarmrt.wire._sealing import Sealer, mac_template
 
@@ -152,6 +152,7 @@ __all__ = [
     "REASONS",
     "SUPERVISOR",
     "VERSION",
+    "Decoded",
     "Envelope",
     "Opener",
     "Rejected",

@@ -38,6 +38,7 @@ from swarmrt.wire._schema import SchemaError, check_body, check_swarm, receiver_
 from swarmrt.wire._sealing import mac_template
 
 __all__ = [
+    "Decoded",
     "Opener",
     "no_ext",
     "strict_pairs",
@@ -122,13 +123,48 @@ def unseal(
         raise reject("malformed", f"not bounded msgpack ({type(e).__name__})") from None
 
 
+class Decoded:
+    """The frames of one swarm already authenticated and decoded, for the :class:`Opener` objects that share it.
+
+    What an opener checks first -- size, MAC, msgpack, fields and body -- is a function of the frame and
+    of ``key``, ``swarm`` and ``robots`` alone, so every opener of those gives one frame the same
+    envelope.  A process that holds many receivers of one swarm (the simulator: all its robots) opens
+    a frame once for all of them; what is each receiver's own (replay window, floor, horizon, clock) each
+    still checks.  Only envelopes that some opener accepted are kept, the last ``size`` of them.
+    """
+
+    def __init__(self, key: bytes, swarm: str, robots: int, *, size: int = 4096) -> None:
+        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+            raise ValueError(f"size must be an int >= 1, got {size!r}")
+        self.key = bytes(check_key(key))
+        self.swarm = check_swarm(swarm)
+        self.robots = robots
+        self.size = size
+        self._envelopes: dict[bytes, Envelope] = {}
+        self.hits = 0
+
+    def get(self, frame: bytes) -> Envelope | None:
+        """The envelope an opener made of ``frame``, or None."""
+        env = self._envelopes.get(frame)
+        if env is not None:
+            self.hits += 1
+        return env
+
+    def put(self, frame: bytes, env: Envelope) -> None:
+        """Keep ``env``, the envelope an opener sharing this made of ``frame`` (the oldest goes past ``size``)."""
+        if len(self._envelopes) >= self.size:
+            del self._envelopes[next(iter(self._envelopes))]
+        self._envelopes[frame] = env
+
+
 class Opener:
     """Authenticates, decodes and de-duplicates the frames of one swarm; see :mod:`swarmrt.wire`.
 
     ``key`` is the swarm key and ``swarm`` the swarm id; ``robots`` is the swarm's size (senders
     ``0..robots-1``, besides the supervisor and the operator).  ``window`` is how many seqs back per
     sender the replay window reaches; with ``now_ns`` (the receiver's clock, in ns) a frame stamped
-    more than ``max_skew_ns`` ahead of it is refused (``future-timestamp``).
+    more than ``max_skew_ns`` ahead of it is refused (``future-timestamp``).  ``shared``, made for
+    the same key, swarm and size, holds the frames other openers have opened already.
     """
 
     def __init__(
@@ -140,6 +176,7 @@ class Opener:
         window: int = 4096,
         now_ns: Callable[[], int] | None = None,
         max_skew_ns: int = 5_000_000_000,
+        shared: Decoded | None = None,
     ) -> None:
         self._mac = mac_template(check_key(key), DOMAIN)
         self.swarm = check_swarm(swarm)
@@ -161,6 +198,9 @@ class Opener:
         self.horizon_ns = 0  # every frame accepted so far, by any incarnation, was stamped below it
         self.lease_ns = 1
         self._reserve: Callable[[int], None] | None = None
+        if shared is not None and (shared.key != bytes(key) or shared.swarm != swarm or shared.robots != robots):
+            raise ValueError("shared: made for another key, swarm or swarm size: its envelopes would not be ours")
+        self._shared = shared
 
     def resume(self, floor_ns: int, horizon_ns: int, lease_ns: int, reserve: Callable[[int], None]) -> None:
         """Refuse what may predate this incarnation, and keep durable what a later one must refuse.
@@ -197,8 +237,20 @@ class Opener:
         return 0 <= who < self.robots or who in (SUPERVISOR, OPERATOR)
 
     def _open(self, frame: object) -> Envelope:
+        if self._shared is not None and type(frame) is bytes:
+            return self._open_shared(frame, self._shared)
         obj = unseal(frame, self._mac, max_frame=MAX_FRAME, limits=_UNPACK_LIMITS, reject=Rejected)
         return self._envelope(obj)
+
+    def _open_shared(self, frame: bytes, shared: Decoded) -> Envelope:
+        """As :meth:`_open`, with what another opener of ``shared`` decoded: only this receiver's checks rerun."""
+        env = shared.get(frame)
+        if env is not None:
+            self._fresh(env.sender, env.epoch, env.seq, env.hlc.wall)
+            return env
+        env = self._envelope(unseal(frame, self._mac, max_frame=MAX_FRAME, limits=_UNPACK_LIMITS, reject=Rejected))
+        shared.put(frame, env)
+        return env
 
     def _envelope(self, obj: object) -> Envelope:
         if type(obj) is tuple and len(obj) == _FIELDS:  # the fast path (see "fast checks"), else the reference
