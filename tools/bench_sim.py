@@ -20,8 +20,19 @@ Items (``--only`` takes their names):
               30 s each), corrected design, physical substrate: seeds per second.  Target:
               the abstract target, 100x real time (3.3 seeds/s at 30 s a seed).
 
-Everything runs in this process; nothing is started or left behind.  Exit status 0
-(a MISS is a figure, not an error).
+``scale``     swarms of ``--sizes`` robots (default 3, 10, 30, 100; the issue's scale is 100 to
+              1,000), the corrected design, the abstract environment, ``--scale-s`` (default 30) s
+              of virtual time on ``--scale-substrate`` (default physical), no faults, seed 1: real
+              time and CPU time factors, and the CPU seconds per robot against the smallest size
+              of the run (1.0 would be linear growth).  With ``--against REV`` each size also
+              runs on the tree of commit ``REV``, right after this one: the speed-up is the ratio
+              of their CPU seconds, and the event logs' digests say whether the runs are the
+              same.  Each run is a child process (see ``tools/_bench_sim_scale.py``), killed
+              after ``--scale-timeout`` s.  Targets: 100 robots at least 100x real time, 1,000 at
+              least 10x.  Not in the default items (it takes minutes).
+
+Everything else runs in this process; the scale item's children end before it returns and the
+tree it exports is removed.  Exit status 0 (a MISS is a figure, not an error).
 """
 
 from __future__ import annotations
@@ -43,9 +54,12 @@ from swarmrt.core.spec import load_spec  # noqa: E402
 from swarmrt.runtime.substrate import load_profile  # noqa: E402
 from swarmrt.sim.engine import Sim  # noqa: E402
 from swarmrt.sim.fuzz import FuzzConfig, run_seed  # noqa: E402
+from tools._bench_sim_scale import bench_scale  # noqa: E402
 
 CORRECTED = ROOT / "robots" / "specs" / "paper_corrected.yaml"
-ITEMS = ("abstract", "world", "fuzz")
+ITEMS = ("abstract", "world", "fuzz", "scale")
+DEFAULT_ITEMS = ("abstract", "world", "fuzz")
+SCALE_TARGETS = {100: 100.0, 1000: 10.0}  # robots -> x real time
 ROBOTS = 3
 ABSTRACT_S = 120.0
 ABSTRACT_TARGET = 100.0
@@ -190,14 +204,27 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--only", default="", help=f"comma-separated subset of {', '.join(ITEMS)}")
     p.add_argument("--fuzz-seeds", type=int, default=100, help="seeds for the fuzz item (default 100)")
+    p.add_argument("--sizes", default="3,10,30,100", help="robots per swarm of the scale item (default 3,10,30,100)")
+    p.add_argument("--scale-s", type=float, default=30.0, help="virtual seconds per scale run (default 30)")
+    p.add_argument("--scale-substrate", default="physical", choices=("physical", "simulation"))
+    p.add_argument("--scale-timeout", type=float, default=1800.0, help="seconds a scale run may take (default 1800)")
+    p.add_argument("--against", metavar="REV", help="the scale item runs each size on commit REV's tree too")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end (the table goes to stderr)")
     args = p.parse_args(argv)
-    only = [x.strip() for x in args.only.split(",") if x.strip()] or list(ITEMS)
+    only = [x.strip() for x in args.only.split(",") if x.strip()] or list(DEFAULT_ITEMS)
     unknown = [x for x in only if x not in ITEMS]
     if unknown:
         p.error(f"--only: unknown item(s) {', '.join(unknown)} (known: {', '.join(ITEMS)})")
     if args.fuzz_seeds < 1:
         p.error("--fuzz-seeds: expected at least 1")
+    try:
+        sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+    except ValueError:
+        p.error(f"--sizes {args.sizes!r}: expected robot counts separated by commas")
+    if not sizes or any(not 2 <= k <= 1000 for k in sizes):
+        p.error(f"--sizes {args.sizes!r}: expected 2 to 1000 robots each")
+    if not 0 < args.scale_s <= 3600 or not args.scale_timeout > 0:
+        p.error("--scale-s: expected 0 < S <= 3600; --scale-timeout: expected > 0")
     if args.json:
         _out = sys.stderr
     for name in ("swarmrt", "world", "robots"):
@@ -210,6 +237,9 @@ def main(argv: list[str] | None = None) -> int:
         "abstract": bench_abstract,
         "world": bench_world,
         "fuzz": lambda: bench_fuzz(args.fuzz_seeds),
+        "scale": lambda: bench_scale(
+            sizes, args.scale_s, args.scale_substrate, args.against, CORRECTED, row, args.scale_timeout
+        ),
     }
     for name in ITEMS:
         if name not in only:
@@ -229,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("world", "fuzz"):
         if name in results and "error" not in results[name]:
             checks.append((name, results[name]["pass"]))
+    for r in results.get("scale", {}).get("runs", []):
+        target = SCALE_TARGETS.get(r["robots"])
+        if target is not None and "x_real" in r["new"] and args.scale_s >= 30:
+            checks.append((f"scale {r['robots']} robots ({r['new']['x_real']}x)", r["new"]["x_real"] >= target))
     summary = ", ".join(f"{n} {'PASS' if ok else 'MISS'}" for n, ok in checks)
     say(f"targets: {summary or '-'}")
     say(f"done in {results['elapsed_s']} s, load {results['machine']['loadavg_end']}")
