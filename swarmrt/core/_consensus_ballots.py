@@ -11,8 +11,8 @@ one master per round is in :mod:`swarmrt.core.consensus`.
 from __future__ import annotations
 
 from collections.abc import Hashable
-from dataclasses import Field, replace
-from typing import Any, ClassVar, Self
+from dataclasses import Field
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 from swarmrt.core._consensus_values import (
     NO_BALLOT,
@@ -34,6 +34,11 @@ from swarmrt.core._consensus_values import (
     priority,
 )
 from swarmrt.core.variants import RULES, Rules
+
+if TYPE_CHECKING:  # mypy checks each call's fields and types as dataclasses.replace's
+    from dataclasses import replace
+else:  # the same result, at a tenth of the cost (see swarmrt.core._evolve)
+    from swarmrt.core._evolve import replace
 
 __all__: list[str] = []
 

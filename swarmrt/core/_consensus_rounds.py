@@ -10,7 +10,6 @@ robot answers, and traffic of a round already over or of one not yet reached.
 from __future__ import annotations
 
 from collections.abc import Hashable
-from dataclasses import replace
 from typing import TYPE_CHECKING, Self
 
 from swarmrt.core._consensus_ballots import _Ballots
@@ -28,6 +27,11 @@ from swarmrt.core._consensus_values import (
     Timer,
     majority,
 )
+
+if TYPE_CHECKING:  # mypy checks each call's fields and types as dataclasses.replace's
+    from dataclasses import replace
+else:  # the same result, at a tenth of the cost (see swarmrt.core._evolve)
+    from swarmrt.core._evolve import replace
 
 __all__: list[str] = []
 

@@ -136,7 +136,8 @@ steps from its two layers: the ballots of a round up to its decision
 from __future__ import annotations
 
 from collections.abc import Hashable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from swarmrt.core._consensus_ballots import _RULES
 from swarmrt.core._consensus_rounds import _Rounds
@@ -163,6 +164,11 @@ from swarmrt.core._consensus_values import (
     queue,
 )
 from swarmrt.core.renaming import Renaming
+
+if TYPE_CHECKING:  # mypy checks each call's fields and types as dataclasses.replace's
+    from dataclasses import replace
+else:  # the same result, at a tenth of the cost (see swarmrt.core._evolve)
+    from swarmrt.core._evolve import replace
 
 __all__ = [
     "CORE_FIELDS",
