@@ -119,6 +119,11 @@ def bench_scale(
             r["cpu_per_robot_s_vs_smallest"] = round(
                 (r["new"]["cpu_s"] / r["robots"]) / (base["new"]["cpu_s"] / base["robots"]), 2
             )
+    growth = [
+        f"{r['robots']}: {r['cpu_per_robot_s_vs_smallest']}x" for r in out["runs"] if "cpu_per_robot_s_vs_smallest" in r
+    ]
+    if base is not None and len(growth) > 1:
+        row("scale", f"CPU s per robot against {base['robots']} robots", "", ", ".join(growth))
     return out
 
 
