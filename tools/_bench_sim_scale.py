@@ -131,7 +131,12 @@ def _figures(res: dict[str, Any], seconds: float) -> dict[str, Any]:
     if "error" in res:
         return res
     wall, cpu = res["wall_s"], res["cpu_s"]
-    return {**res, "x_real": round(seconds / wall, 2), "x_cpu": round(seconds / cpu, 2) if cpu > 0 else None}
+    return {**res, "x_real": _sig(seconds / wall), "x_cpu": _sig(seconds / cpu) if cpu > 0 else None}
+
+
+def _sig(x: float) -> float:
+    """``x`` to 3 significant digits: a swarm of 1,000 runs at hundredths of real time, which 2 decimals hide."""
+    return float(f"{x:.3g}")
 
 
 def _show(
@@ -145,7 +150,7 @@ def _show(
         row(
             "scale",
             what,
-            f"{new['x_real']:.1f}x real",
+            f"{new['x_real']:.3g}x real",
             f"{new['x_cpu']}x per CPU second ({new['cpu_s']:.2f} CPU s), {new['events']} events, "
             f"{new['rounds']} rounds, {'safe' if new['safe'] else 'UNSAFE'}",
         )
@@ -157,7 +162,7 @@ def _show(
     if "error" in old:
         row("scale", label, "ERROR", old["error"][:160])
         return r
-    row("scale", label, f"{old['x_real']:.1f}x real", f"{old['x_cpu']}x per CPU second ({old['cpu_s']:.2f} CPU s)")
+    row("scale", label, f"{old['x_real']:.3g}x real", f"{old['x_cpu']}x per CPU second ({old['cpu_s']:.2f} CPU s)")
     if "error" not in new:
         r["speedup_cpu"] = round(old["cpu_s"] / new["cpu_s"], 2) if new["cpu_s"] > 0 else None
         r["same_digest"] = old["digest"] == new["digest"]
