@@ -32,10 +32,11 @@ def boot_offsets(run_dir: Path, start_at_ns: int) -> list[float]:
     return out
 
 
-def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
-    """A swarm of ``k`` robots for ``duration`` seconds (its run directory under ``base``): stable, and at what cost."""
+def bench_scale_once(base: Path, k: int, duration: float, substrate: str = "physical") -> dict[str, Any]:
+    """A swarm of ``k`` robots on ``substrate`` for ``duration`` seconds (its run directory under ``base``):
+    stable, and at what cost."""
     s = Swarm(
-        UpOptions(spec=CORRECTED, robots=k, substrate="physical", duration=duration, run_dir=str(base / f"scale-{k}"))
+        UpOptions(spec=CORRECTED, robots=k, substrate=substrate, duration=duration, run_dir=str(base / f"scale-{k}"))
     )
     rss: dict[str, list[float]] = {}
     cpu_first: dict[str, float] = {}
@@ -98,6 +99,7 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     )
     return {
         "robots": k,
+        "substrate": substrate,
         "duration_s": duration,
         "start_delay_s": round(1.5 + 0.15 * k, 2),
         "stable": stable,
@@ -130,13 +132,20 @@ def bench_scale_once(base: Path, k: int, duration: float) -> dict[str, Any]:
     }
 
 
-def bench_scale(base: Path, quick: bool) -> dict[str, Any]:
-    """Swarms of 8, 16 and 32 robots (8 only if ``quick``), run directories under ``base``: the largest stable one."""
-    sizes = (8,) if quick else (8, 16, 32)
-    duration = 10.0 if quick else 20.0
-    out: dict[str, Any] = {"cores": os.cpu_count(), "runs": []}
+def bench_scale(
+    base: Path,
+    quick: bool,
+    sizes: tuple[int, ...] | None = None,
+    substrate: str = "physical",
+    duration: float | None = None,
+) -> dict[str, Any]:
+    """Swarms of ``sizes`` robots (default 8, 16 and 32; 8 only if ``quick``) on ``substrate`` for ``duration``
+    seconds each (default 20, quick 10), run directories under ``base``: the largest stable one."""
+    sizes = sizes or ((8,) if quick else (8, 16, 32))
+    duration = duration or (10.0 if quick else 20.0)
+    out: dict[str, Any] = {"cores": os.cpu_count(), "substrate": substrate, "runs": []}
     for k in sizes:
-        r = bench_scale_once(base, k, duration)
+        r = bench_scale_once(base, k, duration, substrate)
         out["runs"].append(r)
         row(
             "scale",

@@ -42,7 +42,8 @@ Items (``--only`` takes their names; the baseline always runs):
                 (the kernel tears the process down, closing its sockets -- which is how its peers see it go
                 -- near the end, just before it reports the exit).
 ``scale``       the largest stable swarm: the corrected design on the physical profile with K robots
-                (8, 16, 32), resident memory and CPU of every process, machine load.
+                (8, 16, 32), resident memory and CPU of every process, machine load; ``--scale-sizes``,
+                ``--scale-substrate`` and ``--scale-s`` choose other sizes, substrate and duration.
 
 Everything is bounded in time and every process started is stopped by pid in a
 ``finally``.  Run directories go to a fresh temporary directory (removed at the
@@ -96,8 +97,17 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="runs of each window in the supervisor item (default 2, quick 1)",
     )
+    p.add_argument("--scale-sizes", default="", help="robots per swarm of the scale item (default 8,16,32)")
+    p.add_argument("--scale-substrate", default="physical", choices=("physical", "simulation"))
+    p.add_argument("--scale-s", type=float, default=0.0, help="seconds per scale run (default 20, quick 10)")
     args = p.parse_args(argv)
     only = [x.strip() for x in args.only.split(",") if x.strip()] or list(ITEMS)
+    try:
+        scale_sizes = tuple(int(x) for x in args.scale_sizes.split(",") if x.strip())
+    except ValueError:
+        p.error(f"--scale-sizes {args.scale_sizes!r}: expected robot counts separated by commas")
+    if any(not 2 <= k <= 1000 for k in scale_sizes) or args.scale_s < 0:
+        p.error("--scale-sizes: expected 2 to 1000 robots each; --scale-s: expected >= 0")
     unknown = [x for x in only if x not in ITEMS]
     if unknown:
         p.error(f"--only: unknown item(s) {', '.join(unknown)} (known: {', '.join(ITEMS)})")
@@ -134,7 +144,10 @@ def main(argv: list[str] | None = None) -> int:
         if "detect" in only:
             run("detect", lambda: bench_detect(base, args.quick))
         if "scale" in only:
-            run("scale", lambda: bench_scale(base, args.quick))
+            run(
+                "scale",
+                lambda: bench_scale(base, args.quick, scale_sizes or None, args.scale_substrate, args.scale_s or None),
+            )
     finally:
         results["elapsed_s"] = round(time.monotonic() - started, 1)
         results["machine"]["loadavg_end"] = loadavg()
