@@ -1,8 +1,8 @@
 """What a robot node does by itself in a state, and the plain channels' mailboxes.
 
-A layer of :class:`swarmrt.runtime.node.RobotNode`: after every move it schedules the
-robot's own work (its internal events, path computation and release, plain sends and
-receives) after the substrate's compute time for each, or the environment's delay; a plan
+A part of :class:`swarmrt.runtime.node.RobotNode` (documented there): after every move it
+schedules the robot's own work (its internal events, path computation and release, plain sends
+and receives) after the substrate's compute time for each, or the environment's delay; a plan
 made in an older state is void when it comes due.
 """
 
@@ -11,143 +11,158 @@ from __future__ import annotations
 from collections import deque
 
 from swarmrt.core.spec import Action, ChannelKind, Transition
-from swarmrt.runtime._node_core import _NodeCore
+from swarmrt.runtime._node_driver import Driver
+from swarmrt.runtime._node_state import NodeState
 from swarmrt.wire import Envelope
 
-__all__: list[str] = []
+__all__ = ["Planner"]
 
 
-class _NodePlanning(_NodeCore):
-    """The planning layer of :class:`swarmrt.runtime.node.RobotNode`."""
+class Planner:
+    """Schedules the robot's own work in its current state, and receives on its plain channels.
+
+    ``state`` is the node's shared :class:`swarmrt.runtime._node_state.NodeState`; ``driver``
+    steps the core when a planned piece of work comes due.
+    """
+
+    def __init__(self, state: NodeState, driver: Driver) -> None:
+        self.st = state
+        self.driver = driver
+        self.gen = 0  # bumped on every FSM move: plans made in an older state are void
+        self.mailbox: dict[str, deque[Envelope]] = {}
+        self.pending_receive: set[str] = set()
+        self.triggered: set[str] = set()  # world-triggered events pending in this state
 
     # ------------------------------------------------------------------ plain channels
 
-    def _on_plain(self, env: Envelope) -> None:
+    def on_plain(self, env: Envelope) -> None:
+        """A plain-channel message arrived: keep it in its channel's mailbox until the robot receives it."""
+        st = self.st
         channel = str(env.body["channel"])
-        if channel not in self.spec.channels or channel in self.ex.owned:
-            self.stats["unexpected"] += 1
-            self.log.warning(
-                "unknown-channel", "robot %d got a message on channel %r it does not use", self.me, channel
+        if channel not in st.spec.channels or channel in st.ex.owned:
+            st.stats["unexpected"] += 1
+            st.ratelog.warning(
+                "unknown-channel", "robot %d got a message on channel %r it does not use", st.me, channel
             )
             return
         box = self.mailbox.setdefault(channel, deque())
-        if len(box) >= self.config.mailbox:
+        if len(box) >= st.config.mailbox:
             box.popleft()
-            self.stats["mailbox-overflow"] += 1
-            self.log.warning(
-                "mailbox", "robot %d: mailbox of channel %r full, dropped its oldest message", self.me, channel
+            st.stats["mailbox-overflow"] += 1
+            st.ratelog.warning(
+                "mailbox", "robot %d: mailbox of channel %r full, dropped its oldest message", st.me, channel
             )
         box.append(env)
-        if self.started:
+        if st.started:
             self._plan_receive(channel)
 
     def _plan_receive(self, channel: str) -> None:
         if channel in self.pending_receive or not self.mailbox.get(channel):
             return
-        options = self.ex.plain_receives(self.robot, channel)
+        options = self.st.ex.plain_receives(self.st.robot, channel)
         if not options:
             return
         t = options[0]
         self.pending_receive.add(channel)
         gen = self.gen
-        self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._receive(gen, channel, t))
+        self.st.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._receive(gen, channel, t))
 
     def _receive(self, gen: int, channel: str, t: Transition) -> None:
         self.pending_receive.discard(channel)
-        if self.stopped or gen != self.gen or not self.mailbox.get(channel):
+        if self.st.stopped or gen != self.gen or not self.mailbox.get(channel):
             return
         env = self.mailbox[channel].popleft()
-        robot, effects = self.ex.receive_plain(self.robot, t)
-        self._step((robot, effects), master=env.sender, path=env.body.get("data"))
+        robot, effects = self.st.ex.receive_plain(self.st.robot, t)
+        self.driver.step((robot, effects), master=env.sender, path=env.body.get("data"))
 
     # ------------------------------------------------------------------ planning the robot's own work
 
     def _dwell(self, t: Transition, fallback: float | None = None) -> float:
-        d = self.substrate.dwell(t.src, t.dst)
+        d = self.st.substrate.dwell(t.src, t.dst)
         if d is not None:
             return d
         if fallback is not None:
             return fallback
-        return self.env.delay(t.label, self._since_start())
+        return self.st.env.delay(t.label, self._since_start())
 
     def _since_start(self) -> float:
         """Seconds since the swarm started: the environment's schedule is shared by every robot."""
-        if self.config.start_at_ns:
-            return max(0.0, (self.clock.wall_ns() - self.config.start_at_ns) / 1e9)
-        return self.clock.now() - self.t0
+        st = self.st
+        if st.config.start_at_ns:
+            return max(0.0, (st.clock.wall_ns() - st.config.start_at_ns) / 1e9)
+        return st.clock.now() - st.t0
 
-    def _plan(self) -> None:
+    def plan(self) -> None:
         """Schedule what the robot does by itself in its current state (called after every move)."""
+        st = self.st
         self.gen += 1
         self.pending_receive.clear()
         self.triggered.clear()
         gen = self.gen
-        robot = self.robot
-        if self.ex.can_send_path(robot):
+        robot = st.robot
+        if st.ex.can_send_path(robot):
             t = self._winner_send()
-            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._path_ready(gen))
-        if self.ex.can_release(robot):
-            t = self.ex.release_send(robot)
-            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._release(gen))
-        sends = self.ex.plain_sends(robot)
+            st.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._path_ready(gen))
+        if st.ex.can_release(robot):
+            t = st.ex.release_send(robot)
+            st.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._release(gen))
+        sends = st.ex.plain_sends(robot)
         if sends:  # one send at a time
             send = sends[0]
-            self.clock.call_later(self._dwell(send, fallback=0.0), lambda: self._send_plain(gen, send))
-        events = self.ex.local_events(robot)
+            st.clock.call_later(self._dwell(send, fallback=0.0), lambda: self._send_plain(gen, send))
+        events = st.ex.local_events(robot)
         if events:
-            event = self.env.choose(events)  # None: the world will trigger() one when it happens
+            event = st.env.choose(events)  # None: the world will trigger() one when it happens
             if event is not None:
-                self.clock.call_later(self._dwell(event), lambda: self._fire(gen, event))
+                st.clock.call_later(self._dwell(event), lambda: self._fire(gen, event))
         for channel in list(self.mailbox):
             self._plan_receive(channel)
 
     def _winner_send(self) -> Transition:
-        cons = self.spec.consensus
+        cons = self.st.spec.consensus
         assert cons is not None
-        for t in self.spec.transitions:
+        for t in self.st.spec.transitions:
             if t.src == cons.winner and t.action is Action.SEND and t.label == cons.path:
                 return t
         raise AssertionError("a consensus spec has a send of the path from the winner state")
 
     def trigger(self, label: str) -> bool:
-        """The world says internal event ``label`` happened (e.g. the camera sees the target).
-
-        It fires after the substrate's compute time for the transition (T), if
-        the robot is still in the same state by then.  False when the current
-        state has no such event (nothing happens).
-        """
-        if self.stopped or not self.started:
+        """The world says internal event ``label`` happened (:meth:`swarmrt.runtime.node.RobotNode.trigger`)."""
+        st = self.st
+        if st.stopped or not st.started:
             return False
-        match = [t for t in self.ex.local_events(self.robot) if t.label == label]
+        match = [t for t in st.ex.local_events(st.robot) if t.label == label]
         if not match:
             return False
         if label not in self.triggered:
             self.triggered.add(label)
             t, gen = match[0], self.gen
-            self.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._fire(gen, t))
+            st.clock.call_later(self._dwell(t, fallback=0.0), lambda: self._fire(gen, t))
         return True
 
     def _fire(self, gen: int, t: Transition) -> None:
-        if self.stopped or gen != self.gen:
+        if self.st.stopped or gen != self.gen:
             return
-        self._step(self.ex.fire(self.robot, t))
+        self.driver.step(self.st.ex.fire(self.st.robot, t))
 
     def _path_ready(self, gen: int) -> None:
-        if self.stopped or gen != self.gen or not self.ex.can_send_path(self.robot):
+        st = self.st
+        if st.stopped or gen != self.gen or not st.ex.can_send_path(st.robot):
             return
-        assert self.robot.core is not None
-        path = self.env.path_for(self.robot.core.round, self.me)
-        self._step(self.ex.path_ready(self.robot, path), master=self.me, path=path)
+        assert st.robot.core is not None
+        path = st.env.path_for(st.robot.core.round, st.me)
+        self.driver.step(st.ex.path_ready(st.robot, path), master=st.me, path=path)
 
     def _release(self, gen: int) -> None:
-        if self.stopped or gen != self.gen or not self.ex.can_release(self.robot):
+        if self.st.stopped or gen != self.gen or not self.st.ex.can_release(self.st.robot):
             return
-        self._step(self.ex.release(self.robot), master=self.me)
+        self.driver.step(self.st.ex.release(self.st.robot), master=self.st.me)
 
     def _send_plain(self, gen: int, t: Transition) -> None:
-        if self.stopped or gen != self.gen:
+        st = self.st
+        if st.stopped or gen != self.gen:
             return
-        to = None if self.spec.channels[t.label] is ChannelKind.BROADCAST else self.env.peer()
-        path = self.env.path_for(self.step, self.me)
-        robot, effects = self.ex.send_plain(self.robot, t, self.me, to)
-        self._step((robot, effects), master=self.me, path=path)
+        to = None if st.spec.channels[t.label] is ChannelKind.BROADCAST else st.env.peer()
+        path = st.env.path_for(st.step, st.me)
+        robot, effects = st.ex.send_plain(st.robot, t, st.me, to)
+        self.driver.step((robot, effects), master=st.me, path=path)

@@ -56,18 +56,32 @@ transport's handlers only post work to it.
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
-from swarmrt.core.consensus import Phase
-from swarmrt.core.executor import Moved
-from swarmrt.core.transport import keys
-from swarmrt.runtime._node_core import NodeConfig, log
-from swarmrt.runtime._node_inputs import _NodeInputs
+from swarmrt.core.clock import Clock, Handle
+from swarmrt.core.consensus import Phase, Timer, Variant
+from swarmrt.core.executor import Moved, Robot
+from swarmrt.core.faults import FaultSet
+from swarmrt.core.hlc import HlcClock
+from swarmrt.core.spec import Spec
+from swarmrt.core.transport import Transport, keys
+from swarmrt.runtime._node_driver import Driver
+from swarmrt.runtime._node_inputs import Inputs
+from swarmrt.runtime._node_planning import Planner
+from swarmrt.runtime._node_publisher import Publisher
+from swarmrt.runtime._node_state import NodeConfig, NodeState, Sink, log
+from swarmrt.runtime.durable import DurableStore
+from swarmrt.runtime.environment import Environment
+from swarmrt.runtime.presence import PresenceTracker
+from swarmrt.runtime.substrate import Substrate
+from swarmrt.wire import Opener, Sealer
 
 __all__ = ["NodeConfig", "RobotNode"]
 
 
-class RobotNode(_NodeInputs):
+class RobotNode:
     """One robot at run time: the module docstring says what it does; this, how it is built.
 
     The constructor's parameters, all keyword-only:
@@ -92,45 +106,93 @@ class RobotNode(_NodeInputs):
       heartbeats more often than it (ValueError otherwise);
     * ``seed`` -- seeds the injected faults' randomness (with the robot's id).
 
-    The node is built in three layers below this one, each in its own module: the state,
-    effects and publishing (:mod:`swarmrt.runtime._node_core`), what the robot does by itself in
-    a state (:mod:`swarmrt.runtime._node_planning`), and what reaches it
-    (:mod:`swarmrt.runtime._node_inputs`); this class adds the life cycle.
+    The node is composed of parts that each own one idea and share one
+    :class:`swarmrt.runtime._node_state.NodeState` (the wiring and what more than one part
+    changes): the publisher seals and sends (:mod:`swarmrt.runtime._node_publisher`), the driver
+    applies the core's effects, timers and durable record (:mod:`swarmrt.runtime._node_driver`),
+    the planner schedules what the robot does by itself in a state
+    (:mod:`swarmrt.runtime._node_planning`), and the inputs take in what reaches it
+    (:mod:`swarmrt.runtime._node_inputs`).  This class wires them and owns the life cycle; its
+    attributes are views of the parts.
     """
+
+    def __init__(
+        self,
+        *,
+        spec: Spec,
+        me: int,
+        robots: int,
+        clock: Clock,
+        transport: Transport,
+        sealer: Sealer,
+        opener: Opener,
+        substrate: Substrate,
+        environment: Environment,
+        store: DurableStore,
+        post: Callable[[Callable[[], None]], None] | None = None,
+        sink: Sink | None = None,
+        variant: Variant = Variant.CORRECT,
+        config: NodeConfig | None = None,
+        seed: int = 0,
+    ) -> None:
+        self._state = NodeState(
+            spec=spec,
+            me=me,
+            robots=robots,
+            clock=clock,
+            transport=transport,
+            sealer=sealer,
+            opener=opener,
+            substrate=substrate,
+            environment=environment,
+            store=store,
+            post=post,
+            variant=variant,
+            config=config,
+            seed=seed,
+        )
+        self._publisher = Publisher(self._state, sink)
+        self._driver = Driver(self._state, self._publisher)
+        self._planner = Planner(self._state, self._driver)
+        self._driver.on_move = self._planner.plan
+        self._inputs = Inputs(self._state, self._driver, self._planner, self._publisher)
+        self._await_timer: Handle | None = None
+        self._boot_effects: tuple[Any, ...] = ()
 
     # ------------------------------------------------------------------ life cycle
 
     def start(self) -> None:
         """Resume from the durable record (if any), join the bus and boot (or wait for the supervisor first)."""
-        saved = self.store.load()
+        st, driver, inputs = self._state, self._driver, self._inputs
+        saved = st.store.load()
         effects: tuple[Any, ...] = ()
         if saved is not None:
-            if self.sealer.epoch <= saved.epoch:
+            if st.sealer.epoch <= saved.epoch:
                 raise ValueError(
-                    f"robot {self.me}: epoch {self.sealer.epoch} is not above the last incarnation's "
+                    f"robot {st.me}: epoch {st.sealer.epoch} is not above the last incarnation's "
                     f"{saved.epoch}: its peers would refuse its frames as stale (see next_epoch)"
                 )
-            self.restarts = saved.restarts + 1
-            self.horizon_ns = saved.horizon_ns
-            self.robot, effects = self.ex.restart(self.me, saved.durable)
-            self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
-        self._save()
+            st.restarts = saved.restarts + 1
+            driver.horizon_ns = saved.horizon_ns
+            st.robot, effects = st.ex.restart(st.me, saved.durable)
+            st.resyncing = st.robot.core is not None and st.robot.core.phase is Phase.RESYNCING
+        driver.save()
         # what predates this incarnation is refused: what an earlier one accepted, and what no honest
         # peer's clock can still stamp (see swarmrt.wire, "Across the receiver's own restart")
-        floor = max(self.horizon_ns, self.clock.wall_ns() - self.opener.max_skew_ns)
-        lease = max(1, round(self.config.horizon_lease_s * 1e9))
-        self.opener.resume(floor, self.horizon_ns, lease, self._reserve_horizon)
-        self.transport.subscribe(keys.msg(self.me), self._on_sample, remote_only=True)
-        self.transport.subscribe(keys.BCAST, self._on_sample, remote_only=True)
-        self.transport.subscribe(keys.FAULT_NET, self._on_fault_sample)
-        if self.config.presence_timeout_s > 0:  # the peers' heartbeats: what keeps their tokens counting
-            self.transport.subscribe(keys.ALL_STATS, self._on_stats_sample, remote_only=True)
-        self.transport.watch_presence(keys.ALL_ALIVE, self._on_presence)
-        self.transport.declare_presence(keys.alive(self.me))
+        floor = max(driver.horizon_ns, st.clock.wall_ns() - st.opener.max_skew_ns)
+        lease = max(1, round(st.config.horizon_lease_s * 1e9))
+        st.opener.resume(floor, driver.horizon_ns, lease, driver.reserve_horizon)
+        st.transport.subscribe(keys.msg(st.me), inputs.on_sample, remote_only=True)
+        st.transport.subscribe(keys.BCAST, inputs.on_sample, remote_only=True)
+        st.transport.subscribe(keys.FAULT_NET, inputs.on_fault_sample)
+        if st.config.presence_timeout_s > 0:  # the peers' heartbeats: what keeps their tokens counting
+            st.transport.subscribe(keys.ALL_STATS, inputs.on_stats_sample, remote_only=True)
+        st.transport.watch_presence(keys.ALL_ALIVE, inputs.on_presence)
+        st.transport.declare_presence(keys.alive(st.me))
         self._boot_effects = effects
-        if self.config.await_supervisor_s > 0:
-            self.transport.watch_presence(keys.SUPERVISOR_ALIVE, self._on_supervisor)
-            self._await_timer = self.clock.call_later(self.config.await_supervisor_s, self._no_supervisor)
+        if st.config.await_supervisor_s > 0:
+            st.transport.watch_presence(keys.SUPERVISOR_ALIVE, self._on_supervisor)
+            self._await_timer = st.clock.call_later(st.config.await_supervisor_s, self._no_supervisor)
         else:
             self._boot()
 
@@ -138,44 +200,47 @@ class RobotNode(_NodeInputs):
         # anyone may declare this token: a forged one only makes the robot boot before the supervisor
         # listens (it may miss the first transitions), as the wait's timeout would anyway
         if alive:
-            self.post(self._guarded("supervisor token", self._boot))
+            self._state.post(self._inputs.guarded("supervisor token", self._boot))
 
     def _no_supervisor(self) -> None:
-        if not self._booted and not self.stopped:
+        st = self._state
+        if not st.booted and not st.stopped:
             log.warning(
                 "robot %d: no supervisor seen within %.1f s; starting without it (it may miss the first transitions)",
-                self.me,
-                self.config.await_supervisor_s,
+                st.me,
+                st.config.await_supervisor_s,
             )
             self._boot()
 
     def _boot(self) -> None:
-        if self._booted or self.stopped:
+        st = self._state
+        if st.booted or st.stopped:
             return
-        self._booted = True
+        st.booted = True
         if self._await_timer is not None:
             self._await_timer.cancel()
-        state = self.spec.states[self.robot.state]
-        self._publish(Moved(state, state, "boot", self._round()))
+        state = st.spec.states[st.robot.state]
+        self._publisher.publish(Moved(state, state, "boot", st.round()))
         effects, self._boot_effects = self._boot_effects, ()
-        self._effects(effects)
-        for peer in sorted(self.alive):  # the peers seen while waiting
-            self._tell_presence(peer)
-        delay = max(0.0, (self.config.start_at_ns - self.clock.wall_ns()) / 1e9) if self.config.start_at_ns else 0.0
-        self.clock.call_later(delay, self._begin)
-        if delay > 0 and self.config.stats_s > 0:
-            self._heartbeat()  # waiting for the start: the heartbeat proves this robot's presence meanwhile
-        if self.config.pulse_s > 0:
-            self._pulse_timer = self.clock.call_later(self.config.pulse_s, self._pulse)
+        self._driver.effects(effects)
+        for peer in sorted(st.alive):  # the peers seen while waiting
+            self._inputs.tell_presence(peer)
+        delay = max(0.0, (st.config.start_at_ns - st.clock.wall_ns()) / 1e9) if st.config.start_at_ns else 0.0
+        st.clock.call_later(delay, self._begin)
+        if delay > 0 and st.config.stats_s > 0:
+            self._publisher.heartbeat()  # waiting for the start: the heartbeat proves this robot's presence meanwhile
+        if st.config.pulse_s > 0:
+            self._publisher.pulse_timer = st.clock.call_later(st.config.pulse_s, self._publisher.pulse)
 
     def _begin(self) -> None:
-        if self.stopped:
+        st = self._state
+        if st.stopped:
             return
-        self.started = True
-        self.t0 = self.clock.now()
-        self._plan()
-        if self.config.stats_s > 0 and self._stats_timer is None:
-            self._heartbeat()
+        st.started = True
+        st.t0 = st.clock.now()
+        self._planner.plan()
+        if st.config.stats_s > 0 and self._publisher.stats_timer is None:
+            self._publisher.heartbeat()
 
     def stop(self, close: bool = True) -> None:
         """A clean shutdown: say so (the supervisor then counts no crash), cancel timers, leave the bus.
@@ -183,16 +248,205 @@ class RobotNode(_NodeInputs):
         ``close=False`` leaves closing the transport to the caller, who may first give the last
         word a moment to leave (the liveliness token goes with the session, on another path).
         """
-        if self.stopped:
+        st = self._state
+        if st.stopped:
             return
-        state = self.spec.states[self.robot.state]
-        self._publish(Moved(state, state, "stop", self._round()))
-        self.stopped = True
-        for h in self.timers.values():
+        state = st.spec.states[st.robot.state]
+        self._publisher.publish(Moved(state, state, "stop", st.round()))
+        st.stopped = True
+        for h in self._driver.timers.values():
             h.cancel()
-        self.timers.clear()
-        for extra in (self._fault_timer, self._stats_timer, self._pulse_timer, self._await_timer, self._expire_timer):
+        self._driver.timers.clear()
+        pub, inputs = self._publisher, self._inputs
+        for extra in (inputs.fault_timer, pub.stats_timer, pub.pulse_timer, self._await_timer, inputs.expire_timer):
             if extra is not None:
                 extra.cancel()
         if close:
-            self.transport.close()
+            st.transport.close()
+
+    # ------------------------------------------------------------------ what the world and the callers use
+
+    def trigger(self, label: str) -> bool:
+        """The world says internal event ``label`` happened (e.g. the camera sees the target).
+
+        It fires after the substrate's compute time for the transition (T), if
+        the robot is still in the same state by then.  False when the current
+        state has no such event (nothing happens).
+        """
+        return self._planner.trigger(label)
+
+    def state_name(self) -> str:
+        """The name of the FSM state the robot is in."""
+        return self._state.state_name()
+
+    def stats_body(self) -> dict[str, Any]:
+        """The heartbeat's body: state, incarnation, counters, per-sender links and the faults in force."""
+        return self._publisher.stats_body()
+
+    def snapshot(self) -> dict[str, Any]:
+        """Everything the node counts, as plain data (the robot process writes it to its stats file)."""
+        st, inputs = self._state, self._inputs
+        core = st.robot.core
+        return {
+            "robot": st.me,
+            "state": st.state_name(),
+            "round": core.round if core else -1,
+            "phase": core.phase.name if core else None,
+            "restarts": st.restarts,
+            "stats": dict(st.stats),
+            "rejected": dict(st.opener.rejected),
+            "peers_up": sorted(p for p, up in st.alive.items() if up),
+            "presence": {"timeout_s": inputs.presence.timeout_s, **dict(inputs.presence.counts)},
+            "substrate": st.substrate.stats.as_dict(),
+            "links": {
+                str(src): {"delivered": int(v[0]), "lost": int(v[1]), "faulted": int(v[2])}
+                for src, v in sorted(st.links.items())
+            },
+            "faults": {
+                "dropped": dict(st.faults.dropped),
+                "duplicated": st.faults.duplicated,
+                "commands": list(inputs.fault_log),
+            },
+        }
+
+    # ------------------------------------------------------------------ views of the parts
+
+    @property
+    def spec(self) -> Spec:
+        """The robot FSM the node runs."""
+        return self._state.spec
+
+    @property
+    def me(self) -> int:
+        """This robot's id."""
+        return self._state.me
+
+    @property
+    def k(self) -> int:
+        """How many robots the swarm has."""
+        return self._state.k
+
+    @property
+    def config(self) -> NodeConfig:
+        """The node's settings."""
+        return self._state.config
+
+    @property
+    def clock(self) -> Clock:
+        """The clock every input runs on."""
+        return self._state.clock
+
+    @property
+    def transport(self) -> Transport:
+        """The bus the node is on."""
+        return self._state.transport
+
+    @property
+    def sealer(self) -> Sealer:
+        """Seals what the robot sends, under its incarnation's epoch."""
+        return self._state.sealer
+
+    @property
+    def opener(self) -> Opener:
+        """Opens and checks what the robot receives (its ``rejected`` counts the refused frames)."""
+        return self._state.opener
+
+    @property
+    def robot(self) -> Robot:
+        """The robot's FSM state and consensus core, as the executor last left them."""
+        return self._state.robot
+
+    @property
+    def restarts(self) -> int:
+        """This incarnation's number: how many times the robot restarted from its durable record."""
+        return self._state.restarts
+
+    @property
+    def step(self) -> int:
+        """How many transitions this incarnation has published."""
+        return self._state.step
+
+    @property
+    def started(self) -> bool:
+        """Whether the FSM runs (the swarm's start time has come)."""
+        return self._state.started
+
+    @property
+    def stopped(self) -> bool:
+        """Whether the node has stopped: it then ignores every input and timer.
+
+        Setting it stops the node without a last word (the simulator's crash).
+        """
+        return self._state.stopped
+
+    @stopped.setter
+    def stopped(self, value: bool) -> None:
+        self._state.stopped = value
+
+    @property
+    def stats(self) -> Counter[str]:
+        """The node's counters (sent, received, rejected, transitions, ...)."""
+        return self._state.stats
+
+    @property
+    def links(self) -> dict[int, list[float]]:
+        """Per sender: [delivered, lost, faulted, delay sum (s)]."""
+        return self._state.links
+
+    @property
+    def alive(self) -> dict[int, bool]:
+        """Per peer: whether presence says it is alive."""
+        return self._state.alive
+
+    @property
+    def seen_up(self) -> dict[int, bool]:
+        """Per peer: what the core was told (liveliness, minus partitions)."""
+        return self._inputs.seen_up
+
+    @property
+    def presence(self) -> PresenceTracker:
+        """The tracker that decides from tokens and sealed frames whether a peer is up."""
+        return self._inputs.presence
+
+    @property
+    def faults(self) -> FaultSet:
+        """The injected faults in force, and what they did."""
+        return self._state.faults
+
+    @property
+    def fault_log(self) -> list[dict[str, Any]]:
+        """The latest fault commands received (at most 256): when, what, and which faults they ended."""
+        return self._inputs.fault_log
+
+    @property
+    def skew_ns(self) -> int:
+        """The injected offset of the robot's HLC (a ``skew`` fault), in nanoseconds."""
+        return self._state.skew_ns
+
+    @property
+    def hlc(self) -> HlcClock:
+        """The robot's hybrid logical clock, which stamps every frame it sends."""
+        return self._state.hlc
+
+    @property
+    def timers(self) -> dict[Timer, Handle]:
+        """The core's timers that are set, by kind."""
+        return self._driver.timers
+
+    @property
+    def horizon_ns(self) -> int:
+        """The replay horizon as last saved in the durable record."""
+        return self._driver.horizon_ns
+
+    @property
+    def tap(self) -> Sink | None:
+        """An observer of every received message the substrate lets through (the simulator's trace), or None.
+
+        It changes nothing: it is told when a message arrived, when it becomes visible, and whether a
+        stall held it.
+        """
+        return self._inputs.tap
+
+    @tap.setter
+    def tap(self, fn: Sink | None) -> None:
+        self._inputs.tap = fn
