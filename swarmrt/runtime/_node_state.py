@@ -1,10 +1,12 @@
 """What every part of a robot node shares: its settings, its wiring and the state they all read.
 
 :class:`swarmrt.runtime.node.RobotNode` (documented there) is composed of parts that each own one
-idea: the driver (:mod:`swarmrt.runtime._node_driver`), the planner
-(:mod:`swarmrt.runtime._node_planning`), the inputs (:mod:`swarmrt.runtime._node_inputs`) and the
-publisher (:mod:`swarmrt.runtime._node_publisher`).  They all hold the same :class:`NodeState`:
-what more than one of them reads or changes.  What only one part uses is that part's own.
+idea: the publisher (:mod:`swarmrt.runtime._node_publisher`), the driver
+(:mod:`swarmrt.runtime._node_driver`), the planner (:mod:`swarmrt.runtime._node_planning`), the
+inputs (:mod:`swarmrt.runtime._node_inputs`), the peers (:mod:`swarmrt.runtime._node_peers`) and
+the injected faults (:mod:`swarmrt.runtime._node_faults`).  They all hold the same
+:class:`NodeState`: what more than one of them reads or changes.  What only one part uses is that
+part's own.
 """
 
 from __future__ import annotations

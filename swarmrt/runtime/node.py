@@ -68,7 +68,9 @@ from swarmrt.core.hlc import HlcClock
 from swarmrt.core.spec import Spec
 from swarmrt.core.transport import Transport, keys
 from swarmrt.runtime._node_driver import Driver
+from swarmrt.runtime._node_faults import InjectedFaults
 from swarmrt.runtime._node_inputs import Inputs
+from swarmrt.runtime._node_peers import Peers
 from swarmrt.runtime._node_planning import Planner
 from swarmrt.runtime._node_publisher import Publisher
 from swarmrt.runtime._node_state import NodeConfig, NodeState, Sink, log
@@ -111,8 +113,10 @@ class RobotNode:
     changes): the publisher seals and sends (:mod:`swarmrt.runtime._node_publisher`), the driver
     applies the core's effects, timers and durable record (:mod:`swarmrt.runtime._node_driver`),
     the planner schedules what the robot does by itself in a state
-    (:mod:`swarmrt.runtime._node_planning`), and the inputs take in what reaches it
-    (:mod:`swarmrt.runtime._node_inputs`).  This class wires them and owns the life cycle; its
+    (:mod:`swarmrt.runtime._node_planning`), the inputs open what reaches it and route it on
+    (:mod:`swarmrt.runtime._node_inputs`), the peers tell the core who is up
+    (:mod:`swarmrt.runtime._node_peers`), and the injected faults apply the fault commands
+    (:mod:`swarmrt.runtime._node_faults`).  This class wires them and owns the life cycle; its
     attributes are views of the parts.
     """
 
@@ -155,7 +159,9 @@ class RobotNode:
         self._driver = Driver(self._state, self._publisher)
         self._planner = Planner(self._state, self._driver)
         self._driver.on_move = self._planner.plan
-        self._inputs = Inputs(self._state, self._driver, self._planner, self._publisher)
+        self._peers = Peers(self._state, self._driver)
+        self._faults = InjectedFaults(self._state, self._peers, self._publisher)
+        self._inputs = Inputs(self._state, self._driver, self._planner, self._peers, self._faults)
         self._await_timer: Handle | None = None
         self._boot_effects: tuple[Any, ...] = ()
 
@@ -224,7 +230,7 @@ class RobotNode:
         effects, self._boot_effects = self._boot_effects, ()
         self._driver.effects(effects)
         for peer in sorted(st.alive):  # the peers seen while waiting
-            self._inputs.tell_presence(peer)
+            self._peers.tell_presence(peer)
         delay = max(0.0, (st.config.start_at_ns - st.clock.wall_ns()) / 1e9) if st.config.start_at_ns else 0.0
         st.clock.call_later(delay, self._begin)
         if delay > 0 and st.config.stats_s > 0:
@@ -257,8 +263,14 @@ class RobotNode:
         for h in self._driver.timers.values():
             h.cancel()
         self._driver.timers.clear()
-        pub, inputs = self._publisher, self._inputs
-        for extra in (inputs.fault_timer, pub.stats_timer, pub.pulse_timer, self._await_timer, inputs.expire_timer):
+        pub = self._publisher
+        for extra in (
+            self._faults.fault_timer,
+            pub.stats_timer,
+            pub.pulse_timer,
+            self._await_timer,
+            self._peers.expire_timer,
+        ):
             if extra is not None:
                 extra.cancel()
         if close:
@@ -285,7 +297,7 @@ class RobotNode:
 
     def snapshot(self) -> dict[str, Any]:
         """Everything the node counts, as plain data (the robot process writes it to its stats file)."""
-        st, inputs = self._state, self._inputs
+        st, peers = self._state, self._peers
         core = st.robot.core
         return {
             "robot": st.me,
@@ -296,7 +308,7 @@ class RobotNode:
             "stats": dict(st.stats),
             "rejected": dict(st.opener.rejected),
             "peers_up": sorted(p for p, up in st.alive.items() if up),
-            "presence": {"timeout_s": inputs.presence.timeout_s, **dict(inputs.presence.counts)},
+            "presence": {"timeout_s": peers.presence.timeout_s, **dict(peers.presence.counts)},
             "substrate": st.substrate.stats.as_dict(),
             "links": {
                 str(src): {"delivered": int(v[0]), "lost": int(v[1]), "faulted": int(v[2])}
@@ -305,7 +317,7 @@ class RobotNode:
             "faults": {
                 "dropped": dict(st.faults.dropped),
                 "duplicated": st.faults.duplicated,
-                "commands": list(inputs.fault_log),
+                "commands": list(self._faults.fault_log),
             },
         }
 
@@ -401,12 +413,12 @@ class RobotNode:
     @property
     def seen_up(self) -> dict[int, bool]:
         """Per peer: what the core was told (liveliness, minus partitions)."""
-        return self._inputs.seen_up
+        return self._peers.seen_up
 
     @property
     def presence(self) -> PresenceTracker:
         """The tracker that decides from tokens and sealed frames whether a peer is up."""
-        return self._inputs.presence
+        return self._peers.presence
 
     @property
     def faults(self) -> FaultSet:
@@ -416,7 +428,7 @@ class RobotNode:
     @property
     def fault_log(self) -> list[dict[str, Any]]:
         """The latest fault commands received (at most 256): when, what, and which faults they ended."""
-        return self._inputs.fault_log
+        return self._faults.fault_log
 
     @property
     def skew_ns(self) -> int:
