@@ -119,7 +119,8 @@ def test_services_and_shared_settings() -> None:
     assert router["image"] == "swarmrt:latest"  # the same Zenoh as every client; no registry image to pull
     program, args = _parse(router["command"])
     assert program == "router"
-    assert args.listen == ["tls/0.0.0.0:7447"] and args.mtls
+    assert args.listen == ["tls/0.0.0.0:7447"]
+    assert args.mtls
     assert (args.tls_cert, args.tls_key, args.tls_root_ca) == (
         f"{CERTS}/router.crt",
         f"{CERTS}/router.key",
@@ -133,7 +134,8 @@ def test_services_and_shared_settings() -> None:
     assert set(doc["volumes"]) == {"runs", "secrets"}
     for name in ("init", "router", *SWARMRT_SERVICES):
         limits = services[name]["ulimits"]  # containers start only with these at most this machine's
-        assert limits["nofile"]["hard"] <= 20000 and "nproc" in limits, name
+        assert limits["nofile"]["hard"] <= 20000, name
+        assert "nproc" in limits, name
     for name in SWARMRT_SERVICES:
         svc = services[name]
         assert svc["image"] == "swarmrt:latest"
@@ -168,7 +170,8 @@ def test_init_makes_what_is_missing_and_keeps_what_is_there(tmp_path: Path) -> N
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     first = subprocess.run(["sh", "-ec", script], capture_output=True, text=True, env=env, timeout=120, check=False)
     assert first.returncode == 0, first.stderr
-    assert "made the swarm key" in first.stdout and "made the certificates" in first.stdout, first.stdout
+    assert "made the swarm key" in first.stdout, first.stdout
+    assert "made the certificates" in first.stdout, first.stdout
     key = (tmp_path / "swarm.key").read_text()
     assert len(bytes.fromhex(key.strip())) == 32
     assert (tmp_path / "swarm.key").stat().st_mode & 0o077 == 0

@@ -167,7 +167,8 @@ def test_the_stack_comes_up_survives_a_killed_robot_and_goes_down(engine: dict[s
             assert killed.returncode == 0, killed.stderr
             assert killed.stdout.strip() == "robot-1 killed with SIGKILL (a crash)"
             again = _inject(env, "kill", "1")
-            assert again.returncode == 2 and "its container is not running" in again.stderr, again.stderr
+            assert again.returncode == 2, again.stderr
+            assert "its container is not running" in again.stderr, again.stderr
             time.sleep(5)
             restarted = _inject(env, "restart", "1")
             assert restarted.returncode == 0, restarted.stderr
@@ -179,7 +180,8 @@ def test_the_stack_comes_up_survives_a_killed_robot_and_goes_down(engine: dict[s
         assert report["rounds_completed"] >= 2, report["rounds_completed"]
         assert report["illegal_meta_states"] == 0, report["illegal_intervals"]
         assert report["consensus_disagreements"] == 0, report["disagreements_by_kind"]
-        assert report["crashes"] >= 1 and report["rejoins"] >= 1, (report["crashes"], report["rejoins"])
+        assert report["crashes"] >= 1, (report["crashes"], report["rejoins"])
+        assert report["rejoins"] >= 1, (report["crashes"], report["rejoins"])
         names = {p.name for p in (runs / "compose").glob("*.mcap")}
         assert {"robot-0.mcap", "robot-1.mcap", "robot-2.mcap", "supervisor.mcap"} <= names, names
     finally:

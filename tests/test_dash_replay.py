@@ -124,7 +124,8 @@ def test_a_replay_plays_the_same_view_on_a_virtual_clock(tmp_path: Path) -> None
     assert snap.ended is None
     assert [v.verdict for v in snap.verdicts] == ["illegal-meta-state"]
     d.on_key("+")
-    assert d.player.speed == 2.0 and d.view.speed == 2.0
+    assert d.player.speed == 2.0
+    assert d.view.speed == 2.0
     d.on_key("p")
     assert d.player.paused
     assert "REPLAY 4.7s of 10.2s ×2" in d.mode()
@@ -154,7 +155,9 @@ def test_a_killed_robots_cut_recording_is_replayed_up_to_its_last_whole_record(t
 def test_bad_replay_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert dash.main(["--replay", str(tmp_path / "nowhere"), "--once"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("dash: error: --replay") and "no run.json" in err and "\n" not in err
+    assert err.startswith("dash: error: --replay")
+    assert "no run.json" in err
+    assert "\n" not in err
     (tmp_path / "empty").mkdir()
     write_run_json(tmp_path / "empty", spec=str(CORRECTED))
     assert dash.main(["--replay", str(tmp_path / "empty"), "--once"]) == 2
@@ -192,7 +195,8 @@ def test_a_real_recorded_run_replays_to_its_reports_verdicts(
         if not report["illegal_intervals"]
         else f"seen illegal {len(report['illegal_intervals'])} time"
     )
-    assert "RUN ENDED at" in out and seen in out
+    assert "RUN ENDED at" in out
+    assert seen in out
     for v in report["verdicts"][-8:]:
         assert f"{v['verdict']}: {v['text']}"[:60] in out
 

@@ -431,16 +431,20 @@ def test_the_timeline_draws_each_robots_state_in_its_lane_and_illegal_time_on_re
 
 def test_the_keys_change_the_view_purely() -> None:
     v = View()
-    assert v.key("?", 3).help and not v.key("?", 3).key("esc", 3).help
-    assert v.key("p", 3).paused and not v.key("p", 3).key(" ", 3).paused
-    assert v.key("1", 3).selected == 1 and v.key("1", 3).key("1", 3).selected is None
+    assert v.key("?", 3).help
+    assert not v.key("?", 3).key("esc", 3).help
+    assert v.key("p", 3).paused
+    assert not v.key("p", 3).key(" ", 3).paused
+    assert v.key("1", 3).selected == 1
+    assert v.key("1", 3).key("1", 3).selected is None
     assert v.key("7", 3) == v  # no robot 7
     assert [v := v.key("f", 3) for _ in FILTERS][-1].filter == "all"
     assert [x.filter for x in (View().key("f", 3), View().key("f", 3).key("f", 3))] == ["state", "verdict"]
     assert View().key("up", 3).key("k", 3).key("j", 3).scroll == 1
     assert View().key("down", 3).scroll == 0
     assert View().key("pgup", 3).scroll == 10
-    assert View().key("left", 3).back_s == 15.0 and View().key("left", 3).key("l", 3).back_s == 0.0
+    assert View().key("left", 3).back_s == 15.0
+    assert View().key("left", 3).key("l", 3).back_s == 0.0
     assert View(scroll=5, back_s=30.0).key("G", 3) == View()
     assert View().key("+", 3) == View()  # live: no speed
     assert View(speed=1.0).key("+", 3).speed == 2.0
@@ -962,7 +966,8 @@ def test_dash_in_tmux_against_a_real_swarm(tmp_path: Path) -> None:
         assert "network" in screen
         assert "to 0" in screen
         assert "faults" in screen  # the matrix may still be empty
-        assert "timeline" in screen and "events" in screen
+        assert "timeline" in screen
+        assert "events" in screen
         assert re.search(r"swarm t=\d+\.\ds", screen), screen  # swarm time from the run's start
         _tmux(sock, "send-keys", "-t", "dash", "?")
         deadline = time.monotonic() + 15

@@ -44,11 +44,13 @@ def test_the_same_object_as_dataclasses_replace() -> None:
         )
         fast, slow = replace(core, **changes), dataclasses.replace(core, **changes)
         assert type(fast) is Core
-        assert fast == slow and hash(fast) == hash(slow)
+        assert fast == slow
+        assert hash(fast) == hash(slow)
         assert {f.name: getattr(fast, f.name) for f in dataclasses.fields(Core)} == {
             f.name: getattr(slow, f.name) for f in dataclasses.fields(Core)
         }
-        assert fast.variant is slow.variant and fast.hold == slow.hold  # the fields outside eq too
+        assert fast.variant is slow.variant
+        assert fast.hold == slow.hold
         assert fast.__dict__ == slow.__dict__
     d = Durable()
     assert replace(d, promised=(1, 1)) == dataclasses.replace(d, promised=(1, 1))

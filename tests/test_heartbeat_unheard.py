@@ -45,4 +45,5 @@ def test_an_unheard_heartbeat_changes_nothing_but_its_cost() -> None:
     for robot in range(4):  # the beats took seqs that no transition of the quiet run took: it skipped them
         seqs = {int(r["seq"]) for r in quiet if r["robot"] == robot}
         mine = [q for r, q in beats if r == robot]
-        assert mine and not seqs & set(mine)
+        assert mine
+        assert not seqs & set(mine)

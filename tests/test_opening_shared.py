@@ -47,7 +47,8 @@ def test_shared_openers_accept_and_refuse_what_their_own_would() -> None:
             assert outcome(s, f) == outcome(a, f)
     assert decoded.hits > 0
     for s, a in zip(shared, alone, strict=True):
-        assert s.rejected == a.rejected and s.accepted == a.accepted
+        assert s.rejected == a.rejected
+        assert s.accepted == a.accepted
 
 
 def test_a_frame_refused_by_one_receiver_is_still_opened_by_another() -> None:
@@ -57,7 +58,8 @@ def test_a_frame_refused_by_one_receiver_is_still_opened_by_another() -> None:
     late.resume(NOW + 1, 0, 1, lambda h: None)
     assert outcome(late, frame) == "replay"
     env = fresh.open(frame)
-    assert env.sender == 1 and env.body["path"] == ((1.0, 2.0),)
+    assert env.sender == 1
+    assert env.body["path"] == ((1.0, 2.0),)
     assert outcome(fresh, frame) == "replay"  # the cache never lets a receiver's own replay through
     assert outcome(Opener(KEY, SWARM, ROBOTS, shared=decoded), frame) is env  # decoded once, shared after
 

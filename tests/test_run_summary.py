@@ -55,14 +55,18 @@ def test_a_summary_written_by_the_launcher_reads_back_and_writes_out_byte_for_by
     path = swarm.run_dir / "summary.json"
     text = path.read_text()
     s = RunSummary.from_json(path)
-    assert swarm.result is not None and s.to_dict() == swarm.result.to_dict()
+    assert swarm.result is not None
+    assert s.to_dict() == swarm.result.to_dict()
     assert s.to_dict() == json.loads(text)
     assert list(s.to_dict()) == list(json.loads(text))  # the keys in the file's order
     s.to_json(tmp_path / "again.json")
     assert (tmp_path / "again.json").read_text() == text
     assert (s.messages_sent, s.messages_rejected) == (7, 3)
-    assert s.counts.illegal_meta_states >= 1 and safety_violated(s) and safety_violated(s.counts)
-    assert s.ended_by == "duration" and not s.interrupted
+    assert s.counts.illegal_meta_states >= 1
+    assert safety_violated(s)
+    assert safety_violated(s.counts)
+    assert s.ended_by == "duration"
+    assert not s.interrupted
 
 
 def test_run_json_reads_back_and_writes_out_byte_for_byte(tmp_path: Path) -> None:
@@ -70,7 +74,8 @@ def test_run_json_reads_back_and_writes_out_byte_for_byte(tmp_path: Path) -> Non
     path = swarm.run_dir / "run.json"
     text = path.read_text()
     info = RunInfo.from_json(path)
-    assert info.end is not None and info.end.ended_by == "duration"
+    assert info.end is not None
+    assert info.end.ended_by == "duration"
     assert info.end.summary == str(swarm.run_dir / "summary.json")
     assert (info.swarm, info.robots, info.launcher_pid) == (swarm.swarm, swarm.k, info.launcher_pid)
     info.to_json(tmp_path / "run.json")
@@ -82,8 +87,10 @@ def test_a_run_without_the_supervisors_report_says_so_in_its_summary(tmp_path: P
     swarm.cancel()
     swarm.finish()
     s = RunSummary.from_json(swarm.run_dir / "summary.json")
-    assert s.report_error is not None and "the supervisor wrote no report" in s.report_error
-    assert s.interrupted and s.ended_by == "cancelled"
+    assert s.report_error is not None
+    assert "the supervisor wrote no report" in s.report_error
+    assert s.interrupted
+    assert s.ended_by == "cancelled"
     assert not safety_violated(s)
     assert json.loads((swarm.run_dir / "summary.json").read_text())["report_error"] == s.report_error
 
@@ -138,14 +145,16 @@ def test_the_simulators_summary_has_the_counts_of_a_run() -> None:
     assert counts.illegal_meta_states == r.summary["illegal_meta_states"] >= 1
     assert safety_violated(counts)
     bad = first_safety_violation(r.verdicts)
-    assert bad is not None and bad["verdict"] in SAFETY_VERDICTS
+    assert bad is not None
+    assert bad["verdict"] in SAFETY_VERDICTS
     with pytest.raises(UsageError, match="the simulator's summary: stalls: missing"):
         RunCounts.from_mapping({k: v for k, v in r.summary.items() if k != "stalls"}, "the simulator's summary")
 
 
 def test_the_rules() -> None:
     assert {"illegal-meta-state", *DISAGREEMENTS} == SAFETY_VERDICTS
-    assert "stall" not in SAFETY_VERDICTS and "crash" not in SAFETY_VERDICTS
+    assert "stall" not in SAFETY_VERDICTS
+    assert "crash" not in SAFETY_VERDICTS
     counts = RunCounts(0, 0, 0, stalls=4, crashes=2, rejoins=1, resyncs=1)
     assert not safety_violated(counts)
     assert safety_violated(RunCounts(3, 0, 1, 0, 0, 0, 0))

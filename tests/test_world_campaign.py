@@ -32,7 +32,8 @@ def test_the_plan_is_both_designs_on_both_substrates_on_the_campaigns_seeds() ->
     assert cells == [(d, s) for d in ("flawed", "corrected") for s in ("simulation", "physical") for _ in range(3)]
     assert [t.seed for t in tasks] == [1, 2, 3] * 4
     assert {t.duration for t in tasks} == {90.0}
-    assert tasks[0].spec_path.endswith("paper_flawed.yaml") and tasks[-1].spec_path.endswith("paper_corrected.yaml")
+    assert tasks[0].spec_path.endswith("paper_flawed.yaml")
+    assert tasks[-1].spec_path.endswith("paper_corrected.yaml")
 
 
 def test_paper_full_runs_the_sized_campaign_and_the_default_the_small_one() -> None:
