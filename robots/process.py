@@ -35,6 +35,7 @@ anything.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import os
@@ -57,6 +58,7 @@ from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvMod
 from swarmrt.runtime.node import NodeConfig, RobotNode
 from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
 from swarmrt.runtime.substrate import Substrate, load_profile
+from swarmrt.runtime.trace import TRACE_SCHEMA, TRACE_TOPIC
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
 from swarmrt.wire import Opener, Sealer, load_key
 
@@ -404,6 +406,22 @@ def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
         ),
         seed=args.seed,
     )
+
+    # what `swarmrt conform` needs to replay this robot against the model: the spec, the swarm, the variant
+    recorder.channel(TRACE_TOPIC, TRACE_SCHEMA["title"], TRACE_SCHEMA)
+    spec_file = Path(args.spec).resolve()
+    header = {
+        "kind": "run",
+        "spec": str(spec_file),
+        "sha256": hashlib.sha256(spec_file.read_bytes()).hexdigest(),
+        "robots": k,
+        "variant": args.variant,
+        "robot": args.id,
+        "incarnation": incarnation,
+        "wall_ns": time.time_ns(),
+    }
+    recorder.write(TRACE_TOPIC, header, header["wall_ns"])
+    node.trace = lambda rec: recorder.write(TRACE_TOPIC, rec, rec["wall_ns"])
 
     guard.on_abort(store.close)
     guard.running(clock.stop)  # from here on the finally below cleans up

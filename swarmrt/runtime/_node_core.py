@@ -29,6 +29,7 @@ from swarmrt.runtime.durable import DurableStore, Saved
 from swarmrt.runtime.environment import Environment
 from swarmrt.runtime.presence import PresenceTracker
 from swarmrt.runtime.substrate import Substrate
+from swarmrt.runtime.trace import msg_to_obj, plain
 from swarmrt.wire import BROADCAST, Envelope, Opener, Sealer, consensus_body
 
 __all__ = ["NodeConfig"]
@@ -108,7 +109,7 @@ class _NodeCore:
         self.step = 0
         self.gen = 0  # bumped on every FSM move: plans made in an older state are void
         self.timers: dict[Timer, Handle] = {}
-        self.mailbox: dict[str, deque[Envelope]] = {}
+        self.mailbox: dict[str, deque[tuple[Envelope, int]]] = {}  # channel -> (message, which copy of it)
         self.pending_receive: set[str] = set()
         self.triggered: set[str] = set()  # world-triggered events pending in this state
         self.started = False
@@ -136,6 +137,13 @@ class _NodeCore:
         # Optional observer of every received message that the substrate lets through (the simulator's trace):
         # when it arrived, when it becomes visible, and whether a stall held it.  It changes nothing.
         self.tap: Sink | None = None
+        # Optional recorder of every input the executor takes and every message sent (swarmrt.runtime.trace),
+        # for checking the run against the model afterwards.  It changes nothing either.
+        self.trace: Sink | None = None
+
+    def _trace(self, kind: str, **fields: Any) -> None:
+        if self.trace is not None:
+            self.trace({"kind": kind, **fields, "wall_ns": self.clock.wall_ns()})
 
     def _hlc_wall(self) -> int:
         return self.clock.wall_ns() + self.skew_ns
@@ -186,6 +194,7 @@ class _NodeCore:
         if self.stopped or self.timers.get(timer) is not handle:
             return
         del self.timers[timer]
+        self._trace("timer", timer=timer.name)
         self._step(self.ex.timeout(self.robot, timer))
 
     def _pulse(self) -> None:
@@ -268,6 +277,7 @@ class _NodeCore:
         hlc = self.hlc.now()
         frame = self.sealer.seal(msg.dst, msg.kind, msg.round, hlc, consensus_body(msg))
         self.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
+        self._trace("send", seq=self.sealer.seq, msg=msg_to_obj(msg))
         self.stats["sent"] += 1
 
     def _send_chan(self, m: ChanMsg, path: Hashable) -> None:
@@ -275,6 +285,7 @@ class _NodeCore:
         body = {"channel": m.channel, "data": path}
         frame = self.sealer.seal(m.dst, Kind.PLAIN, self._round(), hlc, body)
         self.transport.publish(keys.msg(m.dst), frame)
+        self._trace("send", seq=self.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))
         self.stats["sent"] += 1
 
     def _publish(self, moved: Moved, master: int = -1, path: Hashable = None) -> None:

@@ -9,6 +9,7 @@ the faults in force.
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable
 
@@ -17,6 +18,7 @@ from swarmrt.core.faults import FaultError, parse_command
 from swarmrt.core.transport import keys
 from swarmrt.runtime._node_planning import _NodePlanning
 from swarmrt.runtime.presence import Change
+from swarmrt.runtime.trace import msg_to_obj
 from swarmrt.wire import BROADCAST, Envelope, Rejected, to_consensus
 
 __all__: list[str] = []
@@ -125,20 +127,23 @@ class _NodeInputs(_NodePlanning):
         self.stats["received"] += 1
         link[0] += 1
         link[3] += at - now + extra[0]
-        for d in extra:
-            self.clock.call_later(at - now + d, lambda: self._deliver(env))
+        for copy, d in enumerate(extra):
+            self.clock.call_later(at - now + d, functools.partial(self._deliver, env, copy, len(extra)))
 
-    def _deliver(self, env: Envelope) -> None:
+    def _deliver(self, env: Envelope, copy: int = 0, copies: int = 1) -> None:
         if self.stopped:
             return
         if env.kind is Kind.PLAIN:
-            self._on_plain(env)
+            self._on_plain(env, copy)
             return
         if self.robot.core is None or env.kind > Kind.STATUS:
             self.stats["unexpected"] += 1
             self.log.warning("unexpected", "robot %d got an unexpected %s from %d", self.me, env.kind.name, env.sender)
             return
         msg = to_consensus(env)
+        if self.trace is not None:
+            who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy, "copies": copies}
+            self._trace("deliver", **who, msg=msg_to_obj(msg))
         self._step(self.ex.deliver(self.robot, msg))
 
     def _on_stats_frame(self, frame: bytes) -> None:
@@ -190,6 +195,7 @@ class _NodeInputs(_NodePlanning):
         if self.seen_up.get(peer) == up or (peer not in self.seen_up and not up and peer not in self.alive):
             return
         self.seen_up[peer] = up
+        self._trace("peer", peer=peer, up=up)
         if up:
             self._step(self.ex.peer_up(self.robot, peer))
         else:

@@ -12,6 +12,7 @@ from collections import deque
 
 from swarmrt.core.spec import Action, ChannelKind, Transition
 from swarmrt.runtime._node_core import _NodeCore
+from swarmrt.runtime.trace import plain
 from swarmrt.wire import Envelope
 
 __all__: list[str] = []
@@ -22,7 +23,7 @@ class _NodePlanning(_NodeCore):
 
     # ------------------------------------------------------------------ plain channels
 
-    def _on_plain(self, env: Envelope) -> None:
+    def _on_plain(self, env: Envelope, copy: int = 0) -> None:
         channel = str(env.body["channel"])
         if channel not in self.spec.channels or channel in self.ex.owned:
             self.stats["unexpected"] += 1
@@ -37,7 +38,7 @@ class _NodePlanning(_NodeCore):
             self.log.warning(
                 "mailbox", "robot %d: mailbox of channel %r full, dropped its oldest message", self.me, channel
             )
-        box.append(env)
+        box.append((env, copy))
         if self.started:
             self._plan_receive(channel)
 
@@ -56,7 +57,9 @@ class _NodePlanning(_NodeCore):
         self.pending_receive.discard(channel)
         if self.stopped or gen != self.gen or not self.mailbox.get(channel):
             return
-        env = self.mailbox[channel].popleft()
+        env, copy = self.mailbox[channel].popleft()
+        who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy}
+        self._trace("receive", channel=channel, src=t.src, dst=t.dst, **who)
         robot, effects = self.ex.receive_plain(self.robot, t)
         self._step((robot, effects), master=env.sender, path=env.body.get("data"))
 
@@ -130,6 +133,7 @@ class _NodePlanning(_NodeCore):
     def _fire(self, gen: int, t: Transition) -> None:
         if self.stopped or gen != self.gen:
             return
+        self._trace("fire", label=t.label, src=t.src, dst=t.dst)
         self._step(self.ex.fire(self.robot, t))
 
     def _path_ready(self, gen: int) -> None:
@@ -137,11 +141,13 @@ class _NodePlanning(_NodeCore):
             return
         assert self.robot.core is not None
         path = self.env.path_for(self.robot.core.round, self.me)
+        self._trace("path", path=plain(path))
         self._step(self.ex.path_ready(self.robot, path), master=self.me, path=path)
 
     def _release(self, gen: int) -> None:
         if self.stopped or gen != self.gen or not self.ex.can_release(self.robot):
             return
+        self._trace("release")
         self._step(self.ex.release(self.robot), master=self.me)
 
     def _send_plain(self, gen: int, t: Transition) -> None:
@@ -149,5 +155,6 @@ class _NodePlanning(_NodeCore):
             return
         to = None if self.spec.channels[t.label] is ChannelKind.BROADCAST else self.env.peer()
         path = self.env.path_for(self.step, self.me)
+        self._trace("send_plain", label=t.label, src=t.src, dst=t.dst, to=to)
         robot, effects = self.ex.send_plain(self.robot, t, self.me, to)
         self._step((robot, effects), master=self.me, path=path)

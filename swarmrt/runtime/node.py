@@ -63,6 +63,7 @@ from swarmrt.core.executor import Moved
 from swarmrt.core.transport import keys
 from swarmrt.runtime._node_core import NodeConfig, log
 from swarmrt.runtime._node_inputs import _NodeInputs
+from swarmrt.runtime.trace import durable_to_obj
 
 __all__ = ["NodeConfig", "RobotNode"]
 
@@ -114,6 +115,8 @@ class RobotNode(_NodeInputs):
             self.horizon_ns = saved.horizon_ns
             self.robot, effects = self.ex.restart(self.me, saved.durable)
             self.resyncing = self.robot.core is not None and self.robot.core.phase is Phase.RESYNCING
+        durable = durable_to_obj(saved.durable) if saved is not None else None
+        self._trace("start", durable=durable, restarts=self.restarts, epoch=self.sealer.epoch)
         self._save()
         # what predates this incarnation is refused: what an earlier one accepted, and what no honest
         # peer's clock can still stamp (see swarmrt.wire, "Across the receiver's own restart")
