@@ -1,4 +1,4 @@
-"""The subcommands that run swarms or read what runs left: ``paper``, ``up``, ``snapshot`` and ``recover``.
+"""The subcommands that run swarms or read what runs left: ``paper``, ``up``, ``snapshot``, ``recover``, ``conform``.
 
 Each handler takes the parsed flags (:func:`swarmrt.cli.commands.build_parser`), hands them to
 the code that does the job, and returns its exit code.
@@ -11,7 +11,7 @@ import json
 import signal
 import sys
 
-__all__ = ["cmd_paper", "cmd_recover", "cmd_snapshot", "cmd_up"]
+__all__ = ["cmd_conform", "cmd_paper", "cmd_recover", "cmd_snapshot", "cmd_up"]
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
@@ -131,4 +131,21 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     for r in recover_all(args.paths):
         print(r.describe())
+    return 0
+
+
+def cmd_conform(args: argparse.Namespace) -> int:
+    """``swarmrt conform``: replay a run's recordings against the model; 1 names the first event it cannot explain."""
+    from swarmrt.runtime.conform import check, load_run
+
+    run = load_run(args.run_dir)
+    r = check(run.spec, run.k, run.variant, run.robots)
+    if r.failure is not None:
+        print(f"conform: {r.failure.text(run.t0_ns)}")
+        return 1
+    print(
+        f"conform: {r.robots} robots ({r.incarnations} incarnations), {r.events} events, {r.transitions} transitions, "
+        f"{r.sent} messages sent, {r.accepted} accepted: every trace is a run of the model "
+        f"({run.spec.name}, k={run.k}, {run.variant.value}) and every accepted message was sent"
+    )
     return 0

@@ -5,7 +5,7 @@ input (a :class:`SwarmError`, printed as one line, never a traceback).
 
 This module parses the flags and dispatches; the handlers live by subcommand group:
 ``_verify`` (``check``, ``repair``, ``csp``) and ``_swarm`` (``paper``, ``up``, ``snapshot``,
-``recover``).  The :data:`PROCESSES` are programs with parsers of their own.
+``recover``, ``conform``).  The :data:`PROCESSES` are programs with parsers of their own.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 
-from swarmrt.cli._swarm import cmd_paper, cmd_recover, cmd_snapshot, cmd_up
+from swarmrt.cli._swarm import cmd_conform, cmd_paper, cmd_recover, cmd_snapshot, cmd_up
 from swarmrt.cli._verify import PROGRESS_S, cmd_check, cmd_csp, cmd_repair
 from swarmrt.core import argtypes
 from swarmrt.core.errors import SwarmError
@@ -287,6 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("paths", nargs="+", metavar="RUN_DIR|FILE.mcap", help="a run directory (its *.mcap) or files")
     p.set_defaults(handler=cmd_recover)
+
+    p = sub.add_parser(
+        "conform", help="check a finished run's recorded traces against the model: each robot's and how they fit"
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="the run directory (its robot-N*.mcap recordings)")
+    p.set_defaults(handler=cmd_conform)
 
     p = sub.add_parser(
         "snapshot", help="write a PNG of a freshly seeded arena, seen from above, with a legend and a scale bar"

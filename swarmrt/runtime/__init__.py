@@ -7,6 +7,8 @@
 * ``monitor``         -- the supervisor's pure core: judging a running swarm's transitions.
 * ``supervisor``      -- the supervisor process over Zenoh.
 * ``recording``       -- durable MCAP recordings.
+* ``trace``           -- a robot's trace: every input its executor took and every message it sent.
+* ``conform``         -- trace validation: a finished run's recordings replayed against the model.
 * ``zenoh_transport`` -- the Zenoh adapter of the transport port.
 * ``router``, ``certs`` -- a Zenoh router in one process; a private CA and TLS certificates.
 * ``launch``          -- ``swarmrt up``: a supervisor and K robot processes, started, watched and stopped.
