@@ -110,14 +110,14 @@ class _Stop(Exception):
         self.failure = failure
 
 
-def _moved_text(src: Any, dst: Any, label: Any, round_: Any) -> str:
-    return f"transition {src} -> {dst} ({label}, round {round_})"
+def _moved_text(m: Mapping[str, Any]) -> str:
+    return f"transition {m['src']} -> {m['dst']} ({m['label']}, round {m['round']})"
 
 
 def _out_text(out: tuple[str, dict[str, Any]]) -> str:
     kind, body = out
     if kind == "move":
-        return _moved_text(body["src"], body["dst"], body["label"], body["round"])
+        return _moved_text(body)
     if "msg" in body:
         m = body["msg"]
         to = "every robot" if m["dst"] == -1 else f"robot {m['dst']}"
@@ -143,6 +143,7 @@ class _Replay:
         self.epoch = -1
         self.accepted: dict[tuple[int, int, int, int], int] = {}  # (sender, epoch, seq, copy) -> event
         self.inc = 0
+        self.begun = False  # this incarnation's start was replayed
         self.event = 0
         self.wall = 0
 
@@ -179,6 +180,7 @@ class _Replay:
         for inc in incs:
             self.inc = inc.number
             self.expected = []
+            self.begun = False
             stopped = False
             last_send_seen = False
             before: Durable | None = None
@@ -220,14 +222,14 @@ class _Replay:
             state = self.ex.spec.states[self.robot.state]
             marker = {"src": state, "dst": state, "label": label, "round": self._round()}
             if got != marker:
-                raise self.fail(f"recorded {_moved_text(**got)}", _moved_text(**marker))
+                raise self.fail(f"recorded {_moved_text(got)}", _moved_text(marker))
             return bool(label == "stop")
         if not self.expected or self.expected[0][0] != "move":
             instead = _out_text(self.expected[0]) if self.expected else "no transition (no input caused one)"
-            raise self.fail(f"recorded {_moved_text(**got)}", instead)
+            raise self.fail(f"recorded {_moved_text(got)}", instead)
         want = self.expected.pop(0)[1]
         if got != want:
-            raise self.fail(f"recorded {_moved_text(**got)}", _moved_text(**want))
+            raise self.fail(f"recorded {_moved_text(got)}", _moved_text(want))
         return False
 
     def _send(self, rec: Mapping[str, Any]) -> None:
@@ -259,10 +261,13 @@ class _Replay:
         ex, robot = self.ex, self.robot
         state = ex.spec.states[robot.state]
         if kind == "start":
+            if self.begun:
+                raise self.fail("a second start in one incarnation", "one start per incarnation, first")
+            self.begun = True
             self._start(rec)
             return
-        if self.restarts < 0:
-            raise self.fail(f"input {kind} before the robot started", "a start first")
+        if not self.begun:
+            raise self.fail(f"input {kind} before the incarnation started", "a start first")
         if kind == "fire":
             events = ex.local_events(robot)
             t = _pick(events, rec)
@@ -380,10 +385,14 @@ def check(spec: Spec, k: int, variant: Variant, robots: Mapping[int, Sequence[In
         incs = robots[me]
         result.incarnations += len(incs)
         result.events += sum(len(i.records) for i in incs)
+        replay = _Replay(ex, me, seen, result)
         try:
-            _Replay(ex, me, seen, result).run(incs)
+            replay.run(incs)
         except _Stop as stop:
             failures.append(stop.failure)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:  # a record without its fields: bad input
+            where = next((i.path for i in incs if i.number == replay.inc), f"robot {me}")
+            raise UsageError(f"{where!r}: trace record {replay.event} is malformed ({e!r})") from None
     for me, sender, epoch, seq, _copy, body, here in seen.accepted:
         sent = seen.sent.get((sender, epoch, seq))
         if sent is None:

@@ -20,7 +20,9 @@ from swarmrt.runtime.durable import MemoryStore
 from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel
 from swarmrt.runtime.monitor import Monitor, Verdict, event_of, pulse_of
 from swarmrt.runtime.node import NodeConfig, RobotNode
+from swarmrt.runtime.recording import TRANSITION_TOPIC
 from swarmrt.runtime.substrate import Profile, Substrate
+from swarmrt.runtime.trace import TRACE_TOPIC
 from swarmrt.wire import Decoded, Opener, Sealer, generate_key
 
 __all__ = ["LocalSwarm"]
@@ -33,7 +35,10 @@ class LocalSwarm:
     randomness (substrates, environments, the key).  ``env`` sets the abstract environment's
     model (default: one at the profile's speed), ``variant`` the consensus protocol, ``config``
     the nodes' settings; ``window_ns`` and ``stall_ns`` are the monitor's reorder window and
-    stall limit.  Verdicts collect in ``verdicts``, the nodes' records in ``records``.
+    stall limit.  Verdicts collect in ``verdicts``, the nodes' records in ``records``.  With
+    ``traces``, each robot's incarnations also collect in ``traces`` as the robot process records
+    them (:mod:`swarmrt.runtime.trace`): ``(topic, record)`` lists, one per boot, for
+    :func:`swarmrt.runtime.conform.check`.
     """
 
     def __init__(
@@ -48,6 +53,7 @@ class LocalSwarm:
         config: NodeConfig | None = None,
         window_ns: int = 5_000_000,
         stall_ns: int = 10_000_000_000,
+        traces: bool = False,
     ) -> None:
         import random
 
@@ -74,12 +80,25 @@ class LocalSwarm:
         self.watch.subscribe(keys.ALL_STATES, self._on_state)
         self.watch.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.records: list[dict[str, Any]] = []
+        self.trace = traces
+        self.traces: dict[int, list[list[tuple[str, dict[str, Any]]]]] = {}
 
     # ------------------------------------------------------------------ robots
 
     def boot(self, robot: int, environment: Environment | None = None) -> RobotNode:
         """Start robot ``robot`` (again, from its durable record); ``environment``: the abstract one if None."""
         self.epochs[robot] += 1
+        sink: Callable[[dict[str, Any]], None] = self.records.append
+        if self.trace:
+            incarnations = self.traces.setdefault(robot, [])
+            mine: list[tuple[str, dict[str, Any]]] = []
+            incarnations.append(mine)
+            mine.append((TRACE_TOPIC, {"kind": "run", "robot": robot, "incarnation": len(incarnations) - 1}))
+
+            def sink(rec: dict[str, Any]) -> None:
+                self.records.append(rec)
+                mine.append((TRANSITION_TOPIC, rec))
+
         node = RobotNode(
             spec=self.spec,
             me=robot,
@@ -91,12 +110,14 @@ class LocalSwarm:
             substrate=Substrate(self.profile, self.seed, robot),  # as the robot process: --seed
             environment=environment or AbstractEnvironment(self.seed, robot, self.k, self.env),
             store=self.stores[robot],
-            sink=self.records.append,
+            sink=sink,
             variant=self.variant,
             config=self.config,
             seed=self.seed,
         )
         self.nodes[robot] = node
+        if self.trace:
+            node.trace = lambda rec: mine.append((TRACE_TOPIC, rec))
         node.start()
         return node
 
