@@ -46,14 +46,17 @@ from swarmrt.core.spec import ChannelKind, Spec, Transition, load_spec
 from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
 from swarmrt.runtime.trace import TRACE_TOPIC, durable_from_obj, durable_to_obj, hashable, msg_from_obj, msg_to_obj
 
-__all__ = ["Conformance", "Failure", "Incarnation", "check", "load_run"]
+__all__ = ["Conformance", "Failure", "Incarnation", "Run", "check", "load_run"]
 
 _MARKERS = frozenset({"boot", "stop", "resync"})  # transitions the node publishes by itself, not the executor's
 
 
 @dataclass(frozen=True)
 class Incarnation:
-    """One incarnation of a robot: its file and its records, ``(topic, record)`` in file order."""
+    """One incarnation of a robot: ``robot`` and its incarnation ``number``, its file's ``path``, its ``records``.
+
+    The records are ``(topic, record)`` pairs, trace and transition channels, in file order.
+    """
 
     robot: int
     number: int
@@ -63,7 +66,11 @@ class Incarnation:
 
 @dataclass(frozen=True)
 class Failure:
-    """The first event no run of the model explains: where it is, what it is, what the model expected."""
+    """The first event no run of the model explains: where, what it is, what the model expected there.
+
+    ``robot``, its ``incarnation`` and the ``event``'s index in that recording say where it is;
+    ``wall_ns`` when it was recorded; ``what`` it is and what the model ``expected`` instead.
+    """
 
     robot: int
     incarnation: int
@@ -83,7 +90,11 @@ class Failure:
 
 @dataclass
 class Conformance:
-    """What :func:`check` found: the counts of what it checked, and the first failure (None: the run conforms)."""
+    """What :func:`check` found: the counts of what it checked, and the first ``failure`` (None: the run conforms).
+
+    The counts: ``robots``, their ``incarnations``, the ``events`` (records) replayed, of which
+    ``transitions``, frames ``sent`` and messages ``accepted`` (each copy once).
+    """
 
     robots: int = 0
     incarnations: int = 0
@@ -431,7 +442,10 @@ _FILE = re.compile(r"robot-(\d+)(?:\.(\d+))?\.mcap")
 
 @dataclass(frozen=True)
 class Run:
-    """A run directory read for :func:`check`: the spec, the swarm's size and variant, the incarnations."""
+    """A run directory read for :func:`check`: the ``spec``, the swarm's size ``k``, the ``variant``, and ``robots``.
+
+    ``robots`` maps each robot to its incarnations, in order.
+    """
 
     spec: Spec
     k: int
