@@ -1,5 +1,6 @@
-"""Fixtures shared by test modules: the Dask clusters the parallel runs use (each costs seconds to start), and
-the process's signal handlers, the same after every test as before it."""
+"""Fixtures shared by test modules: the Dask clusters the parallel runs use (each costs seconds to start),
+the process's signal handlers, the same after every test as before it, and the check that every run an
+end-to-end test leaves in its ``tmp_path`` conforms to the model (``swarmrt conform``)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from harness.runs import assert_runs_conform
 
 from swarmrt.runtime.cluster import DaskRunner, open_runner
 
@@ -36,6 +38,30 @@ def same_signal_handlers() -> Iterator[None]:
     for s, handler in saved.items():
         if signal.getsignal(s) is not handler:
             signal.signal(s, handler)
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[pytest.TestReport]:
+    """Keep each phase's report on the test item, so that a fixture's teardown knows whether the test passed."""
+    report: pytest.TestReport = yield
+    setattr(item, f"report_{report.when}", report)
+    return report
+
+
+@pytest.fixture(autouse=True)
+def runs_conform(request: pytest.FixtureRequest) -> Iterator[None]:
+    """After an end-to-end test that passed, every run directory in its ``tmp_path`` conforms to the model.
+
+    Each robot's recorded trace is replayed against the executor, the consensus core and the crash
+    model, and the traces must fit together (:mod:`swarmrt.runtime.conform`); a test that edits its
+    recordings on purpose is marked ``recordings_edited``.
+    """
+    wanted = request.node.get_closest_marker("e2e") and not request.node.get_closest_marker("recordings_edited")
+    tmp: Path | None = request.getfixturevalue("tmp_path") if wanted and "tmp_path" in request.fixturenames else None
+    yield
+    call = getattr(request.node, "report_call", None)
+    if tmp is not None and call is not None and call.passed:
+        assert_runs_conform(tmp)
 
 
 @pytest.fixture(scope="session")

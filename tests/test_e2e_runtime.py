@@ -19,7 +19,7 @@ from swarmrt.core.hlc import Hlc
 from swarmrt.core.transport import keys
 from swarmrt.runtime.judge import safety_violated
 from swarmrt.runtime.launch import Swarm, UpOptions
-from swarmrt.runtime.recording import read_records
+from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
 from swarmrt.runtime.summary import RunSummary
 from swarmrt.runtime.zenoh_transport import ZenohOptions, ZenohTransport
 from swarmrt.wire import BROADCAST, Sealer, generate_key
@@ -60,7 +60,8 @@ def test_flawed_design_on_the_physical_substrate_reaches_an_illegal_meta_state(t
     # the robots' own logs hold the same transitions the supervisor judged
     logs = [p for p in summary["recordings"] if Path(p).name.startswith("robot-")]
     assert len(logs) == 3
-    entered = [r for p in logs for topic, r, _ in read_records(p) if r["dst"] == "path_finding"]
+    moves = [r for p in logs for topic, r, _ in read_records(p) if topic == TRANSITION_TOPIC]
+    entered = [r for r in moves if r["dst"] == "path_finding"]
     assert len(entered) >= 2
 
 
@@ -78,7 +79,7 @@ def test_corrected_design_is_clean_and_completes_rounds(tmp_path, substrate):
 
 def _last_state(path: Path) -> str | None:
     try:
-        recs = read_records(path)
+        recs = [r for r in read_records(path) if r[0] == TRANSITION_TOPIC]
     except Exception:
         return None
     return recs[-1][1]["dst"] if recs else None
@@ -119,7 +120,7 @@ def test_master_killed_mid_round_rejoins_and_resyncs_without_a_safety_violation(
     assert summary["consensus_disagreements"] == 0, summary
     # the restarted robot took part in rounds after its restart
     relog = s.run_dir / f"robot-{killed}.1.mcap"
-    rounds = [r["round"] for _, r, _ in read_records(relog)]
+    rounds = [r["round"] for topic, r, _ in read_records(relog) if topic == TRANSITION_TOPIC]
     assert rounds
     assert max(rounds) >= 1
     assert summary["rounds_completed"] >= 2

@@ -39,10 +39,10 @@ def test_corrected_swarm_completes_an_episode_in_the_world(tmp_path):
     assert all(d > 0 for d in world["episode_s"])
     # every robot's log shows it followed a path and saw the object home
     logs = [p for p in summary["recordings"] if Path(p).name.startswith("robot-")]
-    from swarmrt.runtime.recording import read_records
+    from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
 
     for log in logs:
-        labels = [r["label"] for _, r, _ in read_records(log)]
+        labels = [r["label"] for topic, r, _ in read_records(log) if topic == TRANSITION_TOPIC]
         assert "transported" in labels, (log, labels)
     cap = cv2.VideoCapture(str(video))
     try:

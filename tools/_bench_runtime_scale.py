@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.runtime.launch import Swarm, UpOptions
-from swarmrt.runtime.recording import read_records
+from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
 from tools._bench_runtime_common import CORRECTED, cpu_s, fmt, loadavg, r3, row, rss_mb
 
 __all__ = ["bench_scale", "bench_scale_once", "boot_offsets"]
@@ -26,7 +26,7 @@ def boot_offsets(run_dir: Path, start_at_ns: int) -> list[float]:
     """Per robot, its boot transition's wall time minus the agreed start time, ms (> 0: it booted late)."""
     out = []
     for path in sorted(run_dir.glob("robot-*.mcap")):
-        recs = read_records(path)
+        recs = [r for r in read_records(path) if r[0] == TRANSITION_TOPIC]  # not the trace (its header comes first)
         if recs:
             out.append((recs[0][1]["wall_ns"] - start_at_ns) / 1e6)
     return out
