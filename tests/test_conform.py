@@ -16,10 +16,13 @@ import pytest
 
 from swarmrt.core.consensus import Durable, Variant
 from swarmrt.core.spec import load_spec
-from swarmrt.runtime.conform import Conformance, Incarnation, check
+from swarmrt.runtime.conform import Conformance, check, incarnations
+from swarmrt.runtime.durable import MemoryStore, Saved
 from swarmrt.runtime.recording import TRANSITION_TOPIC
 from swarmrt.runtime.substrate import load_profile
 from swarmrt.runtime.trace import TRACE_TOPIC, durable_to_obj
+from swarmrt.sim import localswarm
+from swarmrt.sim.fuzz import FuzzConfig, run_seed
 from swarmrt.sim.localswarm import LocalSwarm
 
 SPECS = Path(__file__).resolve().parent.parent / "robots" / "specs"
@@ -27,12 +30,6 @@ FLAWED = load_spec(SPECS / "paper_flawed.yaml")
 CORRECTED = load_spec(SPECS / "paper_corrected.yaml")
 
 Traces = dict[int, list[list[tuple[str, dict[str, Any]]]]]
-
-
-def incarnations(traces: Traces) -> dict[int, list[Incarnation]]:
-    return {
-        me: [Incarnation(me, n, f"robot-{me}.{n}", recs) for n, recs in enumerate(incs)] for me, incs in traces.items()
-    }
 
 
 def conform(traces: Traces, spec=CORRECTED, k=2, variant=Variant.CORRECT) -> Conformance:
@@ -187,3 +184,27 @@ def test_the_first_failure_across_robots_is_the_earliest_in_swarm_time(sim_trace
     f = conform(t).failure
     assert f is not None and (f.robot, f.event) == (1, early)
     assert "t=1.000 s" in f.text(t[1][0][early][1]["wall_ns"] - 1_000_000_000)
+
+
+class _ForgetfulStore(MemoryStore):
+    """A durable store that keeps only the first record saved: a disk that drops every later write."""
+
+    def save(self, saved: Saved) -> None:
+        if self.saved is None:
+            self.saved = saved
+
+
+def test_fuzz_replays_each_seed_and_fails_a_node_whose_durable_record_was_rolled_back(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    cfg = FuzzConfig(duration=12, fair_at=8, live_s=4, faults=("kill",))
+    profile = load_profile("physical", CORRECTED)
+    honest = [run_seed(CORRECTED, profile, seed, cfg) for seed in range(1, 4)]
+    assert [(o.ok, o.why) for o in honest] == [(True, "")] * 3
+    assert all(any(e["kind"] == "crash" for e in o.result.events) for o in honest)  # each seed killed a robot
+    monkeypatch.setattr(localswarm, "MemoryStore", _ForgetfulStore)
+    broken = [run_seed(CORRECTED, profile, seed, cfg) for seed in range(1, 4)]
+    caught = [o for o in broken if o.why == "conform"]
+    assert caught, [(o.why, o.detail) for o in broken]
+    assert all("a restart from the durable record" in o.detail for o in caught)
+    assert all("(what the crash model keeps)" in o.detail for o in caught)

@@ -46,7 +46,7 @@ from swarmrt.core.spec import ChannelKind, Spec, Transition, load_spec
 from swarmrt.runtime.recording import TRANSITION_TOPIC, read_records
 from swarmrt.runtime.trace import TRACE_TOPIC, durable_from_obj, durable_to_obj, hashable, msg_from_obj, msg_to_obj
 
-__all__ = ["Conformance", "Failure", "Incarnation", "Run", "check", "load_run"]
+__all__ = ["Conformance", "Failure", "Incarnation", "Run", "check", "incarnations", "load_run"]
 
 _MARKERS = frozenset({"boot", "stop", "resync"})  # transitions the node publishes by itself, not the executor's
 
@@ -384,6 +384,16 @@ def _pick(ts: Sequence[Transition], rec: Mapping[str, Any]) -> Transition | None
         if (t.label, t.src, t.dst) == (rec.get("label"), rec.get("src"), rec.get("dst")):
             return t
     return None
+
+
+def incarnations(
+    traces: Mapping[int, Sequence[Sequence[tuple[str, Mapping[str, Any]]]]],
+) -> dict[int, list[Incarnation]]:
+    """Traces held in memory (the simulator's: robot -> one record list per boot) as :class:`Incarnation` s."""
+    return {
+        me: [Incarnation(me, n, f"robot {me}, incarnation {n}", recs) for n, recs in enumerate(incs)]
+        for me, incs in traces.items()
+    }
 
 
 def check(spec: Spec, k: int, variant: Variant, robots: Mapping[int, Sequence[Incarnation]]) -> Conformance:

@@ -135,7 +135,8 @@ class Sim(LocalSwarm):
 
     ``spec``, ``profile``, ``robots``, ``seed``, ``env``, ``variant``, ``config``, ``window_ns`` and
     ``stall_ns`` are :class:`~swarmrt.sim.localswarm.LocalSwarm`'s; ``world`` puts the robots in the
-    pymunk world; ``trace`` logs every delivered message as an event too.
+    pymunk world; ``trace`` logs every delivered message as an event too; ``traces`` records each
+    robot's trace for :mod:`swarmrt.runtime.conform` (LocalSwarm's).
     """
 
     def __init__(
@@ -152,6 +153,7 @@ class Sim(LocalSwarm):
         window_ns: int = 5_000_000,
         stall_ns: int = 10_000_000_000,
         trace: bool = False,
+        traces: bool = False,
     ) -> None:
         super().__init__(
             spec,
@@ -163,6 +165,7 @@ class Sim(LocalSwarm):
             config=config,
             window_ns=window_ns,
             stall_ns=stall_ns,
+            traces=traces,
         )
         self.world = world
         self.trace = trace

@@ -14,6 +14,10 @@ partitions, crashes with restarts, clock skew, one after another, each healed, u
   fair, or triggered after, completes within ``live_s`` (:func:`rounds_pending`); for a
   design without consensus, some progress within ``live_s``.  (Progress itself is not
   the test: the environment may offer only decoys for a while.)
+* **conformance** -- each node's trace (every input its executor took, every message
+  sent) is replayed against the model the checker explores, and the traces must fit
+  together (:mod:`swarmrt.runtime.conform`, as ``swarmrt conform`` on a live run): a
+  node that did what no run of the model does fails the seed.
 
 A failing seed prints a one-line replay command and a *shrunk* schedule: steps
 are removed one at a time, and fault durations halved, as long as the run still
@@ -34,6 +38,7 @@ from typing import Any
 from swarmrt.core.consensus import Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import Spec
+from swarmrt.runtime.conform import check, incarnations
 from swarmrt.runtime.judge import judge_sim_run
 from swarmrt.runtime.substrate import Profile
 from swarmrt.sim.engine import Sim, SimResult
@@ -56,6 +61,7 @@ class FuzzConfig:
     max_for: float = 3.0  # the longest a fault lasts
     overlap: float = 0.5  # the chance that the next fault starts before this one ends
     faults: tuple[str, ...] = FAULTS  # the kinds to draw from (see FAULTS)
+    conform: bool = True  # each seed's traces replayed against the model too (swarmrt.runtime.conform)
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.faults if f not in FAULTS]
@@ -163,7 +169,8 @@ def run_seed(
     """
     k = robots or spec.robots
     sc = scenario if scenario is not None else schedule(seed, k, cfg)
-    r = Sim(spec, profile, robots=k, seed=seed, variant=variant).play(sc, cfg.duration)
+    sim = Sim(spec, profile, robots=k, seed=seed, variant=variant, traces=cfg.conform)
+    r = sim.play(sc, cfg.duration)
     fair = max(r.last_fault_end_s, 0.0)
     j = judge_sim_run(
         r.verdicts,
@@ -173,6 +180,10 @@ def run_seed(
         late_rounds=lambda: rounds_pending(r, spec, fair, cfg.live_s),
         progressed=lambda: r.live_after(fair, cfg.live_s),
     )
+    if j.ok and cfg.conform:  # safe and live; and did every node do what the model does?
+        c = check(spec, k, variant, incarnations(sim.traces))
+        if c.failure is not None:
+            return Outcome(seed, False, "conform", r, sc, c.failure.text(sim.config.start_at_ns))
     return Outcome(seed, j.ok, j.why, r, sc, j.detail)
 
 

@@ -93,6 +93,11 @@ def parser() -> argparse.ArgumentParser:
         help=f"a line on stderr every S seconds: seeds done, seeds/s, memory, seconds (default {HEARTBEAT_S:g} "
         "where no progress bar is drawn: off a terminal or with --quiet; 0: none)",
     )
+    p.add_argument(
+        "--no-conform",
+        action="store_true",
+        help="judge safety and liveness only: do not replay each seed's traces against the model",
+    )
     return p
 
 
@@ -123,7 +128,9 @@ def _setup(ns: argparse.Namespace) -> tuple[Spec, Profile, FuzzConfig]:
     if ns.jobs is not None and ns.cluster is not None:
         raise UsageError(f"--jobs {ns.jobs} means nothing with --cluster: the cluster's workers run the seeds")
     faults = tuple(f.strip() for f in ns.faults.split(",") if f.strip())
-    cfg = FuzzConfig(duration=ns.duration, fair_at=ns.fair_at, live_s=ns.live_s, faults=faults)
+    cfg = FuzzConfig(
+        duration=ns.duration, fair_at=ns.fair_at, live_s=ns.live_s, faults=faults, conform=not ns.no_conform
+    )
     spec = load_spec(ns.spec)
     k = ns.robots or spec.robots
     if k < 2:  # the schedules partition the swarm into groups and crash robots while the others go on

@@ -80,7 +80,7 @@ class LocalSwarm:
         self.watch.subscribe(keys.ALL_STATES, self._on_state)
         self.watch.watch_presence(keys.ALL_ALIVE, self._on_presence)
         self.records: list[dict[str, Any]] = []
-        self.trace = traces
+        self.record_traces = traces
         self.traces: dict[int, list[list[tuple[str, dict[str, Any]]]]] = {}
 
     # ------------------------------------------------------------------ robots
@@ -89,7 +89,7 @@ class LocalSwarm:
         """Start robot ``robot`` (again, from its durable record); ``environment``: the abstract one if None."""
         self.epochs[robot] += 1
         sink: Callable[[dict[str, Any]], None] = self.records.append
-        if self.trace:
+        if self.record_traces:
             incarnations = self.traces.setdefault(robot, [])
             mine: list[tuple[str, dict[str, Any]]] = []
             incarnations.append(mine)
@@ -116,7 +116,7 @@ class LocalSwarm:
             seed=self.seed,
         )
         self.nodes[robot] = node
-        if self.trace:
+        if self.record_traces:
             node.trace = lambda rec: mine.append((TRACE_TOPIC, rec))
         node.start()
         return node
