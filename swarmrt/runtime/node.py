@@ -43,6 +43,10 @@ the code the checker explored.  The node only supplies the world around it:
   same key every ``pulse_s``: a watermark that tells the supervisor nothing
   stamped earlier is still to come from it (:class:`swarmrt.runtime.monitor.Monitor`'s
   ``hold_ns``), so a transition held up in the network is not judged out of order;
+* **its trace** -- with ``trace`` set (the robot process sets it to its recorder), every input
+  the executor takes and every frame the robot sends is handed to it as a record
+  (:mod:`swarmrt.runtime.trace`), before its effects: what ``swarmrt conform`` replays against
+  the model (:mod:`swarmrt.runtime.conform`);
 * **waiting for the supervisor** -- with ``await_supervisor_s``, the robot joins
   the bus (subscriptions and liveliness token) but publishes its boot and starts
   its FSM only once it sees the supervisor's liveliness token (or the wait is
