@@ -208,3 +208,12 @@ def test_fuzz_replays_each_seed_and_fails_a_node_whose_durable_record_was_rolled
     assert caught, [(o.why, o.detail) for o in broken]
     assert all("a restart from the durable record" in o.detail for o in caught)
     assert all("(what the crash model keeps)" in o.detail for o in caught)
+
+
+def test_a_message_whose_content_differs_from_what_its_sender_sent_is_caught(sim_traces: Traces) -> None:
+    t = traces(sim_traces)
+    at = where(t, 1, 0, lambda topic, r: r.get("kind") == "deliver" and r["msg"]["kind"] == "PATH")
+    t[1][0][at][1]["msg"]["path"] = [[9.0, 9.0]]
+    f = conform(t).failure
+    assert f is not None and (f.robot, f.event) == (1, at)
+    assert "is not what robot 0 sent" in f.what and '"path": [[9.0, 9.0]]' in f.what

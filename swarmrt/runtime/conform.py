@@ -110,7 +110,8 @@ class _Seen:
     """Across robots: every frame sent, by (sender, epoch, seq), and every copy accepted."""
 
     sent: dict[tuple[int, int, int], dict[str, Any]] = field(default_factory=dict)
-    accepted: list[tuple[int, int, int, int, int, dict[str, Any], Failure]] = field(default_factory=list)
+    # (sender, epoch, seq, content, where it was accepted) of every copy accepted
+    accepted: list[tuple[int, int, int, dict[str, Any], Failure]] = field(default_factory=list)
 
 
 class _Stop(Exception):
@@ -265,8 +266,8 @@ class _Replay:
             raise self.fail(f"{what} accepted twice (first as event {first})", "each copy of a message accepted once")
         self.accepted[(sender, epoch, seq, copy)] = self.event
         self.result.accepted += 1
-        here = Failure(self.me, self.inc, self.event, self.wall, f"{what} was never sent", "")
-        self.seen.accepted.append((self.me, sender, epoch, seq, copy, body, here))
+        here = Failure(self.me, self.inc, self.event, self.wall, what, "")
+        self.seen.accepted.append((sender, epoch, seq, body, here))
 
     def _input(self, kind: str, rec: Mapping[str, Any]) -> None:
         ex, robot = self.ex, self.robot
@@ -414,32 +415,15 @@ def check(spec: Spec, k: int, variant: Variant, robots: Mapping[int, Sequence[In
         except (KeyError, TypeError, ValueError, AttributeError) as e:  # a record without its fields: bad input
             where = next((i.path for i in incs if i.number == replay.inc), f"robot {me}")
             raise UsageError(f"{where!r}: trace record {replay.event} is malformed ({e!r})") from None
-    for me, sender, epoch, seq, _copy, body, here in seen.accepted:
+    for sender, epoch, seq, body, here in seen.accepted:
         sent = seen.sent.get((sender, epoch, seq))
         if sent is None:
-            failures.append(replace(here, expected=f"a send in robot {sender}'s trace"))
-        elif sent != body and not ("msg" in body and sent.get("msg") == body["msg"]):
             failures.append(
-                Failure(
-                    here.robot,
-                    here.incarnation,
-                    here.event,
-                    here.wall_ns,
-                    here.what.replace("was never sent", f"is not what robot {sender} sent: {json.dumps(body)}"),
-                    json.dumps(sent),
-                )
+                replace(here, what=f"{here.what} was never sent", expected=f"a send in robot {sender}'s trace")
             )
-        elif "channel" in body and sent["dst"] != me:
-            failures.append(
-                Failure(
-                    here.robot,
-                    here.incarnation,
-                    here.event,
-                    here.wall_ns,
-                    here.what.replace("was never sent", f"was sent to robot {sent['dst']}"),
-                    f"a message sent to robot {me}",
-                )
-            )
+        elif sent != body:  # content, and for a plain message its receiver
+            what = f"{here.what} is not what robot {sender} sent: {json.dumps(body)}"
+            failures.append(replace(here, what=what, expected=json.dumps(sent)))
     if failures:
         result.failure = min(failures, key=lambda f: (f.wall_ns, f.robot, f.incarnation, f.event))
     return result
