@@ -49,6 +49,7 @@ FREE_TEXT = {
     "fuzz": {"faults", "spec", "substrate", "replay"},
     "campaign": {"designs", "substrates", "sweep", "env"},
     "recover": {"paths"},
+    "conform": {"run_dir"},
     "robots": {"spec", "substrate", "sub", "env", "key_file", *ZENOH},
     "world": {"key_file", "record_video", *ZENOH},
 }

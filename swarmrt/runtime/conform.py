@@ -451,8 +451,13 @@ class Run:
 def load_run(run_dir: str | Path) -> Run:
     """The recordings of ``run_dir``, checked to be readable and whole; :class:`UsageError` otherwise."""
     d = Path(run_dir)
-    if not d.is_dir():
-        raise UsageError(f"{str(d)!r} is not a run directory (no such directory)")
+    try:
+        is_dir = d.is_dir()
+    except (OSError, ValueError) as e:  # a name too long, a NUL in it
+        raise UsageError(f"{str(d)[:200]!r} is not a run directory ({getattr(e, 'strerror', None) or e})") from None
+    if not is_dir:
+        why = "a file, not a directory" if d.exists() else "no such directory"
+        raise UsageError(f"{str(d)[:200]!r} is not a run directory ({why})")
     files: dict[int, dict[int, Path]] = {}
     for p in sorted(d.glob("robot-*.mcap")):
         m = _FILE.fullmatch(p.name)
