@@ -56,7 +56,7 @@ from swarmrt.core.spec import load_spec
 from swarmrt.runtime.durable import Saved, next_epoch, saved_from_obj, saved_to_obj
 from swarmrt.runtime.environment import AbstractEnvironment, Environment, EnvModel, parse_env_overrides
 from swarmrt.runtime.node import NodeConfig, RobotNode
-from swarmrt.runtime.recording import TRANSITION_TOPIC, open_transition_log
+from swarmrt.runtime.recording import TRANSITION_TOPIC, Recorder, open_transition_log
 from swarmrt.runtime.substrate import Substrate, load_profile
 from swarmrt.runtime.trace import TRACE_SCHEMA, TRACE_TOPIC
 from swarmrt.runtime.zenoh_transport import ZenohTransport, add_cli_flags, options_from_args
@@ -221,6 +221,28 @@ def _last_record(data: bytes, path: Path, start: int, head: struct.Struct) -> tu
         at = end
         index += 1
     return last, last_at
+
+
+class TracedStore:
+    """A :class:`FileStore` that flushes the robot's recording before each save: its trace is never behind its record.
+
+    A restarted robot resumes from its durable record; ``swarmrt conform`` checks that record against
+    the inputs the trace shows before the crash, so every input that led to a save is on file first.
+    ``store`` keeps the record; ``recorder`` is the robot's recording.
+    """
+
+    def __init__(self, store: FileStore, recorder: Recorder) -> None:
+        self.store = store
+        self.recorder = recorder
+
+    def load(self) -> Saved | None:
+        """The store's last record."""
+        return self.store.load()
+
+    def save(self, saved: Saved) -> None:
+        """Flush the recording, then save ``saved`` durably."""
+        self.recorder.flush()
+        self.store.save(saved)
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -394,7 +416,7 @@ def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
         opener=Opener(key, args.swarm, k, now_ns=time.time_ns),
         substrate=Substrate(profile, args.seed, args.id),
         environment=environment,
-        store=store,
+        store=TracedStore(store, recorder),
         post=clock.post,
         sink=lambda rec: recorder.write(TRANSITION_TOPIC, rec, rec["wall_ns"]),
         variant=Variant(args.variant),
@@ -421,7 +443,11 @@ def run(args: argparse.Namespace, guard: StopSignals | None = None) -> int:
         "wall_ns": time.time_ns(),
     }
     recorder.write(TRACE_TOPIC, header, header["wall_ns"])
-    node.trace = lambda rec: recorder.write(TRACE_TOPIC, rec, rec["wall_ns"])
+    # A trace record is flushed when something leaves the process that a peer or a restart could see:
+    # a frame (its "send" record flushes, before the frame is published), a transition (flushed as it
+    # is written), a durable record (the store flushes the recorder first). A kill loses only inputs
+    # that had no such effect yet, which is a crash before them; one write(2) per input, not per record.
+    node.trace = lambda rec: recorder.write(TRACE_TOPIC, rec, rec["wall_ns"], flush=rec["kind"] == "send")
 
     guard.on_abort(store.close)
     guard.running(clock.stop)  # from here on the finally below cleans up

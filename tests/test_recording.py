@@ -316,3 +316,33 @@ def test_sigkill_loses_no_reported_record(tmp_path: Path, fsync: bool) -> None:
     # every reported record is there; at most the one written but not yet reported is extra
     assert len(reported) <= len(seqs) <= len(reported) + 1
     assert summarize(path)["closed"] is False
+
+
+def test_a_record_written_without_flush_reaches_the_file_at_the_next_flush_in_order(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    rec = open_transition_log(path, fsync=False)
+    rec.write(TRANSITION_TOPIC, transition(0), 1, flush=False)
+    rec.write(TRANSITION_TOPIC, transition(1), 2, flush=False)
+    assert read_records(path) == []  # still in the process: a kill now loses both, and nothing after them
+    rec.flush()
+    assert read_records(path) == [(TRANSITION_TOPIC, transition(0), 1), (TRANSITION_TOPIC, transition(1), 2)]
+    rec.write(TRANSITION_TOPIC, transition(2), 3, flush=False)
+    rec.write(TRANSITION_TOPIC, transition(3), 4)  # a flushing write takes the earlier one with it
+    assert [r[2] for r in read_records(path)] == [1, 2, 3, 4]
+    rec.close()
+    rec.flush()  # closed: nothing to do
+
+
+def test_the_robots_durable_store_flushes_its_recording_before_each_save(tmp_path: Path) -> None:
+    from robots.process import FileStore, TracedStore
+    from swarmrt.core.consensus import Durable
+    from swarmrt.runtime.durable import Saved
+
+    rec = open_transition_log(tmp_path / "r.mcap", fsync=False)
+    store = TracedStore(FileStore(tmp_path / "d.durable"), rec)
+    rec.write(TRANSITION_TOPIC, transition(0), 1, flush=False)
+    store.save(Saved(Durable(round=2), 0))
+    assert read_records(tmp_path / "r.mcap") == [(TRANSITION_TOPIC, transition(0), 1)]
+    assert store.load() == Saved(Durable(round=2), 0)
+    store.store.close()
+    rec.close()

@@ -276,16 +276,17 @@ class _NodeCore:
     def _send(self, msg: Msg) -> None:
         hlc = self.hlc.now()
         frame = self.sealer.seal(msg.dst, msg.kind, msg.round, hlc, consensus_body(msg))
-        self.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
+        # recorded before it leaves: a peer may accept it before a kill could let its record be written
         self._trace("send", seq=self.sealer.seq, msg=msg_to_obj(msg))
+        self.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
         self.stats["sent"] += 1
 
     def _send_chan(self, m: ChanMsg, path: Hashable) -> None:
         hlc = self.hlc.now()
         body = {"channel": m.channel, "data": path}
         frame = self.sealer.seal(m.dst, Kind.PLAIN, self._round(), hlc, body)
+        self._trace("send", seq=self.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))  # before it leaves
         self.transport.publish(keys.msg(m.dst), frame)
-        self._trace("send", seq=self.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))
         self.stats["sent"] += 1
 
     def _publish(self, moved: Moved, master: int = -1, path: Hashable = None) -> None:

@@ -208,12 +208,20 @@ class Recorder:
             return channel_id
 
     def write(
-        self, topic: str, record: Mapping[str, Any], log_time_ns: int, publish_time_ns: int | None = None
+        self,
+        topic: str,
+        record: Mapping[str, Any],
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        *,
+        flush: bool = True,
     ) -> None:
         """Append ``record`` (JSON-encoded) to ``topic``; it is flushed (and fsynced) on return.
 
         ``topic`` must have been registered with :meth:`channel`, otherwise ``ValueError``.
-        ``publish_time_ns`` defaults to ``log_time_ns``.
+        ``publish_time_ns`` defaults to ``log_time_ns``.  With ``flush=False`` the record stays in
+        the process until the next write that flushes, or :meth:`flush`: a kill before then loses it
+        (and only it, and what was written after it: the file order holds).
         """
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
         for name, value in (("log_time_ns", log_time_ns), ("publish_time_ns", publish)):
@@ -237,6 +245,17 @@ class Recorder:
                     publish_time=publish,
                     sequence=sequence,
                 )
+                if flush:
+                    self._sync()
+            except OSError as exc:
+                raise UsageError(f"cannot write recording {str(self.path)!r}: {exc.strerror or exc}") from None
+
+    def flush(self) -> None:
+        """Flush (and fsync) what was written with ``flush=False``; nothing once closed."""
+        with self._lock:
+            if self._closed:
+                return
+            try:
                 self._sync()
             except OSError as exc:
                 raise UsageError(f"cannot write recording {str(self.path)!r}: {exc.strerror or exc}") from None
