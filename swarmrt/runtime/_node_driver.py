@@ -95,6 +95,7 @@ class Driver:
         if self.st.stopped or self.timers.get(timer) is not handle:
             return
         del self.timers[timer]
+        self.st.record("timer", timer=timer.name)
         self.step(self.st.ex.timeout(self.st.robot, timer))
 
     # ------------------------------------------------------------------ the durable record

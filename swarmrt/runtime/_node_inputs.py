@@ -10,6 +10,7 @@ injected faults (:mod:`swarmrt.runtime._node_faults`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 from swarmrt.core.consensus import Kind
@@ -19,6 +20,7 @@ from swarmrt.runtime._node_faults import InjectedFaults
 from swarmrt.runtime._node_peers import Peers
 from swarmrt.runtime._node_planning import Planner
 from swarmrt.runtime._node_state import NodeState, Sink, log
+from swarmrt.runtime.trace import msg_to_obj
 from swarmrt.wire import BROADCAST, Envelope, Rejected, to_consensus
 
 __all__ = ["Inputs"]
@@ -149,21 +151,24 @@ class Inputs:
         st.stats["received"] += 1
         link[0] += 1
         link[3] += at - now + extra[0]
-        for d in extra:
-            st.clock.call_later(at - now + d, lambda: self._deliver(env))
+        for copy, d in enumerate(extra):
+            st.clock.call_later(at - now + d, functools.partial(self._deliver, env, copy, len(extra)))
 
-    def _deliver(self, env: Envelope) -> None:
+    def _deliver(self, env: Envelope, copy: int = 0, copies: int = 1) -> None:
         st = self.st
         if st.stopped:
             return
         if env.kind is Kind.PLAIN:
-            self.planner.on_plain(env)
+            self.planner.on_plain(env, copy)
             return
         if st.robot.core is None or env.kind > Kind.STATUS:
             st.stats["unexpected"] += 1
             st.ratelog.warning("unexpected", "robot %d got an unexpected %s from %d", st.me, env.kind.name, env.sender)
             return
         msg = to_consensus(env)
+        if st.trace is not None:
+            who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy, "copies": copies}
+            st.record("deliver", **who, msg=msg_to_obj(msg))
         self.driver.step(st.ex.deliver(st.robot, msg))
 
     def _on_stats_frame(self, frame: bytes) -> None:

@@ -76,6 +76,7 @@ class Peers:
         if self.seen_up.get(peer) == up or (peer not in self.seen_up and not up and peer not in st.alive):
             return
         self.seen_up[peer] = up
+        st.record("peer", peer=peer, up=up)
         if up:
             self.driver.step(st.ex.peer_up(st.robot, peer))
         else:

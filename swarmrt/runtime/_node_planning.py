@@ -13,6 +13,7 @@ from collections import deque
 from swarmrt.core.spec import Action, ChannelKind, Transition
 from swarmrt.runtime._node_driver import Driver
 from swarmrt.runtime._node_state import NodeState
+from swarmrt.runtime.trace import plain
 from swarmrt.wire import Envelope
 
 __all__ = ["Planner"]
@@ -29,13 +30,13 @@ class Planner:
         self.st = state
         self.driver = driver
         self.gen = 0  # bumped on every FSM move: plans made in an older state are void
-        self.mailbox: dict[str, deque[Envelope]] = {}
+        self.mailbox: dict[str, deque[tuple[Envelope, int]]] = {}  # channel -> (message, which copy of it)
         self.pending_receive: set[str] = set()
         self.triggered: set[str] = set()  # world-triggered events pending in this state
 
     # ------------------------------------------------------------------ plain channels
 
-    def on_plain(self, env: Envelope) -> None:
+    def on_plain(self, env: Envelope, copy: int = 0) -> None:
         """A plain-channel message arrived: keep it in its channel's mailbox until the robot receives it."""
         st = self.st
         channel = str(env.body["channel"])
@@ -52,7 +53,7 @@ class Planner:
             st.ratelog.warning(
                 "mailbox", "robot %d: mailbox of channel %r full, dropped its oldest message", st.me, channel
             )
-        box.append(env)
+        box.append((env, copy))
         if st.started:
             self._plan_receive(channel)
 
@@ -71,7 +72,9 @@ class Planner:
         self.pending_receive.discard(channel)
         if self.st.stopped or gen != self.gen or not self.mailbox.get(channel):
             return
-        env = self.mailbox[channel].popleft()
+        env, copy = self.mailbox[channel].popleft()
+        who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy}
+        self.st.record("receive", channel=channel, src=t.src, dst=t.dst, **who)
         robot, effects = self.st.ex.receive_plain(self.st.robot, t)
         self.driver.step((robot, effects), master=env.sender, path=env.body.get("data"))
 
@@ -143,6 +146,7 @@ class Planner:
     def _fire(self, gen: int, t: Transition) -> None:
         if self.st.stopped or gen != self.gen:
             return
+        self.st.record("fire", label=t.label, src=t.src, dst=t.dst)
         self.driver.step(self.st.ex.fire(self.st.robot, t))
 
     def _path_ready(self, gen: int) -> None:
@@ -151,11 +155,13 @@ class Planner:
             return
         assert st.robot.core is not None
         path = st.env.path_for(st.robot.core.round, st.me)
+        st.record("path", path=plain(path))
         self.driver.step(st.ex.path_ready(st.robot, path), master=st.me, path=path)
 
     def _release(self, gen: int) -> None:
         if self.st.stopped or gen != self.gen or not self.st.ex.can_release(self.st.robot):
             return
+        self.st.record("release")
         self.driver.step(self.st.ex.release(self.st.robot), master=self.st.me)
 
     def _send_plain(self, gen: int, t: Transition) -> None:
@@ -164,5 +170,6 @@ class Planner:
             return
         to = None if st.spec.channels[t.label] is ChannelKind.BROADCAST else st.env.peer()
         path = st.env.path_for(st.step, st.me)
+        st.record("send_plain", label=t.label, src=t.src, dst=t.dst, to=to)
         robot, effects = st.ex.send_plain(st.robot, t, st.me, to)
         self.driver.step((robot, effects), master=st.me, path=path)

@@ -15,6 +15,7 @@ from swarmrt.core.consensus import Kind, Msg
 from swarmrt.core.executor import ChanMsg, Moved
 from swarmrt.core.transport import keys
 from swarmrt.runtime._node_state import NodeState, Sink
+from swarmrt.runtime.trace import msg_to_obj, plain
 from swarmrt.wire import BROADCAST, consensus_body
 
 __all__ = ["Publisher"]
@@ -77,6 +78,8 @@ class Publisher:
         st = self.st
         hlc = st.hlc.now()
         frame = st.sealer.seal(msg.dst, msg.kind, msg.round, hlc, consensus_body(msg))
+        # recorded before it leaves: a peer may accept it before a kill could let its record be written
+        st.record("send", seq=st.sealer.seq, msg=msg_to_obj(msg))
         st.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
         st.stats["sent"] += 1
 
@@ -86,6 +89,7 @@ class Publisher:
         hlc = st.hlc.now()
         body = {"channel": m.channel, "data": path}
         frame = st.sealer.seal(m.dst, Kind.PLAIN, st.round(), hlc, body)
+        st.record("send", seq=st.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))  # before it leaves
         st.transport.publish(keys.msg(m.dst), frame)
         st.stats["sent"] += 1
 

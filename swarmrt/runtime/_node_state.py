@@ -119,6 +119,14 @@ class NodeState:
         self.ratelog = RateLog(log)
         self.links: dict[int, list[float]] = {}  # sender -> [delivered, lost, faulted, delay sum (s)]
         self.alive: dict[int, bool] = {}  # peer -> its liveliness
+        # Optional recorder of every input the executor takes and every message sent (swarmrt.runtime.trace),
+        # for checking the run against the model afterwards.  It changes nothing.
+        self.trace: Sink | None = None
+
+    def record(self, kind: str, **fields: Any) -> None:
+        """Hand the trace record ``kind`` with ``fields`` (and the wall time) to ``trace``, if it is set."""
+        if self.trace is not None:
+            self.trace({"kind": kind, **fields, "wall_ns": self.clock.wall_ns()})
 
     def hlc_wall(self) -> int:
         """The wall time the HLC stamps with: the clock's, offset by the injected skew."""

@@ -43,6 +43,10 @@ the code the checker explored.  The node only supplies the world around it:
   same key every ``pulse_s``: a watermark that tells the supervisor nothing
   stamped earlier is still to come from it (:class:`swarmrt.runtime.monitor.Monitor`'s
   ``hold_ns``), so a transition held up in the network is not judged out of order;
+* **its trace** -- with ``trace`` set (the robot process sets it to its recorder), every input
+  the executor takes and every frame the robot sends is handed to it as a record
+  (:mod:`swarmrt.runtime.trace`), before its effects: what ``swarmrt conform`` replays against
+  the model (:mod:`swarmrt.runtime.conform`);
 * **waiting for the supervisor** -- with ``await_supervisor_s``, the robot joins
   the bus (subscriptions and liveliness token) but publishes its boot and starts
   its FSM only once it sees the supervisor's liveliness token (or the wait is
@@ -78,6 +82,7 @@ from swarmrt.runtime.durable import DurableStore
 from swarmrt.runtime.environment import Environment
 from swarmrt.runtime.presence import PresenceTracker
 from swarmrt.runtime.substrate import Substrate
+from swarmrt.runtime.trace import durable_to_obj
 from swarmrt.wire import Opener, Sealer
 
 __all__ = ["NodeConfig", "RobotNode"]
@@ -182,6 +187,8 @@ class RobotNode:
             driver.horizon_ns = saved.horizon_ns
             st.robot, effects = st.ex.restart(st.me, saved.durable)
             st.resyncing = st.robot.core is not None and st.robot.core.phase is Phase.RESYNCING
+        durable = durable_to_obj(saved.durable) if saved is not None else None
+        st.record("start", durable=durable, restarts=st.restarts, epoch=st.sealer.epoch)
         driver.save()
         # what predates this incarnation is refused: what an earlier one accepted, and what no honest
         # peer's clock can still stamp (see swarmrt.wire, "Across the receiver's own restart")
@@ -462,3 +469,17 @@ class RobotNode:
     @tap.setter
     def tap(self, fn: Sink | None) -> None:
         self._inputs.tap = fn
+
+    @property
+    def trace(self) -> Sink | None:
+        """The recorder of every input the executor takes and every frame the robot sends, or None.
+
+        Each record (:mod:`swarmrt.runtime.trace`) is handed to it before its effects: what
+        ``swarmrt conform`` replays against the model (:mod:`swarmrt.runtime.conform`). It changes
+        nothing.
+        """
+        return self._state.trace
+
+    @trace.setter
+    def trace(self, fn: Sink | None) -> None:
+        self._state.trace = fn
