@@ -73,8 +73,9 @@ class Planner:
         if self.st.stopped or gen != self.gen or not self.mailbox.get(channel):
             return
         env, copy = self.mailbox[channel].popleft()
-        who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy}
-        self.st.record("receive", channel=channel, src=t.src, dst=t.dst, **who)
+        if self.st.trace is not None:
+            who = {"sender": env.sender, "epoch": env.epoch, "seq": env.seq, "copy": copy}
+            self.st.record("receive", channel=channel, src=t.src, dst=t.dst, **who)
         robot, effects = self.st.ex.receive_plain(self.st.robot, t)
         self.driver.step((robot, effects), master=env.sender, path=env.body.get("data"))
 
@@ -155,7 +156,8 @@ class Planner:
             return
         assert st.robot.core is not None
         path = st.env.path_for(st.robot.core.round, st.me)
-        st.record("path", path=plain(path))
+        if st.trace is not None:
+            st.record("path", path=plain(path))
         self.driver.step(st.ex.path_ready(st.robot, path), master=st.me, path=path)
 
     def _release(self, gen: int) -> None:

@@ -79,7 +79,8 @@ class Publisher:
         hlc = st.hlc.now()
         frame = st.sealer.seal(msg.dst, msg.kind, msg.round, hlc, consensus_body(msg))
         # recorded before it leaves: a peer may accept it before a kill could let its record be written
-        st.record("send", seq=st.sealer.seq, msg=msg_to_obj(msg))
+        if st.trace is not None:  # the record's conversion costs, where no one records (the simulator)
+            st.record("send", seq=st.sealer.seq, msg=msg_to_obj(msg))
         st.transport.publish(keys.BCAST if msg.dst == BROADCAST else keys.msg(msg.dst), frame)
         st.stats["sent"] += 1
 
@@ -89,7 +90,8 @@ class Publisher:
         hlc = st.hlc.now()
         body = {"channel": m.channel, "data": path}
         frame = st.sealer.seal(m.dst, Kind.PLAIN, st.round(), hlc, body)
-        st.record("send", seq=st.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))  # before it leaves
+        if st.trace is not None:  # before it leaves
+            st.record("send", seq=st.sealer.seq, channel=m.channel, dst=m.dst, data=plain(path))
         st.transport.publish(keys.msg(m.dst), frame)
         st.stats["sent"] += 1
 

@@ -187,8 +187,9 @@ class RobotNode:
             driver.horizon_ns = saved.horizon_ns
             st.robot, effects = st.ex.restart(st.me, saved.durable)
             st.resyncing = st.robot.core is not None and st.robot.core.phase is Phase.RESYNCING
-        durable = durable_to_obj(saved.durable) if saved is not None else None
-        st.record("start", durable=durable, restarts=st.restarts, epoch=st.sealer.epoch)
+        if st.trace is not None:
+            durable = durable_to_obj(saved.durable) if saved is not None else None
+            st.record("start", durable=durable, restarts=st.restarts, epoch=st.sealer.epoch)
         driver.save()
         # what predates this incarnation is refused: what an earlier one accepted, and what no honest
         # peer's clock can still stamp (see swarmrt.wire, "Across the receiver's own restart")
