@@ -15,8 +15,9 @@ from typing import Any
 import pytest
 
 from swarmrt.core.consensus import Durable, Variant
+from swarmrt.core.errors import UsageError
 from swarmrt.core.spec import load_spec
-from swarmrt.runtime.conform import Conformance, check, incarnations
+from swarmrt.runtime.conform import Conformance, check, incarnations, load_run
 from swarmrt.runtime.durable import MemoryStore, Saved
 from swarmrt.runtime.recording import TRANSITION_TOPIC
 from swarmrt.runtime.substrate import load_profile
@@ -239,3 +240,8 @@ def test_a_message_whose_content_differs_from_what_its_sender_sent_is_caught(sim
     assert (f.robot, f.event) == (1, at)
     assert "is not what robot 0 sent" in f.what
     assert '"path": [[9.0, 9.0]]' in f.what
+
+
+def test_an_empty_run_directory_name_is_refused_not_read_as_the_working_directory() -> None:
+    with pytest.raises(UsageError, match=r"^'' is not a run directory \(an empty name\)$"):
+        load_run("")

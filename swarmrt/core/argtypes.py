@@ -31,6 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
+from swarmrt.core.errors import UsageError
+
 T = TypeVar("T")
 
 __all__ = [
@@ -41,6 +43,7 @@ __all__ = [
     "choice",
     "count",
     "log_level",
+    "lookup",
     "milliseconds",
     "one_line",
     "output_dir",
@@ -348,3 +351,16 @@ class Parser(argparse.ArgumentParser):
         if len(line) > MAX_LINE:
             line = line[:MAX_LINE] + "..."
         self.exit(2, f"{self.who}: error: {line} (see `{self.prog} --help`)\n")
+
+
+def lookup(test: Callable[[], bool], what: str) -> bool:
+    """``test()``, a path's ``is_file`` or ``is_dir``; a name no lookup takes is one line, ``what (why)``.
+
+    A name too long for the system, or one with a NUL in it, makes the lookup itself raise
+    (OSError, ValueError) where a missing file only makes it false: that is a
+    :class:`~swarmrt.core.errors.UsageError` here, never a traceback.
+    """
+    try:
+        return test()
+    except (OSError, ValueError) as e:
+        raise UsageError(f"{what} ({one_line(getattr(e, 'strerror', None) or e)})") from None

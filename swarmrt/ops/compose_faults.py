@@ -14,7 +14,7 @@ import subprocess
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from swarmrt.core.argtypes import one_line, quote
+from swarmrt.core.argtypes import lookup, quote
 from swarmrt.core.errors import UsageError
 
 __all__ = ["ACTIONS", "Run", "compose_program", "process_fault", "robot_services"]
@@ -50,11 +50,7 @@ def _last_line(text: str) -> str:
 
 def robot_services(compose_file: Path, program: list[str], run: Run = _run) -> list[int]:
     """The robot ids of ``compose_file``'s services named ``robot-N``, in order; UsageError when it has none."""
-    try:
-        found = compose_file.is_file()
-    except (OSError, ValueError) as e:  # a name too long, a NUL in it
-        raise UsageError(f"--compose {quote(str(compose_file))}: cannot be read ({one_line(e)})") from None
-    if not found:
+    if not lookup(compose_file.is_file, f"--compose {quote(str(compose_file))}: cannot be read"):
         raise UsageError(f"--compose {quote(str(compose_file))}: no such file")
     done = run([*program, "-f", str(compose_file), "config", "--services"])
     if done.returncode != 0:

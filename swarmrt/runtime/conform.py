@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from swarmrt.core.argtypes import lookup
 from swarmrt.core.consensus import Durable, Persist, Phase, Send, SetTimer, Timer, Variant
 from swarmrt.core.errors import UsageError
 from swarmrt.core.executor import ChanMsg, Executor, Moved, Robot
@@ -450,12 +451,10 @@ class Run:
 
 def load_run(run_dir: str | Path) -> Run:
     """The recordings of ``run_dir``, checked to be readable and whole; :class:`UsageError` otherwise."""
+    if str(run_dir) == "":  # Path("") is the working directory, which the user did not name
+        raise UsageError("'' is not a run directory (an empty name)")
     d = Path(run_dir)
-    try:
-        is_dir = d.is_dir()
-    except (OSError, ValueError) as e:  # a name too long, a NUL in it
-        raise UsageError(f"{str(d)[:200]!r} is not a run directory ({getattr(e, 'strerror', None) or e})") from None
-    if not is_dir:
+    if not lookup(d.is_dir, f"{str(d)[:200]!r} is not a run directory"):
         why = "a file, not a directory" if d.exists() else "no such directory"
         raise UsageError(f"{str(d)[:200]!r} is not a run directory ({why})")
     files: dict[int, dict[int, Path]] = {}

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarmrt.core.argtypes import one_line, quote
+from swarmrt.core.argtypes import lookup, quote
 from swarmrt.core.errors import UsageError
 from swarmrt.ops.dashboard._model import Model
 from swarmrt.runtime.monitor import Event
@@ -106,11 +106,7 @@ def read_run_json(run_dir: str | Path, flag: str) -> RunInfo:
     run.json at all.
     """
     path = Path(run_dir) / "run.json"
-    try:
-        there = path.is_file()
-    except (OSError, ValueError) as e:  # a name too long, a NUL in it
-        raise UsageError(f"{flag} {quote(str(run_dir))}: cannot be read ({one_line(e)})") from None
-    if not there:
+    if not lookup(path.is_file, f"{flag} {quote(str(run_dir))}: cannot be read"):
         raise UsageError(f"{flag} {quote(str(run_dir))}: no run.json there (is it a run of `swarmrt up`?)")
     return RunInfo.from_json(path)
 
